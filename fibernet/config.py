@@ -1,0 +1,869 @@
+"""Run configuration: TOML file -> validated, frozen dataclasses.
+
+Reduced units throughout: length ``r0``, energy ``k_e r0^2/n0``, time
+``zeta n0/k_e``. Wall-clock settings (``output.*_every``) are in seconds.
+
+``SCHEMA`` is the single source of truth. The defaults, the validation and
+the reference in ``docs/config.md`` (``reference_markdown()``) all come from
+it, so a key added there is documented and checked without further edits.
+Regenerate the docs with ``python -m fibernet.config > docs/config.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import numbers
+import os
+import sys
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python < 3.11
+    import tomli as tomllib  # type: ignore[no-redef]
+
+__all__ = [
+    "ConfigError",
+    "Range",
+    "Field",
+    "CrossCheck",
+    "SCHEMA",
+    "FIELDS",
+    "SECTIONS",
+    "CROSS_CHECKS",
+    "BoxConfig",
+    "NetworkConfig",
+    "ModelConfig",
+    "NumericsConfig",
+    "RelaxConfig",
+    "CompressConfig",
+    "HoldConfig",
+    "OutputConfig",
+    "Config",
+    "load_config",
+    "config_from_dict",
+    "reference_markdown",
+]
+
+# TOML integers are 64-bit and Numba works in int64, so larger values could
+# only wrap around silently further down.
+_INT64_MAX = 2**63 - 1
+
+
+class ConfigError(Exception):
+    """Invalid run configuration.
+
+    ``str(e)`` is a single line ``"<source>: <key.path>: <problem>"`` (the key
+    part is omitted for whole-file problems such as unreadable files), so it
+    can go straight into a log or a CLI error. The parts are kept as
+    ``source``, ``key`` and ``message``.
+    """
+
+    def __init__(self, source: str, key: str | None, message: str):
+        self.source = _one_line(str(source))
+        self.key = None if key is None else _one_line(str(key))
+        self.message = _one_line(str(message))
+        parts = [self.source] + ([self.key] if self.key is not None else []) + [self.message]
+        super().__init__(": ".join(parts))
+
+
+def _one_line(text: str) -> str:
+    # splitlines() knows every line-breaking character (\v, \x85, \u2028...)
+    # that user-supplied keys or TOML messages might smuggle in.
+    return " ".join(part.strip() for part in text.splitlines()) if text else text
+
+
+# --------------------------------------------------------------------------
+# Schema
+# --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Range:
+    """Allowed interval of a numeric key; ``None`` leaves that side unbounded."""
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+
+    def contains(self, x: float) -> bool:
+        if self.lo is not None and (x <= self.lo if self.lo_open else x < self.lo):
+            return False
+        if self.hi is not None and (x >= self.hi if self.hi_open else x > self.hi):
+            return False
+        return True
+
+    @property
+    def text(self) -> str:
+        if self.lo is not None and self.hi is not None:
+            left = "(" if self.lo_open else "["
+            right = ")" if self.hi_open else "]"
+            return f"in {left}{self.lo}, {self.hi}{right}"
+        if self.lo is not None:
+            return f"{'>' if self.lo_open else '>='} {self.lo}"
+        if self.hi is not None:
+            return f"{'<' if self.hi_open else '<='} {self.hi}"
+        return "any"
+
+
+# Value kinds understood by the validator.
+INT, FLOAT, STR, FLOATS, OPT_FLOAT = "int", "float", "str", "floats", "opt_float"
+
+
+@dataclass(frozen=True)
+class Field:
+    """One configuration key.
+
+    ``key`` is the dotted path (``"model.F_y"``; top-level keys have no dot).
+    For ``FLOATS`` the range applies to every element and ``length`` (if not
+    ``None``) fixes the array length. ``default_from`` names the key whose
+    resolved value is used when this one is absent.
+    """
+
+    key: str
+    kind: str
+    default: Any
+    unit: str
+    doc: str
+    range: Range | None = None
+    choices: tuple[str, ...] = ()
+    length: int | None = None
+    default_from: str | None = None
+
+    @property
+    def section(self) -> str:
+        return self.key.rpartition(".")[0]
+
+    @property
+    def name(self) -> str:
+        return self.key.rpartition(".")[2]
+
+    @property
+    def type_text(self) -> str:
+        if self.kind == STR:
+            return "string"
+        if self.kind == FLOATS:
+            return f"array of {self.length} floats" if self.length else "array of floats"
+        if self.kind == OPT_FLOAT:
+            return "float, optional"
+        return self.kind
+
+    @property
+    def default_text(self) -> str:
+        if self.default_from is not None:
+            return f"= {self.default_from}"
+        return _toml_value(self.default)
+
+
+_POS = Range(lo=0, lo_open=True)
+_NONNEG = Range(lo=0)
+_TIME = "zeta n0/k_e"
+_ENERGY = "k_e r0^2/n0"
+_FORCE = "k_e r0/n0"
+
+SECTIONS: dict[str, str] = {
+    "": "Top-level keys.",
+    "box": "Periodic simulation box.",
+    "network": "Initial fiber network.",
+    "model": "Slip-link model parameters.",
+    "numerics": "Integration and bookkeeping.",
+    "relax": "Relaxation stage before compression; it ends at `t_max` or once the network has settled.",
+    "compress": "Compression stage at constant Hencky strain rate.",
+    "hold": "Optional hold stage at `d_final` after compression.",
+    "output": "Snapshots, checkpoints and progress logging.",
+}
+
+SCHEMA: tuple[Field, ...] = (
+    Field("seed", INT, 0, "-", "Random seed; the whole run is reproducible from it.",
+          Range(0, 2**32 - 1)),
+    # Numba's np.random.seed() takes a uint32, hence the upper bound above.
+    Field("box.L", FLOAT, 16.0, "r0", "Edge of the initial cubic box.", _POS),
+    Field("network.n_t", FLOAT, 10.0, "n0",
+          "Fiber length: total strand content n summed along one fiber.",
+          Range(lo=1.0, lo_open=True)),
+    Field("network.strand_density", FLOAT, 10.0, "r0^-3",
+          "Strands (dangling ends included) per unit volume before relaxation.", _POS),
+    Field("model.k_e", FLOAT, 1.0, "reference",
+          "Strand spring constant; its value sets the energy scale.", _POS),
+    Field("model.zeta", FLOAT, 1.0, "reference",
+          "Friction coefficient of a slip-link; its value sets the time scale.", _POS),
+    Field("model.r0", FLOAT, 1.0, "reference", "Reference length.", _POS),
+    Field("model.n0", FLOAT, 1.0, "reference", "Reference strand content.", _POS),
+    Field("model.zeta_s", FLOAT, 0.2, "zeta",
+          "Friction coefficient for fiber sliding through a slip-link.", _POS),
+    Field("model.k_b", FLOAT, 5.0, _ENERGY, "Bending intensity.", _NONNEG),
+    Field("model.F_y", FLOAT, 0.1, _FORCE,
+          "Yield force: a slip-link moves only where the force on it exceeds this.", _NONNEG),
+    Field("model.F_y_slide", OPT_FLOAT, None, _FORCE,
+          "Yield force for fiber sliding through a slip-link; `model.F_y` when absent.",
+          _NONNEG, default_from="model.F_y"),
+    Field("model.stretch", STR, "paper", "-",
+          'Strand tension law: "paper" (the law of the reference paper) or "hookean" (linear spring).',
+          choices=("paper", "hookean")),
+    Field("model.end_window", FLOATS, (0.5, 1.5), "n0",
+          "Dangling-end content window `[lo, hi]` with `0 < lo < hi`: an end longer than `hi` "
+          "creates a slip-link, one shorter than `lo` releases its last slip-link.",
+          _POS, length=2),
+    Field("model.contact_cutoff", FLOAT, 1.0, "r0",
+          "Search radius for the partner of a new slip-link.", _POS),
+    Field("numerics.dt", FLOAT, 0.01, _TIME, "Time step.", _POS),
+    Field("numerics.n_min", FLOAT, 0.05, "n0",
+          "Smallest strand content any strand may reach; below `model.end_window[0]`.", _POS),
+    Field("numerics.topology_every", INT, 1, "steps",
+          "Time steps between topology passes (slip-link creation and removal).", Range(lo=1)),
+    Field("numerics.threads", INT, 0, "-", "Numba threads; 0 uses all cores.", _NONNEG),
+    Field("numerics.check_every", INT, 0, "steps",
+          "Time steps between invariant checks; 0 never checks.", _NONNEG),
+    Field("relax.t_max", FLOAT, 200.0, _TIME, "Maximum relaxation time.", _NONNEG),
+    Field("relax.t_min", FLOAT, 20.0, _TIME,
+          "Minimum relaxation time before settling is tested; at most `relax.t_max`.", _NONNEG),
+    Field("relax.tol", FLOAT, 0.02, "-",
+          "Relaxation stops once the relative changes of node count, mean coordination and "
+          "stress norm between successive checks are all below this.", _POS),
+    Field("relax.sample_dt", FLOAT, 5.0, _TIME,
+          "Time between samples (and settling checks) during relaxation.", _POS),
+    Field("compress.rate", FLOAT, 1e-2, "k_e/(zeta n0)",
+          "Hencky biaxial strain rate, magnitude of d(ln d)/dt.", _POS),
+    Field("compress.d_final", FLOAT, 0.3, "-",
+          "Final compression ratio d/d0 (d: box edge along the compression axis).",
+          Range(0, 1, lo_open=True, hi_open=True)),
+    Field("compress.sample_dlnd", FLOAT, 0.01, "-",
+          "Sample spacing in the magnitude of ln(d/d0).", _POS),
+    Field("hold.t", FLOAT, 0.0, _TIME, "Hold time after compression; 0 skips the hold stage.",
+          _NONNEG),
+    Field("hold.sample_dt", FLOAT, 1.0, _TIME, "Time between samples during the hold.", _POS),
+    Field("output.snapshots", FLOATS, (0.9, 0.7, 0.5), "-",
+          "Values of d/d0 at which network snapshots are written; a snapshot is also always "
+          "written after relaxation and at the end.", Range(0, 1, lo_open=True)),
+    Field("output.checkpoint_every", FLOAT, 300.0, "s (wall)",
+          "Wall-clock time between checkpoints; 0 disables periodic checkpoints.", _NONNEG),
+    Field("output.progress_every", FLOAT, 5.0, "s (wall)",
+          "Wall-clock time between plain progress log lines.", _POS),
+)
+
+FIELDS: dict[str, Field] = {f.key: f for f in SCHEMA}
+
+
+@dataclass(frozen=True)
+class CrossCheck:
+    """A constraint between keys; ``check`` returns an error message or ``None``."""
+
+    key: str
+    doc: str
+    check: Callable[[Mapping[str, Any]], str | None]
+
+
+def _check_n_min(v: Mapping[str, Any]) -> str | None:
+    lo = v["model.end_window"][0]
+    if v["numerics.n_min"] < lo:
+        return None
+    return f"expected a value < model.end_window[0] = {lo!r}, got {v['numerics.n_min']!r}"
+
+
+def _check_t_min(v: Mapping[str, Any]) -> str | None:
+    if v["relax.t_min"] <= v["relax.t_max"]:
+        return None
+    return f"expected a value <= relax.t_max = {v['relax.t_max']!r}, got {v['relax.t_min']!r}"
+
+
+def _check_min_image(v: Mapping[str, Any]) -> str | None:
+    # The contact search uses the minimum-image convention, which is only
+    # unambiguous while the box, at its most compressed, is wider than twice
+    # the search reach.
+    edge = v["box.L"] * v["compress.d_final"]
+    need = 2.0 * (v["model.contact_cutoff"] + 0.5) * v["model.r0"]
+    if edge > need:
+        return None
+    return (
+        f"compressed box edge box.L*compress.d_final = {edge:.6g} must exceed "
+        f"2*(model.contact_cutoff + 0.5)*model.r0 = {need:.6g} for the minimum-image contact "
+        f"search; expected box.L > {need / v['compress.d_final']:.6g} "
+        f"(or a larger compress.d_final or a smaller model.contact_cutoff)"
+    )
+
+
+def _check_end_window(v: Mapping[str, Any]) -> str | None:
+    lo, hi = v["model.end_window"]
+    if lo < hi:
+        return None
+    return f"expected [lo, hi] with lo < hi, got [{lo!r}, {hi!r}]"
+
+
+CROSS_CHECKS: tuple[CrossCheck, ...] = (
+    CrossCheck("model.end_window", "`model.end_window[0] < model.end_window[1]`", _check_end_window),
+    CrossCheck("numerics.n_min", "`numerics.n_min < model.end_window[0]`", _check_n_min),
+    CrossCheck("relax.t_min", "`relax.t_min <= relax.t_max`", _check_t_min),
+    CrossCheck(
+        "box.L",
+        "`box.L * compress.d_final > 2 * (model.contact_cutoff + 0.5) * model.r0` "
+        "(minimum image for the contact search in the most compressed box)",
+        _check_min_image,
+    ),
+)
+
+
+# --------------------------------------------------------------------------
+# Dataclasses
+# --------------------------------------------------------------------------
+# Defaults live only in SCHEMA; the classes deliberately have none so that
+# the two cannot drift apart (checked at import below).
+
+
+@dataclass(frozen=True)
+class BoxConfig:
+    """``L``: initial cubic box edge (r0)."""
+
+    L: float
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """``n_t``: fiber length (n0); ``strand_density``: strands per r0^3."""
+
+    n_t: float
+    strand_density: float
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Slip-link model parameters; units as in ``SCHEMA`` (forces k_e r0/n0)."""
+
+    k_e: float
+    zeta: float
+    r0: float
+    n0: float
+    zeta_s: float
+    k_b: float
+    F_y: float
+    F_y_slide: float
+    stretch: str
+    end_window: tuple[float, float]
+    contact_cutoff: float
+
+
+@dataclass(frozen=True)
+class NumericsConfig:
+    """``dt`` in zeta n0/k_e, ``n_min`` in n0, step counts, thread count."""
+
+    dt: float
+    n_min: float
+    topology_every: int
+    threads: int
+    check_every: int
+
+
+@dataclass(frozen=True)
+class RelaxConfig:
+    """Relaxation stage; times in zeta n0/k_e, ``tol`` dimensionless."""
+
+    t_max: float
+    t_min: float
+    tol: float
+    sample_dt: float
+
+
+@dataclass(frozen=True)
+class CompressConfig:
+    """``rate`` in k_e/(zeta n0); ``d_final`` and ``sample_dlnd`` dimensionless."""
+
+    rate: float
+    d_final: float
+    sample_dlnd: float
+
+
+@dataclass(frozen=True)
+class HoldConfig:
+    """Hold stage; times in zeta n0/k_e."""
+
+    t: float
+    sample_dt: float
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    """``snapshots`` as d/d0; ``*_every`` in wall-clock seconds."""
+
+    snapshots: tuple[float, ...]
+    checkpoint_every: float
+    progress_every: float
+
+
+_SECTION_CLASSES: dict[str, type] = {
+    "box": BoxConfig,
+    "network": NetworkConfig,
+    "model": ModelConfig,
+    "numerics": NumericsConfig,
+    "relax": RelaxConfig,
+    "compress": CompressConfig,
+    "hold": HoldConfig,
+    "output": OutputConfig,
+}
+
+
+@dataclass(frozen=True)
+class Config:
+    """A complete, validated run configuration (see ``SCHEMA`` for units).
+
+    ``source`` names where it came from and ``derived`` holds the keys whose
+    value was filled from another key (e.g. ``model.F_y_slide``); neither
+    takes part in equality, so a config equals its TOML round trip.
+    """
+
+    seed: int
+    box: BoxConfig
+    network: NetworkConfig
+    model: ModelConfig
+    numerics: NumericsConfig
+    relax: RelaxConfig
+    compress: CompressConfig
+    hold: HoldConfig
+    output: OutputConfig
+    source: str = field(default="<manual>", compare=False, repr=False)
+    derived: frozenset[str] = field(default=frozenset(), compare=False, repr=False)
+
+    def get(self, key: str) -> Any:
+        """Value of a dotted key such as ``"model.F_y"`` (``KeyError`` if unknown)."""
+        if key not in FIELDS:
+            raise KeyError(f"unknown config key {key!r}{_suggestion(key, FIELDS)}")
+        section, _, name = key.rpartition(".")
+        return getattr(getattr(self, section), name) if section else getattr(self, name)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Fully resolved settings as plain Python types, nested by section."""
+        out: dict[str, Any] = {}
+        for f in SCHEMA:
+            value = self.get(f.key)
+            if isinstance(value, tuple):
+                value = list(value)
+            if f.section:
+                out.setdefault(f.section, {})[f.name] = value
+            else:
+                out[f.name] = value
+        return out
+
+    def to_toml(self) -> str:
+        """Fully resolved TOML text; loading it gives an equal ``Config``."""
+        return _dict_to_toml(self.to_dict())
+
+    def replace(self, **changes: Any) -> Config:
+        """Validated copy with dotted keys changed: ``cfg.replace(**{"network.n_t": 20.0})``.
+
+        Derived keys that were not set explicitly are derived again, so
+        changing ``model.F_y`` moves a defaulted ``model.F_y_slide`` with it.
+        Passing ``None`` for ``model.F_y_slide`` returns it to that state.
+        """
+        raw = self.to_dict()
+        for key in self.derived:
+            section, _, name = key.rpartition(".")
+            (raw[section] if section else raw).pop(name, None)
+        for key, value in changes.items():
+            if key not in FIELDS:
+                raise ConfigError("<replace>", key, _unknown_dotted(key))
+            section, _, name = key.rpartition(".")
+            (raw[section] if section else raw)[name] = value
+        return _build(raw, "<replace>", lambda k: k)
+
+
+for _section, _cls in _SECTION_CLASSES.items():
+    _names = [f.name for f in dataclasses.fields(_cls)]
+    assert _names == [f.name for f in SCHEMA if f.section == _section], _section
+assert list(SECTIONS) == [""] + list(_SECTION_CLASSES)
+assert [f.key for f in SCHEMA if not f.section] == ["seed"]
+del _section, _cls, _names
+
+
+# --------------------------------------------------------------------------
+# Validation
+# --------------------------------------------------------------------------
+
+
+def _describe(value: Any) -> str:
+    """Short one-line description of an offending value for error messages."""
+    if isinstance(value, bool):
+        return f"boolean {str(value).lower()}"
+    if isinstance(value, numbers.Integral):
+        value = int(value)
+        # str() of a very long int is slow and, past 4300 digits, refused.
+        if value.bit_length() > 100:
+            return f"integer of {value.bit_length()} bits"
+        return f"integer {value}"
+    if isinstance(value, float):
+        return f"float {value!r}"
+    if isinstance(value, str):
+        text = repr(value)
+        return f"string {text if len(text) <= 40 else text[:37] + '...'}"
+    if isinstance(value, (list, tuple)):
+        return f"array of length {len(value)}"
+    if isinstance(value, Mapping):
+        return "table"
+    return type(value).__name__
+
+
+def _closest(name: str, candidates: Sequence[str] | Mapping[str, Any]) -> str | None:
+    candidates = list(candidates)
+    for c in candidates:
+        if c.lower() == name.lower():
+            return c
+    close = difflib.get_close_matches(name, candidates, n=1)
+    return close[0] if close else None
+
+
+def _suggestion(name: str, candidates: Sequence[str] | Mapping[str, Any]) -> str:
+    match = _closest(name, candidates)
+    return f"; did you mean {match}?" if match else ""
+
+
+def _unknown_dotted(key: str) -> str:
+    """Message for an unknown dotted key given to --set or replace()."""
+    match = _closest(key, FIELDS)
+    if match is None:
+        name = key.rpartition(".")[2].lower()
+        match = next((f.key for f in SCHEMA if f.name.lower() == name), None)
+    return f"unknown key; did you mean {match}?" if match else "unknown key"
+
+
+def _unknown_key_message(section: str, name: str) -> str:
+    where = f"[{section}]" if section else "the top level"
+    if section:
+        known = [f.name for f in SCHEMA if f.section == section]
+        match = _closest(name, known)
+        if match:
+            return f"unknown key in {where}; did you mean {section}.{match}?"
+    else:
+        known = [s for s in SECTIONS if s] + [f.name for f in SCHEMA if not f.section]
+        match = _closest(name, known)
+        if match:
+            return f"unknown section or key; did you mean {match}?"
+    # A key put in the wrong section is a common slip; point to its home.
+    for f in SCHEMA:
+        if f.name.lower() == name.lower() and f.section != section:
+            return f"unknown key in {where}; did you mean {f.key}?"
+    return f"unknown key in {where}; known: {', '.join(known)}"
+
+
+def _to_float(value: Any, fail: Callable[[str], ConfigError]) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise fail(f"expected a number, got {_describe(value)}")
+    try:
+        x = float(value)
+    except (OverflowError, ValueError, TypeError):
+        raise fail(f"expected a finite number, got {_describe(value)}") from None
+    if not math.isfinite(x):
+        raise fail(f"expected a finite number, got {x!r}")
+    return x
+
+
+def _to_int(value: Any, fail: Callable[[str], ConfigError]) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise fail(f"expected an integer, got {_describe(value)}")
+    n = int(value)
+    if abs(n) > _INT64_MAX:
+        raise fail(f"expected a 64-bit integer, got {_describe(n)}")
+    return n
+
+
+def _check_range(f: Field, x: float, fail: Callable[[str], ConfigError]) -> None:
+    if f.range is not None and not f.range.contains(x):
+        raise fail(f"expected a value {f.range.text}, got {x!r}")
+
+
+def _convert(f: Field, value: Any, label: str, source: str) -> Any:
+    """Validate one value of field ``f``; returns the stored (immutable) form."""
+
+    def fail(message: str, where: str = label) -> ConfigError:
+        return ConfigError(source, where, message)
+
+    if f.kind == INT:
+        n = _to_int(value, fail)
+        _check_range(f, n, fail)
+        return n
+    if f.kind in (FLOAT, OPT_FLOAT):
+        x = _to_float(value, fail)
+        _check_range(f, x, fail)
+        return x
+    if f.kind == STR:
+        if not isinstance(value, str):
+            raise fail(f"expected a string, got {_describe(value)}")
+        if value not in f.choices:
+            options = " or ".join(f'"{c}"' for c in f.choices)
+            raise fail(f"expected {options}, got {_describe(value)}{_suggestion(value, f.choices)}")
+        return value
+    if f.kind == FLOATS:
+        if not isinstance(value, (list, tuple)):
+            raise fail(f"expected an array of floats, got {_describe(value)}")
+        if f.length is not None and len(value) != f.length:
+            raise fail(f"expected an array of {f.length} floats, got {_describe(value)}")
+        out = []
+        for i, item in enumerate(value):
+            def item_fail(message: str, i: int = i) -> ConfigError:
+                return fail(message, f"{label}[{i}]")
+
+            x = _to_float(item, item_fail)
+            _check_range(f, x, item_fail)
+            out.append(x)
+        return tuple(out)
+    raise AssertionError(f"unhandled kind {f.kind!r}")
+
+
+def _build(raw: Any, source: str, label: Callable[[str], str]) -> Config:
+    """Validate a nested mapping and resolve defaults.
+
+    ``label`` maps a dotted key to the name used in error messages, so that
+    values coming from ``--set`` are reported as such.
+    """
+    if not isinstance(raw, Mapping):
+        raise ConfigError(source, None, f"expected a table at the top level, got {_describe(raw)}")
+
+    given: dict[str, Any] = {}
+
+    def take(key: str, value: Any) -> None:
+        f = FIELDS[key]
+        if f.kind == OPT_FLOAT and value is None:
+            return  # None means "absent": the derived default applies
+        given[key] = _convert(f, value, label(key), source)
+
+    for name, value in raw.items():
+        if not isinstance(name, str):
+            raise ConfigError(source, repr(name)[:40], "expected a string key")
+        if name in FIELDS:
+            take(name, value)
+        elif name in SECTIONS and name:
+            if not isinstance(value, Mapping):
+                raise ConfigError(source, name, f"expected a table [{name}], got {_describe(value)}")
+            for sub, subvalue in value.items():
+                if not isinstance(sub, str):
+                    raise ConfigError(source, f"{name}.{repr(sub)[:40]}", "expected a string key")
+                key = f"{name}.{sub}"
+                if key not in FIELDS:
+                    raise ConfigError(source, label(_key_text(name, sub)), _unknown_key_message(name, sub))
+                take(key, subvalue)
+        else:
+            raise ConfigError(source, label(_key_text("", name)), _unknown_key_message("", name))
+
+    values: dict[str, Any] = {}
+    derived = set()
+    for f in SCHEMA:  # a default_from target always precedes its dependent
+        if f.key in given:
+            values[f.key] = given[f.key]
+        elif f.default_from is not None:
+            values[f.key] = values[f.default_from]
+            derived.add(f.key)
+        else:
+            values[f.key] = f.default
+
+    for cc in CROSS_CHECKS:
+        message = cc.check(values)
+        if message is not None:
+            raise ConfigError(source, label(cc.key), message)
+
+    sections = {
+        s: cls(**{f.name: values[f.key] for f in SCHEMA if f.section == s})
+        for s, cls in _SECTION_CLASSES.items()
+    }
+    return Config(seed=values["seed"], **sections, source=source, derived=frozenset(derived))
+
+
+def config_from_dict(d: Mapping[str, Any], source: str = "<dict>") -> Config:
+    """Validate a nested dict (as parsed from TOML) into a ``Config``.
+
+    ``d`` is not modified. Any problem raises ``ConfigError`` naming ``source``.
+    """
+    return _build(d, source, lambda k: k)
+
+
+def _parse_override(item: str, source: str) -> tuple[str, Any]:
+    if not isinstance(item, str) or "=" not in item:
+        raise ConfigError(source, f"--set {item}", "expected section.key=value")
+    key, _, text = item.partition("=")
+    key = key.strip()
+    if key not in FIELDS:
+        raise ConfigError(source, f"--set {key}", _unknown_dotted(key))
+    try:
+        parsed = tomllib.loads(f"v = {text}")
+    except tomllib.TOMLDecodeError:
+        parsed = None
+    # Anything that is not exactly one TOML value (a bare word, or text that
+    # smuggles in more keys) is taken literally, as the shell user typed it.
+    if parsed is not None and list(parsed) == ["v"]:
+        return key, parsed["v"]
+    return key, text.strip()
+
+
+def load_config(path: str | os.PathLike | None, overrides: Sequence[str] = ()) -> Config:
+    """Read a TOML run config, apply ``section.key=value`` overrides, validate.
+
+    ``path=None`` starts from the defaults. Override values are parsed as TOML
+    values, falling back to a plain string (so ``model.stretch=hookean``
+    works), and go through the same validation as the file; errors in them
+    are reported as ``--set section.key``.
+    """
+    if path is None:
+        source = "<defaults>"
+        raw: dict[str, Any] = {}
+    else:
+        source = os.fspath(path)
+        try:
+            with open(path, "rb") as fh:
+                raw = tomllib.load(fh)
+        except OSError as e:
+            raise ConfigError(source, None, f"cannot read config file: {e.strerror or e}") from None
+        except UnicodeDecodeError as e:
+            raise ConfigError(source, None, f"invalid TOML: not UTF-8 text ({e.reason})") from None
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError(source, None, f"invalid TOML: {e}") from None
+
+    if isinstance(overrides, str):
+        overrides = (overrides,)
+    set_keys: set[str] = set()
+    for item in overrides:
+        key, value = _parse_override(item, source)
+        section, _, name = key.rpartition(".")
+        if section:
+            table = raw.get(section)
+            if table is None:
+                table = raw[section] = {}
+            elif not isinstance(table, dict):
+                raise ConfigError(source, section, f"expected a table [{section}], got {_describe(table)}")
+            table[name] = value
+        else:
+            raw[name] = value
+        set_keys.add(key)
+
+    def label(key: str) -> str:
+        base = key.split("[", 1)[0]
+        return f"--set {key}" if base in set_keys else key
+
+    return _build(raw, source, label)
+
+
+# --------------------------------------------------------------------------
+# TOML writing and docs
+# --------------------------------------------------------------------------
+
+_BARE_KEY_CHARS = set("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-")
+
+
+def _toml_string(s: str) -> str:
+    out = []
+    for ch in s:
+        code = ord(ch)
+        if ch == '"':
+            out.append('\\"')
+        elif ch == "\\":
+            out.append("\\\\")
+        elif code < 0x20 or code == 0x7F:
+            out.append({"\n": "\\n", "\t": "\\t", "\r": "\\r"}.get(ch, f"\\u{code:04x}"))
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
+
+
+def _key_text(section: str, name: str) -> str:
+    """Dotted key for messages, quoting a name that is not a bare TOML key."""
+    shown = name if name and set(name) <= _BARE_KEY_CHARS else _toml_string(name)
+    return f"{section}.{shown}" if section else shown
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise ValueError(f"cannot write non-finite float {value!r}")
+        return repr(value)  # shortest repr round-trips exactly and is valid TOML
+    if isinstance(value, str):
+        return _toml_string(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {type(value).__name__} as a TOML value")
+
+
+def _dict_to_toml(d: Mapping[str, Any]) -> str:
+    lines = ["# fibernet run configuration (fully resolved)"]
+    tables = [(k, v) for k, v in d.items() if isinstance(v, Mapping)]
+    # Top-level keys must precede the first table header in TOML.
+    for k, v in d.items():
+        if not isinstance(v, Mapping):
+            lines.append(f"{k} = {_toml_value(v)}")
+    for name, table in tables:
+        lines.append("")
+        lines.append(f"[{name}]")
+        for k, v in table.items():
+            lines.append(f"{k} = {_toml_value(v)}")
+    return "\n".join(lines) + "\n"
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+def reference_markdown() -> str:
+    """The configuration reference (``docs/config.md``), generated from ``SCHEMA``."""
+    out = [
+        "# Run configuration reference",
+        "",
+        "<!-- Generated by fibernet.config.reference_markdown(); do not edit by hand. -->",
+        "<!-- Regenerate: python -m fibernet.config > docs/config.md -->",
+        "",
+        "A run is described by a TOML file; every key is optional and falls back to the",
+        "default below. Any key can be overridden from the command line with",
+        "`--set section.key=value`, where the value is read as a TOML value",
+        "(`--set model.end_window=[0.4,1.6]`) or else taken as a plain string",
+        "(`--set model.stretch=hookean`). Overrides are validated like the file.",
+        "",
+        "Units: length `r0`, energy `k_e r0^2/n0`, time `zeta n0/k_e`, strand content `n0`;",
+        "`reference` marks the four parameters that define these scales.",
+        "Booleans are never accepted as numbers; an integer is accepted where a float is",
+        "expected, but not the other way round. NaN and infinity are rejected everywhere.",
+        "",
+    ]
+    for section, blurb in SECTIONS.items():
+        out.append("## Top level" if not section else f"## `[{section}]`")
+        out.append("")
+        out.append(blurb)
+        out.append("")
+        out.append("| key | type | default | unit | allowed | meaning |")
+        out.append("|---|---|---|---|---|---|")
+        for f in SCHEMA:
+            if f.section != section:
+                continue
+            allowed = f"`{f.range.text}`" if f.range is not None else "-"
+            if f.kind == FLOATS and f.range is not None:
+                allowed = f"each `{f.range.text}`"
+            if f.kind == STR:
+                allowed = ", ".join(f'`"{c}"`' for c in f.choices)
+            cells = [
+                f"`{f.name}`",
+                f.type_text,
+                f"`{f.default_text}`",
+                f.unit,
+                allowed,
+                f.doc,
+            ]
+            out.append("| " + " | ".join(_cell(c) for c in cells) + " |")
+        out.append("")
+    out.append("## Constraints between keys")
+    out.append("")
+    out.append("Checked after the individual keys; an error names the first key listed.")
+    out.append("")
+    for cc in CROSS_CHECKS:
+        out.append(f"- `{cc.key}`: {cc.doc}")
+    out.append("")
+    out.append("## Defaults as TOML")
+    out.append("")
+    out.append("```toml")
+    out.append(Config.to_toml(config_from_dict({}, "<defaults>")).rstrip("\n"))
+    out.append("```")
+    out.append("")
+    return "\n".join(out)
+
+
+if __name__ == "__main__":
+    sys.stdout.write(reference_markdown())

@@ -1,0 +1,52 @@
+r"""Overdamped, yield-gated slip-link motion in the deforming box (eq. 1 of the paper).
+
+.. math::  \zeta (dR/dt - \kappa R) = F_t \quad\text{if } |F_t| > F_y, \qquad dR/dt = \kappa R \text{ otherwise}
+
+One step: ``R <- exp(kappa dt) R + dt F / (zeta + dt K)`` with ``K`` the node's diagonal
+stiffness estimate (linearly implicit; explicit Euler as dt -> 0). The affine part
+is applied to the stored (unwrapped) positions together with the box edges, so
+strand image vectors stay valid.
+"""
+import numpy as np
+from numba import njit, prange
+
+from . import params as P
+
+
+@njit(cache=True, parallel=True)
+def move_nodes(R, node_alive, F, K, p, dt, aff, moved):
+    """Advance node positions in place; ``aff`` (3,) is diag(exp(kappa dt)).
+
+    ``moved[i]`` is set to 1 when node i yielded (moved non-affinely).
+    """
+    zeta = p[P.ZETA]
+    fy2 = p[P.F_Y] * p[P.F_Y]
+    for i in prange(R.shape[0]):
+        if not node_alive[i]:
+            moved[i] = 0
+            continue
+        f2 = F[i, 0] * F[i, 0] + F[i, 1] * F[i, 1] + F[i, 2] * F[i, 2]
+        if f2 > fy2:
+            c = dt / (zeta + dt * K[i])
+            for a in range(3):
+                R[i, a] = aff[a] * R[i, a] + c * F[i, a]
+            moved[i] = 1
+        else:
+            for a in range(3):
+                R[i, a] = aff[a] * R[i, a]
+            moved[i] = 0
+
+
+@njit(cache=True)
+def all_finite(R, node_alive, Z, fn):
+    """True if every live position and every fiber fraction is finite."""
+    for i in range(R.shape[0]):
+        if node_alive[i]:
+            for a in range(3):
+                if not np.isfinite(R[i, a]):
+                    return False
+    for f in range(Z.shape[0]):
+        for j in range(Z[f] + 1):
+            if not np.isfinite(fn[f, j]):
+                return False
+    return True

@@ -1,0 +1,179 @@
+"""Contacts between straight rods in a periodic box (initial network).
+
+Rods are ``c + s u`` with ``s`` in ``[-l/2, l/2]``. Candidate pairs come from a cell
+list of sample points spaced ``h`` along each rod: two rods closer than D have
+samples closer than ``D + h``, so with cell widths >= D + h the 27 neighbouring
+cells hold every candidate.
+"""
+import numpy as np
+from numba import njit
+
+from .geometry import wrap_component
+
+
+@njit(cache=True)
+def segment_closest(c1, u1, h1, c2, u2, h2):
+    """Closest approach of segments ``c1 + s u1`` (|s| <= h1), ``c2 + t u2`` (|t| <= h2).
+
+    Unit directions. Returns ``(distance, s, t)``. Clamp-and-recompute on the convex
+    quadratic: unconstrained s, clamp; t from s, clamp; s from t, clamp.
+    """
+    w0 = c1[0] - c2[0]
+    w1 = c1[1] - c2[1]
+    w2 = c1[2] - c2[2]
+    b = u1[0] * u2[0] + u1[1] * u2[1] + u1[2] * u2[2]
+    d = u1[0] * w0 + u1[1] * w1 + u1[2] * w2
+    e = u2[0] * w0 + u2[1] * w1 + u2[2] * w2
+    den = 1.0 - b * b
+    s = (b * e - d) / den if den > 1e-12 else 0.0
+    s = min(max(s, -h1), h1)
+    t = b * s + e
+    t = min(max(t, -h2), h2)
+    s = min(max(b * t - d, -h1), h1)
+    x0 = w0 + s * u1[0] - t * u2[0]
+    x1 = w1 + s * u1[1] - t * u2[1]
+    x2 = w2 + s * u1[2] - t * u2[2]
+    return np.sqrt(x0 * x0 + x1 * x1 + x2 * x2), s, t
+
+
+@njit(cache=True)
+def candidate_pairs(centers, dirs, length, edges, reach, h, out, max_out):
+    """Rod pairs (i < j, image m of rod j) whose samples come within ``reach``.
+
+    Writes rows ``(i, j, mx, my, mz)`` into ``out``; returns the row count, or -1 if
+    ``max_out`` rows were not enough. Rows may repeat.
+    """
+    nr = centers.shape[0]
+    m = int(np.ceil(length / h))
+    ns = nr * (m + 1)
+    ncell = np.empty(3, np.int64)
+    for a in range(3):
+        ncell[a] = max(1, int(edges[a] / reach))
+    nc = ncell[0] * ncell[1] * ncell[2]
+    pos = np.empty((ns, 3))
+    upos = np.empty((ns, 3))
+    rod = np.empty(ns, np.int64)
+    cell = np.empty(ns, np.int64)
+    start = np.zeros(nc + 1, np.int64)
+    q = 0
+    for i in range(nr):
+        for k in range(m + 1):
+            s = -0.5 * length + length * k / m
+            ci = 0
+            for a in range(3):
+                x = centers[i, a] + s * dirs[i, a]
+                upos[q, a] = x
+                xw = wrap_component(x, edges[a])
+                pos[q, a] = xw
+                c = int(xw / edges[a] * ncell[a])
+                if c >= ncell[a]:
+                    c = ncell[a] - 1
+                ci = ci * ncell[a] + c
+            rod[q] = i
+            cell[q] = ci
+            start[ci + 1] += 1
+            q += 1
+    for c in range(nc):
+        start[c + 1] += start[c]
+    order = np.empty(ns, np.int64)
+    cur = start[:nc].copy()
+    for q in range(ns):
+        order[cur[cell[q]]] = q
+        cur[cell[q]] += 1
+    r2 = reach * reach
+    nout = 0
+    for q in range(ns):
+        i = rod[q]
+        c = cell[q]
+        cz = c % ncell[2]
+        cy = (c // ncell[2]) % ncell[1]
+        cx = c // (ncell[1] * ncell[2])
+        for ox in range(-1, 2):
+            for oy in range(-1, 2):
+                for oz in range(-1, 2):
+                    c2 = (((cx + ox) % ncell[0]) * ncell[1] + (cy + oy) % ncell[1]) * ncell[2] \
+                        + (cz + oz) % ncell[2]
+                    for pp in range(start[c2], start[c2 + 1]):
+                        q2 = order[pp]
+                        j = rod[q2]
+                        if j <= i:
+                            continue
+                        dd = 0.0
+                        for a in range(3):
+                            x = pos[q2, a] - pos[q, a]
+                            x -= edges[a] * np.rint(x / edges[a])
+                            dd += x * x
+                        if dd < r2:
+                            if nout >= max_out:
+                                return -1
+                            out[nout, 0] = i
+                            out[nout, 1] = j
+                            for a in range(3):
+                                # image of rod j that brings its sample next to rod i's
+                                out[nout, 2 + a] = np.int64(np.rint((upos[q, a] - upos[q2, a]) / edges[a]))
+                            nout += 1
+    return nout
+
+
+@njit(cache=True)
+def pair_distances(pairs, centers, dirs, length, edges):
+    """Exact closest approach of each candidate pair: (distance, s_i, s_j)."""
+    n = pairs.shape[0]
+    out = np.empty((n, 3))
+    c2 = np.empty(3)
+    h = 0.5 * length
+    for k in range(n):
+        i = pairs[k, 0]
+        j = pairs[k, 1]
+        for a in range(3):
+            c2[a] = centers[j, a] + pairs[k, 2 + a] * edges[a]
+        d, s, t = segment_closest(centers[i], dirs[i], h, c2, dirs[j], h)
+        out[k, 0] = d
+        out[k, 1] = s
+        out[k, 2] = t
+    return out
+
+
+@njit(cache=True)
+def greedy_contacts(order, pairs, arcs, n_rods, length, gap, n_target, max_per_rod):
+    """Accept contacts in the given order (closest first) until ``n_target``.
+
+    A contact is refused when it lies within ``gap`` (arc length) of a rod end or of
+    a contact already accepted on either rod. Returns the accepted row indices.
+    """
+    cnt = np.zeros(n_rods, np.int64)
+    arcs_on = np.empty((n_rods, max_per_rod))
+    acc = np.empty(n_target, np.int64)
+    na = 0
+    h = 0.5 * length
+    for q in range(order.shape[0]):
+        if na >= n_target:
+            break
+        k = order[q]
+        i = pairs[k, 0]
+        j = pairs[k, 1]
+        si = arcs[k, 0]
+        sj = arcs[k, 1]
+        if si < -h + gap or si > h - gap or sj < -h + gap or sj > h - gap:
+            continue
+        if cnt[i] >= max_per_rod or cnt[j] >= max_per_rod:
+            continue
+        ok = True
+        for p in range(cnt[i]):
+            if abs(arcs_on[i, p] - si) < gap:
+                ok = False
+                break
+        if ok:
+            for p in range(cnt[j]):
+                if abs(arcs_on[j, p] - sj) < gap:
+                    ok = False
+                    break
+        if not ok:
+            continue
+        arcs_on[i, cnt[i]] = si
+        cnt[i] += 1
+        arcs_on[j, cnt[j]] = sj
+        cnt[j] += 1
+        acc[na] = k
+        na += 1
+    return acc[:na]

@@ -1,0 +1,61 @@
+r"""Yield-gated fiber sliding through slip-links (eq. 5 of the paper).
+
+At slot k of fiber f the fiber passes from entry ``a = k`` (strand or end before the
+slip-link) to entry ``b = k + 1`` (after it) driven by
+
+.. math::  f_t = \mu_a - \mu_b, \qquad \zeta_s\, dn_b/dt = -\zeta_s\, dn_a/dt = f_t \quad (|f_t| > F_{y,slide})
+
+and not at all otherwise. The step is diagonally linearly implicit,
+``dn = dt f_t / (zeta_s + dt k)`` with ``k = max(dmu_a/dn_a + dmu_b/dn_b, 0)``, which
+tends to explicit Euler as dt -> 0. Transfers are then scaled down per donor entry
+so that no n falls below ``n_min``; every transfer removes from one entry exactly
+what it adds to the other, so sum(n) per fiber is conserved to round-off.
+"""
+from numba import njit, prange
+
+from . import params as P
+
+
+@njit(cache=True, parallel=True)
+def slide(Z, fn, mu, dmu, p, dt, delta, slide_count):
+    """Apply one sliding step to ``fn`` in place; ``delta[f, k]`` is scratch.
+
+    ``slide_count[f]`` receives the number of slip-links of fiber f that slid.
+    """
+    zeta_s = p[P.ZETA_S]
+    fy = p[P.F_Y_SLIDE]
+    n_min = p[P.N_MIN]
+    for f in prange(Z.shape[0]):
+        z = Z[f]
+        cnt = 0
+        for k in range(z):
+            ft = mu[f, k] - mu[f, k + 1]
+            if abs(ft) > fy:
+                kk = dmu[f, k] + dmu[f, k + 1]
+                if kk < 0.0:
+                    kk = 0.0
+                delta[f, k] = dt * ft / (zeta_s + dt * kk)
+                cnt += 1
+            else:
+                delta[f, k] = 0.0
+        slide_count[f] = cnt
+        if cnt == 0:
+            continue
+        # limit the outflow of each entry j (to j+1 if delta[j] > 0, to j-1 if delta[j-1] < 0)
+        for j in range(z + 1):
+            out = 0.0
+            if j < z and delta[f, j] > 0.0:
+                out += delta[f, j]
+            if j > 0 and delta[f, j - 1] < 0.0:
+                out -= delta[f, j - 1]
+            if out > 0.0 and fn[f, j] - out < n_min:
+                room = fn[f, j] - n_min
+                s = room / out if room > 0.0 else 0.0
+                if j < z and delta[f, j] > 0.0:
+                    delta[f, j] *= s
+                if j > 0 and delta[f, j - 1] < 0.0:
+                    delta[f, j - 1] *= s
+        for k in range(z):
+            d = delta[f, k]
+            fn[f, k] -= d
+            fn[f, k + 1] += d

@@ -1,0 +1,201 @@
+"""The slip-link network as a structure of flat arrays.
+
+Nodes (slip-links) ``i``:
+    ``R[i]`` position (unwrapped; the box is ``[0, L)^3`` at build time),
+    ``node_alive[i]``, ``node_fib[i] = (f, g)`` its two distinct fibers and
+    ``node_slot[i]`` its slot on each. Dead ids sit on the free list
+    ``free_nodes[0:meta[0]]``; ``meta[1]`` is the high-water mark of ids ever used.
+Fibers ``f``:
+    ``Z[f]`` slip-links at ``fib_nodes[f, 0:Z]`` in order along the fiber;
+    ``fn[f, 0:Z+1]`` fiber fractions (0 = left dangling end, 1..Z-1 strands,
+    Z = right dangling end), summing to ``n_t``; ``fimg[f, j]`` the strand's integer
+    image vector: true strand vector ``R[b] - R[a] + fimg * edges``.
+
+Capacity grows in Python between kernel calls (amortised doubling), never inside a kernel.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+class InvariantError(RuntimeError):
+    """A network invariant is broken (a bug, never a user error)."""
+
+
+@dataclass
+class Network:
+    R: np.ndarray
+    node_alive: np.ndarray
+    node_fib: np.ndarray
+    node_slot: np.ndarray
+    free_nodes: np.ndarray
+    meta: np.ndarray
+    fib_nodes: np.ndarray
+    Z: np.ndarray
+    fn: np.ndarray
+    fimg: np.ndarray
+    edges: np.ndarray
+    n_t: float
+
+    # ---- construction -------------------------------------------------------
+    @classmethod
+    def empty(cls, n_fibers: int, node_capacity: int, z_capacity: int, edges, n_t: float) -> "Network":
+        nc = max(int(node_capacity), 1)
+        zc = max(int(z_capacity), 2)
+        fn = np.zeros((n_fibers, zc + 1))
+        fn[:, 0] = n_t
+        return cls(
+            R=np.zeros((nc, 3)),
+            node_alive=np.zeros(nc, np.bool_),
+            node_fib=np.full((nc, 2), -1, np.int32),
+            node_slot=np.full((nc, 2), -1, np.int32),
+            free_nodes=np.zeros(nc, np.int32),
+            meta=np.zeros(2, np.int64),
+            fib_nodes=np.full((n_fibers, zc), -1, np.int32),
+            Z=np.zeros(n_fibers, np.int32),
+            fn=fn,
+            fimg=np.zeros((n_fibers, zc + 1, 3), np.int32),
+            edges=np.asarray(edges, np.float64).copy(),
+            n_t=float(n_t),
+        )
+
+    # ---- sizes ----------------------------------------------------------------
+    @property
+    def n_fibers(self) -> int:
+        return self.Z.shape[0]
+
+    @property
+    def node_capacity(self) -> int:
+        return self.R.shape[0]
+
+    @property
+    def z_capacity(self) -> int:
+        return self.fib_nodes.shape[1]
+
+    @property
+    def n_nodes(self) -> int:
+        return int(np.count_nonzero(self.node_alive))
+
+    @property
+    def spare_nodes(self) -> int:
+        """Node ids available without growth: free list plus never-used ids."""
+        return int(self.meta[0] + self.node_capacity - self.meta[1])
+
+    # ---- capacity growth --------------------------------------------------------
+    def reserve(self, spare_nodes: int, z_headroom: int) -> bool:
+        """Grow so that ``spare_nodes`` ids are free and every fiber can gain
+        ``z_headroom`` slots. Returns True if any array was reallocated."""
+        grown = False
+        if self.spare_nodes < spare_nodes:
+            need = self.node_capacity + spare_nodes - self.spare_nodes
+            new = max(need, 2 * self.node_capacity)
+            old = self.node_capacity
+            self.R = _grow(self.R, new, 0.0)
+            self.node_alive = _grow(self.node_alive, new, False)
+            self.node_fib = _grow(self.node_fib, new, -1)
+            self.node_slot = _grow(self.node_slot, new, -1)
+            self.free_nodes = _grow(self.free_nodes, new, 0)
+            assert self.node_capacity == new > old
+            grown = True
+        zmax = int(self.Z.max()) if self.n_fibers else 0
+        if zmax + z_headroom > self.z_capacity:
+            new = max(zmax + z_headroom, 2 * self.z_capacity)
+            nf = self.n_fibers
+            fib_nodes = np.full((nf, new), -1, np.int32)
+            fib_nodes[:, : self.z_capacity] = self.fib_nodes
+            fn = np.zeros((nf, new + 1))
+            fn[:, : self.z_capacity + 1] = self.fn
+            fimg = np.zeros((nf, new + 1, 3), np.int32)
+            fimg[:, : self.z_capacity + 1] = self.fimg
+            self.fib_nodes, self.fn, self.fimg = fib_nodes, fn, fimg
+            grown = True
+        return grown
+
+    # ---- derived views -----------------------------------------------------------
+    def fiber_n_sum(self) -> np.ndarray:
+        """Sum of n over each fiber (strands and both ends); equals n_t."""
+        mask = np.arange(self.z_capacity + 1)[None, :] <= self.Z[:, None]
+        return np.where(mask, self.fn, 0.0).sum(axis=1)
+
+    def strands(self):
+        """All strands as flat arrays: (node_a, node_b, n, fiber, image, entry index)."""
+        zc = self.z_capacity
+        j = np.arange(1, zc)[None, :]
+        mask = j < self.Z[:, None]
+        f_idx, j_idx = np.nonzero(mask)
+        j_idx = j_idx + 1
+        a = self.fib_nodes[f_idx, j_idx - 1]
+        b = self.fib_nodes[f_idx, j_idx]
+        return a, b, self.fn[f_idx, j_idx], f_idx, self.fimg[f_idx, j_idx], j_idx
+
+    def strand_vectors(self) -> np.ndarray:
+        a, b, _, _, img, _ = self.strands()
+        return self.R[b] - self.R[a] + img * self.edges
+
+    def end_n(self) -> np.ndarray:
+        """Dangling-end n, shape (F, 2): left and right."""
+        return np.stack([self.fn[:, 0], self.fn[np.arange(self.n_fibers), self.Z]], axis=1)
+
+    def copy(self) -> "Network":
+        return Network(**{k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()})
+
+    # ---- invariants ------------------------------------------------------------------
+    def check(self, n_min: float = 0.0, rtol: float = 1e-9) -> None:
+        """Raise :class:`InvariantError` if any structural invariant is broken.
+
+        - each live node joins two distinct fibers, and sits on each at the slot it records;
+        - every slot of every fiber holds a live node, each node exactly once per fiber;
+        - sum(n) per fiber equals n_t (to ``rtol``) and every n >= n_min (minus round-off);
+        - dead nodes are on the free list exactly once; positions and n are finite;
+        - dangling ends carry a zero image vector.
+        """
+        nf = self.n_fibers
+        alive = np.nonzero(self.node_alive)[0]
+        if np.any(alive >= self.meta[1]):
+            raise InvariantError("live node id above the high-water mark")
+        fib = self.node_fib[alive]
+        slot = self.node_slot[alive]
+        if np.any(fib < 0) or np.any(fib >= nf):
+            raise InvariantError("live node with an invalid fiber")
+        if np.any(fib[:, 0] == fib[:, 1]):
+            raise InvariantError("slip-link joins a fiber to itself")
+        for c in range(2):
+            f, s = fib[:, c], slot[:, c]
+            if np.any(s < 0) or np.any(s >= self.Z[f]):
+                raise InvariantError("node slot outside its fiber")
+            if np.any(self.fib_nodes[f, s] != alive):
+                raise InvariantError("fiber slot does not hold the node that records it")
+        total_slots = int(self.Z.sum())
+        if total_slots != 2 * alive.size:
+            raise InvariantError(f"{total_slots} fiber slots for {alive.size} nodes (expected 2 per node)")
+        zc = self.z_capacity
+        used = np.arange(zc)[None, :] < self.Z[:, None]
+        ids = self.fib_nodes[used]
+        if np.any(ids < 0) or not np.all(self.node_alive[ids]):
+            raise InvariantError("fiber slot holds a dead node")
+        s = self.fiber_n_sum()
+        if not np.allclose(s, self.n_t, rtol=rtol, atol=rtol * self.n_t):
+            worst = np.max(np.abs(s - self.n_t))
+            raise InvariantError(f"sum of n per fiber differs from n_t by {worst:.3e}")
+        entries = np.arange(zc + 1)[None, :] <= self.Z[:, None]
+        vals = self.fn[entries]
+        if not np.all(np.isfinite(vals)):
+            raise InvariantError("non-finite fiber fraction")
+        if vals.size and vals.min() < n_min - 1e-9 * max(1.0, self.n_t):
+            raise InvariantError(f"fiber fraction {vals.min():.3e} below n_min {n_min}")
+        if not np.all(np.isfinite(self.R[alive])):
+            raise InvariantError("non-finite node position")
+        if np.any(self.fimg[:, 0]) or np.any(self.fimg[np.arange(nf), self.Z]):
+            raise InvariantError("dangling end with a non-zero image vector")
+        dead = np.setdiff1d(np.arange(self.meta[1]), alive)
+        free = self.free_nodes[: self.meta[0]]
+        if free.size != np.unique(free).size or not np.array_equal(np.sort(free), dead):
+            raise InvariantError("free list does not match the dead node ids")
+
+
+def _grow(a: np.ndarray, n: int, fill) -> np.ndarray:
+    out = np.full((n,) + a.shape[1:], fill, dtype=a.dtype)
+    out[: a.shape[0]] = a
+    return out

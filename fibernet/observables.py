@@ -1,0 +1,31 @@
+"""Observables of a network state: stress, energies, contact statistics.
+
+Stress unit: energy per volume, k_e r0^2/n0 / r0^3. Tension positive.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+Z_HIST_BINS = 64  # Z = 0 .. 62, last bin: 63 or more
+
+
+def sigma_c(stress: np.ndarray) -> float:
+    """Compressive stress ``(s_xx + s_yy)/2 - s_zz`` (positive when the network resists)."""
+    return float(0.5 * (stress[0, 0] + stress[1, 1]) - stress[2, 2])
+
+
+def contact_stats(Z: np.ndarray):
+    """(fibers still in the network, <Z> over those fibers, histogram of Z over all fibers)."""
+    active = Z > 0
+    n_active = int(np.count_nonzero(active))
+    z_mean = float(Z[active].mean()) if n_active else 0.0
+    hist = np.bincount(np.minimum(Z, Z_HIST_BINS - 1), minlength=Z_HIST_BINS).astype(np.int64)
+    return n_active, z_mean, hist
+
+
+def orientation_tensor(d: np.ndarray) -> np.ndarray:
+    """Second-moment tensor <u u> of strand directions (trace 1)."""
+    if d.shape[0] == 0:
+        return np.zeros((3, 3))
+    u = d / np.linalg.norm(d, axis=1)[:, None]
+    return u.T @ u / u.shape[0]

@@ -1,0 +1,705 @@
+"""HDF5 output of fibernet runs, laid out after H5MD 1.1.
+
+One run writes one file.  Standard H5MD tools can read the time series under
+``/observables`` and the node trajectory under ``/particles/nodes``; the full
+network topology at selected moments, which H5MD has no element for, is kept
+in ``/fibernet/snapshots``.  ``docs/output.md`` describes every object.
+
+Units (the model's reduced units):
+
+* length: ``r0``
+* time: ``zeta n0/k_e``
+* fiber fraction n: ``n0``
+* energy: ``k_e r0^2/n0``
+* stress: ``k_e/(n0 r0)``, i.e. energy per volume (``k_e r0^2/n0`` per ``r0^3``)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import h5py
+import numpy as np
+
+__all__ = [
+    "FORMAT_VERSION",
+    "OBSERVABLES",
+    "OutputError",
+    "Writer",
+    "is_complete",
+    "read",
+]
+
+FORMAT_VERSION = 1
+H5MD_VERSION = (1, 1)
+
+LENGTH_UNIT = "r0"
+TIME_UNIT = "zeta n0/k_e"
+FRACTION_UNIT = "n0"
+ENERGY_UNIT = "k_e r0^2/n0"
+STRESS_UNIT = "k_e/(n0 r0)"
+DIMENSIONLESS = "1"
+
+# Units and descriptions attached to each /observables/<name>/value.
+# Names outside this table are still written, with unit "".
+OBSERVABLES: dict[str, tuple[str, str]] = {
+    "stage": (
+        DIMENSIONLESS,
+        "protocol stage: 0 relax, 1 compress, 2 hold",
+    ),
+    "d_over_d0": (
+        DIMENSIONLESS,
+        "box length along the compression axis over its value at the start of compression",
+    ),
+    "edges": (
+        LENGTH_UNIT,
+        "box edge lengths (x, y, z) of the orthorhombic periodic box",
+    ),
+    "stress": (
+        STRESS_UNIT,
+        "stress tensor sigma_ab of the network, energy per volume (k_e r0^2/n0 per r0^3)",
+    ),
+    "sigma_c": (
+        STRESS_UNIT,
+        "compressive stress along the compression axis, positive in compression "
+        "(k_e r0^2/n0 per r0^3)",
+    ),
+    "energy_stretch": (
+        ENERGY_UNIT,
+        "total stretching (spring) energy of all strands and dangling ends",
+    ),
+    "energy_bend": (
+        ENERGY_UNIT,
+        "total bending energy of all fibers",
+    ),
+    "nodes": (
+        DIMENSIONLESS,
+        "number of slip-links (nodes)",
+    ),
+    "fibers_active": (
+        DIMENSIONLESS,
+        "number of fibers carrying at least one slip-link",
+    ),
+    "Z_mean": (
+        DIMENSIONLESS,
+        "mean number of slip-links per fiber",
+    ),
+    "Z_hist": (
+        DIMENSIONLESS,
+        "Z_hist[z] = number of fibers with z slip-links; the last bin counts that many or more",
+    ),
+    "removals": (
+        DIMENSIONLESS,
+        "slip-links removed since the previous sample",
+    ),
+    "creations": (
+        DIMENSIONLESS,
+        "slip-links created since the previous sample",
+    ),
+    "rejected": (
+        DIMENSIONLESS,
+        "rejected slip-link creation/removal attempts since the previous sample",
+    ),
+    "wall_time": (
+        "s",
+        "wall-clock seconds since the start of the run",
+    ),
+    "dt": (
+        TIME_UNIT,
+        "integration time step in use at this sample",
+    ),
+}
+
+# A position chunk of 1024 nodes is 24 KiB: large enough for cheap I/O on
+# big networks, small enough that padding of small networks costs little.
+_NODE_CHUNK = 1024
+_FRAME_CHUNK = 256
+_SNAPSHOT_FRAME_CHUNK = 16
+
+_JSON_ATTRS = "_json_attrs"
+_RESERVED_ATTRS = {"complete", "format_version", _JSON_ATTRS}
+
+# name -> (dtype, trailing shape, leading-size symbol, unit, description)
+# Leading sizes: N nodes, M strands, F fibers; None = fixed shape.
+_SNAPSHOT_ARRAYS: dict[str, tuple[type, tuple[int, ...], str | None, str, str]] = {
+    "edges": (np.float64, (3,), None, LENGTH_UNIT, "box edge lengths (x, y, z)"),
+    "node_id": (np.int64, (), "N", "", "persistent id of each slip-link"),
+    "position": (np.float64, (3,), "N", LENGTH_UNIT, "slip-link positions"),
+    "node_fibers": (np.int64, (2,), "N", "", "indices of the two fibers joined by each slip-link"),
+    "strand_nodes": (np.int64, (2,), "M", "", "node ids (a, b) at the ends of each strand"),
+    "strand_n": (np.float64, (), "M", FRACTION_UNIT, "fiber fraction n of each strand"),
+    "strand_fiber": (np.int64, (), "M", "", "fiber index each strand belongs to"),
+    "strand_image": (
+        np.int32,
+        (3,),
+        "M",
+        "",
+        "periodic image shift: strand vector = position[b] - position[a] + image*edges",
+    ),
+    "end_n": (np.float64, (2,), "F", FRACTION_UNIT, "fiber fraction n of the left and right dangling ends"),
+    "fiber_Z": (np.int64, (), "F", "", "number of slip-links on each fiber"),
+}
+
+
+class OutputError(Exception):
+    """A fibernet output file cannot be written or read; the message is one line naming the file."""
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip() or type(exc).__name__
+    return text.splitlines()[0]
+
+
+def _json_default(obj):
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    return str(obj)
+
+
+def _to_python(value):
+    """HDF5 attribute -> plain Python value (str, int, float, bool, list or ndarray)."""
+    if isinstance(value, bytes):
+        return value.decode("utf-8", errors="replace")
+    if isinstance(value, np.generic):
+        return _to_python(value.item())
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind in ("S", "O", "U"):
+            return [_to_python(v) for v in value.tolist()]
+        return value
+    return value
+
+
+class Writer:
+    """Write one fibernet run to an HDF5 file with H5MD 1.1 layout.
+
+    Parameters
+    ----------
+    path
+        Output file.  Its directory must exist and be writable.
+    config_toml
+        The fully resolved configuration, as TOML text.
+    seed
+        Random seed of the run.
+    versions
+        Versions of the software used, e.g. ``{"fibernet": ..., "numpy": ...}``.
+    creator_version
+        fibernet version string, stored in ``/h5md/creator``.
+    author
+        Person responsible for the run (``/h5md/author``).
+    overwrite
+        Replace an existing file instead of refusing it.
+    command
+        Command line that started the run, kept for provenance.
+
+    The file is marked incomplete (``/fibernet`` attribute ``complete`` is
+    False) until :meth:`close` is called with ``complete=True``; it is
+    flushed after every sample and snapshot so that a crash leaves a readable
+    file holding everything written up to the last flush.
+    """
+
+    def __init__(
+        self,
+        path,
+        *,
+        config_toml: str,
+        seed: int,
+        versions: dict,
+        creator_version: str,
+        author: str = "fibernet user",
+        overwrite: bool = False,
+        command: str = "",
+    ):
+        self.path = os.fspath(path)
+        self._file: h5py.File | None = None
+        self._obs: dict[str, h5py.Dataset] | None = None
+        self._obs_step: h5py.Dataset | None = None
+        self._obs_time: h5py.Dataset | None = None
+        self._n_samples = 0
+        self._n_frames = 0
+        self._n_snapshots = 0
+        self._json_attrs: list[str] = []
+
+        self._check_target(overwrite)
+        try:
+            versions_json = json.dumps(dict(versions), sort_keys=True, default=_json_default)
+        except (TypeError, ValueError) as exc:
+            raise OutputError(f"{self.path}: versions must be a JSON-serialisable dict ({_one_line(exc)})") from None
+        if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+            raise OutputError(f"{self.path}: seed must be an integer, got {seed!r}")
+
+        try:
+            # File format version 2 (HDF5 >= 1.8 superblock), as H5MD recommends.
+            self._file = h5py.File(self.path, "w", libver=("v108", "latest"))
+        except OSError as exc:
+            raise OutputError(f"{self.path}: cannot create file ({_one_line(exc)})") from None
+        try:
+            self._build_layout(
+                config_toml=str(config_toml),
+                seed=int(seed),
+                versions_json=versions_json,
+                creator_version=str(creator_version),
+                author=str(author),
+                command=str(command),
+            )
+            self._file.flush()
+        except Exception as exc:
+            # A half-built file would look like a crashed run; remove it.
+            self._file.close()
+            self._file = None
+            try:
+                os.remove(self.path)
+            except OSError:
+                pass
+            raise OutputError(f"{self.path}: cannot initialise output file ({_one_line(exc)})") from None
+
+    # -- set-up ---------------------------------------------------------
+
+    def _check_target(self, overwrite: bool) -> None:
+        directory = os.path.dirname(os.path.abspath(self.path))
+        if not os.path.isdir(directory):
+            raise OutputError(f"{self.path}: directory {directory} does not exist")
+        if not os.access(directory, os.W_OK | os.X_OK):
+            raise OutputError(f"{self.path}: directory {directory} is not writable")
+        if os.path.isdir(self.path):
+            raise OutputError(f"{self.path}: is a directory")
+        if os.path.lexists(self.path) and not overwrite:
+            raise OutputError(f"output file {self.path} exists; use --overwrite")
+        if os.path.lexists(self.path) and not os.access(self.path, os.W_OK):
+            raise OutputError(f"{self.path}: existing file is not writable")
+
+    def _build_layout(self, *, config_toml, seed, versions_json, creator_version, author, command) -> None:
+        f = self._file
+        h5md = f.create_group("h5md")
+        h5md.attrs["version"] = np.array(H5MD_VERSION, dtype=np.int32)
+        h5md.create_group("author").attrs["name"] = author
+        creator = h5md.create_group("creator")
+        creator.attrs["name"] = "fibernet"
+        creator.attrs["version"] = creator_version
+
+        params = f.create_group("parameters")
+        params.attrs["config_toml"] = config_toml
+        # Seeds from SeedSequence entropy can exceed int64; keep them exact as text.
+        if -(2**63) <= seed < 2**63:
+            params.attrs["seed"] = np.int64(seed)
+        else:
+            params.attrs["seed"] = str(seed)
+        params.attrs["versions"] = versions_json
+        if command:
+            params.attrs["command"] = command
+
+        nodes = f.create_group("particles").create_group("nodes")
+        box = nodes.create_group("box")
+        box.attrs["dimension"] = np.int32(3)
+        # H5MD requires fixed-length strings for boundary.
+        box.attrs["boundary"] = np.array([b"periodic"] * 3, dtype="S8")
+        edges = self._element(box, "edges", (3,), np.float64, np.nan, LENGTH_UNIT,
+                              "box edge lengths (x, y, z)", frame_chunk=_SNAPSHOT_FRAME_CHUNK)
+        # Box, positions and ids are sampled together: one step/time pair, hard-linked.
+        step, time = edges.parent["step"], edges.parent["time"]
+        self._frame_step, self._frame_time = step, time
+        self._edges = edges
+        self._position = self._element(nodes, "position", (0, 3), np.float64, np.nan, LENGTH_UNIT,
+                                       "slip-link positions; rows past the frame's node count are NaN",
+                                       step=step, time=time, grow=(None, 3),
+                                       chunks=(1, _NODE_CHUNK, 3))
+        self._id = self._element(nodes, "id", (0,), np.int64, -1, "",
+                                 "slip-link ids; -1 marks padding past the frame's node count",
+                                 step=step, time=time, grow=(None,), chunks=(1, _NODE_CHUNK))
+
+        f.create_group("observables")
+        fib = f.create_group("fibernet")
+        fib.attrs["complete"] = np.bool_(False)
+        fib.attrs["format_version"] = np.int64(FORMAT_VERSION)
+        fib.create_group("snapshots")
+
+    @staticmethod
+    def _element(parent, name, shape, dtype, fill, unit, description, *, step=None, time=None,
+                 grow=None, chunks=None, frame_chunk=_FRAME_CHUNK) -> h5py.Dataset:
+        """Create an H5MD time-dependent element; return its ``value`` dataset."""
+        group = parent.create_group(name)
+        if step is None:
+            step = group.create_dataset("step", shape=(0,), maxshape=(None,), dtype=np.int64,
+                                        chunks=(frame_chunk,))
+            time = group.create_dataset("time", shape=(0,), maxshape=(None,), dtype=np.float64,
+                                        chunks=(frame_chunk,))
+            time.attrs["unit"] = TIME_UNIT
+        else:
+            group["step"] = step
+            group["time"] = time
+        tail = tuple(shape) if grow is None else tuple(grow)
+        if chunks is None:
+            chunks = (frame_chunk,) + tuple(shape)
+        value = group.create_dataset("value", shape=(0,) + tuple(shape), maxshape=(None,) + tail,
+                                     dtype=dtype, chunks=chunks, fillvalue=fill)
+        value.attrs["unit"] = unit
+        value.attrs["description"] = description
+        return value
+
+    # -- writing --------------------------------------------------------
+
+    def _check_open(self) -> h5py.File:
+        if self._file is None:
+            raise OutputError(f"{self.path}: writer is closed")
+        return self._file
+
+    def append_sample(self, step: int, time: float, values: dict) -> None:
+        """Append one sample of the observables.
+
+        ``step`` is the integration step, ``time`` the simulation time in
+        ``zeta n0/k_e``; ``values`` maps observable names (see
+        :data:`OBSERVABLES` for names and units) to scalars or fixed-shape
+        arrays.  The first call fixes the set of names and each shape.
+        """
+        f = self._check_open()
+        arrays = {}
+        for name, v in values.items():
+            a = np.asarray(v)
+            if a.dtype.kind not in "biuf":
+                raise OutputError(f"{self.path}: observable {name!r} is not numeric ({a.dtype})")
+            arrays[name] = a
+        if self._obs is None:
+            self._create_observables(f, arrays)
+        else:
+            given, known = set(arrays), set(self._obs)
+            if given != known:
+                parts = []
+                if known - given:
+                    parts.append("missing " + ", ".join(sorted(known - given)))
+                if given - known:
+                    parts.append("unexpected " + ", ".join(sorted(given - known)))
+                raise OutputError(f"{self.path}: sample keys differ from the first sample ({'; '.join(parts)})")
+            for name, a in arrays.items():
+                if a.shape != self._obs[name].shape[1:]:
+                    raise OutputError(f"{self.path}: observable {name!r} has shape {a.shape}, "
+                                      f"expected {self._obs[name].shape[1:]}")
+        k = self._n_samples
+        try:
+            # Values before step/time: a reader trusts only frames that have a step.
+            for name, a in arrays.items():
+                ds = self._obs[name]
+                ds.resize(k + 1, axis=0)
+                ds[k] = a
+            self._obs_step.resize((k + 1,))
+            self._obs_step[k] = int(step)
+            self._obs_time.resize((k + 1,))
+            self._obs_time[k] = float(time)
+            f.flush()
+        except OSError as exc:
+            raise OutputError(f"{self.path}: cannot write sample ({_one_line(exc)})") from None
+        self._n_samples = k + 1
+
+    def _create_observables(self, f: h5py.File, arrays: dict) -> None:
+        if not arrays:
+            raise OutputError(f"{self.path}: first sample has no observables")
+        # Check everything first so a refused sample leaves no half-made elements.
+        for name, a in arrays.items():
+            if not isinstance(name, str) or "/" in name or name in (".", ""):
+                raise OutputError(f"{self.path}: invalid observable name {name!r}")
+            if a.size == 0:
+                raise OutputError(f"{self.path}: observable {name!r} is empty")
+        group = f["observables"]
+        self._obs = {}
+        for name, a in arrays.items():
+            dtype = np.int64 if a.dtype.kind in "biu" else np.float64
+            fill = -1 if dtype is np.int64 else np.nan
+            unit, description = OBSERVABLES.get(name, ("", ""))
+            value = self._element(group, name, a.shape, dtype, fill, unit, description,
+                                  step=self._obs_step, time=self._obs_time)
+            if self._obs_step is None:
+                # The first observable owns step/time; the rest hard-link them.
+                self._obs_step = value.parent["step"]
+                self._obs_time = value.parent["time"]
+            self._obs[name] = value
+
+    def write_snapshot(self, step, time, *, d_over_d0, stage, label, edges, node_id, position,
+                       node_fibers, strand_nodes, strand_n, strand_fiber, strand_image, end_n,
+                       fiber_Z) -> None:
+        """Store the full network state and append a frame to the node trajectory.
+
+        Shapes: ``edges`` (3,) in r0; ``node_id`` (N,); ``position`` (N, 3) in
+        r0; ``node_fibers`` (N, 2); ``strand_nodes`` (M, 2) node ids;
+        ``strand_n`` (M,) in n0; ``strand_fiber`` (M,); ``strand_image``
+        (M, 3) with strand vector = position[b] - position[a] + image*edges;
+        ``end_n`` (F, 2) in n0; ``fiber_Z`` (F,).  ``time`` in zeta n0/k_e,
+        ``stage`` as for the ``stage`` observable, ``label`` free text.
+        """
+        f = self._check_open()
+        given = dict(edges=edges, node_id=node_id, position=position, node_fibers=node_fibers,
+                     strand_nodes=strand_nodes, strand_n=strand_n, strand_fiber=strand_fiber,
+                     strand_image=strand_image, end_n=end_n, fiber_Z=fiber_Z)
+        arrays = self._check_snapshot_arrays(given)
+        k = self._n_snapshots
+        snaps = f["fibernet/snapshots"]
+        final = f"{k:03d}"
+        # Build under a temporary name and rename when whole, so a crash
+        # mid-snapshot never leaves a numbered group with arrays missing.
+        tmp = f".partial_{final}"
+        try:
+            if tmp in snaps:
+                del snaps[tmp]
+            g = snaps.create_group(tmp)
+            g.attrs["step"] = np.int64(step)
+            g.attrs["time"] = np.float64(time)
+            g.attrs["d_over_d0"] = np.float64(d_over_d0)
+            g.attrs["stage"] = np.int64(stage)
+            g.attrs["label"] = str(label)
+            for name, a in arrays.items():
+                ds = g.create_dataset(name, data=a)
+                unit, description = _SNAPSHOT_ARRAYS[name][3:]
+                if unit:
+                    ds.attrs["unit"] = unit
+                ds.attrs["description"] = description
+            snaps.move(tmp, final)
+            self._append_frame(int(step), float(time), arrays["edges"], arrays["node_id"], arrays["position"])
+            f.flush()
+        except OSError as exc:
+            raise OutputError(f"{self.path}: cannot write snapshot {final} ({_one_line(exc)})") from None
+        self._n_snapshots = k + 1
+
+    def _check_snapshot_arrays(self, given: dict) -> dict:
+        sizes: dict[str, tuple[int, str]] = {}
+        out = {}
+        for name, (dtype, tail, sym, _unit, _desc) in _SNAPSHOT_ARRAYS.items():
+            a = np.asarray(given[name])
+            if np.dtype(dtype).kind == "i" and a.size and a.dtype.kind not in "biu":
+                raise OutputError(f"{self.path}: snapshot array {name!r} must be integer, got {a.dtype}")
+            if a.size == 0 and sym is not None:
+                a = a.reshape((0,) + tail)
+            want_ndim = len(tail) + (0 if sym is None else 1)
+            if a.ndim != want_ndim or a.shape[a.ndim - len(tail):] != tail:
+                lead = "" if sym is None else f"{sym}, "
+                raise OutputError(f"{self.path}: snapshot array {name!r} has shape {a.shape}, "
+                                  f"expected ({lead}{', '.join(map(str, tail))})")
+            if sym is not None:
+                n = a.shape[0]
+                if sym in sizes and sizes[sym][0] != n:
+                    other_n, other = sizes[sym]
+                    raise OutputError(f"{self.path}: snapshot arrays {other!r} and {name!r} disagree "
+                                      f"on {sym} ({other_n} vs {n})")
+                sizes.setdefault(sym, (n, name))
+            out[name] = a.astype(dtype, copy=False)
+        return out
+
+    def _append_frame(self, step, time, edges, node_id, position) -> None:
+        k = self._n_frames
+        n = node_id.shape[0]
+        width = max(self._position.shape[1], n)
+        # Older frames' new columns read as the fill values (NaN, -1).
+        self._position.resize((k + 1, width, 3))
+        self._id.resize((k + 1, width))
+        self._edges.resize((k + 1, 3))
+        row = np.full((width, 3), np.nan)
+        row[:n] = position
+        self._position[k] = row
+        ids = np.full(width, -1, dtype=np.int64)
+        ids[:n] = node_id
+        self._id[k] = ids
+        self._edges[k] = edges
+        self._frame_step.resize((k + 1,))
+        self._frame_step[k] = step
+        self._frame_time.resize((k + 1,))
+        self._frame_time[k] = time
+        self._n_frames = k + 1
+
+    def set_attr(self, name: str, value) -> None:
+        """Store extra run metadata as an attribute of ``/fibernet``.
+
+        Strings, numbers, booleans and numeric arrays are stored as they are;
+        dicts, lists of non-numbers and None are stored as JSON text and
+        decoded again by :func:`read`.
+        """
+        f = self._check_open()
+        if name in _RESERVED_ATTRS:
+            raise OutputError(f"{self.path}: attribute name {name!r} is reserved")
+        attrs = f["fibernet"].attrs
+        as_json = False
+        if isinstance(value, (dict, type(None))):
+            as_json = True
+        elif isinstance(value, (list, tuple)):
+            arr = np.asarray(value) if value else np.asarray([], dtype=np.float64)
+            as_json = arr.dtype.kind not in "biuf"
+            if not as_json:
+                value = arr
+        try:
+            if as_json:
+                attrs[name] = json.dumps(value, sort_keys=True, default=_json_default)
+                if name not in self._json_attrs:
+                    self._json_attrs.append(name)
+            else:
+                attrs[name] = value
+                if name in self._json_attrs:
+                    self._json_attrs.remove(name)
+            if self._json_attrs:
+                attrs[_JSON_ATTRS] = json.dumps(self._json_attrs)
+            elif _JSON_ATTRS in attrs:
+                del attrs[_JSON_ATTRS]
+            f.flush()
+        except (OSError, TypeError, ValueError) as exc:
+            raise OutputError(f"{self.path}: cannot store attribute {name!r} ({_one_line(exc)})") from None
+
+    def close(self, complete: bool = True) -> None:
+        """Close the file; ``complete=False`` marks a run that did not finish."""
+        if self._file is None:
+            return
+        f, self._file = self._file, None
+        try:
+            f["fibernet"].attrs["complete"] = np.bool_(bool(complete))
+            f.flush()
+        except OSError as exc:
+            raise OutputError(f"{self.path}: cannot finalise file ({_one_line(exc)})") from None
+        finally:
+            f.close()
+
+    @property
+    def closed(self) -> bool:
+        return self._file is None
+
+    def __enter__(self) -> "Writer":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        self.close(complete=exc_type is None)
+        return False
+
+
+# -- reading -------------------------------------------------------------
+
+
+def _open(path: str) -> h5py.File:
+    if not os.path.exists(path):
+        raise OutputError(f"{path}: no such file")
+    if os.path.isdir(path):
+        raise OutputError(f"{path}: is a directory")
+    if not h5py.is_hdf5(path):
+        raise OutputError(f"{path}: not an HDF5 file")
+    try:
+        try:
+            # Without locking, a run still in progress in another process can be inspected.
+            return h5py.File(path, "r", locking=False)
+        except OSError as exc:
+            # HDF5 refuses a second open with different locking in one process,
+            # e.g. reading back a file this process's Writer still holds.
+            if "locking" not in str(exc):
+                raise
+            return h5py.File(path, "r")
+    except OSError as exc:
+        reason = _one_line(exc)
+        if "truncated" in reason.lower():
+            raise OutputError(f"{path}: truncated HDF5 file") from None
+        raise OutputError(f"{path}: cannot open HDF5 file ({reason})") from None
+
+
+def _check_fibernet(f: h5py.File, path: str) -> h5py.Group:
+    fib = f.get("fibernet")
+    if not isinstance(fib, h5py.Group) or "format_version" not in fib.attrs or "h5md" not in f:
+        raise OutputError(f"{path}: not a fibernet output file")
+    version = int(fib.attrs["format_version"])
+    if version > FORMAT_VERSION:
+        raise OutputError(f"{path}: format_version {version} is newer than this fibernet reads ({FORMAT_VERSION})")
+    return fib
+
+
+def _element_arrays(group: h5py.Group) -> dict:
+    """Read an H5MD time-dependent element, keeping only frames that have a step."""
+    step, time, value = group["step"], group["time"], group["value"]
+    n = min(step.shape[0], time.shape[0], value.shape[0])
+    return {"step": step[:n], "time": time[:n], "value": value[:n]}
+
+
+def _read_file(f: h5py.File, path: str) -> dict:
+    fib = _check_fibernet(f, path)
+    params = f["parameters"].attrs
+    seed = _to_python(params["seed"])
+    versions = json.loads(_to_python(params["versions"]))
+
+    observables = {name: _element_arrays(g) for name, g in f["observables"].items()}
+
+    nodes = f["particles/nodes"]
+    pos = _element_arrays(nodes["position"])
+    ids = _element_arrays(nodes["id"])
+    edges = _element_arrays(nodes["box/edges"])
+    n = min(len(pos["step"]), len(ids["step"]), len(edges["step"]))
+    trajectory = {
+        "step": pos["step"][:n],
+        "time": pos["time"][:n],
+        "edges": edges["value"][:n],
+        "position": pos["value"][:n],
+        "id": ids["value"][:n],
+    }
+
+    snapshots = []
+    snap_group = fib["snapshots"]
+    for name in sorted((k for k in snap_group if k.isdigit()), key=int):
+        g = snap_group[name]
+        snap = {"index": int(name)}
+        snap.update({k: _to_python(v) for k, v in g.attrs.items()})
+        for key in _SNAPSHOT_ARRAYS:
+            snap[key] = g[key][()]
+        snapshots.append(snap)
+
+    json_names = set(json.loads(_to_python(fib.attrs[_JSON_ATTRS]))) if _JSON_ATTRS in fib.attrs else set()
+    attrs = {}
+    for key, v in fib.attrs.items():
+        if key == _JSON_ATTRS:
+            continue
+        v = _to_python(v)
+        attrs[key] = json.loads(v) if key in json_names else v
+
+    return {
+        "observables": observables,
+        "trajectory": trajectory,
+        "snapshots": snapshots,
+        "config_toml": _to_python(params["config_toml"]),
+        "seed": int(seed),
+        "versions": versions,
+        "command": _to_python(params["command"]) if "command" in params else "",
+        "complete": bool(fib.attrs["complete"]),
+        "attrs": attrs,
+    }
+
+
+def read(path) -> dict:
+    """Load a whole fibernet output file into memory.
+
+    Returns a dict with keys ``observables`` ({name: {"step", "time",
+    "value"}}), ``trajectory`` ({"step", "time", "edges", "position", "id"},
+    padded as in the file), ``snapshots`` (list of dicts: the snapshot's
+    attributes, its arrays and ``index``), ``config_toml``, ``seed``,
+    ``versions``, ``command``, ``complete`` and ``attrs`` (the ``/fibernet``
+    attributes).  Units are those documented in ``docs/output.md``.
+
+    Raises :class:`OutputError` with a one-line message for a missing,
+    non-HDF5, truncated or non-fibernet file.  Files of runs still going or
+    killed are read up to their last flush (``complete`` is then False).
+    """
+    path = os.fspath(path)
+    f = _open(path)
+    try:
+        return _read_file(f, path)
+    except OutputError:
+        raise
+    except Exception as exc:
+        raise OutputError(f"{path}: damaged fibernet output file ({_one_line(exc)})") from None
+    finally:
+        f.close()
+
+
+def is_complete(path) -> bool:
+    """True only for a readable fibernet file whose run closed normally; never raises."""
+    try:
+        f = _open(os.fspath(path))
+    except Exception:
+        return False
+    try:
+        fib = _check_fibernet(f, os.fspath(path))
+        return bool(fib.attrs["complete"])
+    except Exception:
+        return False
+    finally:
+        try:
+            f.close()
+        except Exception:
+            pass
