@@ -272,16 +272,17 @@ def _check_t_min(v: Mapping[str, Any]) -> str | None:
 
 
 def _check_min_image(v: Mapping[str, Any]) -> str | None:
-    # The contact search uses the minimum-image convention, which is only
-    # unambiguous while the box, at its most compressed, is wider than twice
-    # the search reach.
+    # Strands carry explicit image vectors, so only the contact search uses the
+    # minimum image: a probe reaches strand sample points up to 1.25 cutoffs away
+    # (cutoff plus half the sampling step, kernels.topology.SAMPLE_STEP = 0.5),
+    # which is unambiguous only while the most compressed edge exceeds twice that.
     edge = v["box.L"] * v["compress.d_final"]
-    need = 2.0 * (v["model.contact_cutoff"] + 0.5) * v["model.r0"]
+    need = 2.5 * v["model.contact_cutoff"] * v["model.r0"]
     if edge > need:
         return None
     return (
         f"compressed box edge box.L*compress.d_final = {edge:.6g} must exceed "
-        f"2*(model.contact_cutoff + 0.5)*model.r0 = {need:.6g} for the minimum-image contact "
+        f"2.5*model.contact_cutoff*model.r0 = {need:.6g} for the minimum-image contact "
         f"search; expected box.L > {need / v['compress.d_final']:.6g} "
         f"(or a larger compress.d_final or a smaller model.contact_cutoff)"
     )
@@ -300,7 +301,7 @@ CROSS_CHECKS: tuple[CrossCheck, ...] = (
     CrossCheck("relax.t_min", "`relax.t_min <= relax.t_max`", _check_t_min),
     CrossCheck(
         "box.L",
-        "`box.L * compress.d_final > 2 * (model.contact_cutoff + 0.5) * model.r0` "
+        "`box.L * compress.d_final > 2.5 * model.contact_cutoff * model.r0` "
         "(minimum image for the contact search in the most compressed box)",
         _check_min_image,
     ),

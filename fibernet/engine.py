@@ -232,6 +232,7 @@ class Simulation:
                 break
             prev = cur
         self.relaxed = cur if steps else prev
+        self.relax_time = self.clock.stage_time
         sink.on_snapshot(self, "relaxed", self.snapshot("relaxed"))
         return self.relaxed
 

@@ -327,11 +327,10 @@ def creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_al
             if g < 0:
                 counters[UNMATCHED] += 1
                 continue
-            # new end-strand length, measured from the end link to Q (both short: min image ok)
+            # Q is expressed in the frame of P = R_i + r0 t, so Q - R_i needs no image
             ll = 0.0
             for a in range(3):
                 x = Q[a] - R[i, a]
-                x -= edges[a] * np.rint(x / edges[a])
                 t[a] = x
                 ll += x * x
             n_new = np.sqrt(ll) / c0
