@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import shlex
 import sys
 from importlib import resources
 
@@ -35,7 +36,16 @@ set_option = click.option("--set", "overrides", multiple=True, metavar="SECTION.
                           help="Override one config key (repeatable), e.g. --set compress.rate=0.1")
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class FibernetGroup(click.Group):
+    """Keeps the arguments as given, so the output file records the real command line."""
+    args: list[str] = []
+
+    def main(self, args=None, *a, **kw):
+        FibernetGroup.args = list(sys.argv[1:] if args is None else args)
+        return super().main(args, *a, **kw)
+
+
+@click.group(cls=FibernetGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="fibernet")
 def main():
     """fibernet: slip-link simulations of long-fiber networks pressed in a mold.
@@ -49,8 +59,8 @@ def main():
 
 
 @main.command()
-@click.argument("config", required=False, type=click.Path(dir_okay=False))
-@click.option("-o", "--output", "out", type=click.Path(dir_okay=False),
+@click.argument("config", required=False, type=click.Path())
+@click.option("-o", "--output", "out", type=click.Path(),
               help="Output HDF5 file (default: CONFIG's name with .h5, in the current directory).")
 @set_option
 @click.option("--overwrite", is_flag=True, help="Replace an existing output file.")
@@ -78,12 +88,14 @@ def run(config, out, overrides, overwrite, quiet):
     cfg = _load(path, overrides)
     if out is None:
         out = os.path.splitext(os.path.basename(path))[0] + ".h5"
+    if os.path.isdir(out):
+        raise UserError(f"output path {out} is a directory; expected a file name such as {out}/run.h5")
     if os.path.exists(out) and not overwrite:
         raise UserError(f"output file {out} exists; use --overwrite to replace it or -o to choose another")
     reporter = Reporter("quiet" if quiet else "auto", every=cfg.output.progress_every)
     try:
         run_config(cfg, out, overwrite=overwrite, reporter=reporter,
-                   command="fibernet " + " ".join(sys.argv[1:]))
+                   command=shlex.join(["fibernet", *FibernetGroup.args]))
     except (OutputError, BuildError) as e:
         raise UserError(str(e)) from None
     except SimulationError as e:
@@ -92,7 +104,7 @@ def run(config, out, overrides, overwrite, quiet):
 
 
 @main.command()
-@click.argument("config", required=False, type=click.Path(dir_okay=False))
+@click.argument("config", required=False, type=click.Path())
 @set_option
 def validate(config, overrides):
     """Check CONFIG and print the fully resolved config (all defaults filled in).

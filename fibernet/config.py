@@ -203,7 +203,9 @@ SCHEMA: tuple[Field, ...] = (
           "Yield force for fiber sliding through a slip-link; `model.F_y` when absent.",
           _NONNEG, default_from="model.F_y"),
     Field("model.stretch", STR, "paper", "-",
-          'Strand tension law: "paper" (the law of the reference paper) or "hookean" (linear spring).',
+          'Stretch energy of a strand: "paper" = eq. 3 as printed, 0.5 k_e (r/n - r0/n0)^2 '
+          '(stiffness k_e/n^2); "hookean" = 0.5 k_e n (r/n - r0/n0)^2 (stiffness k_e/n, an elastic '
+          'rod of length proportional to n).',
           choices=("paper", "hookean")),
     Field("model.end_window", FLOATS, (0.5, 1.5), "n0",
           "Dangling-end content window `[lo, hi]` with `0 < lo < hi`: an end longer than `hi` "
@@ -214,8 +216,9 @@ SCHEMA: tuple[Field, ...] = (
     Field("numerics.dt", FLOAT, 0.01, _TIME, "Time step.", _POS),
     Field("numerics.n_min", FLOAT, 0.05, "n0",
           "Smallest strand content any strand may reach; below `model.end_window[0]`.", _POS),
-    Field("numerics.topology_every", INT, 1, "steps",
-          "Time steps between topology passes (slip-link creation and removal).", Range(lo=1)),
+    Field("numerics.topology_every", INT, 10, "steps",
+          "Time steps between topology passes (slip-link creation and removal). 10 changes "
+          "sigma_c by < 0.5% against 1 (docs/model.md) at a fraction of the cost.", Range(lo=1)),
     Field("numerics.threads", INT, 0, "-", "Numba threads; 0 uses all cores.", _NONNEG),
     Field("numerics.check_every", INT, 0, "steps",
           "Time steps between invariant checks; 0 never checks.", _NONNEG),

@@ -61,6 +61,50 @@ class Network:
             n_t=float(n_t),
         )
 
+    @classmethod
+    def from_fibers(cls, fibers, R, fn, edges, n_t=None, fimg=None, spare: int = 8) -> "Network":
+        """Network from explicit fibers (small exact cases, tests, restarts).
+
+        ``fibers[f]`` lists node ids along fiber f; ``fn[f]`` its Z+1 fiber fractions
+        (ends included); ``fimg[f]`` optional (Z+1, 3) image vectors (default: the
+        minimum image of each strand in the current positions).
+        """
+        R = np.asarray(R, np.float64)
+        edges = np.asarray(edges, np.float64)
+        n_nodes = R.shape[0]
+        sums = [float(np.sum(x)) for x in fn]
+        n_t = sums[0] if n_t is None else float(n_t)
+        zc = max(len(f) for f in fibers) + 2
+        net = cls.empty(len(fibers), n_nodes + spare, zc, edges, n_t)
+        net.R[:n_nodes] = R
+        net.meta[1] = n_nodes
+        seen = np.zeros(n_nodes, np.int64)
+        for f, nodes in enumerate(fibers):
+            z = len(nodes)
+            if len(fn[f]) != z + 1:
+                raise ValueError(f"fiber {f}: {z} nodes need {z + 1} fiber fractions")
+            net.Z[f] = z
+            net.fib_nodes[f, :z] = nodes
+            net.fn[f, : z + 1] = fn[f]
+            for k, i in enumerate(nodes):
+                col = seen[i]
+                if col > 1:
+                    raise ValueError(f"node {i} is on more than two fibers")
+                net.node_fib[i, col] = f
+                net.node_slot[i, col] = k
+                seen[i] += 1
+            for j in range(1, z):
+                if fimg is not None:
+                    net.fimg[f, j] = fimg[f][j]
+                else:
+                    d = R[nodes[j]] - R[nodes[j - 1]]
+                    net.fimg[f, j] = -np.rint(d / edges).astype(np.int32)
+        net.node_alive[:n_nodes] = seen == 2
+        dead = np.nonzero(seen[:n_nodes] == 0)[0]
+        net.free_nodes[: dead.size] = dead
+        net.meta[0] = dead.size
+        return net
+
     # ---- sizes ----------------------------------------------------------------
     @property
     def n_fibers(self) -> int:
@@ -135,8 +179,10 @@ class Network:
         return self.R[b] - self.R[a] + img * self.edges
 
     def end_n(self) -> np.ndarray:
-        """Dangling-end n, shape (F, 2): left and right."""
-        return np.stack([self.fn[:, 0], self.fn[np.arange(self.n_fibers), self.Z]], axis=1)
+        """Dangling-end n, shape (F, 2): left and right. A fiber with no slip-link
+        (Z = 0) is one free piece: (n_t, 0)."""
+        right = np.where(self.Z > 0, self.fn[np.arange(self.n_fibers), self.Z], 0.0)
+        return np.stack([self.fn[:, 0], right], axis=1)
 
     def copy(self) -> "Network":
         return Network(**{k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()})

@@ -68,8 +68,14 @@ def run(config, out_path: str | os.PathLike | None = None, *, overwrite: bool = 
     set_threads(config.numerics.threads)
     t0 = time.perf_counter()
     writer = None
+    write_path = None
     if out_path is not None:
-        writer = Writer(out_path, config_toml=config.to_toml(), seed=config.seed,
+        write_path = os.fspath(out_path)
+        if overwrite and os.path.exists(write_path):
+            # keep the old result until the new one is complete
+            d, name = os.path.split(os.path.abspath(write_path))
+            write_path = os.path.join(d, f".{name}.partial")
+        writer = Writer(write_path, config_toml=config.to_toml(), seed=config.seed,
                         versions=versions(), creator_version=__version__, overwrite=overwrite,
                         command=command or " ".join(sys.argv))
     try:
@@ -105,6 +111,8 @@ def run(config, out_path: str | os.PathLike | None = None, *, overwrite: bool = 
                     writer.set_attr(k, v)
             writer.close(complete=True)
             writer = None
+            if write_path != os.fspath(out_path):
+                os.replace(write_path, out_path)
         if reporter:
             reporter.finish(sim, summary)
         return summary

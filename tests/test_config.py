@@ -272,7 +272,7 @@ def test_invalid_toml(tmp_path):
     ("[relax]\nt_min = 300.0\n", ["relax.t_min", "relax.t_max"]),
     ("[compress]\nd_final = 1.0\n", ["compress.d_final", "(0, 1)"]),
     ("[compress]\nd_final = 0.0\n", ["compress.d_final", "(0, 1)"]),
-    ("[box]\nL = 9.0\n", ["box.L", "compressed box edge", "box.L > 10"]),
+    ("[box]\nL = 8.0\n", ["box.L", "compressed box edge", "box.L > 8.33"]),
     ("[output]\nsnapshots = [0.9, 1.5]\n", ["output.snapshots[1]", "(0, 1]"]),
     ("[output]\nsnapshots = [0.0]\n", ["output.snapshots[0]", "(0, 1]"]),
     ("[output]\nprogress_every = 0\n", ["output.progress_every", "> 0"]),

@@ -210,7 +210,7 @@ def build_strand_cells(R, edges, fib_nodes, Z, fimg, h, ncell,
 @njit(cache=True)
 def _nearest_strand(Px, R, edges, fib_nodes, Z, fimg, ncell, cell_start, order,
                     ent_f, ent_j, ent_u, ent_x, f_self, g_excl, j_excl0, j_excl1, changed, rc,
-                    Qout):
+                    reach2, Qout):
     """Nearest strand of another fiber to point Px within rc; returns (g, j, tau, dist)."""
     best_g = -1
     best_j = -1
@@ -239,6 +239,15 @@ def _nearest_strand(Px, R, edges, fib_nodes, Z, fimg, ncell, cell_start, order,
                         continue
                     j = ent_j[e]
                     if g == g_excl and (j == j_excl0 or j == j_excl1):
+                        continue
+                    # cheap prefilter on the stored sample point: a strand within rc of P
+                    # has a sample within rc + h/2, the sampling reach
+                    d2 = 0.0
+                    for a in range(3):
+                        x = Px[a] - ent_x[e, a]
+                        x -= edges[a] * np.rint(x / edges[a])
+                        d2 += x * x
+                    if d2 > reach2:
                         continue
                     ia = fib_nodes[g, j - 1]
                     ib = fib_nodes[g, j]
@@ -286,6 +295,8 @@ def creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_al
     c0 = p[P.C0]
     r0 = p[P.R0]
     rc = p[P.CUTOFF]
+    reach = rc * (1.0 + 0.5 * SAMPLE_STEP)
+    reach2 = reach * reach
     Px = np.empty(3)
     Q = np.empty(3)
     t = np.empty(3)
@@ -323,7 +334,7 @@ def creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_al
             s_ex = node_slot[i, col]
             g, j, tau, dist = _nearest_strand(Px, R, edges, fib_nodes, Z, fimg, ncell, cell_start,
                                               order, ent_f, ent_j, ent_u, ent_x, f, g_ex, s_ex,
-                                              s_ex + 1, changed, rc, Q)
+                                              s_ex + 1, changed, rc, reach2, Q)
             if g < 0:
                 counters[UNMATCHED] += 1
                 continue

@@ -1,0 +1,51 @@
+"""Shared fixtures: small configs and networks, and direct kernel evaluation."""
+import numpy as np
+import pytest
+
+from fibernet.config import config_from_dict
+from fibernet.engine import Workspace
+from fibernet.kernels import params as kparams
+from fibernet.kernels.forces import compute_forces, gather_nodes
+
+
+def small_config(**over):
+    """A tiny but complete run config (seconds to run)."""
+    d = {
+        "seed": 3,
+        "box": {"L": 6.0},
+        "network": {"n_t": 5.0},
+        "relax": {"t_max": 4.0, "t_min": 2.0, "sample_dt": 1.0},
+        "compress": {"rate": 0.1, "d_final": 0.5, "sample_dlnd": 0.05},
+        "numerics": {"dt": 0.02},
+    }
+    for key, v in over.items():
+        sec, _, name = key.partition("__")
+        if name:
+            d.setdefault(sec, {})[name] = v
+        else:
+            d[sec] = v
+    return config_from_dict(d)
+
+
+@pytest.fixture
+def cfg():
+    return small_config()
+
+
+def evaluate(net, p):
+    """(U, forces (N,3), mu per entry, stress virial 3x3 / V, workspace)."""
+    ws = Workspace(net)
+    compute_forces(net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg, p,
+                   ws.dvec, ws.rlen, ws.fslot, ws.kslot, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib)
+    gather_nodes(net.node_alive, net.node_fib, net.node_slot, ws.fslot, ws.kslot, ws.Fn, ws.Kn)
+    U = float(ws.e_fib.sum())
+    V = float(np.prod(net.edges))
+    return U, ws.Fn.copy(), ws.mu.copy(), ws.vir_fib.sum(axis=0) / V, ws
+
+
+def energy(net, p):
+    return evaluate(net, p)[0]
+
+
+def params_for(config):
+    return kparams.pack(config)

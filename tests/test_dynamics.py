@@ -1,0 +1,111 @@
+"""Sliding and node motion: conservation, yield gating, floor, the Euler limit."""
+import numpy as np
+import pytest
+
+from fibernet.kernels.motion import move_nodes
+from fibernet.kernels.sliding import slide
+from fibernet.kernels import params as P
+
+from conftest import evaluate, params_for, small_config
+from test_forces import perturbed_network, straight_fiber
+
+
+def slide_once(net, p, dt):
+    _, _, mu, _, ws = evaluate(net, p)
+    slide(net.Z, net.fn, ws.mu, ws.dmu, p, dt, ws.delta, ws.slide_count)
+    return mu, ws
+
+
+def test_sliding_conserves_n_and_respects_floor():
+    cfg, net = perturbed_network("paper", seed=11)
+    p = params_for(cfg)
+    p[P.F_Y_SLIDE] = 0.0
+    n_min = p[P.N_MIN]
+    for _ in range(200):
+        slide_once(net, p, 0.05)
+    s = net.fiber_n_sum()
+    np.testing.assert_allclose(s, net.n_t, rtol=0, atol=1e-12)
+    entries = np.arange(net.z_capacity + 1)[None, :] <= net.Z[:, None]
+    assert net.fn[entries].min() >= n_min - 1e-15
+    # the floor was actually reached (the test would be empty otherwise)
+    assert np.isclose(net.fn[entries].min(), n_min, atol=1e-9)
+
+
+def test_yield_threshold_gates_sliding():
+    cfg, net = perturbed_network("paper", seed=12)
+    p = params_for(cfg)
+    before = net.fn.copy()
+    p[P.F_Y_SLIDE] = 1e9
+    slide_once(net, p, 0.05)
+    assert np.array_equal(net.fn, before)
+    p[P.F_Y_SLIDE] = 0.1
+    mu, ws = slide_once(net, p, 0.05)
+    moved = net.fn != before
+    assert moved.any()
+    # a slot slides only where |mu_a - mu_b| > F_y: check every slot of every fiber
+    for f in range(net.n_fibers):
+        for k in range(net.Z[f]):
+            ft = mu[f, k] - mu[f, k + 1]
+            if abs(ft) <= 0.1:
+                assert ws.delta[f, k] == 0.0
+            else:
+                assert np.sign(ws.delta[f, k]) == np.sign(ft)
+
+
+def test_stretched_strand_gains_fiber():
+    net, cfg = straight_fiber()
+    net.R[3, 0] += 0.5
+    p = params_for(cfg)
+    p[P.F_Y_SLIDE] = 0.0
+    n_before = net.fn[0, 3]
+    slide_once(net, p, 0.01)
+    assert net.fn[0, 3] > n_before
+
+
+def test_implicit_step_tends_to_euler():
+    net, cfg = straight_fiber()
+    net.R[3, 0] += 0.5
+    p = params_for(cfg)
+    p[P.F_Y_SLIDE] = 0.0
+    _, _, mu, _, _ = evaluate(net, p)
+    ft = mu[0, 2] - mu[0, 3]
+    for dt, tol in [(1e-4, 1e-2), (1e-8, 1e-6)]:
+        _, ws = slide_once(net.copy(), p, dt)
+        assert ws.delta[0, 2] / dt == pytest.approx(ft / p[P.ZETA_S], rel=tol)
+
+
+def test_node_motion_gated_and_affine():
+    cfg, net = perturbed_network("paper", seed=13)
+    p = params_for(cfg)
+    _, F, _, _, ws = evaluate(net, p)
+    dt = 0.01
+    aff = np.array([np.exp(0.1 * dt), np.exp(0.1 * dt), np.exp(-0.2 * dt)])
+    R0 = net.R.copy()
+    moved = np.zeros(net.node_capacity, np.int8)
+    move_nodes(net.R, net.node_alive, ws.Fn, ws.Kn, p, dt, aff, moved)
+    alive = net.node_alive
+    big = np.linalg.norm(F, axis=1) > p[P.F_Y]
+    assert (big & alive).any() and (~big & alive).any()
+    np.testing.assert_array_equal(net.R[alive & ~big], R0[alive & ~big] * aff)
+    c = dt / (p[P.ZETA] + dt * ws.Kn)
+    sel = alive & big
+    np.testing.assert_allclose(net.R[sel], R0[sel] * aff + c[sel, None] * F[sel], rtol=1e-14)
+    assert np.array_equal(moved[alive].astype(bool), big[alive])
+
+
+def test_relaxation_lowers_energy_without_topology():
+    """With yield forces off and no topology changes, the step descends U (gradient flow)."""
+    cfg, net = perturbed_network("paper", seed=14)
+    p = params_for(cfg)
+    p[P.F_Y] = 0.0
+    p[P.F_Y_SLIDE] = 0.0
+    aff = np.ones(3)
+    moved = np.zeros(net.node_capacity, np.int8)
+    U_prev = evaluate(net, p)[0]
+    for _ in range(50):
+        _, _, _, _, ws = evaluate(net, p)
+        slide(net.Z, net.fn, ws.mu, ws.dmu, p, 0.01, ws.delta, ws.slide_count)
+        move_nodes(net.R, net.node_alive, ws.Fn, ws.Kn, p, 0.01, aff, moved)
+        U = evaluate(net, p)[0]
+        assert U <= U_prev + 1e-12
+        U_prev = U
