@@ -112,7 +112,7 @@ class Range:
 
 
 # Value kinds understood by the validator.
-INT, FLOAT, STR, FLOATS, OPT_FLOAT = "int", "float", "str", "floats", "opt_float"
+INT, FLOAT, STR, FLOATS, OPT_FLOAT, BOOL = "int", "float", "str", "floats", "opt_float", "bool"
 
 
 @dataclass(frozen=True)
@@ -219,6 +219,9 @@ SCHEMA: tuple[Field, ...] = (
     Field("numerics.topology_every", INT, 10, "steps",
           "Time steps between topology passes (slip-link creation and removal). 10 changes "
           "sigma_c by < 0.5% against 1 (docs/model.md) at a fraction of the cost.", Range(lo=1)),
+    Field("numerics.yield_cap", BOOL, True, "-",
+          "Stop each implicit node and sliding step at the linearised yield surface instead of "
+          "letting stiff links jump past it (docs/model.md: makes sigma_c converge in dt)."),
     Field("numerics.threads", INT, 0, "-", "Numba threads; 0 uses all cores.", _NONNEG),
     Field("numerics.check_every", INT, 0, "steps",
           "Time steps between invariant checks; 0 never checks.", _NONNEG),
@@ -357,6 +360,7 @@ class NumericsConfig:
     dt: float
     n_min: float
     topology_every: int
+    yield_cap: bool
     threads: int
     check_every: int
 
@@ -590,6 +594,10 @@ def _convert(f: Field, value: Any, label: str, source: str) -> Any:
         x = _to_float(value, fail)
         _check_range(f, x, fail)
         return x
+    if f.kind == BOOL:
+        if not isinstance(value, bool):
+            raise fail(f"expected true or false, got {_describe(value)}")
+        return value
     if f.kind == STR:
         if not isinstance(value, str):
             raise fail(f"expected a string, got {_describe(value)}")

@@ -87,7 +87,10 @@ def test_node_motion_gated_and_affine():
     big = np.linalg.norm(F, axis=1) > p[P.F_Y]
     assert (big & alive).any() and (~big & alive).any()
     np.testing.assert_array_equal(net.R[alive & ~big], R0[alive & ~big] * aff)
-    c = dt / (p[P.ZETA] + dt * ws.Kn)
+    fm = np.linalg.norm(F, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cap = (fm - p[P.F_Y]) / (ws.Kn * fm)
+    c = np.minimum(dt / (p[P.ZETA] + dt * ws.Kn), cap)
     sel = alive & big
     np.testing.assert_allclose(net.R[sel], R0[sel] * aff + c[sel, None] * F[sel], rtol=1e-14)
     assert np.array_equal(moved[alive].astype(bool), big[alive])
@@ -109,3 +112,43 @@ def test_relaxation_lowers_energy_without_topology():
         U = evaluate(net, p)[0]
         assert U <= U_prev + 1e-12
         U_prev = U
+
+
+@pytest.mark.parametrize("cap_on", [True, False])
+def test_yield_cap_stops_stiff_steps_at_the_yield_surface(cap_on):
+    """A node with dt K >> zeta: without the cap the implicit step goes (almost) to F = 0;
+    with it the step ends where the linearised force has fallen to F_y."""
+    cfg, net = perturbed_network("paper", seed=15)
+    p = params_for(cfg)
+    p[P.YIELD_CAP] = 1.0 if cap_on else 0.0
+    _, F, _, _, ws = evaluate(net, p)
+    dt = 10.0
+    R0 = net.R.copy()
+    moved = np.zeros(net.node_capacity, np.int8)
+    move_nodes(net.R, net.node_alive, ws.Fn, ws.Kn, p, dt, np.ones(3), moved)
+    fm = np.linalg.norm(F, axis=1)
+    sel = net.node_alive & (fm > p[P.F_Y])
+    step = np.linalg.norm(net.R - R0, axis=1)[sel]
+    if cap_on:
+        expect = (fm[sel] - p[P.F_Y]) / ws.Kn[sel]
+    else:
+        expect = dt * fm[sel] / (p[P.ZETA] + dt * ws.Kn[sel])
+    np.testing.assert_allclose(step, expect, rtol=1e-12, atol=1e-13)
+    # the capped step is shorter by the F_y/K that the uncapped one overshoots
+    if cap_on:
+        assert np.all(step < fm[sel] / ws.Kn[sel])
+
+
+def test_yield_cap_does_not_bind_for_small_dt():
+    cfg, net = perturbed_network("paper", seed=16)
+    p_on = params_for(cfg)
+    p_off = p_on.copy()
+    p_off[P.YIELD_CAP] = 0.0
+    a, b = net.copy(), net.copy()
+    for t, p in ((a, p_on), (b, p_off)):
+        _, _, _, _, ws = evaluate(t, p)
+        move_nodes(t.R, t.node_alive, ws.Fn, ws.Kn, p, 1e-7, np.ones(3),
+                   np.zeros(t.node_capacity, np.int8))
+        slide(t.Z, t.fn, ws.mu, ws.dmu, p, 1e-7, ws.delta, ws.slide_count)
+    # almost nowhere: only links whose force is within ~1e-7 K of the threshold
+    assert np.mean(a.R != b.R) < 1e-3 and np.mean(a.fn != b.fn) < 1e-3

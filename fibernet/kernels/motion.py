@@ -2,8 +2,11 @@ r"""Overdamped, yield-gated slip-link motion in the deforming box (eq. 1 of the 
 
 .. math::  \zeta (dR/dt - \kappa R) = F_t \quad\text{if } |F_t| > F_y, \qquad dR/dt = \kappa R \text{ otherwise}
 
-One step: ``R <- exp(kappa dt) R + dt F / (zeta + dt K)`` with ``K`` the node's diagonal
-stiffness estimate (linearly implicit; explicit Euler as dt -> 0). The affine part
+One step: ``R <- exp(kappa dt) R + c F`` with ``c = dt / (zeta + dt K)``, ``K`` the node's
+diagonal stiffness estimate (linearly implicit; explicit Euler as dt -> 0). With
+``numerics.yield_cap`` the step is also capped at ``c <= (|F| - F_y) / (K |F|)``, the
+linearised distance to the yield surface, so that no node overshoots into the
+pinned region; the cap never binds as dt -> 0. The affine part
 is applied to the stored (unwrapped) positions together with the box edges, so
 strand image vectors stay valid.
 """
@@ -20,7 +23,9 @@ def move_nodes(R, node_alive, F, K, p, dt, aff, moved):
     ``moved[i]`` is set to 1 when node i yielded (moved non-affinely).
     """
     zeta = p[P.ZETA]
-    fy2 = p[P.F_Y] * p[P.F_Y]
+    fy = p[P.F_Y]
+    fy2 = fy * fy
+    yield_cap = p[P.YIELD_CAP] != 0.0
     for i in prange(R.shape[0]):
         if not node_alive[i]:
             moved[i] = 0
@@ -28,6 +33,13 @@ def move_nodes(R, node_alive, F, K, p, dt, aff, moved):
         f2 = F[i, 0] * F[i, 0] + F[i, 1] * F[i, 1] + F[i, 2] * F[i, 2]
         if f2 > fy2:
             c = dt / (zeta + dt * K[i])
+            if yield_cap and K[i] > 0.0:
+                # a stiff node would jump past the yield surface |F| = F_y (down to F = 0
+                # for dt K >> zeta) and lose force the exact motion keeps: stop at it
+                fm = np.sqrt(f2)
+                cap = (fm - fy) / (K[i] * fm)
+                if cap < c:
+                    c = cap
             for a in range(3):
                 R[i, a] = aff[a] * R[i, a] + c * F[i, a]
             moved[i] = 1

@@ -19,7 +19,8 @@ R0 = 10        # probe length r0
 CUTOFF = 11    # contact search radius
 STRETCH = 12   # 0 = eq. 3 as printed ("paper"), 1 = Hookean
 N0 = 13
-SIZE = 14
+YIELD_CAP = 14  # 1: implicit steps stop at the yield surface (numerics.yield_cap)
+SIZE = 15
 
 STRETCH_MODES = {"paper": 0, "hookean": 1}
 
@@ -42,4 +43,5 @@ def pack(config):
     p[CUTOFF] = m.contact_cutoff * m.r0
     p[STRETCH] = STRETCH_MODES[m.stretch]
     p[N0] = m.n0
+    p[YIELD_CAP] = 1.0 if config.numerics.yield_cap else 0.0
     return p

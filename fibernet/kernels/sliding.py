@@ -24,6 +24,7 @@ def slide(Z, fn, mu, dmu, p, dt, delta, slide_count):
     """
     zeta_s = p[P.ZETA_S]
     fy = p[P.F_Y_SLIDE]
+    yield_cap = p[P.YIELD_CAP] != 0.0
     n_min = p[P.N_MIN]
     for f in prange(Z.shape[0]):
         z = Z[f]
@@ -34,7 +35,13 @@ def slide(Z, fn, mu, dmu, p, dt, delta, slide_count):
                 kk = dmu[f, k] + dmu[f, k + 1]
                 if kk < 0.0:
                     kk = 0.0
-                delta[f, k] = dt * ft / (zeta_s + dt * kk)
+                d = dt * ft / (zeta_s + dt * kk)
+                if yield_cap and kk > 0.0:
+                    # stop at |f_t| = F_y_slide instead of jumping past it (see motion.py)
+                    cap = (abs(ft) - fy) / kk
+                    if abs(d) > cap:
+                        d = cap if d > 0.0 else -cap
+                delta[f, k] = d
                 cnt += 1
             else:
                 delta[f, k] = 0.0
