@@ -1,0 +1,546 @@
+"""Tests of parameter sweeps (fibernet.sweep, `fibernet sweep ...`).
+
+Tiny runs (a 6^3 box, short stages, one numba thread, well under a second each)
+through every path: in-process, --jobs 2, --task-id, resume, a Dask LocalCluster.
+Runs are bitwise reproducible from their seed for any thread count
+(docs/architecture.md), so results of different paths are compared exactly.
+"""
+from __future__ import annotations
+
+import csv
+import math
+import os
+import shutil
+import sys
+import tomllib
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from fibernet import sweep as sw
+from fibernet.config import config_from_dict, load_config
+from fibernet.output import is_complete, read
+
+from test_cli import all_text, assert_user_error, invoke, stderr_of, write
+
+TINY = """\
+seed = 3
+
+[box]
+L = 6.0
+
+[network]
+n_t = 5.0
+
+[relax]
+t_max = 2.0
+t_min = 1.0
+sample_dt = 1.0
+
+[compress]
+rate = 0.2
+d_final = 0.5
+
+[numerics]
+dt = 0.02
+threads = 1
+"""
+
+LENGTHS = "3,5"
+FILES = ["n_t-3.h5", "n_t-5.h5"]
+
+
+# --------------------------------------------------------------------------
+# helpers
+# --------------------------------------------------------------------------
+
+
+def stored_config(path):
+    return config_from_dict(tomllib.loads(read(path)["config_toml"]))
+
+
+def read_csv(path):
+    with open(path, newline="", encoding="utf-8") as f:
+        rows = list(csv.reader(f))
+    return rows[0], rows[1:]
+
+
+def interpolate(d, y, g):
+    """Linear interpolation at g between the two samples that bracket it (d falling)."""
+    for i in range(len(d) - 1):
+        if d[i] >= g >= d[i + 1]:
+            if d[i] == d[i + 1]:
+                return y[i]
+            w = (d[i] - g) / (d[i] - d[i + 1])
+            return y[i] + w * (y[i + 1] - y[i])
+    if abs(g - d[-1]) < 1e-9:  # the grid's d_final and the last sample's, up to rounding
+        return y[-1]
+    raise AssertionError(f"{g} not inside the compression samples")
+
+
+def mtimes(directory, names):
+    return {n: os.stat(directory / n).st_mtime_ns for n in names}
+
+
+def observables(path):
+    obs = read(path)["observables"]
+    return {k: obs[k]["value"] for k in ("d_over_d0", "sigma_c", "Z_mean", "nodes", "stage")}
+
+
+def assert_same_run(a, b):
+    oa, ob = observables(a), observables(b)
+    for k in oa:
+        assert np.array_equal(oa[k], ob[k]), (k, a, b)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def not_an_array_task():
+    # run inside a SLURM array job, every sweep below would run one point only
+    with pytest.MonkeyPatch.context() as mp:
+        mp.delenv("SLURM_ARRAY_TASK_ID", raising=False)
+        yield
+
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory):
+    return write(tmp_path_factory.mktemp("base") / "tiny.toml", TINY)
+
+
+@pytest.fixture(scope="module")
+def serial(base, tmp_path_factory):
+    """One in-process length sweep (without --quiet) shared by several tests."""
+    out = tmp_path_factory.mktemp("serial") / "sweep"
+    result = invoke("sweep", "length", base, "--values", LENGTHS, "--out", out)
+    assert result.exit_code == 0, (all_text(result), result.exception)
+    return {"out": out, "result": result}
+
+
+@pytest.fixture
+def serial_copy(serial, tmp_path):
+    """A private copy of the finished serial sweep, to damage and resume."""
+    out = tmp_path / "sweep"
+    shutil.copytree(serial["out"], out)
+    return out
+
+
+# --------------------------------------------------------------------------
+# plan: values, names, seeds
+# --------------------------------------------------------------------------
+
+
+def test_parse_values():
+    assert sw.parse_values("3,5,10,20") == [3.0, 5.0, 10.0, 20.0]
+    assert sw.parse_values(" 1e-3, 3e-3 ,1e-2") == [1e-3, 3e-3, 1e-2]
+    for bad, part in [("3,abc", "'abc' is not a number"), ("", "nothing"), ("3,,5", "empty"),
+                      ("3,nan", "finite"), ("3,5,3", "given twice"), ("1e-2,0.01", "given twice")]:
+        with pytest.raises(sw.SweepError, match=part):
+            sw.parse_values(bad)
+
+
+def test_file_names_are_compact_and_distinct():
+    assert sw.point_filename("network.n_t", 10.0) == "n_t-10.h5"
+    assert sw.point_filename("network.n_t", 2.5) == "n_t-2.5.h5"
+    assert sw.point_filename("compress.rate", 1e-2) == "rate-1e-02.h5"
+    assert sw.point_filename("compress.rate", 3e-3) == "rate-3e-03.h5"
+    assert sw.point_filename("network.n_t", 10.0, 1, 3) == "n_t-10_r1.h5"
+    # values that one digit would merge keep their own names
+    rates = [1e-2, 1.5e-2, 2e-2, 1.04e-2]
+    names = [sw.point_filename("compress.rate", v) for v in rates]
+    assert names == ["rate-1e-02.h5", "rate-1.5e-02.h5", "rate-2e-02.h5", "rate-1.04e-02.h5"]
+    lengths = [10.0, 10.000001, 1 / 3 + 2]
+    assert len({sw.format_value("network.n_t", v) for v in lengths}) == 3
+    for v in rates:
+        assert float(sw.format_value("compress.rate", v)) == v
+    for v in lengths:
+        assert float(sw.format_value("network.n_t", v)) == v
+
+
+def test_plan_seeds_are_reproducible_and_order_independent(base, tmp_path):
+    cfg = load_config(base)
+    plan = sw.make_plan(cfg, "network.n_t", [3, 5, 10, 20], str(tmp_path))
+    assert [p.index for p in plan] == [0, 1, 2, 3]
+    assert [os.path.basename(p.path) for p in plan] == ["n_t-3.h5", "n_t-5.h5", "n_t-10.h5", "n_t-20.h5"]
+    seeds = {p.value: p.seed for p in plan}
+    assert len(set(seeds.values())) == 4
+    assert all(0 <= s <= 2**32 - 1 for s in seeds.values())
+    # reordered, or with other values, each point keeps its seed
+    again = sw.make_plan(cfg, "network.n_t", [20, 3, 7], str(tmp_path))
+    assert {p.value: p.seed for p in again if p.value in seeds} == {20.0: seeds[20.0], 3.0: seeds[3.0]}
+    # ... but another base seed or parameter gives other seeds
+    other = sw.make_plan(cfg.replace(seed=4), "network.n_t", [3], str(tmp_path))
+    assert other[0].seed != seeds[3.0]
+    assert sw.derive_seed(3, "compress.rate", 3.0, 0) != sw.derive_seed(3, "network.n_t", 3.0, 0)
+    # each point is the base config with exactly the swept key and the seed changed
+    for p in plan:
+        assert p.config.network.n_t == p.value and p.config.seed == p.seed
+        changed = ["seed"] + (["network.n_t"] if p.value != cfg.network.n_t else [])
+        assert sw.config_difference(cfg, p.config) == changed
+
+
+def test_plan_replicas(base, tmp_path):
+    cfg = load_config(base)
+    plan = sw.make_plan(cfg, "compress.rate", [0.1, 0.2], str(tmp_path), replicas=3)
+    assert len(plan) == 6
+    assert [os.path.basename(p.path) for p in plan[:3]] == [
+        "rate-1e-01_r0.h5", "rate-1e-01_r1.h5", "rate-1e-01_r2.h5"]
+    assert [(p.value, p.replica) for p in plan] == [(v, r) for v in (0.1, 0.2) for r in range(3)]
+    assert len({p.seed for p in plan}) == 6
+
+
+def test_plan_rejects_invalid_values(base, tmp_path):
+    with pytest.raises(sw.SweepError, match="network.n_t = 0.5"):
+        sw.make_plan(load_config(base), "network.n_t", [3, 0.5], str(tmp_path))
+
+
+def test_grid():
+    assert sw.grid(0.5) == [0.95, 0.9, 0.85, 0.8, 0.75, 0.7, 0.65, 0.6, 0.55, 0.5]
+    assert sw.grid(0.3)[-1] == 0.3 and len(sw.grid(0.3)) == 14
+    assert sw.grid(0.33)[-1] == 0.35
+    assert sw.grid(0.96) == []
+
+
+# --------------------------------------------------------------------------
+# in-process sweep and its summary
+# --------------------------------------------------------------------------
+
+
+def test_serial_sweep_writes_one_file_per_point(serial, base):
+    out = serial["out"]
+    plan = sw.make_plan(load_config(base), "network.n_t", [3, 5], str(out))
+    for p, name in zip(plan, FILES):
+        path = out / name
+        assert is_complete(path)
+        cfg = stored_config(path)
+        assert cfg.network.n_t == p.value
+        assert cfg.seed == p.seed == read(path)["seed"]
+        assert sw.config_difference(p.config, cfg) == []
+        assert read(path)["command"].startswith("fibernet sweep length ")
+    text = stderr_of(serial["result"]) or all_text(serial["result"])
+    for p in plan:
+        assert sum(f"{p.label} (seed {p.seed}): started" in line for line in text.splitlines()) == 1
+        assert sum(f"{p.label}: done" in line for line in text.splitlines()) == 1
+    assert (out / sw.MANIFEST).is_file()
+
+
+def test_summary_values_equal_interpolations_of_the_point_files(serial):
+    out = serial["out"]
+    header, rows = read_csv(out / "summary.csv")
+    assert header == ["parameter", "value", "seed", "d_over_d0", "sigma_c", "Z_mean", "nodes"]
+    grid = [0.95, 0.9, 0.85, 0.8, 0.75, 0.7, 0.65, 0.6, 0.55, 0.5]
+    assert len(rows) == len(FILES) * (len(grid) + 1)
+    for k, name in enumerate(FILES):
+        data = read(out / name)
+        obs = data["observables"]
+        comp = obs["stage"]["value"] == 1
+        d = obs["d_over_d0"]["value"][comp]
+        block = rows[k * (len(grid) + 1):(k + 1) * (len(grid) + 1)]
+        for row in block:
+            assert row[0] == "network.n_t"
+            assert float(row[1]) == stored_config(out / name).network.n_t
+            assert int(row[2]) == data["seed"]
+        for row, g in zip(block, grid):
+            assert float(row[3]) == g
+            for col, q in ((4, "sigma_c"), (5, "Z_mean"), (6, "nodes")):
+                want = interpolate(d, obs[q]["value"][comp].astype(float), g)
+                assert math.isclose(float(row[col]), want, rel_tol=1e-12, abs_tol=1e-15), (name, g, q)
+        end = block[-1]  # the run's last sample, as it is
+        assert float(end[3]) == obs["d_over_d0"]["value"][-1]
+        assert float(end[4]) == obs["sigma_c"]["value"][-1]
+        assert float(end[5]) == obs["Z_mean"]["value"][-1]
+        assert float(end[6]) == obs["nodes"]["value"][-1]
+
+
+def test_summary_h5_and_stats_hold_the_same_tables(serial):
+    out = serial["out"]
+    header, rows = read_csv(out / "summary.csv")
+    with h5py.File(out / "summary.h5", "r") as f:
+        pts = f["points"]
+        assert [x.decode() if isinstance(x, bytes) else x for x in pts["parameter"][()]] == \
+            [r[0] for r in rows]
+        for i, col in enumerate(header[1:], start=1):
+            assert np.array_equal(pts[col][()].astype(float), [float(r[i]) for r in rows]), col
+            assert "description" in pts[col].attrs
+        assert list(pts["at_end"][()]) == ([0] * 10 + [1]) * 2
+        assert list(pts["replica"][()]) == [0] * len(rows)
+        assert f["points/sigma_c"].attrs["unit"] == "k_e/(n0 r0)"
+        assert f.attrs["parameter"] == "network.n_t"
+        assert list(f.attrs["values"]) == [3.0, 5.0]
+        st = f["stats"]
+        assert np.array_equal(st["sigma_c_mean"][()], pts["sigma_c"][()])
+        assert np.all(st["n"][()] == 1)
+    sheader, srows = read_csv(out / "summary_stats.csv")
+    assert sheader == ["parameter", "value", "d_over_d0", "n", "sigma_c_mean", "sigma_c_std",
+                       "Z_mean_mean", "nodes_mean"]
+    assert [(r[1], r[2], r[4], r[6], r[7]) for r in srows] == [(r[1], r[3], r[4], r[5], r[6]) for r in rows]
+    assert all(r[3] == "1" and r[5] == "nan" for r in srows)
+
+
+def test_replicas_give_mean_and_spread(base, tmp_path):
+    out = tmp_path / "rep"
+    result = invoke("sweep", "length", base, "--values", "3", "--replicas", "2", "--out", out, "-q")
+    assert result.exit_code == 0, all_text(result)
+    assert sorted(p.name for p in out.glob("*.h5")) == ["n_t-3_r0.h5", "n_t-3_r1.h5", "summary.h5"]
+    seeds = {read(out / f"n_t-3_r{r}.h5")["seed"] for r in range(2)}
+    assert len(seeds) == 2
+    _, rows = read_csv(out / "summary.csv")
+    _, srows = read_csv(out / "summary_stats.csv")
+    assert len(rows) == 2 * len(srows) == 22
+    for k, s in enumerate(srows):
+        a, b = float(rows[k][4]), float(rows[k + 11][4])
+        assert s[3] == "2"
+        assert math.isclose(float(s[4]), (a + b) / 2, rel_tol=1e-12)
+        assert math.isclose(float(s[5]), abs(a - b) / math.sqrt(2), rel_tol=1e-9, abs_tol=1e-15)
+
+
+# --------------------------------------------------------------------------
+# resume
+# --------------------------------------------------------------------------
+
+
+def test_rerun_skips_complete_points(serial_copy, base):
+    before = mtimes(serial_copy, FILES)
+    result = invoke("sweep", "length", base, "--values", LENGTHS, "--out", serial_copy)
+    assert result.exit_code == 0, all_text(result)
+    assert mtimes(serial_copy, FILES) == before
+    assert all_text(result).count("skipped") == 2
+    assert "started" not in all_text(result)
+
+
+def test_resume_redoes_a_truncated_and_a_deleted_point(serial, serial_copy, base):
+    kept = mtimes(serial_copy, ["n_t-3.h5"])
+    path = serial_copy / "n_t-5.h5"
+    size = path.stat().st_size
+    with open(path, "r+b") as f:  # as a job killed while writing would leave it
+        f.truncate(size // 2)
+    assert not is_complete(path)
+    result = invoke("sweep", "length", base, "--values", LENGTHS, "--out", serial_copy, "-q")
+    assert result.exit_code == 0, all_text(result)
+    assert mtimes(serial_copy, ["n_t-3.h5"]) == kept
+    assert is_complete(path)
+    assert_same_run(path, serial["out"] / "n_t-5.h5")
+    assert (serial_copy / "summary.csv").read_text() == (serial["out"] / "summary.csv").read_text()
+
+    kept = mtimes(serial_copy, ["n_t-5.h5"])
+    (serial_copy / "n_t-3.h5").unlink()
+    result = invoke("sweep", "length", base, "--values", LENGTHS, "--out", serial_copy, "-q")
+    assert result.exit_code == 0, all_text(result)
+    assert mtimes(serial_copy, ["n_t-5.h5"]) == kept
+    assert_same_run(serial_copy / "n_t-3.h5", serial["out"] / "n_t-3.h5")
+    assert not list(serial_copy.glob(".*partial"))
+
+
+def test_resume_redoes_a_file_marked_incomplete(serial_copy, base):
+    path = serial_copy / "n_t-3.h5"
+    with h5py.File(path, "a") as f:
+        f["fibernet"].attrs["complete"] = np.bool_(False)
+    kept = mtimes(serial_copy, ["n_t-5.h5"])
+    result = invoke("sweep", "length", base, "--values", LENGTHS, "--out", serial_copy, "-q")
+    assert result.exit_code == 0, all_text(result)
+    assert is_complete(path)
+    assert mtimes(serial_copy, ["n_t-5.h5"]) == kept
+
+
+def test_force_redoes_every_point(serial_copy, base):
+    before = mtimes(serial_copy, FILES)
+    result = invoke("sweep", "length", base, "--values", LENGTHS, "--out", serial_copy, "-q", "--force")
+    assert result.exit_code == 0, all_text(result)
+    after = mtimes(serial_copy, FILES)
+    assert all(after[n] != before[n] for n in FILES)
+    assert all(is_complete(serial_copy / n) for n in FILES)
+
+
+def test_finished_file_of_another_config_is_not_passed_off(serial_copy, base):
+    before = mtimes(serial_copy, FILES)
+    args = ["sweep", "length", base, "--values", LENGTHS, "--out", serial_copy, "-q",
+            "--set", "compress.d_final=0.6"]
+    result = invoke(*args)
+    assert result.exit_code == 1, all_text(result)
+    assert "different config" in all_text(result) and "compress.d_final" in all_text(result)
+    assert "--force" in all_text(result)
+    assert mtimes(serial_copy, FILES) == before
+    result = invoke(*args, "--force")
+    assert result.exit_code == 0, all_text(result)
+    assert stored_config(serial_copy / "n_t-3.h5").compress.d_final == 0.6
+    _, rows = read_csv(serial_copy / "summary.csv")
+    assert min(float(r[3]) for r in rows) == 0.6
+
+
+# --------------------------------------------------------------------------
+# parallel, array tasks, Dask
+# --------------------------------------------------------------------------
+
+
+def test_jobs_2_matches_serial_and_caps_threads(serial, base, tmp_path):
+    out = tmp_path / "jobs"
+    # threads = 0 would let each worker use every core; --jobs 2 must split them
+    result = invoke("sweep", "length", base, "--values", LENGTHS, "--out", out, "--jobs", "2",
+                    "--set", "numerics.threads=0")
+    assert result.exit_code == 0, all_text(result)
+    assert "process, 2 jobs" in all_text(result)
+    for name in FILES:
+        assert_same_run(out / name, serial["out"] / name)
+        assert stored_config(out / name).numerics.threads == sw.threads_per_job(2)
+    assert (out / "summary.csv").read_text() == (serial["out"] / "summary.csv").read_text()
+
+
+def test_failing_point_does_not_stop_the_others(base, tmp_path, monkeypatch):
+    from fibernet import runner
+    from fibernet.engine import SimulationError
+
+    real = runner.run
+
+    def flaky(cfg, *a, **k):
+        if cfg.network.n_t == 3.0:
+            raise SimulationError("non-finite positions at step 7")
+        return real(cfg, *a, **k)
+
+    monkeypatch.setattr(runner, "run", flaky)
+    out = tmp_path / "fail"
+    result = invoke("sweep", "length", base, "--values", LENGTHS, "--out", out, "-q")
+    text = all_text(result)
+    assert result.exit_code == 1, text
+    assert "Traceback" not in text
+    assert "point 0 (n_t = 3) failed: SimulationError: non-finite positions at step 7" in text
+    assert "1 of 2 points failed" in text
+    assert is_complete(out / "n_t-5.h5") and not is_complete(out / "n_t-3.h5")
+    _, rows = read_csv(out / "summary.csv")
+    assert {r[1] for r in rows} == {"5.0"}
+
+
+def test_failing_point_in_a_worker_process(base, tmp_path):
+    out = tmp_path / "wfail"
+    (out / "n_t-3.h5").mkdir(parents=True)  # the point cannot write its file
+    result = invoke("sweep", "length", base, "--values", LENGTHS, "--out", out, "-q", "--jobs", "2")
+    text = all_text(result)
+    assert result.exit_code == 1, text
+    assert "point 0 (n_t = 3) failed:" in text and "is a directory" in text
+    assert "Traceback" not in text
+    assert is_complete(out / "n_t-5.h5")
+
+
+def test_array_tasks_then_summarize(serial, base, tmp_path):
+    out = tmp_path / "array"
+    common = ["sweep", "length", base, "--values", LENGTHS, "--out", out]
+    count = invoke(*common, "--count")
+    assert count.exit_code == 0 and count.stdout.strip() == "2"
+    listing = invoke(*common, "--list")
+    assert listing.exit_code == 0
+    assert listing.stdout.splitlines() == [f"0\t3\t{out / 'n_t-3.h5'}", f"1\t5\t{out / 'n_t-5.h5'}"]
+    assert not out.exists()  # --list and --count write nothing
+
+    result = invoke(*common, "--task-id", "1", "-q")
+    assert result.exit_code == 0, all_text(result)
+    assert is_complete(out / "n_t-5.h5") and not (out / "n_t-3.h5").exists()
+    assert not (out / "summary.csv").exists()  # tasks leave the summary to --summarize
+
+    # the batch system's task id when no --task-id is given
+    result = invoke_env({"SLURM_ARRAY_TASK_ID": "0"}, *common, "-q")
+    assert result.exit_code == 0, all_text(result)
+    assert is_complete(out / "n_t-3.h5")
+
+    result = invoke_env({"SLURM_ARRAY_TASK_ID": "0"}, *common, "--summarize", "-q")
+    assert result.exit_code == 0, all_text(result)
+    assert (out / "summary.csv").read_text() == (serial["out"] / "summary.csv").read_text()
+    (out / "summary.csv").unlink()
+    result = invoke("sweep", "summarize", out)
+    assert result.exit_code == 0, all_text(result)
+    assert (out / "summary.csv").read_text() == (serial["out"] / "summary.csv").read_text()
+    for name in FILES:
+        assert_same_run(out / name, serial["out"] / name)
+
+
+def invoke_env(env, *args):
+    from click.testing import CliRunner
+
+    from fibernet import cli
+    return CliRunner().invoke(cli.main, [str(a) for a in args], env=env, catch_exceptions=True)
+
+
+def test_summarize_names_missing_points(serial_copy):
+    (serial_copy / "n_t-3.h5").unlink()
+    result = invoke("sweep", "summarize", serial_copy)
+    text = all_text(result)
+    assert result.exit_code == 1, text
+    assert "point 0 (n_t = 3) left out of the summary: no file" in text
+    assert "summary covers 1 of 2 points" in text
+    _, rows = read_csv(serial_copy / "summary.csv")
+    assert {r[1] for r in rows} == {"5.0"}
+
+
+def test_task_id_errors(base, tmp_path):
+    common = ["sweep", "length", base, "--values", LENGTHS, "--out", tmp_path / "t"]
+    assert_user_error(invoke(*common, "--task-id", "2"), "--task-id 2 is out of range", "2 points")
+    assert_user_error(invoke(*common, "--task-id", "x"), "--task-id")
+    assert_user_error(invoke_env({"SLURM_ARRAY_TASK_ID": "7"}, *common), "out of range")
+    assert not (tmp_path / "t").exists()
+
+
+def test_dask_local_cluster(serial, base, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    out = tmp_path / "dask"
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None,
+                                  silence_logs=40) as cluster:
+        address = cluster.scheduler_address
+        assert address.startswith("tcp://127.0.0.1:")
+        result = invoke("sweep", "length", base, "--values", LENGTHS, "--out", out,
+                        "--executor", "dask", "--scheduler", address)
+        assert result.exit_code == 0, all_text(result)
+        # the points really went through this cluster's scheduler
+        assert "fibernet" in cluster.scheduler.task_prefixes
+    for name in FILES:
+        assert_same_run(out / name, serial["out"] / name)
+    assert (out / "summary.csv").read_text() == (serial["out"] / "summary.csv").read_text()
+
+
+def test_dask_missing_says_how_to_install(base, tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    assert_user_error(invoke("sweep", "rate", base, "--values", "0.2", "--out", tmp_path / "d",
+                             "--executor", "dask", "-q"), "pip install 'fibernet[dask]'")
+
+
+# --------------------------------------------------------------------------
+# bad input and help
+# --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("args,parts", [
+    (["sweep", "length", "{missing}", "--values", "3,5"], ["cannot read"]),
+    (["sweep", "length", "{base}", "--values", "3,abc"], ["'abc' is not a number"]),
+    (["sweep", "length", "{base}", "--values", "3,0.5"], ["network.n_t = 0.5"]),
+    (["sweep", "rate", "{base}", "--values", "-1"], ["compress.rate = -1e+00"]),
+    (["sweep", "rate", "{base}", "--values", "0.1", "--executor", "process", "--scheduler", "local"],
+     ["--scheduler needs --executor dask"]),
+    (["sweep", "rate", "{base}", "--values", "0.1", "--list", "--count"], ["exclude each other"]),
+    (["sweep", "rate", "{base}", "--values", "0.1", "--out", "{base}"], ["not a directory"]),
+    (["sweep", "summarize", "{missing}"], ["no such directory"]),
+    (["sweep", "summarize", "{tmp}"], ["not a sweep directory"]),
+], ids=["missing-base", "bad-value", "invalid-n_t", "invalid-rate", "scheduler-without-dask",
+        "list-and-count", "out-is-a-file", "summarize-missing-dir", "summarize-not-a-sweep"])
+def test_bad_input_is_a_user_error(args, parts, base, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    before = sorted(os.listdir(tmp_path))
+    fill = {"missing": str(tmp_path / "nope"), "base": str(base), "tmp": str(tmp_path)}
+    assert_user_error(invoke(*[a.format(**fill) for a in args]), *parts)
+    assert sorted(os.listdir(tmp_path)) == before
+
+
+@pytest.mark.parametrize("args", [["sweep", "--help"], ["sweep", "length", "--help"],
+                                  ["sweep", "rate", "--help"], ["sweep", "summarize", "--help"]])
+def test_help(args):
+    result = invoke(*args)
+    assert result.exit_code == 0, all_text(result)
+    assert "Example" in result.stdout
+
+
+def test_paper_configs():
+    repo = Path(__file__).resolve().parents[1]
+    fig2 = load_config(repo / "configs" / "paper-fig2.toml")
+    fig3 = load_config(repo / "configs" / "paper-fig3.toml")
+    paper = load_config(repo / "configs" / "paper.toml")
+    assert fig2.compress.rate == 1e-2 and fig3.network.n_t == 10.0
+    assert fig2 == paper and fig3 == paper  # the paper's system; the sweep varies one key
+    assert len(sw.make_plan(fig2, "network.n_t", [3, 5, 10, 20], "x")) == 4
+    assert len(sw.make_plan(fig3, "compress.rate", [1e-3, 3e-3, 1e-2, 3e-2, 1e-1], "x")) == 5
