@@ -137,157 +137,172 @@ def removal_pass(fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
 
 
 @njit(cache=True)
-def strand_length(R, edges, fib_nodes, fimg, f, j):
-    """Length of the true vector of strand entry j of fiber f."""
-    ia = fib_nodes[f, j - 1]
-    ib = fib_nodes[f, j]
-    rr = 0.0
+def _sample_cell(x, edges, ncell):
+    """Cell index of a wrapped position (row-major over x, y, z)."""
+    ci = 0
     for a in range(3):
-        d = R[ib, a] - R[ia, a] + fimg[f, j, a] * edges[a]
-        rr += d * d
-    return np.sqrt(rr)
+        c = int(x[a] / edges[a] * ncell[a])
+        if c >= ncell[a]:
+            c = ncell[a] - 1
+        ci = ci * ncell[a] + c
+    return ci
 
 
 @njit(cache=True)
-def count_samples(R, edges, fib_nodes, Z, fimg, h):
-    """Cell-list entries needed: per strand ceil(r/h) + 1 sample points."""
-    tot = 0
-    for f in range(Z.shape[0]):
-        for j in range(1, Z[f]):
-            tot += int(np.ceil(strand_length(R, edges, fib_nodes, fimg, f, j) / h)) + 1
-    return tot
+def build_strand_cells(R, edges, fib_nodes, Z, fimg, h, ncell, cell_start):
+    """Cell list of sample points spaced <= h along every strand, stored in cell order.
 
-
-@njit(cache=True)
-def build_strand_cells(R, edges, fib_nodes, Z, fimg, h, ncell,
-                       cell_start, ent_f, ent_j, ent_u, ent_x, cell_of):
-    """Counting-sort cell list of sample points along every strand.
-
-    A point at parameter u (0..1) on strand (f, j) is stored with its wrapped
-    position ``ent_x``. A strand passing within ``rc`` of a point P has a sample
-    within ``rc + h/2`` of P, so with cell widths >= rc + h/2 the 27 cells around P
-    hold every candidate. ``cell_start`` has ncell.prod() + 1 entries.
+    A point at parameter u (0..1) on strand (f, j) is kept with its wrapped position.
+    A strand passing within ``rc`` of a point P has a sample within ``rc + h/2`` of P,
+    so with cell widths >= rc + h/2 the 27 cells around P hold every candidate.
+    Returns ``(ent_f, ent_j, ent_u, ent_x)`` with the entries of cell c at
+    ``cell_start[c]:cell_start[c+1]`` (``cell_start`` has ncell.prod() + 1 slots).
+    Two passes (count, then fill) so that entries land in place, contiguous per cell.
     """
-    nx, ny, nz = ncell[0], ncell[1], ncell[2]
-    ncells = nx * ny * nz
+    ncells = ncell[0] * ncell[1] * ncell[2]
     for c in range(ncells + 1):
         cell_start[c] = 0
-    e = 0
-    for f in range(Z.shape[0]):
-        for j in range(1, Z[f]):
-            ia = fib_nodes[f, j - 1]
-            ib = fib_nodes[f, j]
-            m = int(np.ceil(strand_length(R, edges, fib_nodes, fimg, f, j) / h))
-            for q in range(m + 1):
-                u = q / m if m > 0 else 0.0
-                ci = 0
-                for a in range(3):
-                    d = R[ib, a] - R[ia, a] + fimg[f, j, a] * edges[a]
-                    x = wrap_component(R[ia, a] + u * d, edges[a])
-                    ent_x[e, a] = x
-                    c = int(x / edges[a] * ncell[a])
-                    if c >= ncell[a]:
-                        c = ncell[a] - 1
-                    ci = ci * ncell[a] + c
-                ent_f[e] = f
-                ent_j[e] = j
-                ent_u[e] = u
-                cell_of[e] = ci
-                cell_start[ci + 1] += 1
-                e += 1
-    for c in range(ncells):
-        cell_start[c + 1] += cell_start[c]
-    n = e
-    order = np.empty(n, np.int64)
-    cursor = cell_start[:ncells].copy()
-    for q in range(n):
-        c = cell_of[q]
-        order[cursor[c]] = q
-        cursor[c] += 1
-    return order
+    x = np.empty(3)
+    for sweep in range(2):
+        if sweep == 1:
+            for c in range(ncells):
+                cell_start[c + 1] += cell_start[c]
+            n = cell_start[ncells]
+            ent_f = np.empty(n, np.int32)
+            ent_j = np.empty(n, np.int32)
+            ent_u = np.empty(n)
+            ent_x = np.empty((n, 3))
+            cursor = cell_start[:ncells].copy()
+        for f in range(Z.shape[0]):
+            for j in range(1, Z[f]):
+                ia = fib_nodes[f, j - 1]
+                ib = fib_nodes[f, j]
+                d0 = R[ib, 0] - R[ia, 0] + fimg[f, j, 0] * edges[0]
+                d1 = R[ib, 1] - R[ia, 1] + fimg[f, j, 1] * edges[1]
+                d2 = R[ib, 2] - R[ia, 2] + fimg[f, j, 2] * edges[2]
+                m = int(np.ceil(np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) / h))
+                for q in range(m + 1):
+                    u = q / m if m > 0 else 0.0
+                    x[0] = wrap_component(R[ia, 0] + u * d0, edges[0])
+                    x[1] = wrap_component(R[ia, 1] + u * d1, edges[1])
+                    x[2] = wrap_component(R[ia, 2] + u * d2, edges[2])
+                    ci = _sample_cell(x, edges, ncell)
+                    if sweep == 0:
+                        cell_start[ci + 1] += 1
+                    else:
+                        e = cursor[ci]
+                        cursor[ci] += 1
+                        ent_f[e] = f
+                        ent_j[e] = j
+                        ent_u[e] = u
+                        ent_x[e, 0] = x[0]
+                        ent_x[e, 1] = x[1]
+                        ent_x[e, 2] = x[2]
+    return ent_f, ent_j, ent_u, ent_x
 
 
 @njit(cache=True)
-def _nearest_strand(Px, R, edges, fib_nodes, Z, fimg, ncell, cell_start, order,
+def _nearest_strand(Px, R, edges, fib_nodes, fimg, ncell, cell_start,
                     ent_f, ent_j, ent_u, ent_x, f_self, g_excl, j_excl0, j_excl1, changed, rc,
                     reach2, Qout):
-    """Nearest strand of another fiber to point Px within rc; returns (g, j, tau, dist)."""
+    """Nearest strand of another fiber to point Px within rc; returns (g, j, tau, dist).
+
+    Each of the 27 neighbour cells is visited with the box shift that brings it next
+    to P's cell, so sample points need no minimum-image rounding; a cheap test on the
+    stored sample position (within the sampling reach) precedes the exact
+    point-segment distance. Ties keep the first candidate in cell order.
+    """
     best_g = -1
     best_j = -1
     best_t = 0.0
     best_d = rc
-    cx = np.empty(3, np.int64)
-    for a in range(3):
-        c = int(wrap_component(Px[a], edges[a]) / edges[a] * ncell[a])
-        if c >= ncell[a]:
-            c = ncell[a] - 1
-        cx[a] = c
-    dvec = np.empty(3)
-    A = np.empty(3)
-    Pl = np.empty(3)
+    Pw0 = wrap_component(Px[0], edges[0])
+    Pw1 = wrap_component(Px[1], edges[1])
+    Pw2 = wrap_component(Px[2], edges[2])
+    # P relative to its own wrapped copy: adds back to candidate points below
+    o0 = Px[0] - Pw0
+    o1 = Px[1] - Pw1
+    o2 = Px[2] - Pw2
+    cx = min(int(Pw0 / edges[0] * ncell[0]), ncell[0] - 1)
+    cy = min(int(Pw1 / edges[1] * ncell[1]), ncell[1] - 1)
+    cz = min(int(Pw2 / edges[2] * ncell[2]), ncell[2] - 1)
     for ox in range(-1, 2):
+        ix = cx + ox
+        sx = 0.0
+        if ix < 0:
+            ix += ncell[0]
+            sx = -edges[0]
+        elif ix >= ncell[0]:
+            ix -= ncell[0]
+            sx = edges[0]
         for oy in range(-1, 2):
+            iy = cy + oy
+            sy = 0.0
+            if iy < 0:
+                iy += ncell[1]
+                sy = -edges[1]
+            elif iy >= ncell[1]:
+                iy -= ncell[1]
+                sy = edges[1]
             for oz in range(-1, 2):
-                c0 = (cx[0] + ox) % ncell[0]
-                c1 = (cx[1] + oy) % ncell[1]
-                c2 = (cx[2] + oz) % ncell[2]
-                ci = (c0 * ncell[1] + c1) * ncell[2] + c2
-                for q in range(cell_start[ci], cell_start[ci + 1]):
-                    e = order[q]
+                iz = cz + oz
+                sz = 0.0
+                if iz < 0:
+                    iz += ncell[2]
+                    sz = -edges[2]
+                elif iz >= ncell[2]:
+                    iz -= ncell[2]
+                    sz = edges[2]
+                ci = (ix * ncell[1] + iy) * ncell[2] + iz
+                for e in range(cell_start[ci], cell_start[ci + 1]):
+                    # sample point in P's wrapped frame
+                    y0 = ent_x[e, 0] + sx - Pw0
+                    y1 = ent_x[e, 1] + sy - Pw1
+                    y2 = ent_x[e, 2] + sz - Pw2
+                    if y0 * y0 + y1 * y1 + y2 * y2 > reach2:
+                        continue
                     g = ent_f[e]
                     if g == f_self or changed[g]:
                         continue
                     j = ent_j[e]
                     if g == g_excl and (j == j_excl0 or j == j_excl1):
                         continue
-                    # cheap prefilter on the stored sample point: a strand within rc of P
-                    # has a sample within rc + h/2, the sampling reach
-                    d2 = 0.0
-                    for a in range(3):
-                        x = Px[a] - ent_x[e, a]
-                        x -= edges[a] * np.rint(x / edges[a])
-                        d2 += x * x
-                    if d2 > reach2:
-                        continue
                     ia = fib_nodes[g, j - 1]
                     ib = fib_nodes[g, j]
-                    dd = 0.0
-                    for a in range(3):
-                        dvec[a] = R[ib, a] - R[ia, a] + fimg[g, j, a] * edges[a]
-                        dd += dvec[a] * dvec[a]
+                    d0 = R[ib, 0] - R[ia, 0] + fimg[g, j, 0] * edges[0]
+                    d1 = R[ib, 1] - R[ia, 1] + fimg[g, j, 1] * edges[1]
+                    d2 = R[ib, 2] - R[ia, 2] + fimg[g, j, 2] * edges[2]
+                    dd = d0 * d0 + d1 * d1 + d2 * d2
                     u = ent_u[e]
-                    num = 0.0
-                    for a in range(3):
-                        x = Px[a] - ent_x[e, a]
-                        x -= edges[a] * np.rint(x / edges[a])
-                        Pl[a] = ent_x[e, a] + x
-                        A[a] = ent_x[e, a] - u * dvec[a]
-                        num += (Pl[a] - A[a]) * dvec[a]
-                    tau = num / dd if dd > 0.0 else 0.0
+                    # segment start relative to P: A = sample - u d
+                    a0 = y0 - u * d0
+                    a1 = y1 - u * d1
+                    a2 = y2 - u * d2
+                    tau = -(a0 * d0 + a1 * d1 + a2 * d2) / dd if dd > 0.0 else 0.0
                     if tau < 0.0:
                         tau = 0.0
                     elif tau > 1.0:
                         tau = 1.0
-                    dist2 = 0.0
-                    for a in range(3):
-                        y = Pl[a] - (A[a] + tau * dvec[a])
-                        dist2 += y * y
-                    dist = np.sqrt(dist2)
+                    q0 = a0 + tau * d0
+                    q1 = a1 + tau * d1
+                    q2 = a2 + tau * d2
+                    dist = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
                     if dist < best_d:
                         best_d = dist
                         best_g = g
                         best_j = j
                         best_t = tau
-                        for a in range(3):
-                            # closest point, expressed in P's periodic frame
-                            Qout[a] = Px[a] - (Pl[a] - (A[a] + tau * dvec[a]))
+                        # closest point, expressed in P's (unwrapped) frame
+                        Qout[0] = Px[0] + q0
+                        Qout[1] = Px[1] + q1
+                        Qout[2] = Px[2] + q2
     return best_g, best_j, best_t, best_d
 
 
 @njit(cache=True)
 def creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
                   free_nodes, meta, p, changed, counters,
-                  ncell, cell_start, order, ent_f, ent_j, ent_u, ent_x):
+                  ncell, cell_start, ent_f, ent_j, ent_u, ent_x):
     """Create slip-links at dangling ends whose n exceeds the window (see module doc)."""
     lo = p[P.END_LO]
     hi = p[P.END_HI]
@@ -332,8 +347,8 @@ def creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_al
             col = 0 if node_fib[i, 0] != f else 1
             g_ex = node_fib[i, col]
             s_ex = node_slot[i, col]
-            g, j, tau, dist = _nearest_strand(Px, R, edges, fib_nodes, Z, fimg, ncell, cell_start,
-                                              order, ent_f, ent_j, ent_u, ent_x, f, g_ex, s_ex,
+            g, j, tau, dist = _nearest_strand(Px, R, edges, fib_nodes, fimg, ncell, cell_start,
+                                              ent_f, ent_j, ent_u, ent_x, f, g_ex, s_ex,
                                               s_ex + 1, changed, rc, reach2, Q)
             if g < 0:
                 counters[UNMATCHED] += 1
@@ -417,15 +432,8 @@ def topology_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_al
     ncell = np.empty(3, np.int64)
     for a in range(3):
         ncell[a] = max(1, int(edges[a] / width))
-    n = count_samples(R, edges, fib_nodes, Z, fimg, h)
     cell_start = np.empty(ncell[0] * ncell[1] * ncell[2] + 1, np.int64)
-    ent_f = np.empty(n, np.int32)
-    ent_j = np.empty(n, np.int32)
-    ent_u = np.empty(n)
-    ent_x = np.empty((n, 3))
-    cell_of = np.empty(n, np.int64)
-    order = build_strand_cells(R, edges, fib_nodes, Z, fimg, h, ncell,
-                               cell_start, ent_f, ent_j, ent_u, ent_x, cell_of)
+    ent_f, ent_j, ent_u, ent_x = build_strand_cells(R, edges, fib_nodes, Z, fimg, h, ncell, cell_start)
     creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
                   free_nodes, meta, p, changed, counters,
-                  ncell, cell_start, order, ent_f, ent_j, ent_u, ent_x)
+                  ncell, cell_start, ent_f, ent_j, ent_u, ent_x)
