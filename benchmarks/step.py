@@ -32,7 +32,7 @@ def phases(sim, steps):
     for s in range(steps):
         t0 = time.perf_counter()
         compute_forces(work.R, work.edges, work.fib_nodes, work.Z, work.fn, work.fimg, p,
-                       ws.dvec, ws.rlen, ws.fslot, ws.kslot, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib)
+                       ws.dvec, ws.rlen, ws.fslot, ws.kslot, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib, False)
         t1 = time.perf_counter()
         gather_nodes(work.node_alive, work.node_fib, work.node_slot, ws.fslot, ws.kslot, ws.Fn, ws.Kn)
         t2 = time.perf_counter()

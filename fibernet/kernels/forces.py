@@ -44,7 +44,7 @@ def stretch_terms(r, n, k_e, c0, mode):
 
 @njit(cache=True, parallel=True)
 def compute_forces(R, edges, fib_nodes, Z, fn, fimg, p,
-                   dvec, rlen, fslot, kslot, mu, dmu, e_fib, vir_fib):
+                   dvec, rlen, fslot, kslot, mu, dmu, e_fib, vir_fib, virial=True):
     """Per-fiber pass: strand vectors, forces and stiffness per fiber slot, mu per entry.
 
     Outputs (all preallocated, indexed by fiber):
@@ -53,7 +53,8 @@ def compute_forces(R, edges, fib_nodes, Z, fn, fimg, p,
       ``kslot[f, k]``: diagonal stiffness estimate of that node from fiber f;
       ``mu[f, j]``, ``dmu[f, j]``: chemical potential and its n-derivative (0 at ends);
       ``e_fib[f, 0:2]``: stretch and bend energy of fiber f;
-      ``vir_fib[f, 3, 3]``: sum of (dU/dd) outer d over fiber f's interactions.
+      ``vir_fib[f, 3, 3]``: sum of (dU/dd) outer d over fiber f's interactions
+      (only when ``virial``; the step loop skips it, samples ask for it).
     Each fiber is handled by one thread, so results are independent of thread count.
     """
     k_e = p[P.K_E]
@@ -65,9 +66,8 @@ def compute_forces(R, edges, fib_nodes, Z, fn, fimg, p,
         z = Z[f]
         es = 0.0
         eb = 0.0
-        for a in range(3):
-            for b in range(3):
-                vir_fib[f, a, b] = 0.0
+        # virial accumulated in registers, stored once per fiber
+        v00 = v01 = v02 = v10 = v11 = v12 = v20 = v21 = v22 = 0.0
         for k in range(z):
             fslot[f, k, 0] = 0.0
             fslot[f, k, 1] = 0.0
@@ -100,12 +100,28 @@ def compute_forces(R, edges, fib_nodes, Z, fn, fimg, p,
             kslot[f, j] += kk
             if r > 0.0:
                 g = dudr / r
-                for a in range(3):
-                    ga = g * dvec[f, j, a]
-                    fslot[f, j - 1, a] += ga
-                    fslot[f, j, a] -= ga
-                    for b in range(3):
-                        vir_fib[f, a, b] += ga * dvec[f, j, b]
+                x0 = dvec[f, j, 0]
+                x1 = dvec[f, j, 1]
+                x2 = dvec[f, j, 2]
+                g0 = g * x0
+                g1 = g * x1
+                g2 = g * x2
+                fslot[f, j - 1, 0] += g0
+                fslot[f, j - 1, 1] += g1
+                fslot[f, j - 1, 2] += g2
+                fslot[f, j, 0] -= g0
+                fslot[f, j, 1] -= g1
+                fslot[f, j, 2] -= g2
+                if virial:
+                    v00 += g0 * x0
+                    v01 += g0 * x1
+                    v02 += g0 * x2
+                    v10 += g1 * x0
+                    v11 += g1 * x1
+                    v12 += g1 * x2
+                    v20 += g2 * x0
+                    v21 += g2 * x1
+                    v22 += g2 * x2
         # bending at interior slots k = 1..z-2, between strands k and k+1
         if k_b > 0.0:
             for k in range(1, z - 1):
@@ -124,18 +140,53 @@ def compute_forces(R, edges, fib_nodes, Z, fn, fimg, p,
                 kslot[f, k - 1] += kb
                 kslot[f, k] += kb
                 kslot[f, k + 1] += kb
-                for a in range(3):
-                    # gradients of U wrt the two strand vectors
-                    ga = dudc * (dvec[f, k + 1, a] * inv - c * dvec[f, k, a] / (ra * ra))
-                    gb = dudc * (dvec[f, k, a] * inv - c * dvec[f, k + 1, a] / (rb * rb))
-                    # d_k = R_k - R_{k-1}, d_{k+1} = R_{k+1} - R_k
-                    fslot[f, k - 1, a] += ga
-                    fslot[f, k, a] += gb - ga
-                    fslot[f, k + 1, a] -= gb
-                    for b in range(3):
-                        vir_fib[f, a, b] += ga * dvec[f, k, b] + gb * dvec[f, k + 1, b]
+                ca = c / (ra * ra)
+                cb = c / (rb * rb)
+                a0 = dvec[f, k, 0]
+                a1 = dvec[f, k, 1]
+                a2 = dvec[f, k, 2]
+                b0 = dvec[f, k + 1, 0]
+                b1 = dvec[f, k + 1, 1]
+                b2 = dvec[f, k + 1, 2]
+                # gradients of U wrt the two strand vectors a = d_k, b = d_{k+1}
+                ga0 = dudc * (b0 * inv - ca * a0)
+                ga1 = dudc * (b1 * inv - ca * a1)
+                ga2 = dudc * (b2 * inv - ca * a2)
+                gb0 = dudc * (a0 * inv - cb * b0)
+                gb1 = dudc * (a1 * inv - cb * b1)
+                gb2 = dudc * (a2 * inv - cb * b2)
+                # d_k = R_k - R_{k-1}, d_{k+1} = R_{k+1} - R_k
+                fslot[f, k - 1, 0] += ga0
+                fslot[f, k - 1, 1] += ga1
+                fslot[f, k - 1, 2] += ga2
+                fslot[f, k, 0] += gb0 - ga0
+                fslot[f, k, 1] += gb1 - ga1
+                fslot[f, k, 2] += gb2 - ga2
+                fslot[f, k + 1, 0] -= gb0
+                fslot[f, k + 1, 1] -= gb1
+                fslot[f, k + 1, 2] -= gb2
+                if virial:
+                    v00 += ga0 * a0 + gb0 * b0
+                    v01 += ga0 * a1 + gb0 * b1
+                    v02 += ga0 * a2 + gb0 * b2
+                    v10 += ga1 * a0 + gb1 * b0
+                    v11 += ga1 * a1 + gb1 * b1
+                    v12 += ga1 * a2 + gb1 * b2
+                    v20 += ga2 * a0 + gb2 * b0
+                    v21 += ga2 * a1 + gb2 * b1
+                    v22 += ga2 * a2 + gb2 * b2
         e_fib[f, 0] = es
         e_fib[f, 1] = eb
+        if virial:
+            vir_fib[f, 0, 0] = v00
+            vir_fib[f, 0, 1] = v01
+            vir_fib[f, 0, 2] = v02
+            vir_fib[f, 1, 0] = v10
+            vir_fib[f, 1, 1] = v11
+            vir_fib[f, 1, 2] = v12
+            vir_fib[f, 2, 0] = v20
+            vir_fib[f, 2, 1] = v21
+            vir_fib[f, 2, 2] = v22
 
 
 @njit(cache=True, parallel=True)

@@ -50,7 +50,7 @@ def run_steps(R, node_alive, node_fib, node_slot, free_nodes, meta,
             topology_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
                           free_nodes, meta, p, changed, counters)
         compute_forces(R, edges, fib_nodes, Z, fn, fimg, p,
-                       dvec, rlen, fslot, kslot, mu, dmu, e_fib, vir_fib)
+                       dvec, rlen, fslot, kslot, mu, dmu, e_fib, vir_fib, False)
         gather_nodes(node_alive, node_fib, node_slot, fslot, kslot, Fn, Kn)
         slide(Z, fn, mu, dmu, p, dt, delta, slide_count)
         move_nodes(R, node_alive, Fn, Kn, p, dt, aff, moved)
