@@ -43,7 +43,8 @@ def phases(sim, steps):
         if s % every == 0:
             T.topology_pass(work.R, work.edges, work.fib_nodes, work.Z, work.fn, work.fimg,
                             work.node_slot, work.node_fib, work.node_alive, work.free_nodes,
-                            work.meta, p, ch, cnt)
+                            work.meta, p, ch, cnt, ws.cell_start, ws.ent_f, ws.ent_j, ws.ent_u,
+                            ws.ent_x, ws.ent_c)
         t5 = time.perf_counter()
         for k, a, b in (("forces", t0, t1), ("gather", t1, t2), ("sliding", t2, t3),
                         ("motion", t3, t4), ("topology", t4, t5)):
@@ -64,6 +65,10 @@ def main():
     dt = cfg.numerics.dt
     sim.advance(2 * cfg.numerics.topology_every, dt, 0.0)   # compile and leave the initial transient
     phases(sim, 2)
+    # the phase timings reuse the run's cell-list buffers: make room as run_steps would
+    h = T.SAMPLE_STEP * sim.config.model.contact_cutoff * sim.config.model.r0
+    sim.ws.fit_cells(2 * T.count_samples(sim.net.R, sim.net.edges, sim.net.fib_nodes, sim.net.Z,
+                                         sim.net.fimg, h), 4 * sim.ws.cell_start.size)
     rows = []
     for th in (1, 2):
         if th > numba.config.NUMBA_NUM_THREADS:

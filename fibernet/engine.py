@@ -53,6 +53,19 @@ class Workspace:
         self.moved = np.zeros(nc, np.int8)
         self.changed = np.zeros(nf, np.bool_)
         self.shape = (nf, zc, nc)
+        if not hasattr(self, "cell_start"):
+            self.fit_cells(1, 2)
+
+    def fit_cells(self, entries: int, cells: int) -> None:
+        """Cell-list buffers of the contact search, reused across passes (grown 1.5x)."""
+        n = int(entries * 1.5) + 16
+        self.cell_start = np.zeros(max(int(cells * 1.5) + 1, 2), np.int64)
+        self.ent_f = np.zeros(n, np.int32)
+        self.ent_j = np.zeros(n, np.int32)
+        self.ent_u = np.zeros(n)
+        self.ent_x = np.zeros((n, 3))
+        self.ent_c = np.zeros(n, np.int64)
+        self.need = np.zeros(2, np.int64)
 
 
 @dataclass
@@ -106,7 +119,8 @@ class Simulation:
                 net.fib_nodes, net.Z, net.fn, net.fimg, net.edges, c.edges0, self.p,
                 dt, rate, c.stage_time, c.step, nsteps - done, self.config.numerics.topology_every,
                 ws.dvec, ws.rlen, ws.fslot, ws.kslot, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib,
-                ws.delta, ws.slide_count, ws.Fn, ws.Kn, ws.moved, ws.changed, self.counters)
+                ws.delta, ws.slide_count, ws.Fn, ws.Kn, ws.moved, ws.changed, self.counters,
+                ws.cell_start, ws.ent_f, ws.ent_j, ws.ent_u, ws.ent_x, ws.ent_c, ws.need)
             done += k
             c.step += k
             c.time += k * dt
@@ -114,6 +128,8 @@ class Simulation:
             if status == NEED_CAPACITY:
                 net.reserve(spare_nodes=2 * net.n_fibers, z_headroom=4)
                 self.ws.fit(net)
+                if ws.need[0] > ws.ent_f.shape[0] or ws.need[1] > ws.cell_start.shape[0]:
+                    ws.fit_cells(ws.need[0], ws.need[1])
         ce = self.config.numerics.check_every
         if not all_finite(net.R, net.node_alive, net.Z, net.fn):
             raise SimulationError(self._where() + ": non-finite node position or fiber fraction")

@@ -49,3 +49,21 @@ def energy(net, p):
 
 def params_for(config):
     return kparams.pack(config)
+
+
+def topology_pass(net, p, changed=None, counters=None):
+    """One topology pass on ``net`` with freshly sized cell-list buffers; returns counters."""
+    from fibernet.kernels import params as P
+    from fibernet.kernels import topology as T
+    if changed is None:
+        changed = np.zeros(net.n_fibers, np.bool_)
+    if counters is None:
+        counters = np.zeros(T.N_COUNTERS, np.int64)
+    h = T.SAMPLE_STEP * p[P.CUTOFF]
+    n = T.count_samples(net.R, net.edges, net.fib_nodes, net.Z, net.fimg, h)
+    cells = T.cell_grid(net.edges, p[P.CUTOFF] + 0.5 * h, np.empty(3, np.int64)) + 1
+    T.topology_pass(net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg, net.node_slot,
+                    net.node_fib, net.node_alive, net.free_nodes, net.meta, p, changed, counters,
+                    np.zeros(cells, np.int64), np.zeros(n, np.int32), np.zeros(n, np.int32),
+                    np.zeros(n), np.zeros((n, 3)), np.zeros(n, np.int64))
+    return counters

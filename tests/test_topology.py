@@ -6,7 +6,7 @@ from fibernet.kernels import params as P
 from fibernet.kernels import topology as T
 from fibernet.network import Network
 
-from conftest import params_for, small_config
+from conftest import params_for, small_config, topology_pass
 
 L = 20.0
 
@@ -25,11 +25,7 @@ def four_fibers(a_left=0.3):
 
 
 def run_pass(net, p):
-    changed = np.zeros(net.n_fibers, np.bool_)
-    counters = np.zeros(T.N_COUNTERS, np.int64)
-    T.topology_pass(net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg, net.node_slot,
-                    net.node_fib, net.node_alive, net.free_nodes, net.meta, p, changed, counters)
-    return counters
+    return topology_pass(net, p)
 
 
 def true_vectors(net, f):

@@ -23,32 +23,34 @@ from . import params as P
 
 
 @njit(cache=True, inline="always")
-def stretch_terms(r, n, k_e, c0, mode):
-    """One strand: ``(u, du/dr, mu = du/dn, dmu/dn, d2u/dr2)``."""
-    x = r / n
+def stretch_terms(r, inv_n, k_e, c0, mode):
+    """One strand of length r and fiber fraction n = 1/inv_n:
+    ``(u, du/dr, mu = du/dn, dmu/dn, d2u/dr2)``. Takes 1/n so the hot loop divides once."""
+    x = r * inv_n
     e = x - c0
     if mode == 0:
         u = 0.5 * k_e * e * e
-        dudr = k_e * e / n
-        mu = -k_e * e * x / n
-        dmu = k_e * (3.0 * x * x - 2.0 * c0 * x) / (n * n)
-        krr = k_e / (n * n)
+        dudr = k_e * e * inv_n
+        mu = -dudr * x
+        krr = k_e * inv_n * inv_n
+        dmu = krr * (3.0 * x * x - 2.0 * c0 * x)
     else:
-        u = 0.5 * k_e * n * e * e
+        u = 0.5 * k_e * e * e / inv_n
         dudr = k_e * e
         mu = -0.5 * k_e * (x * x - c0 * c0)
-        dmu = k_e * x * x / n
-        krr = k_e / n
+        dmu = k_e * x * x * inv_n
+        krr = k_e * inv_n
     return u, dudr, mu, dmu, krr
 
 
 @njit(cache=True, parallel=True)
 def compute_forces(R, edges, fib_nodes, Z, fn, fimg, p,
-                   dvec, rlen, fslot, kslot, mu, dmu, e_fib, vir_fib, virial=True):
+                   dvec, rinv, fslot, kslot, mu, dmu, e_fib, vir_fib, virial=True):
     """Per-fiber pass: strand vectors, forces and stiffness per fiber slot, mu per entry.
 
     Outputs (all preallocated, indexed by fiber):
-      ``dvec[f, j]``, ``rlen[f, j]``: true vector and length of strand entry j (1..Z-1);
+      ``dvec[f, j]``, ``rinv[f, j]``: true vector and inverse length (0 for a zero-length
+      strand) of strand entry j (1..Z-1);
       ``fslot[f, k]``: force on the node at slot k from fiber f's strands and bends;
       ``kslot[f, k]``: diagonal stiffness estimate of that node from fiber f;
       ``mu[f, j]``, ``dmu[f, j]``: chemical potential and its n-derivative (0 at ends);
@@ -87,19 +89,20 @@ def compute_forces(R, edges, fib_nodes, Z, fn, fimg, p,
                 dvec[f, j, a] = d
                 rr += d * d
             r = np.sqrt(rr)
-            rlen[f, j] = r
-            u, dudr, m, dm, krr = stretch_terms(r, fn[f, j], k_e, c0, mode)
+            ir = 1.0 / r if r > 0.0 else 0.0
+            rinv[f, j] = ir
+            u, dudr, m, dm, krr = stretch_terms(r, 1.0 / fn[f, j], k_e, c0, mode)
             es += u
             mu[f, j] = m
             dmu[f, j] = dm
+            g = dudr * ir
             # transverse stiffness dudr/r only stiffens when the strand is in tension
             kk = krr
-            if dudr > 0.0 and r > 0.0:
-                kk += dudr / r
+            if g > 0.0:
+                kk += g
             kslot[f, j - 1] += kk
             kslot[f, j] += kk
             if r > 0.0:
-                g = dudr / r
                 x0 = dvec[f, j, 0]
                 x1 = dvec[f, j, 1]
                 x2 = dvec[f, j, 2]
@@ -125,29 +128,26 @@ def compute_forces(R, edges, fib_nodes, Z, fn, fimg, p,
         # bending at interior slots k = 1..z-2, between strands k and k+1
         if k_b > 0.0:
             for k in range(1, z - 1):
-                ra = rlen[f, k]
-                rb = rlen[f, k + 1]
-                if ra <= 0.0 or rb <= 0.0:
+                ia = rinv[f, k]
+                ib = rinv[f, k + 1]
+                if ia == 0.0 or ib == 0.0:
                     continue
-                dot = 0.0
-                for a in range(3):
-                    dot += dvec[f, k, a] * dvec[f, k + 1, a]
-                inv = 1.0 / (ra * rb)
-                c = dot * inv
-                eb += 0.5 * k_b * (c - 1.0) * (c - 1.0)
-                dudc = k_b * (c - 1.0)
-                kb = k_b * (1.0 + abs(c - 1.0)) * (1.0 / ra + 1.0 / rb) ** 2
-                kslot[f, k - 1] += kb
-                kslot[f, k] += kb
-                kslot[f, k + 1] += kb
-                ca = c / (ra * ra)
-                cb = c / (rb * rb)
                 a0 = dvec[f, k, 0]
                 a1 = dvec[f, k, 1]
                 a2 = dvec[f, k, 2]
                 b0 = dvec[f, k + 1, 0]
                 b1 = dvec[f, k + 1, 1]
                 b2 = dvec[f, k + 1, 2]
+                inv = ia * ib
+                c = (a0 * b0 + a1 * b1 + a2 * b2) * inv
+                eb += 0.5 * k_b * (c - 1.0) * (c - 1.0)
+                dudc = k_b * (c - 1.0)
+                kb = k_b * (1.0 + abs(c - 1.0)) * (ia + ib) ** 2
+                kslot[f, k - 1] += kb
+                kslot[f, k] += kb
+                kslot[f, k + 1] += kb
+                ca = c * ia * ia
+                cb = c * ib * ib
                 # gradients of U wrt the two strand vectors a = d_k, b = d_{k+1}
                 ga0 = dudc * (b0 * inv - ca * a0)
                 ga1 = dudc * (b1 * inv - ca * a1)

@@ -11,7 +11,8 @@ from numba import njit
 from .forces import compute_forces, gather_nodes
 from .motion import move_nodes
 from .sliding import slide
-from .topology import topology_pass
+from . import params as P
+from .topology import SAMPLE_STEP, cell_grid, count_samples, topology_pass
 
 OK = 0
 NEED_CAPACITY = 1
@@ -22,7 +23,8 @@ def run_steps(R, node_alive, node_fib, node_slot, free_nodes, meta,
               fib_nodes, Z, fn, fimg, edges, edges0, p,
               dt, rate, tau0, step0, nsteps, topology_every,
               dvec, rlen, fslot, kslot, mu, dmu, e_fib, vir_fib, delta, slide_count,
-              Fn, Kn, moved, changed, counters):
+              Fn, Kn, moved, changed, counters,
+              cell_start, ent_f, ent_j, ent_u, ent_x, ent_c, need):
     """Advance up to ``nsteps`` steps of size dt; returns ``(steps_done, status)``.
 
     The box edges follow ``edges0 * exp(kappa tau)``, ``kappa = rate * (1, 1, -2)``,
@@ -34,6 +36,7 @@ def run_steps(R, node_alive, node_fib, node_slot, free_nodes, meta,
     nf = Z.shape[0]
     cap = R.shape[0]
     zcap = fib_nodes.shape[1]
+    ncell = np.empty(3, np.int64)
     aff = np.empty(3)
     aff[0] = np.exp(rate * dt)
     aff[1] = aff[0]
@@ -45,10 +48,15 @@ def run_steps(R, node_alive, node_fib, node_slot, free_nodes, meta,
                 if Z[f] > zmax:
                     zmax = Z[f]
             # each fiber changes at most once per pass: one more slot, at most nf new ids
-            if zmax + 1 > zcap or meta[0] + cap - meta[1] < nf:
+            h = SAMPLE_STEP * p[P.CUTOFF]
+            need[0] = count_samples(R, edges, fib_nodes, Z, fimg, h)
+            need[1] = cell_grid(edges, p[P.CUTOFF] + 0.5 * h, ncell) + 1
+            if (zmax + 1 > zcap or meta[0] + cap - meta[1] < nf
+                    or need[0] > ent_f.shape[0] or need[1] > cell_start.shape[0]):
                 return s, NEED_CAPACITY
             topology_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
-                          free_nodes, meta, p, changed, counters)
+                          free_nodes, meta, p, changed, counters,
+                          cell_start, ent_f, ent_j, ent_u, ent_x, ent_c)
         compute_forces(R, edges, fib_nodes, Z, fn, fimg, p,
                        dvec, rlen, fslot, kslot, mu, dmu, e_fib, vir_fib, False)
         gather_nodes(node_alive, node_fib, node_slot, fslot, kslot, Fn, Kn)

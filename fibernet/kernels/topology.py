@@ -149,30 +149,62 @@ def _sample_cell(x, edges, ncell):
 
 
 @njit(cache=True)
-def build_strand_cells(R, edges, fib_nodes, Z, fimg, h, ncell, cell_start):
+def count_samples(R, edges, fib_nodes, Z, fimg, h):
+    """Cell-list entries the strands need now: per strand ceil(r/h) + 1 samples.
+
+    A removal merges two strands into one of at most their summed length, so the
+    count before a pass bounds the count after its removals.
+    """
+    total = 0
+    for f in range(Z.shape[0]):
+        for j in range(1, Z[f]):
+            ia = fib_nodes[f, j - 1]
+            ib = fib_nodes[f, j]
+            rr = 0.0
+            for a in range(3):
+                d = R[ib, a] - R[ia, a] + fimg[f, j, a] * edges[a]
+                rr += d * d
+            total += int(np.ceil(np.sqrt(rr) / h)) + 1
+    return total
+
+
+@njit(cache=True)
+def cell_grid(edges, width, ncell):
+    """Cells per edge, each at least ``width`` wide; returns the cell count."""
+    for a in range(3):
+        ncell[a] = max(1, int(edges[a] / width))
+    return ncell[0] * ncell[1] * ncell[2]
+
+
+@njit(cache=True)
+def build_strand_cells(R, edges, fib_nodes, Z, fimg, h, ncell, cell_start,
+                       ent_f, ent_j, ent_u, ent_x, ent_c):
     """Cell list of sample points spaced <= h along every strand, stored in cell order.
 
     A point at parameter u (0..1) on strand (f, j) is kept with its wrapped position.
     A strand passing within ``rc`` of a point P has a sample within ``rc + h/2`` of P,
     so with cell widths >= rc + h/2 the 27 cells around P hold every candidate.
-    Returns ``(ent_f, ent_j, ent_u, ent_x)`` with the entries of cell c at
-    ``cell_start[c]:cell_start[c+1]`` (``cell_start`` has ncell.prod() + 1 slots).
-    Two passes (count, then fill) so that entries land in place, contiguous per cell.
+    Entries of cell c end up at ``cell_start[c]:cell_start[c+1]``. The buffers are
+    the caller's (sized by ``count_samples``) and reused from pass to pass: fresh
+    large arrays every pass cost more in page faults than the build itself.
+    Two walks over the strands in the same order: bin (cell ids kept in ``ent_c``),
+    then place each sample at its cell's cursor.
     """
     ncells = ncell[0] * ncell[1] * ncell[2]
     for c in range(ncells + 1):
         cell_start[c] = 0
+    inv = np.empty(3)
+    scale = np.empty(3)
+    for a in range(3):
+        inv[a] = 1.0 / edges[a]
+        scale[a] = ncell[a] * inv[a]
     x = np.empty(3)
-    for sweep in range(2):
-        if sweep == 1:
+    for walk in range(2):
+        if walk == 1:
             for c in range(ncells):
                 cell_start[c + 1] += cell_start[c]
-            n = cell_start[ncells]
-            ent_f = np.empty(n, np.int32)
-            ent_j = np.empty(n, np.int32)
-            ent_u = np.empty(n)
-            ent_x = np.empty((n, 3))
-            cursor = cell_start[:ncells].copy()
+            # cell_start[c] now serves as the cursor of cell c; restored below
+        e = 0
         for f in range(Z.shape[0]):
             for j in range(1, Z[f]):
                 ia = fib_nodes[f, j - 1]
@@ -181,24 +213,39 @@ def build_strand_cells(R, edges, fib_nodes, Z, fimg, h, ncell, cell_start):
                 d1 = R[ib, 1] - R[ia, 1] + fimg[f, j, 1] * edges[1]
                 d2 = R[ib, 2] - R[ia, 2] + fimg[f, j, 2] * edges[2]
                 m = int(np.ceil(np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) / h))
+                du = 1.0 / m if m > 0 else 0.0
                 for q in range(m + 1):
-                    u = q / m if m > 0 else 0.0
-                    x[0] = wrap_component(R[ia, 0] + u * d0, edges[0])
-                    x[1] = wrap_component(R[ia, 1] + u * d1, edges[1])
-                    x[2] = wrap_component(R[ia, 2] + u * d2, edges[2])
-                    ci = _sample_cell(x, edges, ncell)
-                    if sweep == 0:
+                    u = q * du
+                    x[0] = R[ia, 0] + u * d0
+                    x[1] = R[ia, 1] + u * d1
+                    x[2] = R[ia, 2] + u * d2
+                    ci = 0
+                    for a in range(3):
+                        y = x[a] - edges[a] * np.floor(x[a] * inv[a])
+                        if y >= edges[a] or y < 0.0:
+                            y = wrap_component(x[a], edges[a])
+                        x[a] = y
+                        c = int(y * scale[a])
+                        if c >= ncell[a]:
+                            c = ncell[a] - 1
+                        ci = ci * ncell[a] + c
+                    if walk == 0:
+                        ent_c[e] = ci
                         cell_start[ci + 1] += 1
                     else:
-                        e = cursor[ci]
-                        cursor[ci] += 1
-                        ent_f[e] = f
-                        ent_j[e] = j
-                        ent_u[e] = u
-                        ent_x[e, 0] = x[0]
-                        ent_x[e, 1] = x[1]
-                        ent_x[e, 2] = x[2]
-    return ent_f, ent_j, ent_u, ent_x
+                        k = cell_start[ci]
+                        cell_start[ci] = k + 1
+                        ent_f[k] = f
+                        ent_j[k] = j
+                        ent_u[k] = u
+                        ent_x[k, 0] = x[0]
+                        ent_x[k, 1] = x[1]
+                        ent_x[k, 2] = x[2]
+                    e += 1
+    # each cursor stopped at the next cell's start: shift back by one cell
+    for c in range(ncells, 0, -1):
+        cell_start[c] = cell_start[c - 1]
+    cell_start[0] = 0
 
 
 @njit(cache=True)
@@ -418,8 +465,13 @@ def wants_creation(Z, fn, p, changed):
 
 @njit(cache=True)
 def topology_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
-                  free_nodes, meta, p, changed, counters):
-    """One pass: removals, then creations against a fresh strand cell list."""
+                  free_nodes, meta, p, changed, counters,
+                  cell_start, ent_f, ent_j, ent_u, ent_x, ent_c):
+    """One pass: removals, then creations against a fresh strand cell list.
+
+    The cell-list buffers must hold ``count_samples`` entries and
+    ``cell_grid`` + 1 cell starts (``run_steps`` checks before each pass).
+    """
     for f in range(Z.shape[0]):
         changed[f] = False
     removal_pass(fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
@@ -428,12 +480,10 @@ def topology_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_al
         return
     rc = p[P.CUTOFF]
     h = SAMPLE_STEP * rc
-    width = rc + 0.5 * h
     ncell = np.empty(3, np.int64)
-    for a in range(3):
-        ncell[a] = max(1, int(edges[a] / width))
-    cell_start = np.empty(ncell[0] * ncell[1] * ncell[2] + 1, np.int64)
-    ent_f, ent_j, ent_u, ent_x = build_strand_cells(R, edges, fib_nodes, Z, fimg, h, ncell, cell_start)
+    cell_grid(edges, rc + 0.5 * h, ncell)
+    build_strand_cells(R, edges, fib_nodes, Z, fimg, h, ncell, cell_start,
+                       ent_f, ent_j, ent_u, ent_x, ent_c)
     creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
                   free_nodes, meta, p, changed, counters,
                   ncell, cell_start, ent_f, ent_j, ent_u, ent_x)
