@@ -50,18 +50,18 @@ def find_contacts(centers, dirs, length, edges, n_target, gap, reach):
     """Closest-first contacts; returns (pairs (k, 5), arcs (k, 2), D_c)."""
     n_rods = centers.shape[0]
     h = min(0.5, length / 4)
+    acc = np.zeros(0, np.int64)
+    max_out = max(1024, 4 * n_target)
     for _ in range(12):
-        max_out = max(1024, 64 * n_target)
         while True:
-            buf = np.empty((max_out, 5), np.int64)
-            n = K.candidate_pairs(centers, dirs, length, edges, reach + h, h, buf, max_out)
+            pairs = np.empty((max_out, 5), np.int64)
+            geo = np.empty((max_out, 3))
+            n = K.close_pairs(centers, dirs, length, edges, reach, h, pairs, geo, max_out)
             if n >= 0:
                 break
-            max_out *= 4
-        pairs = np.unique(buf[:n], axis=0)
-        geo = K.pair_distances(pairs, centers, dirs, length, edges)
-        keep = geo[:, 0] < reach
-        pairs, geo = pairs[keep], geo[keep]
+            max_out *= 2
+        pairs, first = np.unique(pairs[:n], axis=0, return_index=True)
+        geo = geo[:n][first]
         order = np.argsort(geo[:, 0], kind="stable")
         max_per_rod = int(length / max(gap, 1e-9)) + 2
         acc = K.greedy_contacts(order, pairs, geo[:, 1:], n_rods, length, gap, n_target, max_per_rod)

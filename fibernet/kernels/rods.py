@@ -37,39 +37,40 @@ def segment_closest(c1, u1, h1, c2, u2, h2):
 
 
 @njit(cache=True)
-def candidate_pairs(centers, dirs, length, edges, reach, h, out, max_out):
-    """Rod pairs (i < j, image m of rod j) whose samples come within ``reach``.
+def close_pairs(centers, dirs, length, edges, reach, h, out_pairs, out_geo, max_out):
+    """Rod pairs (i < j, image m of rod j) whose closest approach is below ``reach``.
 
-    Writes rows ``(i, j, mx, my, mz)`` into ``out``; returns the row count, or -1 if
-    ``max_out`` rows were not enough. Rows may repeat.
+    Writes rows ``(i, j, mx, my, mz)`` into ``out_pairs`` and ``(distance, s_i, s_j)``
+    into ``out_geo``; returns the row count, or -1 if ``max_out`` rows were not
+    enough. Each contact is recorded once: only by the pair of samples nearest to
+    its two closest points (that pair is always within ``reach + h``), so no
+    candidate list with duplicates is ever held. Rows may still repeat when a box
+    edge has fewer than three cells (neighbour cells alias); the caller dedupes.
     """
     nr = centers.shape[0]
     m = int(np.ceil(length / h))
+    spacing = length / m
     ns = nr * (m + 1)
+    cut = reach + h
     ncell = np.empty(3, np.int64)
     for a in range(3):
-        ncell[a] = max(1, int(edges[a] / reach))
+        ncell[a] = max(1, int(edges[a] / cut))
     nc = ncell[0] * ncell[1] * ncell[2]
     pos = np.empty((ns, 3))
-    upos = np.empty((ns, 3))
-    rod = np.empty(ns, np.int64)
     cell = np.empty(ns, np.int64)
     start = np.zeros(nc + 1, np.int64)
     q = 0
     for i in range(nr):
         for k in range(m + 1):
-            s = -0.5 * length + length * k / m
+            s = -0.5 * length + spacing * k
             ci = 0
             for a in range(3):
-                x = centers[i, a] + s * dirs[i, a]
-                upos[q, a] = x
-                xw = wrap_component(x, edges[a])
+                xw = wrap_component(centers[i, a] + s * dirs[i, a], edges[a])
                 pos[q, a] = xw
                 c = int(xw / edges[a] * ncell[a])
                 if c >= ncell[a]:
                     c = ncell[a] - 1
                 ci = ci * ncell[a] + c
-            rod[q] = i
             cell[q] = ci
             start[ci + 1] += 1
             q += 1
@@ -80,10 +81,14 @@ def candidate_pairs(centers, dirs, length, edges, reach, h, out, max_out):
     for q in range(ns):
         order[cur[cell[q]]] = q
         cur[cell[q]] += 1
-    r2 = reach * reach
+    cut2 = cut * cut
+    half = 0.5 * length
+    c2 = np.empty(3)
+    img = np.empty(3, np.int64)
     nout = 0
     for q in range(ns):
-        i = rod[q]
+        i = q // (m + 1)
+        ki = q - i * (m + 1)
         c = cell[q]
         cz = c % ncell[2]
         cy = (c // ncell[2]) % ncell[1]
@@ -91,11 +96,11 @@ def candidate_pairs(centers, dirs, length, edges, reach, h, out, max_out):
         for ox in range(-1, 2):
             for oy in range(-1, 2):
                 for oz in range(-1, 2):
-                    c2 = (((cx + ox) % ncell[0]) * ncell[1] + (cy + oy) % ncell[1]) * ncell[2] \
+                    cn = (((cx + ox) % ncell[0]) * ncell[1] + (cy + oy) % ncell[1]) * ncell[2] \
                         + (cz + oz) % ncell[2]
-                    for pp in range(start[c2], start[c2 + 1]):
+                    for pp in range(start[cn], start[cn + 1]):
                         q2 = order[pp]
-                        j = rod[q2]
+                        j = q2 // (m + 1)
                         if j <= i:
                             continue
                         dd = 0.0
@@ -103,35 +108,36 @@ def candidate_pairs(centers, dirs, length, edges, reach, h, out, max_out):
                             x = pos[q2, a] - pos[q, a]
                             x -= edges[a] * np.rint(x / edges[a])
                             dd += x * x
-                        if dd < r2:
-                            if nout >= max_out:
-                                return -1
-                            out[nout, 0] = i
-                            out[nout, 1] = j
-                            for a in range(3):
-                                # image of rod j that brings its sample next to rod i's
-                                out[nout, 2 + a] = np.int64(np.rint((upos[q, a] - upos[q2, a]) / edges[a]))
-                            nout += 1
+                        if dd >= cut2:
+                            continue
+                        kj = q2 - j * (m + 1)
+                        si = -half + spacing * ki
+                        sj = -half + spacing * kj
+                        for a in range(3):
+                            # image of rod j that brings its sample next to rod i's
+                            xi = centers[i, a] + si * dirs[i, a]
+                            xj = centers[j, a] + sj * dirs[j, a]
+                            img[a] = np.int64(np.rint((xi - xj) / edges[a]))
+                            c2[a] = centers[j, a] + img[a] * edges[a]
+                        d, s1, s2 = segment_closest(centers[i], dirs[i], half, c2, dirs[j], half)
+                        if d >= reach:
+                            continue
+                        # record only from the samples nearest the closest points
+                        if int(np.rint((s1 + half) / spacing)) != ki or \
+                                int(np.rint((s2 + half) / spacing)) != kj:
+                            continue
+                        if nout >= max_out:
+                            return -1
+                        out_pairs[nout, 0] = i
+                        out_pairs[nout, 1] = j
+                        out_pairs[nout, 2] = img[0]
+                        out_pairs[nout, 3] = img[1]
+                        out_pairs[nout, 4] = img[2]
+                        out_geo[nout, 0] = d
+                        out_geo[nout, 1] = s1
+                        out_geo[nout, 2] = s2
+                        nout += 1
     return nout
-
-
-@njit(cache=True)
-def pair_distances(pairs, centers, dirs, length, edges):
-    """Exact closest approach of each candidate pair: (distance, s_i, s_j)."""
-    n = pairs.shape[0]
-    out = np.empty((n, 3))
-    c2 = np.empty(3)
-    h = 0.5 * length
-    for k in range(n):
-        i = pairs[k, 0]
-        j = pairs[k, 1]
-        for a in range(3):
-            c2[a] = centers[j, a] + pairs[k, 2 + a] * edges[a]
-        d, s, t = segment_closest(centers[i], dirs[i], h, c2, dirs[j], h)
-        out[k, 0] = d
-        out[k, 1] = s
-        out[k, 2] = t
-    return out
 
 
 @njit(cache=True)
