@@ -117,7 +117,7 @@ def assemble(centers, dirs, length, edges, pairs, arcs, n_t, c0) -> Network:
     order = np.lexsort((arc, rod))
     rod, arc, node, frame, col = rod[order], arc[order], node[order], frame[order], col[order]
     Z = np.bincount(rod, minlength=n_rods).astype(np.int32)
-    zcap = int(Z.max()) + 8
+    zcap = int(Z.max()) + 4
     net = Network.empty(n_rods, node_capacity=2 * nc + 64, z_capacity=zcap, edges=edges, n_t=n_t)
     first = np.concatenate([[0], np.cumsum(Z)])
     slot = np.arange(rod.size) - first[rod]

@@ -57,14 +57,14 @@ class Workspace:
             self.fit_cells(1, 2)
 
     def fit_cells(self, entries: int, cells: int) -> None:
-        """Cell-list buffers of the contact search, reused across passes (grown 1.5x)."""
-        n = int(entries * 1.5) + 16
-        self.cell_start = np.zeros(max(int(cells * 1.5) + 1, 2), np.int64)
+        """Cell-list buffers of the contact search, reused across passes (grown 1.25x)."""
+        n = int(entries * 1.25) + 16
+        self.cell_start = np.zeros(max(int(cells * 1.25) + 1, 2), np.int64)
         self.ent_f = np.zeros(n, np.int32)
         self.ent_j = np.zeros(n, np.int32)
         self.ent_u = np.zeros(n)
         self.ent_x = np.zeros((n, 3))
-        self.ent_c = np.zeros(n, np.int64)
+        self.ent_c = np.zeros(n, np.int32)
         self.need = np.zeros(2, np.int64)
 
 
@@ -104,7 +104,7 @@ class Simulation:
     # ---- the compiled loop -------------------------------------------------------
     def _ensure_capacity(self) -> None:
         net = self.net
-        if net.reserve(spare_nodes=2 * net.n_fibers, z_headroom=4) or self.ws.shape != (
+        if net.reserve(spare_nodes=2 * net.n_fibers, z_headroom=2) or self.ws.shape != (
                 net.n_fibers, net.z_capacity, net.node_capacity):
             self.ws.fit(net)
 
@@ -126,7 +126,7 @@ class Simulation:
             c.time += k * dt
             c.stage_time += k * dt
             if status == NEED_CAPACITY:
-                net.reserve(spare_nodes=2 * net.n_fibers, z_headroom=4)
+                net.reserve(spare_nodes=2 * net.n_fibers, z_headroom=2)
                 self.ws.fit(net)
                 if ws.need[0] > ws.ent_f.shape[0] or ws.need[1] > ws.cell_start.shape[0]:
                     ws.fit_cells(ws.need[0], ws.need[1])

@@ -145,7 +145,8 @@ class Network:
             grown = True
         zmax = int(self.Z.max()) if self.n_fibers else 0
         if zmax + z_headroom > self.z_capacity:
-            new = max(zmax + z_headroom, 2 * self.z_capacity)
+            # rows are padded to the longest fiber: grow gently, the padding is memory
+            new = max(zmax + z_headroom, int(1.25 * self.z_capacity) + 1)
             nf = self.n_fibers
             fib_nodes = np.full((nf, new), -1, np.int32)
             fib_nodes[:, : self.z_capacity] = self.fib_nodes

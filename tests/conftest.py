@@ -65,5 +65,5 @@ def topology_pass(net, p, changed=None, counters=None):
     T.topology_pass(net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg, net.node_slot,
                     net.node_fib, net.node_alive, net.free_nodes, net.meta, p, changed, counters,
                     np.zeros(cells, np.int64), np.zeros(n, np.int32), np.zeros(n, np.int32),
-                    np.zeros(n), np.zeros((n, 3)), np.zeros(n, np.int64))
+                    np.zeros(n), np.zeros((n, 3)), np.zeros(n, np.int32))
     return counters
