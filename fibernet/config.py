@@ -202,6 +202,14 @@ SCHEMA: tuple[Field, ...] = (
     Field("model.F_y_slide", OPT_FLOAT, None, _FORCE,
           "Yield force for fiber sliding through a slip-link; `model.F_y` when absent.",
           _NONNEG, default_from="model.F_y"),
+    Field("model.F_y_end", OPT_FLOAT, None, _FORCE,
+          "Yield force for sliding through the end slip-link of a fiber (between its last "
+          "strand and its dangling end); `model.F_y_slide` when absent.",
+          _NONNEG, default_from="model.F_y_slide"),
+    Field("model.yield_rule", STR, "gate", "-",
+          'How a yield force acts: "gate" (the paper: move with the full force F when |F| > F_y, '
+          'else not at all) or "bingham" (move with F - F_y F/|F| when |F| > F_y).',
+          choices=("gate", "bingham")),
     Field("model.stretch", STR, "paper", "-",
           'Stretch energy of a strand: "paper" = eq. 3 as printed, 0.5 k_e (r/n - r0/n0)^2 '
           '(stiffness k_e/n^2); "hookean" = 0.5 k_e n (r/n - r0/n0)^2 (stiffness k_e/n, an elastic '
@@ -348,6 +356,8 @@ class ModelConfig:
     k_b: float
     F_y: float
     F_y_slide: float
+    F_y_end: float
+    yield_rule: str
     stretch: str
     end_window: tuple[float, float]
     contact_cutoff: float

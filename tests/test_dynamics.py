@@ -19,7 +19,7 @@ def slide_once(net, p, dt):
 def test_sliding_conserves_n_and_respects_floor():
     cfg, net = perturbed_network("paper", seed=11)
     p = params_for(cfg)
-    p[P.F_Y_SLIDE] = 0.0
+    p[P.F_Y_SLIDE] = p[P.F_Y_END] = 0.0
     n_min = p[P.N_MIN]
     for _ in range(200):
         slide_once(net, p, 0.05)
@@ -35,10 +35,10 @@ def test_yield_threshold_gates_sliding():
     cfg, net = perturbed_network("paper", seed=12)
     p = params_for(cfg)
     before = net.fn.copy()
-    p[P.F_Y_SLIDE] = 1e9
+    p[P.F_Y_SLIDE] = p[P.F_Y_END] = 1e9
     slide_once(net, p, 0.05)
     assert np.array_equal(net.fn, before)
-    p[P.F_Y_SLIDE] = 0.1
+    p[P.F_Y_SLIDE] = p[P.F_Y_END] = 0.1
     mu, ws = slide_once(net, p, 0.05)
     moved = net.fn != before
     assert moved.any()
@@ -101,7 +101,7 @@ def test_relaxation_lowers_energy_without_topology():
     cfg, net = perturbed_network("paper", seed=14)
     p = params_for(cfg)
     p[P.F_Y] = 0.0
-    p[P.F_Y_SLIDE] = 0.0
+    p[P.F_Y_SLIDE] = p[P.F_Y_END] = 0.0
     aff = np.ones(3)
     moved = np.zeros(net.node_capacity, np.int8)
     U_prev = evaluate(net, p)[0]
@@ -152,3 +152,48 @@ def test_yield_cap_does_not_bind_for_small_dt():
         slide(t.Z, t.fn, ws.mu, ws.dmu, p, 1e-7, ws.delta, ws.slide_count)
     # almost nowhere: only links whose force is within ~1e-7 K of the threshold
     assert np.mean(a.R != b.R) < 1e-3 and np.mean(a.fn != b.fn) < 1e-3
+
+
+def test_end_threshold_gates_only_end_slip_links():
+    cfg, net = perturbed_network("paper", seed=17)
+    p = params_for(cfg)
+    p[P.F_Y_SLIDE] = 1e9   # interior slip-links pinned
+    p[P.F_Y_END] = 0.0     # end slip-links free
+    _, ws = slide_once(net, p, 0.01)
+    for f in range(net.n_fibers):
+        z = net.Z[f]
+        for k in range(z):
+            if 0 < k < z - 1:
+                assert ws.delta[f, k] == 0.0
+    ends = [ws.delta[f, k] for f in range(net.n_fibers) for k in (0, net.Z[f] - 1) if net.Z[f] >= 2]
+    assert np.count_nonzero(ends) > 10
+    np.testing.assert_allclose(net.fiber_n_sum(), net.n_t, atol=1e-12)
+
+
+def test_bingham_rule_drives_with_excess_force():
+    cfg, net = perturbed_network("paper", seed=18)
+    p = params_for(cfg)
+    p[P.BINGHAM] = 1.0
+    _, F, mu, _, ws = evaluate(net, p)
+    dt = 0.01
+    R0 = net.R.copy()
+    move_nodes(net.R, net.node_alive, ws.Fn, ws.Kn, p, dt, np.ones(3),
+               np.zeros(net.node_capacity, np.int8))
+    fm = np.linalg.norm(F, axis=1)
+    sel = net.node_alive & (fm > p[P.F_Y])
+    expect = R0[sel] + (dt / (p[P.ZETA] + dt * ws.Kn[sel]) * (1 - p[P.F_Y] / fm[sel]))[:, None] * F[sel]
+    np.testing.assert_allclose(net.R[sel], expect, rtol=1e-13, atol=1e-13)
+    assert np.array_equal(net.R[net.node_alive & ~sel], R0[net.node_alive & ~sel])
+    # sliding: drive f_t - F_y sign(f_t), conserved
+    p[P.YIELD_CAP] = 0.0
+    slide(net.Z, net.fn, ws.mu, ws.dmu, p, dt, ws.delta, ws.slide_count)
+    for f in range(0, net.n_fibers, 7):
+        for k in range(net.Z[f]):
+            ft = mu[f, k] - mu[f, k + 1]
+            fy = p[P.F_Y_SLIDE]
+            kk = max(ws.dmu[f, k] + ws.dmu[f, k + 1], 0.0)
+            want = dt * (ft - fy * np.sign(ft)) / (p[P.ZETA_S] + dt * kk) if abs(ft) > fy else 0.0
+            # the floor may scale transfers down, never up or across zero
+            assert abs(ws.delta[f, k]) <= abs(want) + 1e-15
+            assert ws.delta[f, k] * want >= 0
+    np.testing.assert_allclose(net.fiber_n_sum(), net.n_t, atol=1e-12)

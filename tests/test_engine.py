@@ -119,3 +119,14 @@ def test_longer_fibers_give_higher_stress():
         _, res[n_t] = run(cfg)
     for d in (0.8, 0.6):
         assert sigma_at(res[10.0], d) > 2 * sigma_at(res[3.0], d)
+
+
+def test_defaults_are_the_literal_reading(base_run):
+    """Spelling out the literal reading's options changes nothing, bit for bit."""
+    _, rec = base_run
+    cfg = small_config(model={"F_y_slide": 0.1, "F_y_end": 0.1, "yield_rule": "gate",
+                              "stretch": "paper"})
+    _, rec2 = run(cfg)
+    assert [s["sigma_c"] for s in rec2.samples] == [s["sigma_c"] for s in rec.samples]
+    _, rec3 = run(small_config(model={"F_y_end": 0.01}))
+    assert [s["sigma_c"] for s in rec3.samples] != [s["sigma_c"] for s in rec.samples]

@@ -2,6 +2,9 @@ r"""Overdamped, yield-gated slip-link motion in the deforming box (eq. 1 of the 
 
 .. math::  \zeta (dR/dt - \kappa R) = F_t \quad\text{if } |F_t| > F_y, \qquad dR/dt = \kappa R \text{ otherwise}
 
+("gate", the paper's rule). ``model.yield_rule = "bingham"`` drives with
+``F_t - F_y F_t/|F_t|`` instead.
+
 One step: ``R <- exp(kappa dt) R + c F`` with ``c = dt / (zeta + dt K)``, ``K`` the node's
 diagonal stiffness estimate (linearly implicit; explicit Euler as dt -> 0). With
 ``numerics.yield_cap`` the step is also capped at ``c <= (|F| - F_y) / (K |F|)``, the
@@ -26,6 +29,7 @@ def move_nodes(R, node_alive, F, K, p, dt, aff, moved):
     fy = p[P.F_Y]
     fy2 = fy * fy
     yield_cap = p[P.YIELD_CAP] != 0.0
+    bingham = p[P.BINGHAM] != 0.0
     for i in prange(R.shape[0]):
         if not node_alive[i]:
             moved[i] = 0
@@ -33,7 +37,11 @@ def move_nodes(R, node_alive, F, K, p, dt, aff, moved):
         f2 = F[i, 0] * F[i, 0] + F[i, 1] * F[i, 1] + F[i, 2] * F[i, 2]
         if f2 > fy2:
             c = dt / (zeta + dt * K[i])
-            if yield_cap and K[i] > 0.0:
+            if bingham:
+                # move with F - F_y F/|F|: the same direction, a shorter drive; since
+                # c < 1/K this never passes the yield surface, so no cap is needed
+                c *= 1.0 - fy / np.sqrt(f2)
+            elif yield_cap and K[i] > 0.0:
                 # a stiff node would jump past the yield surface |F| = F_y (down to F = 0
                 # for dt K >> zeta) and lose force the exact motion keeps: stop at it
                 fm = np.sqrt(f2)

@@ -20,7 +20,9 @@ CUTOFF = 11    # contact search radius
 STRETCH = 12   # 0 = eq. 3 as printed ("paper"), 1 = Hookean
 N0 = 13
 YIELD_CAP = 14  # 1: implicit steps stop at the yield surface (numerics.yield_cap)
-SIZE = 15
+F_Y_END = 15    # yield force on sliding through a fiber's end slip-link
+BINGHAM = 16    # 1: drive reduced by the yield force (model.yield_rule = "bingham")
+SIZE = 17
 
 STRETCH_MODES = {"paper": 0, "hookean": 1}
 
@@ -44,4 +46,6 @@ def pack(config):
     p[STRETCH] = STRETCH_MODES[m.stretch]
     p[N0] = m.n0
     p[YIELD_CAP] = 1.0 if config.numerics.yield_cap else 0.0
+    p[F_Y_END] = m.F_y_end
+    p[BINGHAM] = 1.0 if m.yield_rule == "bingham" else 0.0
     return p

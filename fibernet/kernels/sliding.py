@@ -5,7 +5,9 @@ slip-link) to entry ``b = k + 1`` (after it) driven by
 
 .. math::  f_t = \mu_a - \mu_b, \qquad \zeta_s\, dn_b/dt = -\zeta_s\, dn_a/dt = f_t \quad (|f_t| > F_{y,slide})
 
-and not at all otherwise. The step is diagonally linearly implicit,
+and not at all otherwise ("gate", the paper's rule; the threshold is ``F_y_end`` at
+a fiber's first and last slip-link). With ``model.yield_rule = "bingham"`` the drive
+is ``f_t - F_y sign(f_t)`` instead. The step is diagonally linearly implicit,
 ``dn = dt f_t / (zeta_s + dt k)`` with ``k = max(dmu_a/dn_a + dmu_b/dn_b, 0)``, which
 tends to explicit Euler as dt -> 0. Transfers are then scaled down per donor entry
 so that no n falls below ``n_min``; every transfer removes from one entry exactly
@@ -23,18 +25,27 @@ def slide(Z, fn, mu, dmu, p, dt, delta, slide_count):
     ``slide_count[f]`` receives the number of slip-links of fiber f that slid.
     """
     zeta_s = p[P.ZETA_S]
-    fy = p[P.F_Y_SLIDE]
+    fy_in = p[P.F_Y_SLIDE]
+    fy_end = p[P.F_Y_END]
     yield_cap = p[P.YIELD_CAP] != 0.0
+    bingham = p[P.BINGHAM] != 0.0
     n_min = p[P.N_MIN]
     for f in prange(Z.shape[0]):
         z = Z[f]
         cnt = 0
         for k in range(z):
             ft = mu[f, k] - mu[f, k + 1]
+            fy = fy_end if (k == 0 or k == z - 1) else fy_in
             if abs(ft) > fy:
                 kk = dmu[f, k] + dmu[f, k + 1]
                 if kk < 0.0:
                     kk = 0.0
+                if bingham:
+                    # drive reduced by the threshold; never reaches past it, so no cap
+                    drive = ft - fy if ft > 0.0 else ft + fy
+                    delta[f, k] = dt * drive / (zeta_s + dt * kk)
+                    cnt += 1
+                    continue
                 d = dt * ft / (zeta_s + dt * kk)
                 if yield_cap and kk > 0.0:
                     # stop at |f_t| = F_y_slide instead of jumping past it (see motion.py)
