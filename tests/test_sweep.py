@@ -23,30 +23,11 @@ from fibernet import sweep as sw
 from fibernet.config import config_from_dict, load_config
 from fibernet.output import is_complete, read
 
+from test_cli import TINY as CLI_TINY
 from test_cli import all_text, assert_user_error, invoke, stderr_of, write
 
-TINY = """\
-seed = 3
-
-[box]
-L = 6.0
-
-[network]
-n_t = 5.0
-
-[relax]
-t_max = 2.0
-t_min = 1.0
-sample_dt = 1.0
-
-[compress]
-rate = 0.2
-d_final = 0.5
-
-[numerics]
-dt = 0.02
-threads = 1
-"""
+# the CLI tests' tiny run, on one thread so that parallel points do not oversubscribe
+TINY = CLI_TINY + "threads = 1\n"
 
 LENGTHS = "3,5"
 FILES = ["n_t-3.h5", "n_t-5.h5"]
@@ -541,6 +522,12 @@ def test_paper_configs():
     fig3 = load_config(repo / "configs" / "paper-fig3.toml")
     paper = load_config(repo / "configs" / "paper.toml")
     assert fig2.compress.rate == 1e-2 and fig3.network.n_t == 10.0
-    assert fig2 == paper and fig3 == paper  # the paper's system; the sweep varies one key
+    literal = load_config(repo / "configs" / "paper-fig3-literal.toml")
+    soft = load_config(repo / "configs" / "paper-soft-slide.toml")
+    # the paper's system; the sweep varies one key. Fig. 3 uses the soft-slide reading
+    # (docs/rate-study.md), which differs from the literal one in F_y_slide only
+    assert fig2 == paper and literal == paper and fig3 == soft
+    assert soft.replace(**{"model.F_y_slide": paper.model.F_y_slide}) == paper
+    assert soft.model.F_y_slide == 1e-3 and soft.model.F_y == 0.1
     assert len(sw.make_plan(fig2, "network.n_t", [3, 5, 10, 20], "x")) == 4
     assert len(sw.make_plan(fig3, "compress.rate", [1e-3, 3e-3, 1e-2, 3e-2, 1e-1], "x")) == 5
