@@ -1,9 +1,12 @@
 """Command line: parse, load, call, report. No physics here."""
 from __future__ import annotations
 
+import contextlib
 import os
 import shlex
+import signal
 import sys
+import threading
 from importlib import resources
 
 import click
@@ -55,6 +58,13 @@ def main():
       fibernet run                          # the embedded quickstart config
       fibernet run configs/paper.toml -o paper.h5
       fibernet validate configs/paper.toml --set compress.rate=1e-3
+      fibernet resume paper.h5              # after an interruption
+      fibernet inspect paper.h5
+
+    \b
+    Exit codes: 0 done; 1 the run failed (a fault, reported with step, time and
+    d/d0); 2 a mistake in the inputs or a file problem (one line on stderr);
+    130 / 143 stopped by SIGINT / SIGTERM with a checkpoint to resume from.
     """
 
 
@@ -64,25 +74,31 @@ def main():
               help="Output HDF5 file (default: CONFIG's name with .h5, in the current directory).")
 @set_option
 @click.option("--overwrite", is_flag=True, help="Replace an existing output file.")
+@click.option("--resume", is_flag=True,
+              help="Continue OUT from its checkpoint (OUT.ckpt) if it has one; a finished OUT "
+                   "is left as it is; otherwise the run starts. Refused if the config differs "
+                   "in anything but threads, check_every and output cadence.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress output and no summary.")
-def run(config, out, overrides, overwrite, quiet):
+def run(config, out, overrides, overwrite, resume, quiet):
     """Build, relax and compress one network; write one HDF5 file.
 
     Without CONFIG the embedded quickstart config runs (a small box, under a
     minute). Progress goes to stderr: a live bar on a terminal, a log line every
     output.progress_every seconds otherwise.
 
+    The run checkpoints to OUT.ckpt every output.checkpoint_every seconds and at
+    the end of each stage. SIGINT (Ctrl-C) or SIGTERM stops it at the next safe
+    point with a checkpoint (exit 130 / 143); `fibernet resume OUT` continues it,
+    and the result is the same to the bit as an uninterrupted run's.
+
     \b
     Examples:
       fibernet run configs/quickstart.toml
       fibernet run configs/paper.toml -o paper.h5 --set network.n_t=20
       fibernet run configs/paper.toml --set hold.t=50 --overwrite
+      fibernet run configs/paper.toml -o paper.h5 --resume     # in a requeued batch job
     """
-    from .build import BuildError
-    from .engine import SimulationError
-    from .output import OutputError
-    from .progress import Reporter
-    from .runner import run as run_config
+    from . import checkpoint
 
     path = config or default_config_path()
     cfg = _load(path, overrides)
@@ -90,17 +106,159 @@ def run(config, out, overrides, overwrite, quiet):
         out = os.path.splitext(os.path.basename(path))[0] + ".h5"
     if os.path.isdir(out):
         raise UserError(f"output path {out} is a directory; expected a file name such as {out}/run.h5")
-    if os.path.exists(out) and not overwrite:
-        raise UserError(f"output file {out} exists; use --overwrite to replace it or -o to choose another")
+    if resume and overwrite:
+        raise UserError("--resume and --overwrite exclude each other")
+    if not resume and not overwrite:
+        cpath = checkpoint.path_for(out)
+        if os.path.lexists(cpath):
+            raise UserError(f"{cpath} holds a checkpoint of an unfinished run of {out}; use --resume "
+                            f"to continue it or --overwrite to start over")
+        if os.path.exists(out):
+            raise UserError(f"output file {out} exists; use --overwrite to replace it or -o to choose another")
+    _run(cfg, out, overwrite=overwrite, resume=resume, quiet=quiet)
+
+
+def _run(cfg, out, *, overwrite, resume, quiet):
+    """Run with signal handling and map every outcome to its message and exit code."""
+    from . import checkpoint
+    from .build import BuildError
+    from .engine import SimulationError
+    from .output import OutputError
+    from .progress import Reporter
+    from .runner import Interrupted, StopFlag
+    from .runner import run as run_config
+
     reporter = Reporter("quiet" if quiet else "auto", every=cfg.output.progress_every)
+    stop = StopFlag()
+    again = f"fibernet resume {shlex.quote(out)}"
     try:
-        run_config(cfg, out, overwrite=overwrite, reporter=reporter,
-                   command=shlex.join(["fibernet", *FibernetGroup.args]))
+        with _stop_on_signals(stop):
+            summary = run_config(cfg, out, overwrite=overwrite, reporter=reporter, resume=resume,
+                                 command=shlex.join(["fibernet", *FibernetGroup.args]), stop=stop)
+    except Interrupted as e:
+        click.echo(f"fibernet: interrupted by {_signal_name(e.signum)} at {e.where}; checkpoint in "
+                   f"{e.checkpoint}; resume with: {again}", err=True)
+        sys.exit(128 + e.signum)
+    except _Abort as e:
+        click.echo(f"fibernet: stopped by a second {_signal_name(e.signum)} without a new checkpoint; "
+                   f"resume from the last one with: {again}", err=True)
+        sys.exit(128 + e.signum)
+    except checkpoint.ResumeError as e:
+        raise UserError(f"{e} (--overwrite starts the run over)") from None
+    except checkpoint.CheckpointError as e:
+        raise UserError(f"{e}; the previous checkpoint is kept; resume with: {again}") from None
     except (OutputError, BuildError) as e:
         raise UserError(str(e)) from None
     except SimulationError as e:
         click.echo(f"fibernet: run failed: {e}", err=True)
         sys.exit(1)
+    if summary.get("already_complete") and not quiet:
+        click.echo(f"{out} is already complete; nothing to do", err=True)
+
+
+class _Abort(BaseException):
+    """A second signal: stop now, without the checkpoint (the last one stays)."""
+
+    def __init__(self, signum):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _signal_name(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
+
+
+@contextlib.contextmanager
+def _stop_on_signals(stop):
+    """SIGINT and SIGTERM ask the run to stop at its next safe point; a second one stops
+    it at once. Installed only around a command-line run, never by library calls."""
+    def handler(signum, frame):
+        if stop:
+            raise _Abort(signum)
+        stop.request(signum)
+        click.echo(f"fibernet: {_signal_name(signum)} received; stopping at the next safe point "
+                   f"with a checkpoint (send it again to stop at once)", err=True)
+
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signal handlers can only be set from the main thread
+        return
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+@main.command("resume")
+@click.argument("output", type=click.Path())
+@click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE",
+              help="Change a setting that does not change results (numerics.threads, "
+                   "numerics.check_every, output.checkpoint_every, output.progress_every).")
+@click.option("-q", "--quiet", is_flag=True, help="No progress output and no summary.")
+def resume_command(output, overrides, quiet):
+    """Continue the run of OUTPUT from its checkpoint OUTPUT.ckpt.
+
+    The config is the one stored with the run. The resumed run's samples are
+    identical to the bit to those of a run that was never stopped. A finished
+    OUTPUT is left as it is (exit 0); an unfinished one without a checkpoint
+    (killed while building its network) is started again from its stored config.
+
+    \b
+    Examples:
+      fibernet resume paper.h5
+      fibernet resume paper.h5 --set numerics.threads=8 --set output.checkpoint_every=60
+    """
+    from . import checkpoint
+    from .output import OutputError
+    from .runner import resume_state
+
+    if os.path.isdir(output):
+        raise UserError(f"{output}: is a directory")
+    try:
+        state, found = resume_state(output)
+    except OutputError as e:
+        raise UserError(f"{e} (--overwrite with fibernet run starts the run over)") from None
+    if state == "missing":
+        raise UserError(f"{output}: no such file, and no checkpoint {checkpoint.path_for(output)}")
+    if state == "complete":
+        if not quiet:
+            click.echo(f"{output} is already complete; nothing to do", err=True)
+        return
+    toml = found.config_toml if state == "checkpoint" else found["config_toml"]
+    source = found.path if state == "checkpoint" else output
+    try:
+        cfg = checkpoint.stored_config(toml, source)
+    except OutputError as e:
+        raise UserError(str(e)) from None
+    cfg = _neutral_overrides(cfg, overrides)
+    if state == "checkpoint" and found.meta.get("code") != checkpoint.code_digest() and not quiet:
+        click.echo(f"fibernet: warning: {found.path} was written by other fibernet code; the "
+                   f"resumed samples may differ in the last bits from an uninterrupted run's",
+                   err=True)
+    _run(cfg, output, overwrite=False, resume=True, quiet=quiet)
+
+
+def _neutral_overrides(cfg, overrides):
+    from .checkpoint import RESUME_NEUTRAL_KEYS
+
+    keys = []
+    for item in overrides:
+        key = item.partition("=")[0].strip()
+        if key not in RESUME_NEUTRAL_KEYS:
+            raise UserError(f"--set {key}: resume can change only {', '.join(RESUME_NEUTRAL_KEYS)}; "
+                            f"other keys change the results (start a new run for them)")
+        keys.append(key)
+    if not keys:
+        return cfg
+    try:
+        given = load_config(None, list(overrides))
+        return cfg.replace(**{k: given.get(k) for k in keys})
+    except ConfigError as e:
+        raise UserError(str(e)) from None
 
 
 @main.command()
@@ -337,6 +495,139 @@ def sweep_summarize(directory, quiet):
     except sw.SweepError as e:
         raise UserError(str(e)) from None
     _write_summary(sw, plan, directory, None if quiet else _echo_err)
+
+
+# --------------------------------------------------------------------------
+# fibernet inspect
+# --------------------------------------------------------------------------
+
+
+@main.command("inspect")
+@click.argument("file", type=click.Path())
+def inspect_command(file):
+    """Say what an output file (or a checkpoint, FILE.ckpt) holds.
+
+    Config summary, stages done, samples, snapshots, whether the run finished, and
+    its last checkpoint. The whole file is read, so a damaged one is reported
+    (one line, exit 2) rather than described.
+
+    \b
+    Examples:
+      fibernet inspect paper.h5
+      fibernet inspect paper.h5.ckpt
+    """
+    from . import checkpoint
+    from .output import OutputError, read
+
+    if file.endswith(checkpoint.SUFFIX) and not os.path.isdir(file):
+        try:
+            c = checkpoint.load(file)
+            cfg = checkpoint.stored_config(c.config_toml, file)
+        except OutputError as e:
+            raise UserError(str(e)) from None
+        out = c.meta["out"]
+        labels = [s["label"] for s in out["snapshots"]]
+        lines = [f"file       : {file}: fibernet checkpoint of {c.meta.get('output', '?')}",
+                 f"config     : {_config_line(cfg)}",
+                 f"state      : {c.where}, {c.meta['sim']['pos']['phase']} "
+                 f"({c.meta.get('reason', '?')}, written {c.meta.get('created', '?')})",
+                 f"samples    : {out['samples']}",
+                 f"snapshots  : {len(labels)}" + (f" ({', '.join(labels)})" if labels else "")]
+        if c.meta.get("resumes"):
+            lines.append(f"resumed    : {len(c.meta['resumes'])} time(s) before")
+        if c.meta.get("code") != checkpoint.code_digest():
+            lines.append("code       : written by other fibernet code than this one")
+        click.echo("\n".join(lines))
+        return
+    try:
+        data = read(file)
+    except OutputError as e:
+        if not os.path.lexists(file) and os.path.lexists(checkpoint.path_for(file)):
+            raise UserError(f"{e}; its checkpoint is there: fibernet inspect "
+                            f"{checkpoint.path_for(file)}") from None
+        raise UserError(str(e)) from None
+    try:
+        cfg = checkpoint.stored_config(data["config_toml"], file)
+    except OutputError as e:
+        raise UserError(str(e)) from None
+    click.echo("\n".join(_describe(file, data, cfg)))
+
+
+def _config_line(cfg) -> str:
+    return (f"seed {cfg.seed}; box.L = {cfg.box.L:g}, n_t = {cfg.network.n_t:g}, "
+            f"rate = {cfg.compress.rate:g}, d_final = {cfg.compress.d_final:g}, "
+            f"hold.t = {cfg.hold.t:g}, dt = {cfg.numerics.dt:g}")
+
+
+def _describe(file, data, cfg) -> list[str]:
+    from . import checkpoint
+
+    obs = data["observables"]
+    attrs = data["attrs"]
+    complete = data["complete"]
+    stage = obs["stage"]["value"] if "stage" in obs else []
+    d = obs["d_over_d0"]["value"] if "d_over_d0" in obs else []
+    labels = [s.get("label", "?") for s in data["snapshots"]]
+    lines = [f"file       : {file}: fibernet output, "
+             + ("complete" if complete else "INCOMPLETE (stopped, killed, failed or still running)"),
+             f"config     : {_config_line(cfg)}"]
+    n_relax = sum(1 for s in stage if s == 0)
+    n_comp = sum(1 for s in stage if s == 1)
+    n_hold = sum(1 for s in stage if s == 2)
+    relax = "done" if complete or "relaxed" in labels else ("in progress" if n_relax else "not started")
+    if "relax_time" in attrs:
+        relax += f", t = {attrs['relax_time']:.4g}" + ("" if attrs.get("relax_settled") else ", t_max")
+    comp_d = [x for x, s in zip(d, stage) if s == 1]
+    if complete or (comp_d and abs(comp_d[-1] - cfg.compress.d_final) < 1e-9):
+        comp = "done"
+    elif comp_d:
+        comp = f"in progress, d/d0 = {comp_d[-1]:.4g} of {cfg.compress.d_final:g}"
+    else:
+        comp = "not started"
+    parts = [f"relax {relax} ({n_relax} samples)", f"compress {comp} ({n_comp} samples)"]
+    if cfg.hold.t > 0:
+        hold = "done" if complete else ("in progress" if n_hold else "not started")
+        parts.append(f"hold {hold} ({n_hold} samples)")
+    lines.append("stages     : " + "; ".join(parts))
+    if len(stage):
+        last = len(stage) - 1
+        sig = obs["sigma_c"]["value"][last] if "sigma_c" in obs else float("nan")
+        lines.append(f"samples    : {len(stage)}, the last at step {int(obs['stage']['step'][last])}, "
+                     f"t = {float(obs['stage']['time'][last]):.6g}, d/d0 = {float(d[last]):.4f}, "
+                     f"sigma_c = {float(sig):.5g}")
+    else:
+        lines.append("samples    : 0")
+    lines.append(f"snapshots  : {len(labels)}" + (f" ({', '.join(labels)})" if labels else ""))
+    cpath = checkpoint.path_for(file)
+    note = attrs.get("last_checkpoint")
+    if os.path.lexists(cpath):
+        try:
+            c = checkpoint.load(cpath)
+        except OutputError as e:
+            lines.append(f"checkpoint : damaged: {e}")
+        else:
+            if complete and c.meta.get("run_id") == attrs.get("run_id"):
+                lines.append(f"checkpoint : {cpath} is left over from the finished run")
+            else:
+                lines.append(f"checkpoint : {cpath}, {c.where}, {c.meta['sim']['pos']['phase']} "
+                             f"({c.meta.get('reason', '?')}, written {c.meta.get('created', '?')})")
+                lines.append(f"resume with: fibernet resume {shlex.quote(file)}")
+    elif isinstance(note, dict):
+        lines.append(f"checkpoint : last at {note.get('where', '?')} ({note.get('reason', '?')}, "
+                     f"written {note.get('created', '?')})"
+                     + ("" if complete else f"; {note.get('file', cpath)} is gone"))
+    else:
+        lines.append("checkpoint : none")
+    if complete and "final_sigma_c" in attrs:
+        lines.append(f"result     : sigma_c = {attrs['final_sigma_c']:.6g} at d/d0 = "
+                     f"{attrs['final_d_over_d0']:.4f}, {attrs.get('steps', '?')} steps, "
+                     f"wall time {attrs.get('wall_time', float('nan')):.1f} s")
+    resumes = attrs.get("resumes")
+    if isinstance(resumes, list) and resumes:
+        lines.append(f"resumed    : {len(resumes)} time(s), the last at {resumes[-1].get('at', '?')}")
+    if data.get("command"):
+        lines.append(f"command    : {data['command']}")
+    return lines
 
 
 # --------------------------------------------------------------------------

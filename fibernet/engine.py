@@ -7,6 +7,8 @@ deciding when to stop.
 """
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -23,6 +25,7 @@ from .kernels.step import NEED_CAPACITY, run_steps
 from .network import Network
 
 STAGES = ("relax", "compress", "hold")
+PHASES = STAGES + ("final", "done")  # final: the closing sample and snapshot
 MAX_CHUNK = 200  # steps between returns to Python, so progress stays live
 
 
@@ -78,6 +81,16 @@ class Clock:
     edges0: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
+@dataclass
+class Position:
+    """Where the stage loop stands: ``phase`` (one of PHASES), whether its stage has
+    begun, the steps it has taken and the sample/snapshot events it has handled."""
+    phase: str = "relax"
+    begun: bool = False
+    done: int = 0
+    events: int = 0
+
+
 class Simulation:
     """One run of the model for a resolved config."""
 
@@ -95,6 +108,12 @@ class Simulation:
         self.clock = Clock(edges0=net.edges.copy())
         self.L0 = config.box.L
         self.wall0 = time.perf_counter()
+        self.pos = Position()
+        self.prev = None            # relaxation: the sample the settling test compares with
+        self.relaxed = None
+        self.relax_time = 0.0
+        self.relax_settled = False
+        self.final = None
 
     # ---- geometry --------------------------------------------------------------
     @property
@@ -200,7 +219,100 @@ class Simulation:
             strand_fiber=f.astype(np.int64), strand_image=img.astype(np.int32),
             end_n=net.end_n(), fiber_Z=net.Z.astype(np.int64))
 
+    # ---- state for checkpoints ------------------------------------------------------
+    # The dynamics are deterministic once the network is built (the seed is used only
+    # there), so the arrays below plus the stage position determine every later sample.
+    # Network and workspace are saved field by field, all of them: scratch that a
+    # kernel may carry from one step to the next (cell lists, yield flags read by the
+    # next sample) is then never forgotten when a field is added.
+    _SAMPLES = ("prev", "relaxed", "final")
+
+    def state(self) -> tuple[dict, dict[str, np.ndarray]]:
+        """The full state as (JSON-able meta, {name: array}); arrays are copies."""
+        arrays: dict[str, np.ndarray] = {}
+        meta: dict = {"net": {}, "samples": {}}
+        for f in dataclasses.fields(self.net):
+            v = getattr(self.net, f.name)
+            if isinstance(v, np.ndarray):
+                arrays[f"net/{f.name}"] = v.copy()
+            else:
+                meta["net"][f.name] = v
+        for name, v in vars(self.ws).items():
+            if isinstance(v, np.ndarray):
+                arrays[f"ws/{name}"] = v.copy()
+        arrays["counters"] = self.counters.copy()
+        arrays["clock/edges0"] = self.clock.edges0.copy()
+        for key in self._SAMPLES:
+            s = getattr(self, key)
+            if s is not None:
+                meta["samples"][key] = list(s)
+                for name, v in s.items():
+                    arrays[f"{key}/{name}"] = np.array(v)
+        c = self.clock
+        meta.update(
+            clock={"step": int(c.step), "time": float(c.time), "stage": c.stage,
+                   "stage_time": float(c.stage_time)},
+            pos=dataclasses.asdict(self.pos),
+            ws_shape=list(self.ws.shape),
+            relax_time=float(self.relax_time), relax_settled=bool(self.relax_settled),
+            build_info=dataclasses.asdict(self.build_info),
+            wall_elapsed=time.perf_counter() - self.wall0,
+        )
+        return meta, arrays
+
+    @classmethod
+    def from_state(cls, config, meta: dict, arrays) -> "Simulation":
+        """The simulation that :meth:`state` described, ready to ``run`` on.
+
+        ``config`` must be the one the state was taken with, apart from settings that
+        do not change results (threads, output cadence). Raises ``ValueError`` (one
+        line) when the state does not fit this version's arrays.
+        """
+        def get(name):
+            if name not in arrays:
+                raise ValueError(f"state has no array {name!r}")
+            return np.asarray(arrays[name])
+
+        kw = {}
+        for f in dataclasses.fields(Network):
+            kw[f.name] = meta["net"][f.name] if f.name in meta["net"] else get(f"net/{f.name}").copy()
+        net = Network(**kw)
+        sim = cls(config, net=net)
+        fresh = {k: v for k, v in vars(sim.ws).items() if isinstance(v, np.ndarray)}
+        saved = {k.partition("/")[2] for k in arrays if k.startswith("ws/")}
+        if saved != set(fresh):
+            raise ValueError("workspace arrays differ from this version's "
+                             f"({', '.join(sorted(saved ^ set(fresh)))})")
+        for name, a in fresh.items():
+            v = get(f"ws/{name}")
+            if v.dtype != a.dtype or v.ndim != a.ndim:
+                raise ValueError(f"workspace array {name!r} is {v.dtype} {v.shape}, "
+                                 f"expected {a.dtype} with {a.ndim} dimensions")
+            setattr(sim.ws, name, v.copy())
+        sim.ws.shape = tuple(meta["ws_shape"])
+        sim.counters[:] = get("counters")
+        c = meta["clock"]
+        sim.clock = Clock(step=int(c["step"]), time=float(c["time"]), stage=c["stage"],
+                          stage_time=float(c["stage_time"]), edges0=get("clock/edges0").copy())
+        sim.pos = Position(**meta["pos"])
+        if sim.pos.phase not in PHASES:
+            raise ValueError(f"unknown phase {sim.pos.phase!r}")
+        for key, names in meta["samples"].items():
+            setattr(sim, key, {n: _plain(get(f"{key}/{n}")) for n in names})
+        sim.relax_time = float(meta["relax_time"])
+        sim.relax_settled = bool(meta["relax_settled"])
+        sim.build_info = BuildInfo(**meta["build_info"])
+        sim.wall0 = time.perf_counter() - float(meta["wall_elapsed"])
+        return sim
+
     # ---- stages -------------------------------------------------------------------
+    # The stage loops keep their place in ``self.pos`` (and the relaxation's previous
+    # sample in ``self.prev``) rather than in local variables, so that a run rebuilt
+    # from a checkpoint (:meth:`from_state`) continues on exactly the steps, chunks
+    # and samples of the run that wrote it. Sinks are offered a *safe point*
+    # (``at_safe_point(sim, stage_end)``) between chunks and after each sample: there
+    # the state is complete and consistent, and a checkpoint taken there resumes
+    # bit for bit.
     def _begin(self, stage: str) -> None:
         c = self.clock
         c.stage = stage
@@ -211,20 +323,43 @@ class Simulation:
         """Relax, compress and (optionally) hold; returns the final sample.
 
         ``sink`` receives ``on_sample(sim, sample)``, ``on_snapshot(sim, label, snap)``
-        and ``on_progress(sim, fraction)`` calls.
+        and ``on_progress(sim, fraction)`` calls, and ``at_safe_point(sim, stage_end)``
+        where it has one. A simulation restored with :meth:`from_state` carries on
+        from where its state was taken.
         """
         sink = sink or NullSink()
-        self.relax(sink)
-        self.compress(sink)
-        if self.config.hold.t > 0:
-            self.hold(sink)
-        last = self.sample()
-        self.final = last
+        self._safe_point(sink)
+        phases = {"relax": self.relax, "compress": self.compress, "hold": self.hold,
+                  "final": self._finish}
+        while self.pos.phase != "done":
+            phases[self.pos.phase](sink)
+        return self.final
+
+    def _finish(self, sink) -> None:
+        self._enter("final")
+        with _memory_fault(self):
+            self.final = self.sample()
         sink.on_snapshot(self, "final", self.snapshot("final"))
-        return last
+        self.pos = Position("done")
+
+    def _enter(self, phase: str) -> Position:
+        # a stage method called directly (not from run) starts that stage afresh
+        if self.pos.phase != phase:
+            self.pos = Position(phase)
+        return self.pos
+
+    def _next(self, sink, phase: str) -> None:
+        self.pos = Position(phase)
+        self._safe_point(sink, stage_end=True)
+
+    def _safe_point(self, sink, stage_end: bool = False) -> None:
+        hook = getattr(sink, "at_safe_point", None)
+        if hook is not None:
+            hook(self, stage_end)
 
     def _emit(self, sink) -> dict:
-        s = self.sample()
+        with _memory_fault(self):
+            s = self.sample()
         sink.on_sample(self, s)
         return s
 
@@ -232,28 +367,34 @@ class Simulation:
         """kappa = 0 until node count, <Z> and stress settle (after t_min) or t_max."""
         cfg = self.config.relax
         dt = self.config.numerics.dt
-        self._begin("relax")
-        prev = self._emit(sink)
         every = max(1, int(round(cfg.sample_dt / dt)))
         n_max = int(math.ceil(cfg.t_max / dt))
-        steps = 0
-        self.relax_settled = False
-        while steps < n_max:
-            k = min(every, n_max - steps)
-            self._advance_with_progress(sink, k, dt, 0.0, steps, n_max)
-            steps += k
+        pos = self._enter("relax")
+        if not pos.begun:
+            self._begin("relax")
+            pos.begun = True
+            self.relax_settled = False
+            self.prev = self._emit(sink)
+            self._safe_point(sink)
+        while pos.done < n_max:
+            self._run_to(sink, min((pos.events + 1) * every, n_max), dt, 0.0, n_max)
             cur = self._emit(sink)
-            if self.clock.stage_time >= cfg.t_min - 1e-12 and _settled(prev, cur, cfg.tol):
+            pos.events += 1
+            settled = self.clock.stage_time >= cfg.t_min - 1e-12 and _settled(self.prev, cur, cfg.tol)
+            self.prev = cur
+            if settled:
                 self.relax_settled = True
                 break
-            prev = cur
-        self.relaxed = cur if steps else prev
+            self._safe_point(sink)
+        self.relaxed = self.prev
+        self.prev = None
         self.relax_time = self.clock.stage_time
         sink.on_snapshot(self, "relaxed", self.snapshot("relaxed"))
+        self._next(sink, "compress")
         return self.relaxed
 
-    def compress(self, sink) -> None:
-        """Constant-volume compression at Hencky rate ``rate`` down to ``d_final``.
+    def compress_plan(self):
+        """(dt', rate, n_steps, events, sample steps, {snapshot step: d/d0}) of the compression.
 
         The step is shortened to ``dt' = t_end / ceil(t_end/dt)`` so that the run ends
         exactly at d_final; samples fall on the nearest step to each ln(d/d0) grid value.
@@ -263,46 +404,85 @@ class Simulation:
         t_end = -math.log(cfg.d_final) / (2.0 * rate)
         n_steps = max(1, int(math.ceil(t_end / self.config.numerics.dt - 1e-9)))
         dt = t_end / n_steps
-        self._begin("compress")
         grid = np.arange(0.0, -math.log(cfg.d_final), cfg.sample_dlnd)[1:]
         sample_steps = set(int(round(g / (2 * rate) / dt)) for g in grid)
         snaps = {}
         for d in self.config.output.snapshots:
             if cfg.d_final < d < 1.0:
                 snaps[int(round(-math.log(d) / (2 * rate) / dt))] = d
-        events = sorted((sample_steps | set(snaps) | {n_steps}) - {0})
-        done = 0
-        for ev in events:
-            if ev > n_steps:
-                break
-            self._advance_with_progress(sink, ev - done, dt, rate, done, n_steps)
-            done = ev
+        events = [ev for ev in sorted((sample_steps | set(snaps) | {n_steps}) - {0}) if ev <= n_steps]
+        return dt, rate, n_steps, events, sample_steps, snaps
+
+    def compress(self, sink) -> None:
+        """Constant-volume compression at Hencky rate ``rate`` down to ``d_final``
+        (see :meth:`compress_plan`)."""
+        dt, rate, n_steps, events, sample_steps, snaps = self.compress_plan()
+        pos = self._enter("compress")
+        if not pos.begun:
+            self._begin("compress")
+            pos.begun = True
+        while pos.events < len(events):
+            ev = events[pos.events]
+            self._run_to(sink, ev, dt, rate, n_steps)
             if ev in sample_steps or ev == n_steps:
                 self._emit(sink)
             if ev in snaps:
                 sink.on_snapshot(self, f"d={snaps[ev]:.3g}", self.snapshot(f"d={snaps[ev]:.3g}"))
+            pos.events += 1
+            if pos.events < len(events):
+                self._safe_point(sink)
+        self._next(sink, "hold" if self.config.hold.t > 0 else "final")
 
     def hold(self, sink) -> None:
         """Box fixed after pressing: stress relaxation."""
         cfg = self.config.hold
         dt = self.config.numerics.dt
-        self._begin("hold")
         n_steps = max(1, int(round(cfg.t / dt)))
         every = max(1, int(round(cfg.sample_dt / dt)))
-        done = 0
-        while done < n_steps:
-            k = min(every, n_steps - done)
-            self._advance_with_progress(sink, k, dt, 0.0, done, n_steps)
-            done += k
+        pos = self._enter("hold")
+        if not pos.begun:
+            self._begin("hold")
+            pos.begun = True
+        while pos.done < n_steps:
+            self._run_to(sink, min((pos.events + 1) * every, n_steps), dt, 0.0, n_steps)
             self._emit(sink)
+            pos.events += 1
+            if pos.done < n_steps:
+                self._safe_point(sink)
+        self._next(sink, "final")
 
-    def _advance_with_progress(self, sink, nsteps, dt, rate, done, total) -> None:
-        left = nsteps
-        while left > 0:
-            k = min(left, MAX_CHUNK)
-            self.advance(k, dt, rate)
-            left -= k
-            sink.on_progress(self, (done + nsteps - left) / max(total, 1))
+    def _run_to(self, sink, target, dt, rate, total) -> None:
+        """Step the stage on to step ``target`` in chunks of at most MAX_CHUNK steps.
+
+        Chunks are counted from the start of the interval, so a run resumed from a
+        safe point between chunks makes the same calls as one that never stopped.
+        """
+        pos = self.pos
+        while pos.done < target:
+            k = min(target - pos.done, MAX_CHUNK)
+            with _memory_fault(self):
+                self.advance(k, dt, rate)
+            pos.done += k
+            sink.on_progress(self, pos.done / max(total, 1))
+            if pos.done < target:
+                self._safe_point(sink)
+
+
+def _plain(a: np.ndarray):
+    """A stored sample value back as the engine made it: 0-d arrays as Python scalars."""
+    return a.item() if a.ndim == 0 else a.copy()
+
+
+@contextlib.contextmanager
+def _memory_fault(sim):
+    # capacity growth (Network.reserve, Workspace.fit) is where a large run runs out
+    try:
+        yield
+    except MemoryError:
+        net = sim.net
+        raise SimulationError(
+            f"{sim._where()}: capacity growth failed: out of memory with {net.n_nodes} slip-links "
+            f"({net.node_capacity} node ids, {net.z_capacity} slots per fiber allocated)") from None
 
 
 def _settled(prev: dict, cur: dict, tol: float) -> bool:

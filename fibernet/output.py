@@ -16,6 +16,7 @@ Units (the model's reduced units):
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 
@@ -151,6 +152,18 @@ def _one_line(exc: BaseException) -> str:
     return text.splitlines()[0]
 
 
+def _text(value: str) -> np.ndarray:
+    """A string attribute value as fixed-length UTF-8.
+
+    Variable-length strings live in HDF5's global heap, which has no checksum: a
+    damaged byte there reads back as silently different text, and a damaged heap
+    length can hang the reader. Fixed-length strings sit in the attribute itself,
+    under the object header's checksum.
+    """
+    data = str(value).encode("utf-8")
+    return np.array(data, dtype=h5py.string_dtype("utf-8", max(1, len(data))))
+
+
 def _json_default(obj):
     if isinstance(obj, np.generic):
         return obj.item()
@@ -274,21 +287,21 @@ class Writer:
         f = self._file
         h5md = f.create_group("h5md")
         h5md.attrs["version"] = np.array(H5MD_VERSION, dtype=np.int32)
-        h5md.create_group("author").attrs["name"] = author
+        h5md.create_group("author").attrs["name"] = _text(author)
         creator = h5md.create_group("creator")
-        creator.attrs["name"] = "fibernet"
-        creator.attrs["version"] = creator_version
+        creator.attrs["name"] = _text("fibernet")
+        creator.attrs["version"] = _text(creator_version)
 
         params = f.create_group("parameters")
-        params.attrs["config_toml"] = config_toml
+        params.attrs["config_toml"] = _text(config_toml)
         # Seeds from SeedSequence entropy can exceed int64; keep them exact as text.
         if -(2**63) <= seed < 2**63:
             params.attrs["seed"] = np.int64(seed)
         else:
-            params.attrs["seed"] = str(seed)
-        params.attrs["versions"] = versions_json
+            params.attrs["seed"] = _text(str(seed))
+        params.attrs["versions"] = _text(versions_json)
         if command:
-            params.attrs["command"] = command
+            params.attrs["command"] = _text(command)
 
         nodes = f.create_group("particles").create_group("nodes")
         box = nodes.create_group("box")
@@ -322,10 +335,10 @@ class Writer:
         group = parent.create_group(name)
         if step is None:
             step = group.create_dataset("step", shape=(0,), maxshape=(None,), dtype=np.int64,
-                                        chunks=(frame_chunk,))
+                                        chunks=(frame_chunk,), fletcher32=True)
             time = group.create_dataset("time", shape=(0,), maxshape=(None,), dtype=np.float64,
-                                        chunks=(frame_chunk,))
-            time.attrs["unit"] = TIME_UNIT
+                                        chunks=(frame_chunk,), fletcher32=True)
+            time.attrs["unit"] = _text(TIME_UNIT)
         else:
             group["step"] = step
             group["time"] = time
@@ -333,9 +346,9 @@ class Writer:
         if chunks is None:
             chunks = (frame_chunk,) + tuple(shape)
         value = group.create_dataset("value", shape=(0,) + tuple(shape), maxshape=(None,) + tail,
-                                     dtype=dtype, chunks=chunks, fillvalue=fill)
-        value.attrs["unit"] = unit
-        value.attrs["description"] = description
+                                     dtype=dtype, chunks=chunks, fillvalue=fill, fletcher32=True)
+        value.attrs["unit"] = _text(unit)
+        value.attrs["description"] = _text(description)
         return value
 
     # -- writing --------------------------------------------------------
@@ -345,13 +358,14 @@ class Writer:
             raise OutputError(f"{self.path}: writer is closed")
         return self._file
 
-    def append_sample(self, step: int, time: float, values: dict) -> None:
+    def append_sample(self, step: int, time: float, values: dict, *, flush: bool = True) -> None:
         """Append one sample of the observables.
 
         ``step`` is the integration step, ``time`` the simulation time in
         ``zeta n0/k_e``; ``values`` maps observable names (see
         :data:`OBSERVABLES` for names and units) to scalars or fixed-shape
         arrays.  The first call fixes the set of names and each shape.
+        ``flush=False`` leaves the flush to a later call (rebuilding a file).
         """
         f = self._check_open()
         arrays = {}
@@ -386,7 +400,8 @@ class Writer:
             self._obs_step[k] = int(step)
             self._obs_time.resize((k + 1,))
             self._obs_time[k] = float(time)
-            f.flush()
+            if flush:
+                f.flush()
         except OSError as exc:
             raise OutputError(f"{self.path}: cannot write sample ({_one_line(exc)})") from None
         self._n_samples = k + 1
@@ -416,7 +431,7 @@ class Writer:
 
     def write_snapshot(self, step, time, *, d_over_d0, stage, label, edges, node_id, position,
                        node_fibers, strand_nodes, strand_n, strand_fiber, strand_image, end_n,
-                       fiber_Z) -> None:
+                       fiber_Z, flush: bool = True) -> None:
         """Store the full network state and append a frame to the node trajectory.
 
         Shapes: ``edges`` (3,) in r0; ``node_id`` (N,); ``position`` (N, 3) in
@@ -445,16 +460,17 @@ class Writer:
             g.attrs["time"] = np.float64(time)
             g.attrs["d_over_d0"] = np.float64(d_over_d0)
             g.attrs["stage"] = np.int64(stage)
-            g.attrs["label"] = str(label)
+            g.attrs["label"] = _text(str(label))
             for name, a in arrays.items():
-                ds = g.create_dataset(name, data=a)
+                ds = g.create_dataset(name, data=a, fletcher32=True)
                 unit, description = _SNAPSHOT_ARRAYS[name][3:]
                 if unit:
-                    ds.attrs["unit"] = unit
-                ds.attrs["description"] = description
+                    ds.attrs["unit"] = _text(unit)
+                ds.attrs["description"] = _text(description)
             snaps.move(tmp, final)
             self._append_frame(int(step), float(time), arrays["edges"], arrays["node_id"], arrays["position"])
-            f.flush()
+            if flush:
+                f.flush()
         except OSError as exc:
             raise OutputError(f"{self.path}: cannot write snapshot {final} ({_one_line(exc)})") from None
         self._n_snapshots = k + 1
@@ -525,20 +541,28 @@ class Writer:
                 value = arr
         try:
             if as_json:
-                attrs[name] = json.dumps(value, sort_keys=True, default=_json_default)
+                attrs[name] = _text(json.dumps(value, sort_keys=True, default=_json_default))
                 if name not in self._json_attrs:
                     self._json_attrs.append(name)
             else:
-                attrs[name] = value
+                attrs[name] = _text(value) if isinstance(value, str) else value
                 if name in self._json_attrs:
                     self._json_attrs.remove(name)
             if self._json_attrs:
-                attrs[_JSON_ATTRS] = json.dumps(self._json_attrs)
+                attrs[_JSON_ATTRS] = _text(json.dumps(self._json_attrs))
             elif _JSON_ATTRS in attrs:
                 del attrs[_JSON_ATTRS]
             f.flush()
         except (OSError, TypeError, ValueError) as exc:
             raise OutputError(f"{self.path}: cannot store attribute {name!r} ({_one_line(exc)})") from None
+
+    def flush(self) -> None:
+        """Push everything written so far to the file."""
+        f = self._check_open()
+        try:
+            f.flush()
+        except OSError as exc:
+            raise OutputError(f"{self.path}: cannot flush file ({_one_line(exc)})") from None
 
     def close(self, complete: bool = True) -> None:
         """Close the file; ``complete=False`` marks a run that did not finish."""
@@ -602,11 +626,46 @@ def _check_fibernet(f: h5py.File, path: str) -> h5py.Group:
     return fib
 
 
-def _element_arrays(group: h5py.Group) -> dict:
-    """Read an H5MD time-dependent element, keeping only frames that have a step."""
+def _element_arrays(group: h5py.Group, path: str = "", full: bool = True) -> dict:
+    """Read an H5MD time-dependent element, keeping only frames that have a step.
+
+    ``full``: every chunk of the value must exist (not so for the node trajectory,
+    whose padding columns of early frames are never written).
+    """
     step, time, value = group["step"], group["time"], group["value"]
+    for ds in (step, time) + ((value,) if full else ()):
+        _check_chunks(ds, path)
     n = min(step.shape[0], time.shape[0], value.shape[0])
     return {"step": step[:n], "time": time[:n], "value": value[:n]}
+
+
+def _chunk_offsets(ds: h5py.Dataset) -> set:
+    have: set = set()
+    try:
+        ds.id.chunk_iter(lambda info: have.add(tuple(info.chunk_offset)))
+    except (AttributeError, NotImplementedError, TypeError):
+        for i in range(ds.id.get_num_chunks()):
+            have.add(tuple(ds.id.get_chunk_info(i).chunk_offset))
+    return have
+
+
+def _check_chunks(ds: h5py.Dataset, path: str, need=None) -> None:
+    """Fail unless every chunk the data needs is in the dataset's chunk index.
+
+    Each chunk carries a Fletcher-32 checksum, but the index that finds it (a v1
+    B-tree in files readable by HDF5 1.8) has none: a damaged index entry drops or
+    moves a chunk, which would then read back as fill values without an error.
+    ``need``: the chunk offsets that must exist; default, every chunk of the shape.
+    """
+    if ds.chunks is None or ds.size == 0:
+        return
+    if need is None:
+        need = itertools.product(*(range(0, n, c) for n, c in zip(ds.shape, ds.chunks)))
+    have = _chunk_offsets(ds)
+    if not all(tuple(o) in have for o in need) or any(
+            any(x >= n for x, n in zip(o, ds.shape)) for o in have):
+        raise OutputError(f"{path}: damaged fibernet output file (chunk index of {ds.name} "
+                          f"does not match its data)")
 
 
 def _read_file(f: h5py.File, path: str) -> dict:
@@ -615,12 +674,12 @@ def _read_file(f: h5py.File, path: str) -> dict:
     seed = _to_python(params["seed"])
     versions = json.loads(_to_python(params["versions"]))
 
-    observables = {name: _element_arrays(g) for name, g in f["observables"].items()}
+    observables = {name: _element_arrays(g, path) for name, g in f["observables"].items()}
 
     nodes = f["particles/nodes"]
-    pos = _element_arrays(nodes["position"])
-    ids = _element_arrays(nodes["id"])
-    edges = _element_arrays(nodes["box/edges"])
+    pos = _element_arrays(nodes["position"], path, full=False)
+    ids = _element_arrays(nodes["id"], path, full=False)
+    edges = _element_arrays(nodes["box/edges"], path)
     n = min(len(pos["step"]), len(ids["step"]), len(edges["step"]))
     trajectory = {
         "step": pos["step"][:n],
@@ -637,8 +696,17 @@ def _read_file(f: h5py.File, path: str) -> dict:
         snap = {"index": int(name)}
         snap.update({k: _to_python(v) for k, v in g.attrs.items()})
         for key in _SNAPSHOT_ARRAYS:
+            _check_chunks(g[key], path)
             snap[key] = g[key][()]
         snapshots.append(snap)
+    # frame k of the trajectory is snapshot k: its node columns must all be there
+    for ds in (nodes["position/value"], nodes["id/value"]):
+        if ds.chunks is None:
+            continue
+        width = ds.chunks[1]
+        need = [(k, j) + (0,) * (ds.ndim - 2) for k in range(min(ds.shape[0], len(snapshots)))
+                for j in range(0, len(snapshots[k]["node_id"]), width)]
+        _check_chunks(ds, path, need)
 
     json_names = set(json.loads(_to_python(fib.attrs[_JSON_ATTRS]))) if _JSON_ATTRS in fib.attrs else set()
     attrs = {}

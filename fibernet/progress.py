@@ -34,9 +34,12 @@ class Reporter:
         self.stage_start = time.perf_counter()
         self.stage = None
 
-    def start(self, sim):
+    def start(self, sim, resumed: str = ""):
+        """``resumed``: the line to show instead of the network's, for a resumed run."""
         self.t0 = time.perf_counter()
-        if self.mode != "quiet":
+        if self.mode != "quiet" and resumed:
+            self._line(resumed, final=True)
+        elif self.mode != "quiet":
             n = sim.net
             self._line(f"built {n.n_fibers} fibers, {n.n_nodes} slip-links "
                        f"(D_c = {sim.build_info.D_c:.4g}) in a {sim.config.box.L:g}^3 box", final=True)

@@ -27,6 +27,11 @@ def make_writer(path, **kw):
     return Writer(path, **args)
 
 
+def text(attr) -> str:
+    """A string attribute as str (the writer stores fixed-length UTF-8, read back as bytes)."""
+    return attr.decode("utf-8") if isinstance(attr, bytes) else str(attr)
+
+
 def sample_values(i, zbins=6):
     return {
         "stage": i % 3,
@@ -102,14 +107,14 @@ def test_observable_units_and_shared_step(tmp_path):
     with h5py.File(path, "r") as f:
         for name, (unit, description) in OBSERVABLES.items():
             value = f[f"observables/{name}/value"]
-            assert value.attrs["unit"] == unit
-            assert value.attrs["description"] == description
-        assert f["observables/my_extra/value"].attrs["unit"] == ""
-        assert f["observables/stress/value"].attrs["unit"] == output.STRESS_UNIT
+            assert text(value.attrs["unit"]) == unit
+            assert text(value.attrs["description"]) == description
+        assert text(f["observables/my_extra/value"].attrs["unit"]) == ""
+        assert text(f["observables/stress/value"].attrs["unit"]) == output.STRESS_UNIT
         # One step/time pair, hard-linked into every observable.
         steps = [f[f"observables/{n}/step"] for n in f["observables"]]
         assert all(s == steps[0] for s in steps)
-        assert f["observables/dt/time"].attrs["unit"] == output.TIME_UNIT
+        assert text(f["observables/dt/time"].attrs["unit"]) == output.TIME_UNIT
 
 
 def test_sample_keys_and_shapes_must_match(tmp_path):
@@ -169,7 +174,7 @@ def test_snapshots_round_trip_with_variable_node_count(tmp_path):
         pos = f["particles/nodes/position/value"]
         assert pos.maxshape == (None, None, 3)
         assert pos.chunks is not None
-        assert pos.attrs["unit"] == "r0"
+        assert text(pos.attrs["unit"]) == "r0"
         assert np.isnan(pos.fillvalue)
         assert f["particles/nodes/id/value"].fillvalue == -1
         assert f["particles/nodes/id/value"].maxshape == (None, None)
@@ -421,9 +426,9 @@ def test_h5md_required_attributes(tmp_path):
         h5md = f["h5md"]
         np.testing.assert_array_equal(h5md.attrs["version"], [1, 1])
         assert h5md.attrs["version"].dtype.kind == "i"
-        assert h5md["author"].attrs["name"] == "A. Tester"
-        assert h5md["creator"].attrs["name"] == "fibernet"
-        assert h5md["creator"].attrs["version"] == "0.1.0"
+        assert text(h5md["author"].attrs["name"]) == "A. Tester"
+        assert text(h5md["creator"].attrs["name"]) == "fibernet"
+        assert text(h5md["creator"].attrs["version"]) == "0.1.0"
         box = f["particles/nodes/box"]
         assert box.attrs["dimension"] == 3
         boundary = box.attrs["boundary"]
@@ -441,8 +446,8 @@ def test_h5md_required_attributes(tmp_path):
         assert bool(f["fibernet"].attrs["complete"]) is True
         params = f["parameters"].attrs
         assert params["seed"] == 1234
-        assert "numpy" in params["versions"]
-        assert params["config_toml"].startswith("[box]")
+        assert "numpy" in text(params["versions"])
+        assert text(params["config_toml"]).startswith("[box]")
     # Fresh file before any sample: still H5MD-shaped and marked incomplete.
     early = tmp_path / "early.h5"
     w = make_writer(early)
