@@ -124,6 +124,44 @@ def report(out, fys_list, fy_list):
         fig.savefig(os.path.join(out, f"ratio_{key.split('_')[0]}.png"), dpi=110)
 
 
+def rate_shape(specs, out):
+    """sigma_c(rate) at d/d0 = 0.8 and 0.5 from rate-sweep directories; label=dir[,dir...]."""
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(5.5, 4))
+    ax = fig.add_subplot()
+    lines = ["| reading | d/d0 | " + " | ".join(["rate", "sigma_c"]) + " |", "|---|---|---|---|"]
+    table = {}
+    for spec in specs:
+        label, _, dirs = spec.partition("=")
+        pts = {}
+        for d in dirs.split(","):
+            s = read_summary(os.path.join(d, "summary.csv"))
+            for rate, by_seed in s.items():
+                for dd in (0.8, 0.5):
+                    # the high-rate directory (smaller dt) wins where both have a rate
+                    pts.setdefault(dd, {})[rate] = np.mean([v[dd] for v in by_seed.values()])
+        table[label] = pts
+        for dd, mark in ((0.8, "o--"), (0.5, "s-")):
+            r = sorted(pts[dd])
+            ax.plot(r, [pts[dd][x] for x in r], mark, label=f"{label}, d/d0 = {dd}")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("Hencky biaxial rate")
+    ax.set_ylabel("σ_c  [k_e/(n0 r0)]")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(os.path.join(out, "rate_shape.png"), dpi=110)
+    rates = sorted(set().union(*[set(p[0.5]) for p in table.values()]))
+    text = ["| reading, d/d0 | " + " | ".join(f"{r:g}" for r in rates) + " |",
+            "|---" * (len(rates) + 1) + "|"]
+    for label, pts in table.items():
+        for dd in (0.8, 0.5):
+            text.append(f"| {label}, {dd} | " + " | ".join(
+                f"{pts[dd][r]:.3g}" if r in pts[dd] else "" for r in rates) + " |")
+    print("\n".join(text))
+    open(os.path.join(out, "rate_shape.md"), "w").write("\n".join(text) + "\n")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="study")
@@ -133,7 +171,12 @@ def main():
     ap.add_argument("--fy", default="0,1e-3,1e-2,0.1,1")
     ap.add_argument("--fys", default="0,1e-3,1e-2,0.1,1")
     ap.add_argument("--report-only", action="store_true")
+    ap.add_argument("--rate-shape", nargs="+", metavar="LABEL=DIR[,DIR]",
+                    help="only plot sigma_c(rate) from rate-sweep directories")
     a = ap.parse_args()
+    if a.rate_shape:
+        rate_shape(a.rate_shape, a.out)
+        return
     fy_list = [float(x) for x in a.fy.split(",")]
     fys_list = [float(x) for x in a.fys.split(",")]
     if not a.report_only:
