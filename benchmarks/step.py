@@ -61,19 +61,20 @@ def main():
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     a = ap.parse_args()
     cfg = load_config(a.config, a.overrides)
-    sim = Simulation(cfg)
     dt = cfg.numerics.dt
-    sim.advance(2 * cfg.numerics.topology_every, dt, 0.0)   # compile and leave the initial transient
-    phases(sim, 2)
-    # the phase timings reuse the run's cell-list buffers: make room as run_steps would
-    h = T.SAMPLE_STEP * sim.config.model.contact_cutoff * sim.config.model.r0
-    sim.ws.fit_cells(2 * T.count_samples(sim.net.R, sim.net.edges, sim.net.fib_nodes, sim.net.Z,
-                                         sim.net.fimg, h), 4 * sim.ws.cell_start.size)
     rows = []
     for th in (1, 2):
         if th > numba.config.NUMBA_NUM_THREADS:
             continue
         numba.set_num_threads(th)
+        # the same state for every thread count: same seed, same warm-up
+        sim = Simulation(cfg)
+        sim.advance(2 * cfg.numerics.topology_every, dt, 0.0)
+        # the phase timings reuse the run's cell-list buffers: make room as run_steps would
+        h = T.SAMPLE_STEP * cfg.model.contact_cutoff * cfg.model.r0
+        sim.ws.fit_cells(2 * T.count_samples(sim.net.R, sim.net.edges, sim.net.fib_nodes, sim.net.Z,
+                                             sim.net.fimg, h), 4 * sim.ws.cell_start.size)
+        phases(sim, 2)
         nodes = sim.net.n_nodes
         t0 = time.perf_counter()
         sim.advance(a.steps, dt, cfg.compress.rate)

@@ -89,12 +89,28 @@ def build_network(config, rng: np.random.Generator | None = None) -> tuple[Netwo
     length = n_t * c0
     gap = config.numerics.n_min * m.n0 * c0
     centers, dirs = random_rods(rng, n_rods, edges)
+    centers, dirs = spatial_order(centers, dirs, edges, length)
     # first guess of D_c from the excluded volume of thin rods: z = rho_F (pi/2) l^2 D
     z = 2.0 * n_target / n_rods
     guess = z / (n_rods / L ** 3 * 0.5 * np.pi * length ** 2)
     pairs, arcs, D_c = find_contacts(centers, dirs, length, edges, n_target, gap, 1.5 * guess)
     net = assemble(centers, dirs, length, edges, pairs, arcs, n_t, c0)
     return net, BuildInfo(n_rods, n_target, D_c)
+
+
+def spatial_order(centers, dirs, edges, length):
+    """Rods sorted by the cell of their centre (cells about a rod long, z fastest).
+
+    Fiber f and its neighbours in space then sit near each other in every per-fiber
+    array, and (with nodes numbered along the fibers, see ``assemble``) a node's
+    second fiber is usually close in memory too: at 10^6 nodes the force and gather
+    loops are bound by cache misses otherwise.
+    """
+    n = np.maximum(1, (edges / max(length, 1.0)).astype(np.int64))
+    c = np.minimum((centers / edges * n).astype(np.int64), n - 1)
+    key = (c[:, 0] * n[1] + c[:, 1]) * n[2] + c[:, 2]
+    order = np.argsort(key, kind="stable")
+    return centers[order], dirs[order]
 
 
 def assemble(centers, dirs, length, edges, pairs, arcs, n_t, c0) -> Network:
@@ -116,6 +132,15 @@ def assemble(centers, dirs, length, edges, pairs, arcs, n_t, c0) -> Network:
     col = np.concatenate([np.zeros(nc, np.int64), np.ones(nc, np.int64)])
     order = np.lexsort((arc, rod))
     rod, arc, node, frame, col = rod[order], arc[order], node[order], frame[order], col[order]
+    # number the nodes in order of first appearance walking the fibers, so that each
+    # fiber's nodes are contiguous in memory (the force loop walks fibers)
+    _, first = np.unique(node, return_index=True)
+    new_id = np.empty(nc, np.int64)
+    new_id[np.argsort(first, kind="stable")] = np.arange(nc)
+    R_new = np.empty_like(R)
+    R_new[new_id] = R
+    R = R_new
+    node = new_id[node]
     Z = np.bincount(rod, minlength=n_rods).astype(np.int32)
     zcap = int(Z.max()) + 4
     net = Network.empty(n_rods, node_capacity=2 * nc + 64, z_capacity=zcap, edges=edges, n_t=n_t)
