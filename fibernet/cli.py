@@ -123,7 +123,7 @@ def _run(cfg, out, *, overwrite, resume, quiet):
     from . import checkpoint
     from .build import BuildError
     from .engine import SimulationError
-    from .output import OutputError
+    from .output import OutputError, WriteError
     from .progress import Reporter
     from .runner import Interrupted, StopFlag
     from .runner import run as run_config
@@ -131,6 +131,8 @@ def _run(cfg, out, *, overwrite, resume, quiet):
     reporter = Reporter("quiet" if quiet else "auto", every=cfg.output.progress_every)
     stop = StopFlag()
     again = f"fibernet resume {shlex.quote(out)}"
+    hook = sys.unraisablehook
+    sys.unraisablehook = _quiet_hdf5_unraisable(hook)
     try:
         with _stop_on_signals(stop):
             summary = run_config(cfg, out, overwrite=overwrite, reporter=reporter, resume=resume,
@@ -147,13 +149,33 @@ def _run(cfg, out, *, overwrite, resume, quiet):
         raise UserError(f"{e} (--overwrite starts the run over)") from None
     except checkpoint.CheckpointError as e:
         raise UserError(f"{e}; the previous checkpoint is kept; resume with: {again}") from None
+    except WriteError as e:
+        # HDF5 cannot be trusted to close a file whose writes failed (it may crash
+        # flushing it at exit): report, then leave without the interpreter's cleanup
+        click.echo(f"fibernet: error: {e}", err=True)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(UserError.exit_code)
     except (OutputError, BuildError) as e:
         raise UserError(str(e)) from None
     except SimulationError as e:
         click.echo(f"fibernet: run failed: {e}", err=True)
         sys.exit(1)
+    finally:
+        sys.unraisablehook = hook
     if summary.get("already_complete") and not quiet:
         click.echo(f"{out} is already complete; nothing to do", err=True)
+
+
+def _quiet_hdf5_unraisable(default):
+    """After a failed write, h5py objects that are freed report the same failure again
+    as "Exception ignored" tracebacks; the one-line error already said it."""
+    def hook(unraisable):
+        if "h5py" in repr(getattr(unraisable, "object", "")) or "file write failed" in str(
+                getattr(unraisable, "exc_value", "")):
+            return
+        default(unraisable)
+    return hook
 
 
 class _Abort(BaseException):
@@ -534,7 +556,7 @@ def inspect_command(file):
                  f"samples    : {out['samples']}",
                  f"snapshots  : {len(labels)}" + (f" ({', '.join(labels)})" if labels else "")]
         if c.meta.get("resumes"):
-            lines.append(f"resumed    : {len(c.meta['resumes'])} time(s) before")
+            lines.append(f"resumed    : {_count(len(c.meta['resumes']), 'time')} before")
         if c.meta.get("code") != checkpoint.code_digest():
             lines.append("code       : written by other fibernet code than this one")
         click.echo("\n".join(lines))
@@ -551,6 +573,10 @@ def inspect_command(file):
     except OutputError as e:
         raise UserError(str(e)) from None
     click.echo("\n".join(_describe(file, data, cfg)))
+
+
+def _count(n: int, word: str) -> str:
+    return f"{n} {word}{'' if n == 1 else 's'}"
 
 
 def _config_line(cfg) -> str:
@@ -584,10 +610,11 @@ def _describe(file, data, cfg) -> list[str]:
         comp = f"in progress, d/d0 = {comp_d[-1]:.4g} of {cfg.compress.d_final:g}"
     else:
         comp = "not started"
-    parts = [f"relax {relax} ({n_relax} samples)", f"compress {comp} ({n_comp} samples)"]
+    parts = [f"relax {relax} ({_count(n_relax, 'sample')})",
+             f"compress {comp} ({_count(n_comp, 'sample')})"]
     if cfg.hold.t > 0:
         hold = "done" if complete else ("in progress" if n_hold else "not started")
-        parts.append(f"hold {hold} ({n_hold} samples)")
+        parts.append(f"hold {hold} ({_count(n_hold, 'sample')})")
     lines.append("stages     : " + "; ".join(parts))
     if len(stage):
         last = len(stage) - 1
@@ -624,7 +651,7 @@ def _describe(file, data, cfg) -> list[str]:
                      f"wall time {attrs.get('wall_time', float('nan')):.1f} s")
     resumes = attrs.get("resumes")
     if isinstance(resumes, list) and resumes:
-        lines.append(f"resumed    : {len(resumes)} time(s), the last at {resumes[-1].get('at', '?')}")
+        lines.append(f"resumed    : {_count(len(resumes), 'time')}, the last at {resumes[-1].get('at', '?')}")
     if data.get("command"):
         lines.append(f"command    : {data['command']}")
     return lines

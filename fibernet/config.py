@@ -464,6 +464,16 @@ class Config:
                 out[f.name] = value
         return out
 
+    def flat(self) -> dict[str, Any]:
+        """Resolved values keyed by dotted path (``"model.F_y"``; ``"seed"``)."""
+        out: dict[str, Any] = {}
+        for section, value in self.to_dict().items():
+            if isinstance(value, dict):
+                out.update({f"{section}.{k}": v for k, v in value.items()})
+            else:
+                out[section] = value
+        return out
+
     def to_toml(self) -> str:
         """Fully resolved TOML text; loading it gives an equal ``Config``."""
         return _dict_to_toml(self.to_dict())
@@ -707,7 +717,7 @@ def _parse_override(item: str, source: str) -> tuple[str, Any]:
         raise ConfigError(source, f"--set {key}", _unknown_dotted(key))
     try:
         parsed = tomllib.loads(f"v = {text}")
-    except tomllib.TOMLDecodeError:
+    except ValueError:  # TOMLDecodeError, or a number too long to convert
         parsed = None
     # Anything that is not exactly one TOML value (a bare word, or text that
     # smuggles in more keys) is taken literally, as the shell user typed it.
@@ -737,6 +747,8 @@ def load_config(path: str | os.PathLike | None, overrides: Sequence[str] = ()) -
         except UnicodeDecodeError as e:
             raise ConfigError(source, None, f"invalid TOML: not UTF-8 text ({e.reason})") from None
         except tomllib.TOMLDecodeError as e:
+            raise ConfigError(source, None, f"invalid TOML: {e}") from None
+        except ValueError as e:  # e.g. an integer of more digits than Python converts
             raise ConfigError(source, None, f"invalid TOML: {e}") from None
 
     if isinstance(overrides, str):

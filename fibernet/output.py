@@ -19,6 +19,8 @@ from __future__ import annotations
 import itertools
 import json
 import os
+import re
+import zlib
 
 import h5py
 import numpy as np
@@ -27,6 +29,7 @@ __all__ = [
     "FORMAT_VERSION",
     "OBSERVABLES",
     "OutputError",
+    "WriteError",
     "Writer",
     "is_complete",
     "read",
@@ -119,6 +122,7 @@ _FRAME_CHUNK = 256
 _SNAPSHOT_FRAME_CHUNK = 16
 
 _JSON_ATTRS = "_json_attrs"
+_SAMPLE_CRC = "sample_crc"
 _RESERVED_ATTRS = {"complete", "format_version", _JSON_ATTRS}
 
 # name -> (dtype, trailing shape, leading-size symbol, unit, description)
@@ -147,9 +151,33 @@ class OutputError(Exception):
     """A fibernet output file cannot be written or read; the message is one line naming the file."""
 
 
+class WriteError(OutputError):
+    """Writing to an open file failed (full disk, file size limit, I/O error).
+
+    After this HDF5 may hold unwritable state for the file: the caller should not
+    expect a clean close, and the file is to be rebuilt from its checkpoint.
+    """
+
+
 def _one_line(exc: BaseException) -> str:
-    text = str(exc).strip() or type(exc).__name__
-    return text.splitlines()[0]
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    # HDF5 puts the operating system's reason deep inside a long, multi-line text
+    why = re.search(r"error message = '([^']*)'", text)
+    if why:
+        return f"{text.split(' (')[0]}: {why.group(1)}"
+    return text
+
+
+# h5py objects of files whose writes failed, kept until the process ends (Writer._broke)
+_WRECKS: list = []
+
+
+def _sample_crc(step: int, time: float, values: dict) -> int:
+    c = zlib.crc32(np.int64(step).tobytes())
+    c = zlib.crc32(np.float64(time).tobytes(), c)
+    for name in sorted(values):
+        c = zlib.crc32(np.ascontiguousarray(values[name]).tobytes(), c)
+    return c
 
 
 def _text(value: str) -> np.ndarray:
@@ -228,6 +256,8 @@ class Writer:
         self.path = os.fspath(path)
         self._file: h5py.File | None = None
         self._obs: dict[str, h5py.Dataset] | None = None
+        self._crc: h5py.Dataset | None = None
+        self._broken = False
         self._obs_step: h5py.Dataset | None = None
         self._obs_time: h5py.Dataset | None = None
         self._n_samples = 0
@@ -356,6 +386,8 @@ class Writer:
     def _check_open(self) -> h5py.File:
         if self._file is None:
             raise OutputError(f"{self.path}: writer is closed")
+        if self._broken:
+            raise WriteError(f"{self.path}: an earlier write to this file failed")
         return self._file
 
     def append_sample(self, step: int, time: float, values: dict, *, flush: bool = True) -> None:
@@ -390,20 +422,23 @@ class Writer:
                     raise OutputError(f"{self.path}: observable {name!r} has shape {a.shape}, "
                                       f"expected {self._obs[name].shape[1:]}")
         k = self._n_samples
+        stored = {name: np.asarray(a, self._obs[name].dtype) for name, a in arrays.items()}
         try:
             # Values before step/time: a reader trusts only frames that have a step.
-            for name, a in arrays.items():
+            for name, a in stored.items():
                 ds = self._obs[name]
                 ds.resize(k + 1, axis=0)
                 ds[k] = a
+            self._crc.resize((k + 1,))
+            self._crc[k] = _sample_crc(int(step), float(time), stored)
             self._obs_step.resize((k + 1,))
             self._obs_step[k] = int(step)
             self._obs_time.resize((k + 1,))
             self._obs_time[k] = float(time)
             if flush:
                 f.flush()
-        except OSError as exc:
-            raise OutputError(f"{self.path}: cannot write sample ({_one_line(exc)})") from None
+        except (OSError, RuntimeError) as exc:
+            raise self._broke(f"cannot write sample ({_one_line(exc)})", locals()) from None
         self._n_samples = k + 1
 
     def _create_observables(self, f: h5py.File, arrays: dict) -> None:
@@ -428,6 +463,11 @@ class Writer:
                 self._obs_step = value.parent["step"]
                 self._obs_time = value.parent["time"]
             self._obs[name] = value
+        self._crc = f["fibernet"].create_dataset(
+            _SAMPLE_CRC, shape=(0,), maxshape=(None,), dtype=np.uint32, chunks=(_FRAME_CHUNK,),
+            fletcher32=True)
+        self._crc.attrs["description"] = _text(
+            "CRC-32 of each sample: step, time and every observable's value, in name order")
 
     def write_snapshot(self, step, time, *, d_over_d0, stage, label, edges, node_id, position,
                        node_fibers, strand_nodes, strand_n, strand_fiber, strand_image, end_n,
@@ -461,8 +501,13 @@ class Writer:
             g.attrs["d_over_d0"] = np.float64(d_over_d0)
             g.attrs["stage"] = np.int64(stage)
             g.attrs["label"] = _text(str(label))
+            made = []  # held until the end: a dataset freed after a failed write fails again
             for name, a in arrays.items():
-                ds = g.create_dataset(name, data=a, fletcher32=True)
+                # contiguous: its address sits in the checksummed object header, and
+                # the CRC attribute checks the data (no chunk index to go astray)
+                ds = g.create_dataset(name, data=a)
+                made.append(ds)
+                ds.attrs["crc32"] = np.uint32(zlib.crc32(np.ascontiguousarray(a).tobytes()))
                 unit, description = _SNAPSHOT_ARRAYS[name][3:]
                 if unit:
                     ds.attrs["unit"] = _text(unit)
@@ -471,8 +516,8 @@ class Writer:
             self._append_frame(int(step), float(time), arrays["edges"], arrays["node_id"], arrays["position"])
             if flush:
                 f.flush()
-        except OSError as exc:
-            raise OutputError(f"{self.path}: cannot write snapshot {final} ({_one_line(exc)})") from None
+        except (OSError, RuntimeError) as exc:
+            raise self._broke(f"cannot write snapshot {final} ({_one_line(exc)})", locals()) from None
         self._n_snapshots = k + 1
 
     def _check_snapshot_arrays(self, given: dict) -> dict:
@@ -520,12 +565,13 @@ class Writer:
         self._frame_time[k] = time
         self._n_frames = k + 1
 
-    def set_attr(self, name: str, value) -> None:
+    def set_attr(self, name: str, value, *, flush: bool = True) -> None:
         """Store extra run metadata as an attribute of ``/fibernet``.
 
         Strings, numbers, booleans and numeric arrays are stored as they are;
         dicts, lists of non-numbers and None are stored as JSON text and
-        decoded again by :func:`read`.
+        decoded again by :func:`read`. ``flush=False`` lets it reach the file
+        with the next flush.
         """
         f = self._check_open()
         if name in _RESERVED_ATTRS:
@@ -552,8 +598,11 @@ class Writer:
                 attrs[_JSON_ATTRS] = _text(json.dumps(self._json_attrs))
             elif _JSON_ATTRS in attrs:
                 del attrs[_JSON_ATTRS]
-            f.flush()
-        except (OSError, TypeError, ValueError) as exc:
+            if flush:
+                f.flush()
+        except (OSError, RuntimeError) as exc:
+            raise self._broke(f"cannot store attribute {name!r} ({_one_line(exc)})", locals()) from None
+        except (TypeError, ValueError) as exc:
             raise OutputError(f"{self.path}: cannot store attribute {name!r} ({_one_line(exc)})") from None
 
     def flush(self) -> None:
@@ -561,21 +610,35 @@ class Writer:
         f = self._check_open()
         try:
             f.flush()
-        except OSError as exc:
-            raise OutputError(f"{self.path}: cannot flush file ({_one_line(exc)})") from None
+        except (OSError, RuntimeError) as exc:
+            raise self._broke(f"cannot flush file ({_one_line(exc)})", locals()) from None
+
+    def _broke(self, what: str, frame: dict) -> "WriteError":
+        # A failed write leaves HDF5 with dirty state it cannot flush: every h5py
+        # object freed from now on fails again and prints a traceback, and closing
+        # the file can crash the process. So the objects involved are kept alive,
+        # nothing more is written, and close() lets the file go without flushing.
+        self._broken = True
+        _WRECKS.append((self._file, frame))
+        return WriteError(f"{self.path}: {what}")
 
     def close(self, complete: bool = True) -> None:
         """Close the file; ``complete=False`` marks a run that did not finish."""
         if self._file is None:
             return
+        if self._broken:
+            self._file = None
+            if complete:
+                raise WriteError(f"{self.path}: cannot finalise file after a failed write")
+            return
         f, self._file = self._file, None
         try:
             f["fibernet"].attrs["complete"] = np.bool_(bool(complete))
             f.flush()
-        except OSError as exc:
-            raise OutputError(f"{self.path}: cannot finalise file ({_one_line(exc)})") from None
-        finally:
-            f.close()
+        except (OSError, RuntimeError) as exc:
+            self._file = f
+            raise self._broke(f"cannot finalise file ({_one_line(exc)})", locals()) from None
+        f.close()
 
     @property
     def closed(self) -> bool:
@@ -639,33 +702,74 @@ def _element_arrays(group: h5py.Group, path: str = "", full: bool = True) -> dic
     return {"step": step[:n], "time": time[:n], "value": value[:n]}
 
 
-def _chunk_offsets(ds: h5py.Dataset) -> set:
-    have: set = set()
+def _chunk_index(ds: h5py.Dataset) -> list:
+    out: list = []
     try:
-        ds.id.chunk_iter(lambda info: have.add(tuple(info.chunk_offset)))
+        ds.id.chunk_iter(out.append)
     except (AttributeError, NotImplementedError, TypeError):
-        for i in range(ds.id.get_num_chunks()):
-            have.add(tuple(ds.id.get_chunk_info(i).chunk_offset))
-    return have
+        out = [ds.id.get_chunk_info(i) for i in range(ds.id.get_num_chunks())]
+    return out
 
 
 def _check_chunks(ds: h5py.Dataset, path: str, need=None) -> None:
-    """Fail unless every chunk the data needs is in the dataset's chunk index.
+    """Fail unless the dataset's chunk index is exactly what the writer made.
 
     Each chunk carries a Fletcher-32 checksum, but the index that finds it (a v1
-    B-tree in files readable by HDF5 1.8) has none: a damaged index entry drops or
-    moves a chunk, which would then read back as fill values without an error.
-    ``need``: the chunk offsets that must exist; default, every chunk of the shape.
+    B-tree in files readable by HDF5 1.8) has none: a damaged entry can drop or
+    move a chunk (it then reads as fill values), change its size or mark its
+    checksum filter as skipped (it then reads the wrong bytes), all without an
+    error. This catches most of that cheaply; the per-sample CRCs and the
+    trajectory's match with the snapshots catch the rest (a chunk address bent
+    onto a stale copy of the chunk, whose own checksum is fine).
+    ``need``: the chunk offsets that must exist; default, every chunk.
     """
     if ds.chunks is None or ds.size == 0:
         return
     if need is None:
         need = itertools.product(*(range(0, n, c) for n, c in zip(ds.shape, ds.chunks)))
-    have = _chunk_offsets(ds)
-    if not all(tuple(o) in have for o in need) or any(
-            any(x >= n for x, n in zip(o, ds.shape)) for o in have):
+    need = [tuple(o) for o in need]
+    size = int(np.prod(ds.chunks)) * ds.dtype.itemsize + (4 if ds.fletcher32 else 0)
+    index = _chunk_index(ds)
+    have = {tuple(c.chunk_offset) for c in index}
+    ok = (len(have) == len(index) and all(o in have for o in need)
+          and all(c.filter_mask == 0 and c.size == size
+                  and all(x < n for x, n in zip(c.chunk_offset, ds.shape)) for c in index))
+    if not ok:
         raise OutputError(f"{path}: damaged fibernet output file (chunk index of {ds.name} "
                           f"does not match its data)")
+
+
+def _check_samples(fib: h5py.Group, observables: dict, path: str) -> None:
+    if _SAMPLE_CRC not in fib or not observables:
+        return  # written before samples had checksums
+    crc = fib[_SAMPLE_CRC]
+    _check_chunks(crc, path)
+    crc = crc[()]
+    first = next(iter(observables.values()))
+    n = min(len(el["value"]) for el in observables.values())
+    for k in range(min(n, len(crc))):
+        values = {name: el["value"][k] for name, el in observables.items()}
+        if _sample_crc(int(first["step"][k]), float(first["time"][k]), values) != int(crc[k]):
+            raise OutputError(f"{path}: damaged fibernet output file (sample {k} does not match "
+                              f"its checksum)")
+
+
+def _check_trajectory(nodes: h5py.Group, traj: dict, snapshots: list, path: str) -> None:
+    """Frame k of the node trajectory is snapshot k's nodes, padded: the two must agree."""
+    for ds in (nodes["position/value"], nodes["id/value"]):
+        width = ds.chunks[1] if ds.chunks else 1
+        need = [(k, j) + (0,) * (ds.ndim - 2) for k in range(min(ds.shape[0], len(snapshots)))
+                for j in range(0, len(snapshots[k]["node_id"]), width)]
+        _check_chunks(ds, path, need)
+    for k in range(min(len(traj["step"]), len(snapshots))):
+        snap, n = snapshots[k], len(snapshots[k]["node_id"])
+        ids, pos = traj["id"][k], traj["position"][k]
+        if not (int(traj["step"][k]) == snap.get("step") and float(traj["time"][k]) == snap.get("time")
+                and np.array_equal(traj["edges"][k], snap["edges"])
+                and np.array_equal(ids[:n], snap["node_id"]) and np.all(ids[n:] == -1)
+                and np.array_equal(pos[:n], snap["position"]) and np.all(np.isnan(pos[n:]))):
+            raise OutputError(f"{path}: damaged fibernet output file (trajectory frame {k} "
+                              f"does not match snapshot {k})")
 
 
 def _read_file(f: h5py.File, path: str) -> dict:
@@ -696,17 +800,16 @@ def _read_file(f: h5py.File, path: str) -> dict:
         snap = {"index": int(name)}
         snap.update({k: _to_python(v) for k, v in g.attrs.items()})
         for key in _SNAPSHOT_ARRAYS:
-            _check_chunks(g[key], path)
-            snap[key] = g[key][()]
+            ds = g[key]
+            _check_chunks(ds, path)
+            snap[key] = ds[()]
+            if "crc32" in ds.attrs and int(ds.attrs["crc32"]) != zlib.crc32(
+                    np.ascontiguousarray(snap[key]).tobytes()):
+                raise OutputError(f"{path}: damaged fibernet output file (snapshot {name} "
+                                  f"{key} does not match its checksum)")
         snapshots.append(snap)
-    # frame k of the trajectory is snapshot k: its node columns must all be there
-    for ds in (nodes["position/value"], nodes["id/value"]):
-        if ds.chunks is None:
-            continue
-        width = ds.chunks[1]
-        need = [(k, j) + (0,) * (ds.ndim - 2) for k in range(min(ds.shape[0], len(snapshots)))
-                for j in range(0, len(snapshots[k]["node_id"]), width)]
-        _check_chunks(ds, path, need)
+    _check_samples(fib, observables, path)
+    _check_trajectory(nodes, trajectory, snapshots, path)
 
     json_names = set(json.loads(_to_python(fib.attrs[_JSON_ATTRS]))) if _JSON_ATTRS in fib.attrs else set()
     attrs = {}

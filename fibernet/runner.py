@@ -165,9 +165,12 @@ class _Keeper:
         self.last = time.monotonic()
         self.written_at = where
         try:
+            # no flush of its own: the file reaches disk with the next sample, so a
+            # checkpoint adds no moment at which a kill could catch the file mid-write
             self.writer.set_attr("last_checkpoint", {"where": where, "stage": stage, "reason": reason,
                                                      "created": meta["created"], "samples": n_samples,
-                                                     "file": os.path.basename(self.path)})
+                                                     "file": os.path.basename(self.path)},
+                                 flush=False)
         except OutputError:
             pass  # a note for `inspect` only; the checkpoint itself is safe
 
@@ -324,7 +327,7 @@ def run(config, out_path: str | os.PathLike | None = None, *, overwrite: bool = 
     except BaseException:
         _close_quietly(writer)
         raise
-    return _execute(sim, sink, keeper, writer, out, write_path, reporter, t0, 0.0)
+    return _execute(sim, sink, keeper, writer, out, write_path, reporter, t0)
 
 
 def _resume(config, out, found, *, reporter, command, stop):
@@ -365,6 +368,8 @@ def _resume(config, out, found, *, reporter, command, stop):
         if reporter:
             reporter.start(sim, resumed=f"resumed {out} at {found.where} ({sim.pos.phase}) "
                                         f"from {found.path}")
+            if samples:
+                reporter.sample(sim, samples[-1][2])
     except BaseException:
         _close_quietly(writer)
         raise
@@ -411,7 +416,7 @@ def _execute(sim, sink, keeper, writer, out, write_path, reporter, t0, sim_wall=
             raise  # names its file and says the previous checkpoint is kept
         except OutputError as e:
             hint = f"; resume with: fibernet resume {out}" if keeper.written_at else ""
-            raise OutputError(f"{e}; {keeper.kept()}{hint}") from None
+            raise type(e)(f"{e}; {keeper.kept()}{hint}") from None
         # a resumed run reports the wall time of all its pieces
         wall = time.perf_counter() - (sim.wall0 if sim_wall else t0)
         summary = _summary(sim, sink, out, wall)
@@ -437,5 +442,5 @@ def _execute(sim, sink, keeper, writer, out, write_path, reporter, t0, sim_wall=
 def _close_quietly(writer: Writer) -> None:
     try:
         writer.close(complete=False)
-    except OutputError:
+    except Exception:
         pass  # the error that got us here is the one to report

@@ -31,6 +31,7 @@ import numpy as np
 from . import __version__
 from . import runner
 from .config import Config, ConfigError, config_from_dict
+from .checkpoint import ResumeError
 from .output import is_complete, read
 
 PARAMETERS = {"length": "network.n_t", "rate": "compress.rate"}
@@ -50,7 +51,8 @@ GRID_STEP = 0.05
 # Keys that change how a run is carried out but not what it computes (results are
 # bitwise identical for any thread count, docs/architecture.md), so a finished file
 # that differs from its point only in these is still that point's result.
-RESULT_NEUTRAL_KEYS = ("numerics.threads", "output.progress_every", "output.checkpoint_every")
+RESULT_NEUTRAL_KEYS = ("numerics.threads", "numerics.check_every", "output.progress_every",
+                       "output.checkpoint_every")
 
 _DASK_HINT = "install it with: pip install 'fibernet[dask]'"
 
@@ -219,13 +221,7 @@ def plan_from_directory(out_dir: str) -> list[Point]:
 
 
 def _flat(cfg: Config) -> dict:
-    out = {}
-    for section, value in cfg.to_dict().items():
-        if isinstance(value, dict):
-            out.update({f"{section}.{k}": v for k, v in value.items()})
-        else:
-            out[section] = value
-    return out
+    return cfg.flat()
 
 
 def config_difference(a: Config, b: Config) -> list[str]:
@@ -281,8 +277,18 @@ def run_point(config_toml: str, path: str, *, force: bool = False, threads: int 
             return {"status": "failed", "path": path, "error": detail,
                     "wall_time": time.perf_counter() - t0}
         # runner.run is looked up here, not imported by name, so that there is one
-        # run path to replace in tests and no copy of it here.
-        summary = runner.run(config, path, overwrite=True, reporter=None, command=command)
+        # run path to replace in tests and no copy of it here. An unfinished point
+        # continues from its checkpoint; one that cannot (none, damaged, another
+        # config) starts over, as before checkpoints existed.
+        summary = None
+        if not force:
+            try:
+                summary = runner.run(config, path, overwrite=True, reporter=None, command=command,
+                                     resume=True)
+            except ResumeError:
+                summary = None
+        if summary is None:
+            summary = runner.run(config, path, overwrite=True, reporter=None, command=command)
         import numba
         return {"status": "done", "path": path, "final_sigma_c": summary["final_sigma_c"],
                 "final_d_over_d0": summary["final_d_over_d0"], "threads": numba.get_num_threads(),
