@@ -21,11 +21,3 @@ def contact_stats(Z: np.ndarray):
     z_mean = float(Z[active].mean()) if n_active else 0.0
     hist = np.bincount(np.minimum(Z, Z_HIST_BINS - 1), minlength=Z_HIST_BINS).astype(np.int64)
     return n_active, z_mean, hist
-
-
-def orientation_tensor(d: np.ndarray) -> np.ndarray:
-    """Second-moment tensor <u u> of strand directions (trace 1)."""
-    if d.shape[0] == 0:
-        return np.zeros((3, 3))
-    u = d / np.linalg.norm(d, axis=1)[:, None]
-    return u.T @ u / u.shape[0]

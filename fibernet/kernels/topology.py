@@ -137,18 +137,6 @@ def removal_pass(fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
 
 
 @njit(cache=True)
-def _sample_cell(x, edges, ncell):
-    """Cell index of a wrapped position (row-major over x, y, z)."""
-    ci = 0
-    for a in range(3):
-        c = int(x[a] / edges[a] * ncell[a])
-        if c >= ncell[a]:
-            c = ncell[a] - 1
-        ci = ci * ncell[a] + c
-    return ci
-
-
-@njit(cache=True)
 def count_samples(R, edges, fib_nodes, Z, fimg, h):
     """Cell-list entries the strands need now: per strand ceil(r/h) + 1 samples.
 
@@ -248,6 +236,16 @@ def build_strand_cells(R, edges, fib_nodes, Z, fimg, h, ncell, cell_start,
     cell_start[0] = 0
 
 
+@njit(cache=True, inline="always")
+def _neighbour_cell(i, n, L):
+    """Cell index i folded into 0..n-1, with the box shift that brings it next to i."""
+    if i < 0:
+        return i + n, -L
+    if i >= n:
+        return i - n, L
+    return i, 0.0
+
+
 @njit(cache=True)
 def _nearest_strand(Px, R, edges, fib_nodes, fimg, ncell, cell_start,
                     ent_f, ent_j, ent_u, ent_x, f_self, g_excl, j_excl0, j_excl1, changed, rc,
@@ -274,32 +272,11 @@ def _nearest_strand(Px, R, edges, fib_nodes, fimg, ncell, cell_start,
     cy = min(int(Pw1 / edges[1] * ncell[1]), ncell[1] - 1)
     cz = min(int(Pw2 / edges[2] * ncell[2]), ncell[2] - 1)
     for ox in range(-1, 2):
-        ix = cx + ox
-        sx = 0.0
-        if ix < 0:
-            ix += ncell[0]
-            sx = -edges[0]
-        elif ix >= ncell[0]:
-            ix -= ncell[0]
-            sx = edges[0]
+        ix, sx = _neighbour_cell(cx + ox, ncell[0], edges[0])
         for oy in range(-1, 2):
-            iy = cy + oy
-            sy = 0.0
-            if iy < 0:
-                iy += ncell[1]
-                sy = -edges[1]
-            elif iy >= ncell[1]:
-                iy -= ncell[1]
-                sy = edges[1]
+            iy, sy = _neighbour_cell(cy + oy, ncell[1], edges[1])
             for oz in range(-1, 2):
-                iz = cz + oz
-                sz = 0.0
-                if iz < 0:
-                    iz += ncell[2]
-                    sz = -edges[2]
-                elif iz >= ncell[2]:
-                    iz -= ncell[2]
-                    sz = edges[2]
+                iz, sz = _neighbour_cell(cz + oz, ncell[2], edges[2])
                 ci = (ix * ncell[1] + iy) * ncell[2] + iz
                 for e in range(cell_start[ci], cell_start[ci + 1]):
                     # sample point in P's wrapped frame
