@@ -32,7 +32,7 @@ def phases(sim, steps):
     for s in range(steps):
         t0 = time.perf_counter()
         compute_forces(work.R, work.edges, work.fib_nodes, work.Z, work.fn, work.fimg, p,
-                       ws.dvec, ws.rlen, ws.fslot, ws.kslot, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib, False)
+                       ws.fslot, ws.kslot, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib, False)
         t1 = time.perf_counter()
         gather_nodes(work.node_alive, work.node_fib, work.node_slot, ws.fslot, ws.kslot, ws.Fn, ws.Kn)
         t2 = time.perf_counter()
@@ -43,8 +43,7 @@ def phases(sim, steps):
         if s % every == 0:
             T.topology_pass(work.R, work.edges, work.fib_nodes, work.Z, work.fn, work.fimg,
                             work.node_slot, work.node_fib, work.node_alive, work.free_nodes,
-                            work.meta, p, ch, cnt, ws.cell_start, ws.ent_f, ws.ent_j, ws.ent_u,
-                            ws.ent_x, ws.ent_c)
+                            work.meta, p, ch, cnt, *ws.search_buffers)
         t5 = time.perf_counter()
         for k, a, b in (("forces", t0, t1), ("gather", t1, t2), ("sliding", t2, t3),
                         ("motion", t3, t4), ("topology", t4, t5)):
@@ -70,10 +69,6 @@ def main():
         # the same state for every thread count: same seed, same warm-up
         sim = Simulation(cfg)
         sim.advance(2 * cfg.numerics.topology_every, dt, 0.0)
-        # the phase timings reuse the run's cell-list buffers: make room as run_steps would
-        h = T.SAMPLE_STEP * cfg.model.contact_cutoff * cfg.model.r0
-        sim.ws.fit_cells(2 * T.count_samples(sim.net.R, sim.net.edges, sim.net.fib_nodes, sim.net.Z,
-                                             sim.net.fimg, h), 4 * sim.ws.cell_start.size)
         phases(sim, 2)
         nodes = sim.net.n_nodes
         t0 = time.perf_counter()

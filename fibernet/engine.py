@@ -27,6 +27,7 @@ from .network import Network
 STAGES = ("relax", "compress", "hold")
 PHASES = STAGES + ("final", "done")  # final: the closing sample and snapshot
 MAX_CHUNK = 200  # steps between returns to Python, so progress stays live
+HIT_ROWS = 4     # contact-search hits stored per fiber before the slow path (~0.6 typical)
 
 
 class SimulationError(RuntimeError):
@@ -41,8 +42,6 @@ class Workspace:
 
     def fit(self, net: Network) -> None:
         nf, zc, nc = net.n_fibers, net.z_capacity, net.node_capacity
-        self.dvec = np.zeros((nf, zc + 1, 3))
-        self.rlen = np.zeros((nf, zc + 1))
         self.fslot = np.zeros((nf, zc, 3))
         self.kslot = np.zeros((nf, zc))
         self.mu = np.zeros((nf, zc + 1))
@@ -51,24 +50,46 @@ class Workspace:
         self.vir_fib = np.zeros((nf, 3, 3))
         self.delta = np.zeros((nf, zc))
         self.slide_count = np.zeros(nf, np.int64)
-        self.Fn = np.zeros((nc, 3))
-        self.Kn = np.zeros(nc)
+        self._node_forces = None
         self.moved = np.zeros(nc, np.int8)
         self.changed = np.zeros(nf, np.bool_)
         self.shape = (nf, zc, nc)
-        if not hasattr(self, "cell_start"):
-            self.fit_cells(1, 2)
+        # contact search: two probes per fiber at most, and hit rows per fiber
+        self.q_f = np.zeros(2 * nf, np.int32)
+        self.q_P = np.zeros((2 * nf, 3))
+        self.q_w = np.zeros((2 * nf, 4))
+        self.q_order = np.zeros(2 * nf, np.int64)
+        self.q_of = np.zeros((nf, 2), np.int64)
+        self.hit_n = np.zeros(nf, np.int64)
+        self.need = np.zeros(1, np.int64)
+        self.fit_hits(getattr(self, "hit_i", np.zeros((0, HIT_ROWS))).shape[1])
 
-    def fit_cells(self, entries: int, cells: int) -> None:
-        """Cell-list buffers of the contact search, reused across passes (grown 1.25x)."""
-        n = int(entries * 1.25) + 16
-        self.cell_start = np.zeros(max(int(cells * 1.25) + 1, 2), np.int64)
-        self.ent_f = np.zeros(n, np.int32)
-        self.ent_j = np.zeros(n, np.int32)
-        self.ent_u = np.zeros(n)
-        self.ent_x = np.zeros((n, 3))
-        self.ent_c = np.zeros(n, np.int32)
-        self.need = np.zeros(2, np.int64)
+    def _nodes(self):
+        # node force/stiffness arrays: the step loop gathers them on the fly; these are
+        # for diagnostics and tests (gather_nodes), allocated on first use
+        if self._node_forces is None:
+            nc = self.shape[2]
+            self._node_forces = (np.zeros((nc, 3)), np.zeros(nc))
+        return self._node_forces
+
+    @property
+    def Fn(self) -> np.ndarray:
+        return self._nodes()[0]
+
+    @property
+    def Kn(self) -> np.ndarray:
+        return self._nodes()[1]
+
+    def fit_hits(self, rows: int) -> None:
+        """Hit rows per fiber of the contact search (more are handled, only slower)."""
+        rows = max(rows, HIT_ROWS)
+        self.hit_i = np.zeros((self.shape[0], rows, 2), np.int32)
+        self.hit_x = np.zeros((self.shape[0], rows, 5))
+
+    @property
+    def search_buffers(self) -> tuple:
+        return (self.q_f, self.q_P, self.q_w, self.q_order, self.q_of,
+                self.hit_i, self.hit_x, self.hit_n)
 
 
 @dataclass
@@ -137,9 +158,9 @@ class Simulation:
                 net.R, net.node_alive, net.node_fib, net.node_slot, net.free_nodes, net.meta,
                 net.fib_nodes, net.Z, net.fn, net.fimg, net.edges, c.edges0, self.p,
                 dt, rate, c.stage_time, c.step, nsteps - done, self.config.numerics.topology_every,
-                ws.dvec, ws.rlen, ws.fslot, ws.kslot, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib,
-                ws.delta, ws.slide_count, ws.Fn, ws.Kn, ws.moved, ws.changed, self.counters,
-                ws.cell_start, ws.ent_f, ws.ent_j, ws.ent_u, ws.ent_x, ws.ent_c, ws.need)
+                ws.fslot, ws.kslot, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib,
+                ws.delta, ws.slide_count, ws.moved, ws.changed, self.counters,
+                *ws.search_buffers, ws.need)
             done += k
             c.step += k
             c.time += k * dt
@@ -147,8 +168,8 @@ class Simulation:
             if status == NEED_CAPACITY:
                 net.reserve(spare_nodes=2 * net.n_fibers, z_headroom=2)
                 self.ws.fit(net)
-                if ws.need[0] > ws.ent_f.shape[0] or ws.need[1] > ws.cell_start.shape[0]:
-                    ws.fit_cells(ws.need[0], ws.need[1])
+            if ws.need[0] > ws.hit_i.shape[1]:
+                ws.fit_hits(int(1.25 * ws.need[0]) + 1)
         ce = self.config.numerics.check_every
         if not all_finite(net.R, net.node_alive, net.Z, net.fn):
             raise SimulationError(self._where() + ": non-finite node position or fiber fraction")
@@ -172,7 +193,7 @@ class Simulation:
         net, ws = self.net, self.ws
         self._ensure_capacity()
         compute_forces(net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg, self.p,
-                       ws.dvec, ws.rlen, ws.fslot, ws.kslot, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib)
+                       ws.fslot, ws.kslot, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib)
         V = float(np.prod(net.edges))
         stress = ws.vir_fib.sum(axis=0) / V
         return float(ws.e_fib[:, 0].sum()), float(ws.e_fib[:, 1].sum()), stress

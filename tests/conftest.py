@@ -36,7 +36,7 @@ def evaluate(net, p):
     """(U, forces (N,3), mu per entry, stress virial 3x3 / V, workspace)."""
     ws = Workspace(net)
     compute_forces(net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg, p,
-                   ws.dvec, ws.rlen, ws.fslot, ws.kslot, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib)
+                   ws.fslot, ws.kslot, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib)
     gather_nodes(net.node_alive, net.node_fib, net.node_slot, ws.fslot, ws.kslot, ws.Fn, ws.Kn)
     U = float(ws.e_fib.sum())
     V = float(np.prod(net.edges))
@@ -51,19 +51,36 @@ def params_for(config):
     return kparams.pack(config)
 
 
-def topology_pass(net, p, changed=None, counters=None):
-    """One topology pass on ``net`` with freshly sized cell-list buffers; returns counters."""
-    from fibernet.kernels import params as P
+def topology_pass(net, p, changed=None, counters=None, hit_rows=4):
+    """One topology pass on ``net`` with fresh contact-search scratch; returns counters."""
     from fibernet.kernels import topology as T
+    nf = net.n_fibers
     if changed is None:
-        changed = np.zeros(net.n_fibers, np.bool_)
+        changed = np.zeros(nf, np.bool_)
     if counters is None:
         counters = np.zeros(T.N_COUNTERS, np.int64)
-    h = T.SAMPLE_STEP * p[P.CUTOFF]
-    n = T.count_samples(net.R, net.edges, net.fib_nodes, net.Z, net.fimg, h)
-    cells = T.cell_grid(net.edges, p[P.CUTOFF] + 0.5 * h, np.empty(3, np.int64)) + 1
     T.topology_pass(net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg, net.node_slot,
                     net.node_fib, net.node_alive, net.free_nodes, net.meta, p, changed, counters,
-                    np.zeros(cells, np.int64), np.zeros(n, np.int32), np.zeros(n, np.int32),
-                    np.zeros(n), np.zeros((n, 3)), np.zeros(n, np.int32))
+                    np.zeros(2 * nf, np.int32), np.zeros((2 * nf, 3)), np.zeros((2 * nf, 4)),
+                    np.zeros(2 * nf, np.int64), np.zeros((nf, 2), np.int64),
+                    np.zeros((nf, hit_rows, 2), np.int32), np.zeros((nf, hit_rows, 5)),
+                    np.zeros(nf, np.int64))
     return counters
+
+
+@pytest.fixture(scope="session")
+def quickstart_h5(tmp_path_factory):
+    """The real output of ``configs/quickstart.toml`` (run once per test session).
+
+    Tests of external readers (ParaView via XDMF, MDAnalysis, pandas) open this file,
+    so they check what a user of the quickstart actually gets.
+    """
+    from pathlib import Path
+
+    from fibernet.config import load_config
+    from fibernet.runner import run
+
+    root = Path(__file__).resolve().parent.parent
+    out = tmp_path_factory.mktemp("quickstart") / "quickstart.h5"
+    run(load_config(root / "configs" / "quickstart.toml"), out)
+    return out

@@ -115,7 +115,7 @@ def energy_of_vectors(net, p, A):
     ws = Workspace(big)
     fimg = off / scale
     compute_forces(big.R, np.full(3, scale), big.fib_nodes, big.Z, big.fn, fimg, p,
-                   ws.dvec, ws.rlen, ws.fslot, ws.kslot, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib)
+                   ws.fslot, ws.kslot, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib)
     return float(ws.e_fib.sum())
 
 

@@ -152,3 +152,95 @@ def test_node_ids_are_reused():
     run_pass(net, p)
     net.check()
     assert net.meta[0] == 0 and net.meta[1] == 5 and net.fib_nodes[0, 2] == 4
+
+
+# ---- the contact search against brute force ------------------------------------------
+
+def relaxed_small_network(seed=3, L_box=6.0, steps=60):
+    from fibernet.engine import Simulation
+    cfg = small_config(seed=seed, box={"L": L_box})
+    sim = Simulation(cfg)
+    sim.advance(steps, cfg.numerics.dt, 0.0)
+    sim.advance(steps, cfg.numerics.dt, cfg.compress.rate)  # a deformed box too
+    return sim
+
+
+def brute_force_candidates(net, P_, q_f, rc):
+    """{(probe, fiber, strand): distance} over every strand of every other fiber and
+    every periodic image in -2..2, straight from the definition."""
+    out = {}
+    E = net.edges
+    shifts = np.array([(i, j, k) for i in range(-2, 3) for j in range(-2, 3) for k in range(-2, 3)],
+                      float) * E
+    for g in range(net.n_fibers):
+        for j in range(1, net.Z[g]):
+            a = net.R[net.fib_nodes[g, j - 1]]
+            d = net.R[net.fib_nodes[g, j]] - a + net.fimg[g, j] * E
+            for q in range(len(P_)):
+                if q_f[q] == g:
+                    continue
+                rel = P_[q] + shifts - a                      # probe images relative to A
+                tau = np.clip(rel @ d / (d @ d), 0.0, 1.0)
+                dist = np.linalg.norm(rel - tau[:, None] * d, axis=1).min()
+                if dist < rc:
+                    out[(q, g, j)] = dist
+    return out
+
+
+@pytest.mark.parametrize("rows", [1, 64])
+def test_contact_search_finds_exactly_the_strands_within_the_cutoff(rows):
+    sim = relaxed_small_network()
+    net, p = sim.net, sim.p
+    nf = net.n_fibers
+    changed = np.zeros(nf, np.bool_)
+    q_f = np.zeros(2 * nf, np.int32)
+    q_P = np.zeros((2 * nf, 3))
+    q_of = np.zeros((nf, 2), np.int64)
+    # ask every end with a direction for a probe, so the test sees many probes
+    p_all = p.copy()
+    p_all[P.END_HI] = -1.0
+    nq = T.collect_probes(net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg, p_all,
+                          changed, q_f, q_P, q_of)
+    assert nq > 50
+    rc = p[P.CUTOFF]
+    ncell = np.empty(3, np.int64)
+    cells = T.cell_grid(net.edges, T.PROBE_CELL * rc, ncell)
+    cell_start = np.empty(cells + 1, np.int64)
+    q_w = np.zeros((nq, 4))
+    q_order = np.zeros(nq, np.int64)
+    T.bin_probes(q_P, q_f, nq, net.edges, ncell, q_w, cell_start, q_order)
+    hit_i = np.zeros((nf, rows, 2), np.int32)
+    hit_x = np.zeros((nf, rows, 5))
+    hit_n = np.zeros(nf, np.int64)
+    T.strand_hits(net.R, net.edges, net.fib_nodes, net.Z, net.fimg, rc, ncell, cell_start,
+                  q_order, q_w, hit_i, hit_x, hit_n)
+    start, cg, cj, cx = T.group_candidates(nq, nf, hit_i, hit_x, hit_n, net.R, net.edges,
+                                           net.fib_nodes, net.Z, net.fimg, rc, ncell,
+                                           cell_start, q_order, q_w)
+    found = {}
+    for q in range(nq):
+        for m in range(start[q], start[q + 1]):
+            key = (q, int(cg[m]), int(cj[m]))
+            found[key] = min(found.get(key, np.inf), cx[m, 1])
+            # the stored closest point Q - P has the stored distance
+            assert np.linalg.norm(cx[m, 2:5]) == pytest.approx(cx[m, 1], abs=1e-12)
+    expect = brute_force_candidates(net, q_P[:nq], q_f[:nq], rc)
+    assert len(expect) > 100
+    # a probe sits exactly r0 = cutoff from its end link, so the strands at that link
+    # are at distance 1.0 up to rounding: either side of the cutoff is right for them
+    clear = lambda d: {k for k, v in d.items() if abs(v - rc) > 1e-9}  # noqa: E731
+    assert clear(found) == clear(expect)
+    for key in clear(expect):
+        assert found[key] == pytest.approx(expect[key], abs=1e-10)
+
+
+def test_hit_rows_do_not_change_the_pass():
+    """Fibers with more hits than their rows take the slow path: same result."""
+    sim = relaxed_small_network(seed=5)
+    a, b = sim.net.copy(), sim.net.copy()
+    ca = topology_pass(a, sim.p, hit_rows=1)
+    cb = topology_pass(b, sim.p, hit_rows=32)
+    assert ca[T.CREATED] + ca[T.REJECTED] > 0
+    np.testing.assert_array_equal(ca, cb)
+    for name in ("R", "fib_nodes", "Z", "fn", "fimg", "node_fib", "node_slot", "node_alive"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)

@@ -43,14 +43,160 @@ def stretch_terms(r, inv_n, k_e, c0, mode):
     return u, dudr, mu, dmu, krr
 
 
+@njit(cache=True, inline="always")
+def fiber_forces(f, R, edges, fib_nodes, Z, fn, fimg, p, fslot, kslot, mu, dmu, e_fib,
+                 vir_fib, virial):
+    """Forces, stiffness and chemical potentials of fiber f (see :func:`compute_forces`).
+
+    One walk along the fiber. Strand j's vector stays in registers for the bend at the
+    slot it shares with strand j + 1, and the force and stiffness of the three slots
+    that strand j and that bend touch (j - 2, j - 1, j) are summed in registers: slot
+    j - 2 is complete after step j and is stored once.
+    """
+    k_e = p[P.K_E]
+    c0 = p[P.C0]
+    k_b = p[P.K_B]
+    mode = int(p[P.STRETCH])
+    z = Z[f]
+    es = 0.0
+    eb = 0.0
+    # virial accumulated in registers, stored once per fiber
+    v00 = v01 = v02 = v10 = v11 = v12 = v20 = v21 = v22 = 0.0
+    mu[f, 0] = 0.0
+    dmu[f, 0] = 0.0
+    mu[f, z] = 0.0
+    dmu[f, z] = 0.0
+    # slot accumulators: p* = slot j - 2, q* = slot j - 1, c* = slot j
+    px = py = pz = pk = 0.0
+    qx = qy = qz = qk = 0.0
+    # previous strand: vector a and inverse length ia (0: none, or zero length)
+    a0 = a1 = a2 = 0.0
+    ia = 0.0
+    for j in range(1, z):
+        na = fib_nodes[f, j - 1]
+        nb = fib_nodes[f, j]
+        b0 = R[nb, 0] - R[na, 0] + fimg[f, j, 0] * edges[0]
+        b1 = R[nb, 1] - R[na, 1] + fimg[f, j, 1] * edges[1]
+        b2 = R[nb, 2] - R[na, 2] + fimg[f, j, 2] * edges[2]
+        r = np.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+        ib = 1.0 / r if r > 0.0 else 0.0
+        u, dudr, m, dm, krr = stretch_terms(r, 1.0 / fn[f, j], k_e, c0, mode)
+        es += u
+        mu[f, j] = m
+        dmu[f, j] = dm
+        g = dudr * ib
+        # transverse stiffness dudr/r only stiffens when the strand is in tension
+        kk = krr
+        if g > 0.0:
+            kk += g
+        g0 = g * b0
+        g1 = g * b1
+        g2 = g * b2
+        qx += g0
+        qy += g1
+        qz += g2
+        qk += kk
+        cx = -g0
+        cy = -g1
+        cz = -g2
+        ck = kk
+        if virial:
+            v00 += g0 * b0
+            v01 += g0 * b1
+            v02 += g0 * b2
+            v10 += g1 * b0
+            v11 += g1 * b1
+            v12 += g1 * b2
+            v20 += g2 * b0
+            v21 += g2 * b1
+            v22 += g2 * b2
+        # bend at slot j - 1, between strands a = d_{j-1} and b = d_j
+        if k_b > 0.0 and ia != 0.0 and ib != 0.0:
+            inv = ia * ib
+            c = (a0 * b0 + a1 * b1 + a2 * b2) * inv
+            eb += 0.5 * k_b * (c - 1.0) * (c - 1.0)
+            dudc = k_b * (c - 1.0)
+            kb = k_b * (1.0 + abs(c - 1.0)) * (ia + ib) ** 2
+            ca = c * ia * ia
+            cb = c * ib * ib
+            # gradients of U wrt the two strand vectors
+            ga0 = dudc * (b0 * inv - ca * a0)
+            ga1 = dudc * (b1 * inv - ca * a1)
+            ga2 = dudc * (b2 * inv - ca * a2)
+            gb0 = dudc * (a0 * inv - cb * b0)
+            gb1 = dudc * (a1 * inv - cb * b1)
+            gb2 = dudc * (a2 * inv - cb * b2)
+            # a = R_{j-1} - R_{j-2}, b = R_j - R_{j-1}
+            px += ga0
+            py += ga1
+            pz += ga2
+            pk += kb
+            qx += gb0 - ga0
+            qy += gb1 - ga1
+            qz += gb2 - ga2
+            qk += kb
+            cx -= gb0
+            cy -= gb1
+            cz -= gb2
+            ck += kb
+            if virial:
+                v00 += ga0 * a0 + gb0 * b0
+                v01 += ga0 * a1 + gb0 * b1
+                v02 += ga0 * a2 + gb0 * b2
+                v10 += ga1 * a0 + gb1 * b0
+                v11 += ga1 * a1 + gb1 * b1
+                v12 += ga1 * a2 + gb1 * b2
+                v20 += ga2 * a0 + gb2 * b0
+                v21 += ga2 * a1 + gb2 * b1
+                v22 += ga2 * a2 + gb2 * b2
+        if j >= 2:
+            fslot[f, j - 2, 0] = px
+            fslot[f, j - 2, 1] = py
+            fslot[f, j - 2, 2] = pz
+            kslot[f, j - 2] = pk
+        px = qx
+        py = qy
+        pz = qz
+        pk = qk
+        qx = cx
+        qy = cy
+        qz = cz
+        qk = ck
+        a0 = b0
+        a1 = b1
+        a2 = b2
+        ia = ib
+    # the last two slots (z >= 2), or the only one (z == 1; no force)
+    if z >= 2:
+        fslot[f, z - 2, 0] = px
+        fslot[f, z - 2, 1] = py
+        fslot[f, z - 2, 2] = pz
+        kslot[f, z - 2] = pk
+    if z >= 1:
+        fslot[f, z - 1, 0] = qx
+        fslot[f, z - 1, 1] = qy
+        fslot[f, z - 1, 2] = qz
+        kslot[f, z - 1] = qk
+    e_fib[f, 0] = es
+    e_fib[f, 1] = eb
+    if virial:
+        vir_fib[f, 0, 0] = v00
+        vir_fib[f, 0, 1] = v01
+        vir_fib[f, 0, 2] = v02
+        vir_fib[f, 1, 0] = v10
+        vir_fib[f, 1, 1] = v11
+        vir_fib[f, 1, 2] = v12
+        vir_fib[f, 2, 0] = v20
+        vir_fib[f, 2, 1] = v21
+        vir_fib[f, 2, 2] = v22
+
+
 @njit(cache=True, parallel=True)
 def compute_forces(R, edges, fib_nodes, Z, fn, fimg, p,
-                   dvec, rinv, fslot, kslot, mu, dmu, e_fib, vir_fib, virial=True):
-    """Per-fiber pass: strand vectors, forces and stiffness per fiber slot, mu per entry.
+                   fslot, kslot, mu, dmu, e_fib, vir_fib, virial=True):
+    """Per-fiber pass: forces and stiffness per fiber slot, mu per entry.
 
     Outputs (all preallocated, indexed by fiber):
-      ``dvec[f, j]``, ``rinv[f, j]``: true vector and inverse length (0 for a zero-length
-      strand) of strand entry j (1..Z-1);
       ``fslot[f, k]``: force on the node at slot k from fiber f's strands and bends;
       ``kslot[f, k]``: diagonal stiffness estimate of that node from fiber f;
       ``mu[f, j]``, ``dmu[f, j]``: chemical potential and its n-derivative (0 at ends);
@@ -59,134 +205,20 @@ def compute_forces(R, edges, fib_nodes, Z, fn, fimg, p,
       (only when ``virial``; the step loop skips it, samples ask for it).
     Each fiber is handled by one thread, so results are independent of thread count.
     """
-    k_e = p[P.K_E]
-    c0 = p[P.C0]
-    k_b = p[P.K_B]
-    mode = int(p[P.STRETCH])
-    nf = Z.shape[0]
-    for f in prange(nf):
-        z = Z[f]
-        es = 0.0
-        eb = 0.0
-        # virial accumulated in registers, stored once per fiber
-        v00 = v01 = v02 = v10 = v11 = v12 = v20 = v21 = v22 = 0.0
-        for k in range(z):
-            fslot[f, k, 0] = 0.0
-            fslot[f, k, 1] = 0.0
-            fslot[f, k, 2] = 0.0
-            kslot[f, k] = 0.0
-        mu[f, 0] = 0.0
-        dmu[f, 0] = 0.0
-        mu[f, z] = 0.0
-        dmu[f, z] = 0.0
-        # stretch
-        for j in range(1, z):
-            ia = fib_nodes[f, j - 1]
-            ib = fib_nodes[f, j]
-            rr = 0.0
-            for a in range(3):
-                d = R[ib, a] - R[ia, a] + fimg[f, j, a] * edges[a]
-                dvec[f, j, a] = d
-                rr += d * d
-            r = np.sqrt(rr)
-            ir = 1.0 / r if r > 0.0 else 0.0
-            rinv[f, j] = ir
-            u, dudr, m, dm, krr = stretch_terms(r, 1.0 / fn[f, j], k_e, c0, mode)
-            es += u
-            mu[f, j] = m
-            dmu[f, j] = dm
-            g = dudr * ir
-            # transverse stiffness dudr/r only stiffens when the strand is in tension
-            kk = krr
-            if g > 0.0:
-                kk += g
-            kslot[f, j - 1] += kk
-            kslot[f, j] += kk
-            if r > 0.0:
-                x0 = dvec[f, j, 0]
-                x1 = dvec[f, j, 1]
-                x2 = dvec[f, j, 2]
-                g0 = g * x0
-                g1 = g * x1
-                g2 = g * x2
-                fslot[f, j - 1, 0] += g0
-                fslot[f, j - 1, 1] += g1
-                fslot[f, j - 1, 2] += g2
-                fslot[f, j, 0] -= g0
-                fslot[f, j, 1] -= g1
-                fslot[f, j, 2] -= g2
-                if virial:
-                    v00 += g0 * x0
-                    v01 += g0 * x1
-                    v02 += g0 * x2
-                    v10 += g1 * x0
-                    v11 += g1 * x1
-                    v12 += g1 * x2
-                    v20 += g2 * x0
-                    v21 += g2 * x1
-                    v22 += g2 * x2
-        # bending at interior slots k = 1..z-2, between strands k and k+1
-        if k_b > 0.0:
-            for k in range(1, z - 1):
-                ia = rinv[f, k]
-                ib = rinv[f, k + 1]
-                if ia == 0.0 or ib == 0.0:
-                    continue
-                a0 = dvec[f, k, 0]
-                a1 = dvec[f, k, 1]
-                a2 = dvec[f, k, 2]
-                b0 = dvec[f, k + 1, 0]
-                b1 = dvec[f, k + 1, 1]
-                b2 = dvec[f, k + 1, 2]
-                inv = ia * ib
-                c = (a0 * b0 + a1 * b1 + a2 * b2) * inv
-                eb += 0.5 * k_b * (c - 1.0) * (c - 1.0)
-                dudc = k_b * (c - 1.0)
-                kb = k_b * (1.0 + abs(c - 1.0)) * (ia + ib) ** 2
-                kslot[f, k - 1] += kb
-                kslot[f, k] += kb
-                kslot[f, k + 1] += kb
-                ca = c * ia * ia
-                cb = c * ib * ib
-                # gradients of U wrt the two strand vectors a = d_k, b = d_{k+1}
-                ga0 = dudc * (b0 * inv - ca * a0)
-                ga1 = dudc * (b1 * inv - ca * a1)
-                ga2 = dudc * (b2 * inv - ca * a2)
-                gb0 = dudc * (a0 * inv - cb * b0)
-                gb1 = dudc * (a1 * inv - cb * b1)
-                gb2 = dudc * (a2 * inv - cb * b2)
-                # d_k = R_k - R_{k-1}, d_{k+1} = R_{k+1} - R_k
-                fslot[f, k - 1, 0] += ga0
-                fslot[f, k - 1, 1] += ga1
-                fslot[f, k - 1, 2] += ga2
-                fslot[f, k, 0] += gb0 - ga0
-                fslot[f, k, 1] += gb1 - ga1
-                fslot[f, k, 2] += gb2 - ga2
-                fslot[f, k + 1, 0] -= gb0
-                fslot[f, k + 1, 1] -= gb1
-                fslot[f, k + 1, 2] -= gb2
-                if virial:
-                    v00 += ga0 * a0 + gb0 * b0
-                    v01 += ga0 * a1 + gb0 * b1
-                    v02 += ga0 * a2 + gb0 * b2
-                    v10 += ga1 * a0 + gb1 * b0
-                    v11 += ga1 * a1 + gb1 * b1
-                    v12 += ga1 * a2 + gb1 * b2
-                    v20 += ga2 * a0 + gb2 * b0
-                    v21 += ga2 * a1 + gb2 * b1
-                    v22 += ga2 * a2 + gb2 * b2
-        e_fib[f, 0] = es
-        e_fib[f, 1] = eb
-        if virial:
-            vir_fib[f, 0, 0] = v00
-            vir_fib[f, 0, 1] = v01
-            vir_fib[f, 0, 2] = v02
-            vir_fib[f, 1, 0] = v10
-            vir_fib[f, 1, 1] = v11
-            vir_fib[f, 1, 2] = v12
-            vir_fib[f, 2, 0] = v20
-            vir_fib[f, 2, 1] = v21
-            vir_fib[f, 2, 2] = v22
+    for f in prange(Z.shape[0]):
+        fiber_forces(f, R, edges, fib_nodes, Z, fn, fimg, p, fslot, kslot, mu, dmu, e_fib,
+                     vir_fib, virial)
+
+
+@njit(cache=True, inline="always")
+def node_force(i, node_fib, node_slot, fslot, kslot):
+    """Force (3 components) and stiffness of node i: its two fibers' slot values."""
+    f1 = node_fib[i, 0]
+    s1 = node_slot[i, 0]
+    f2 = node_fib[i, 1]
+    s2 = node_slot[i, 1]
+    return (fslot[f1, s1, 0] + fslot[f2, s2, 0], fslot[f1, s1, 1] + fslot[f2, s2, 1],
+            fslot[f1, s1, 2] + fslot[f2, s2, 2], kslot[f1, s1] + kslot[f2, s2])
 
 
 @njit(cache=True, parallel=True)
@@ -195,10 +227,4 @@ def gather_nodes(node_alive, node_fib, node_slot, fslot, kslot, F, K):
     for i in prange(node_alive.shape[0]):
         if not node_alive[i]:
             continue
-        f1 = node_fib[i, 0]
-        s1 = node_slot[i, 0]
-        f2 = node_fib[i, 1]
-        s2 = node_slot[i, 1]
-        for a in range(3):
-            F[i, a] = fslot[f1, s1, a] + fslot[f2, s2, a]
-        K[i] = kslot[f1, s1] + kslot[f2, s2]
+        F[i, 0], F[i, 1], F[i, 2], K[i] = node_force(i, node_fib, node_slot, fslot, kslot)

@@ -19,42 +19,46 @@ from numba import njit, prange
 from . import params as P
 
 
+@njit(cache=True, inline="always")
+def move_node(i, R, F0, F1, F2, K, p, dt, aff):
+    """Advance node i with force (F0, F1, F2) and stiffness K; True if it yielded."""
+    zeta = p[P.ZETA]
+    fy = p[P.F_Y]
+    f2 = F0 * F0 + F1 * F1 + F2 * F2
+    if f2 > fy * fy:
+        c = dt / (zeta + dt * K)
+        if p[P.BINGHAM] != 0.0:
+            # move with F - F_y F/|F|: the same direction, a shorter drive; since
+            # c < 1/K this never passes the yield surface, so no cap is needed
+            c *= 1.0 - fy / np.sqrt(f2)
+        elif p[P.YIELD_CAP] != 0.0 and K > 0.0:
+            # a stiff node would jump past the yield surface |F| = F_y (down to F = 0
+            # for dt K >> zeta) and lose force the exact motion keeps: stop at it
+            fm = np.sqrt(f2)
+            cap = (fm - fy) / (K * fm)
+            if cap < c:
+                c = cap
+        R[i, 0] = aff[0] * R[i, 0] + c * F0
+        R[i, 1] = aff[1] * R[i, 1] + c * F1
+        R[i, 2] = aff[2] * R[i, 2] + c * F2
+        return True
+    R[i, 0] = aff[0] * R[i, 0]
+    R[i, 1] = aff[1] * R[i, 1]
+    R[i, 2] = aff[2] * R[i, 2]
+    return False
+
+
 @njit(cache=True, parallel=True)
 def move_nodes(R, node_alive, F, K, p, dt, aff, moved):
     """Advance node positions in place; ``aff`` (3,) is diag(exp(kappa dt)).
 
     ``moved[i]`` is set to 1 when node i yielded (moved non-affinely).
     """
-    zeta = p[P.ZETA]
-    fy = p[P.F_Y]
-    fy2 = fy * fy
-    yield_cap = p[P.YIELD_CAP] != 0.0
-    bingham = p[P.BINGHAM] != 0.0
     for i in prange(R.shape[0]):
         if not node_alive[i]:
             moved[i] = 0
             continue
-        f2 = F[i, 0] * F[i, 0] + F[i, 1] * F[i, 1] + F[i, 2] * F[i, 2]
-        if f2 > fy2:
-            c = dt / (zeta + dt * K[i])
-            if bingham:
-                # move with F - F_y F/|F|: the same direction, a shorter drive; since
-                # c < 1/K this never passes the yield surface, so no cap is needed
-                c *= 1.0 - fy / np.sqrt(f2)
-            elif yield_cap and K[i] > 0.0:
-                # a stiff node would jump past the yield surface |F| = F_y (down to F = 0
-                # for dt K >> zeta) and lose force the exact motion keeps: stop at it
-                fm = np.sqrt(f2)
-                cap = (fm - fy) / (K[i] * fm)
-                if cap < c:
-                    c = cap
-            for a in range(3):
-                R[i, a] = aff[a] * R[i, a] + c * F[i, a]
-            moved[i] = 1
-        else:
-            for a in range(3):
-                R[i, a] = aff[a] * R[i, a]
-            moved[i] = 0
+        moved[i] = 1 if move_node(i, R, F[i, 0], F[i, 1], F[i, 2], K[i], p, dt, aff) else 0
 
 
 @njit(cache=True)

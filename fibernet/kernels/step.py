@@ -8,35 +8,64 @@ and capacity growth.
 import numpy as np
 from numba import njit
 
-from .forces import compute_forces, gather_nodes
-from .motion import move_nodes
-from .sliding import slide
-from . import params as P
-from .topology import SAMPLE_STEP, cell_grid, count_samples, topology_pass
+from numba import prange
+
+from .forces import fiber_forces, node_force
+from .motion import move_node
+from .sliding import slide_fiber
+from .topology import topology_pass
 
 OK = 0
 NEED_CAPACITY = 1
+
+
+@njit(cache=True, parallel=True)
+def fiber_step(R, edges, fib_nodes, Z, fn, fimg, p, dt, fslot, kslot, mu, dmu, e_fib,
+               vir_fib, delta, slide_count):
+    """Forces of each fiber, then its sliding step, in one pass over the fibers.
+
+    Equal, to the bit, to ``compute_forces`` (no virial) followed by ``slide``: a
+    fiber's sliding reads only its own mu, and its n were read before they change.
+    """
+    for f in prange(Z.shape[0]):
+        fiber_forces(f, R, edges, fib_nodes, Z, fn, fimg, p, fslot, kslot, mu, dmu, e_fib,
+                     vir_fib, False)
+        slide_fiber(f, Z, fn, mu, dmu, p, dt, delta, slide_count)
+
+
+@njit(cache=True, parallel=True)
+def node_step(R, node_alive, node_fib, node_slot, fslot, kslot, p, dt, aff, moved):
+    """Gather each node's force and move it, in one pass over the nodes.
+
+    Equal, to the bit, to ``gather_nodes`` followed by ``move_nodes``.
+    """
+    for i in prange(R.shape[0]):
+        if not node_alive[i]:
+            moved[i] = 0
+            continue
+        F0, F1, F2, K = node_force(i, node_fib, node_slot, fslot, kslot)
+        moved[i] = 1 if move_node(i, R, F0, F1, F2, K, p, dt, aff) else 0
 
 
 @njit(cache=True)
 def run_steps(R, node_alive, node_fib, node_slot, free_nodes, meta,
               fib_nodes, Z, fn, fimg, edges, edges0, p,
               dt, rate, tau0, step0, nsteps, topology_every,
-              dvec, rlen, fslot, kslot, mu, dmu, e_fib, vir_fib, delta, slide_count,
-              Fn, Kn, moved, changed, counters,
-              cell_start, ent_f, ent_j, ent_u, ent_x, ent_c, need):
+              fslot, kslot, mu, dmu, e_fib, vir_fib, delta, slide_count, moved,
+              changed, counters,
+              q_f, q_P, q_w, q_order, q_of, hit_i, hit_x, hit_n, need):
     """Advance up to ``nsteps`` steps of size dt; returns ``(steps_done, status)``.
 
     The box edges follow ``edges0 * exp(kappa tau)``, ``kappa = rate * (1, 1, -2)``,
     with ``tau = tau0 + steps * dt`` the time since the stage began. ``step0`` is the
     global step count, which times the topology passes. Status NEED_CAPACITY means
     the next topology pass might need more node ids or fiber slots than allocated:
-    grow and call again from the returned step.
+    grow and call again from the returned step. ``need[0]`` is the most contact-search
+    hits one fiber had in a pass (the engine widens ``hit_i``/``hit_x`` past it).
     """
     nf = Z.shape[0]
     cap = R.shape[0]
     zcap = fib_nodes.shape[1]
-    ncell = np.empty(3, np.int64)
     aff = np.empty(3)
     aff[0] = np.exp(rate * dt)
     aff[1] = aff[0]
@@ -48,20 +77,16 @@ def run_steps(R, node_alive, node_fib, node_slot, free_nodes, meta,
                 if Z[f] > zmax:
                     zmax = Z[f]
             # each fiber changes at most once per pass: one more slot, at most nf new ids
-            h = SAMPLE_STEP * p[P.CUTOFF]
-            need[0] = count_samples(R, edges, fib_nodes, Z, fimg, h)
-            need[1] = cell_grid(edges, p[P.CUTOFF] + 0.5 * h, ncell) + 1
-            if (zmax + 1 > zcap or meta[0] + cap - meta[1] < nf
-                    or need[0] > ent_f.shape[0] or need[1] > cell_start.shape[0]):
+            if zmax + 1 > zcap or meta[0] + cap - meta[1] < nf:
                 return s, NEED_CAPACITY
-            topology_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
-                          free_nodes, meta, p, changed, counters,
-                          cell_start, ent_f, ent_j, ent_u, ent_x, ent_c)
-        compute_forces(R, edges, fib_nodes, Z, fn, fimg, p,
-                       dvec, rlen, fslot, kslot, mu, dmu, e_fib, vir_fib, False)
-        gather_nodes(node_alive, node_fib, node_slot, fslot, kslot, Fn, Kn)
-        slide(Z, fn, mu, dmu, p, dt, delta, slide_count)
-        move_nodes(R, node_alive, Fn, Kn, p, dt, aff, moved)
+            most = topology_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib,
+                                 node_alive, free_nodes, meta, p, changed, counters,
+                                 q_f, q_P, q_w, q_order, q_of, hit_i, hit_x, hit_n)
+            if most > need[0]:
+                need[0] = most
+        fiber_step(R, edges, fib_nodes, Z, fn, fimg, p, dt, fslot, kslot, mu, dmu, e_fib,
+                   vir_fib, delta, slide_count)
+        node_step(R, node_alive, node_fib, node_slot, fslot, kslot, p, dt, aff, moved)
         tau = tau0 + (s + 1) * dt
         edges[0] = edges0[0] * np.exp(rate * tau)
         edges[1] = edges0[1] * np.exp(rate * tau)

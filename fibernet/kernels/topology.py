@@ -1,4 +1,4 @@
-r"""Slip-link removal and creation at dangling ends, and the strand cell list.
+r"""Slip-link removal and creation at dangling ends, and the contact search behind it.
 
 Per fiber f the slip-links sit in ``fib_nodes[f, 0:Z]``; the entries
 ``fn[f, 0:Z+1]`` are: 0 = left dangling end, j = 1..Z-1 the strand between slots j-1
@@ -12,15 +12,22 @@ the end strand part of the dangling end.
 
 Creation (end n_e > hi, Z >= 2): probe ``P = R_end + r0 t`` with t the outward unit
 vector of the end strand; the partner is the nearest strand of another fiber
-within ``cutoff`` of P (cell list); the new slip-link sits at the closest point Q
+within ``cutoff`` of P; the new slip-link sits at the closest point Q
 on it, splitting its n in proportion; the new end strand takes ``|Q - R_end| / c0``
 from the dangling end. Guards: strands beside the end slip-link are excluded;
 the new strand and both halves must keep n >= n_min and the new end n >= lo; each
 fiber changes at most once per pass, and strands of fibers changed in this pass
-are skipped (their indices in the cell list are stale).
+are skipped (their indices and geometry are no longer those of the search).
+
+Contact search, turned around: the probes are few (the ends that ask for a link,
+a few hundred per pass on the paper system) and the strands many, so the probes go
+into a cell grid and every strand, one fiber per thread, meets the probes in the
+cells its bounding box (grown by the cutoff) overlaps. That is one parallel sweep
+over the strands per pass, with no per-pass cell list of the whole network; every
+strand closer than the cutoff to a probe is a candidate, exactly (no sampling).
 """
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from . import params as P
 from .geometry import wrap_component
@@ -32,8 +39,9 @@ REJECTED = 2
 UNMATCHED = 3  # creation attempts that found no strand within the cutoff
 N_COUNTERS = 4
 
-# cell-list sampling step along a strand, as a fraction of the cutoff
-SAMPLE_STEP = 0.5
+# probe-grid cell width, in units of the cutoff: wide enough that a strand's grown
+# bounding box meets few cells, narrow enough that a cell holds few probes
+PROBE_CELL = 3.0
 
 
 @njit(cache=True)
@@ -137,26 +145,6 @@ def removal_pass(fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
 
 
 @njit(cache=True)
-def count_samples(R, edges, fib_nodes, Z, fimg, h):
-    """Cell-list entries the strands need now: per strand ceil(r/h) + 1 samples.
-
-    A removal merges two strands into one of at most their summed length, so the
-    count before a pass bounds the count after its removals.
-    """
-    total = 0
-    for f in range(Z.shape[0]):
-        for j in range(1, Z[f]):
-            ia = fib_nodes[f, j - 1]
-            ib = fib_nodes[f, j]
-            rr = 0.0
-            for a in range(3):
-                d = R[ib, a] - R[ia, a] + fimg[f, j, a] * edges[a]
-                rr += d * d
-            total += int(np.ceil(np.sqrt(rr) / h)) + 1
-    return total
-
-
-@njit(cache=True)
 def cell_grid(edges, width, ncell):
     """Cells per edge, each at least ``width`` wide; returns the cell count."""
     for a in range(3):
@@ -165,178 +153,259 @@ def cell_grid(edges, width, ncell):
 
 
 @njit(cache=True)
-def build_strand_cells(R, edges, fib_nodes, Z, fimg, h, ncell, cell_start,
-                       ent_f, ent_j, ent_u, ent_x, ent_c):
-    """Cell list of sample points spaced <= h along every strand, stored in cell order.
+def collect_probes(R, edges, fib_nodes, Z, fn, fimg, p, changed, q_f, q_P, q_of):
+    """Probe points of every dangling end that asks for a new slip-link; returns their count.
 
-    A point at parameter u (0..1) on strand (f, j) is kept with its wrapped position.
-    A strand passing within ``rc`` of a point P has a sample within ``rc + h/2`` of P,
-    so with cell widths >= rc + h/2 the 27 cells around P hold every candidate.
-    Entries of cell c end up at ``cell_start[c]:cell_start[c+1]``. The buffers are
-    the caller's (sized by ``count_samples``) and reused from pass to pass: fresh
-    large arrays every pass cost more in page faults than the build itself.
-    Two walks over the strands in the same order: bin (cell ids kept in ``ent_c``),
-    then place each sample at its cell's cursor.
+    ``q_of[f, side]`` is the probe id of fiber f's left (0) / right (1) end, -1 when
+    that end asks for nothing and -2 for a zero-length end strand (no direction).
+    Probe q belongs to fiber ``q_f[q]`` and sits at ``q_P[q] = R_end + r0 t``.
     """
+    hi = p[P.END_HI]
+    r0 = p[P.R0]
+    nq = 0
+    for f in range(Z.shape[0]):
+        q_of[f, 0] = -1
+        q_of[f, 1] = -1
+        z = Z[f]
+        if changed[f] or z < 2:
+            continue
+        for side in range(2):
+            if fn[f, 0 if side == 0 else z] <= hi:
+                continue
+            ks = 0 if side == 0 else z - 1
+            js = 1 if side == 0 else z - 1
+            i = fib_nodes[f, ks]
+            ia = fib_nodes[f, js - 1]
+            ib = fib_nodes[f, js]
+            rr = 0.0
+            t0 = R[ib, 0] - R[ia, 0] + fimg[f, js, 0] * edges[0]
+            t1 = R[ib, 1] - R[ia, 1] + fimg[f, js, 1] * edges[1]
+            t2 = R[ib, 2] - R[ia, 2] + fimg[f, js, 2] * edges[2]
+            if side == 0:
+                # outward: away from the neighbouring slot along the end strand
+                t0 = -t0
+                t1 = -t1
+                t2 = -t2
+            rr = t0 * t0 + t1 * t1 + t2 * t2
+            if rr == 0.0:
+                q_of[f, side] = -2
+                continue
+            r = np.sqrt(rr)
+            q_P[nq, 0] = R[i, 0] + r0 * t0 / r
+            q_P[nq, 1] = R[i, 1] + r0 * t1 / r
+            q_P[nq, 2] = R[i, 2] + r0 * t2 / r
+            q_f[nq] = f
+            q_of[f, side] = nq
+            nq += 1
+    return nq
+
+
+@njit(cache=True)
+def bin_probes(q_P, q_f, nq, edges, ncell, q_w, cell_start, q_order):
+    """Probes wrapped into the box and sorted by cell: the probes of cell c are rows
+    ``cell_start[c]:cell_start[c+1]`` of ``q_w`` (wrapped position, then the fiber id
+    as a float) with ids ``q_order``, in increasing id order. Sorted rows keep the
+    strand sweep's inner loop on contiguous memory."""
     ncells = ncell[0] * ncell[1] * ncell[2]
     for c in range(ncells + 1):
         cell_start[c] = 0
-    inv = np.empty(3)
-    scale = np.empty(3)
-    for a in range(3):
-        inv[a] = 1.0 / edges[a]
-        scale[a] = ncell[a] * inv[a]
-    x = np.empty(3)
-    for walk in range(2):
-        if walk == 1:
-            for c in range(ncells):
-                cell_start[c + 1] += cell_start[c]
-            # cell_start[c] now serves as the cursor of cell c; restored below
-        e = 0
-        for f in range(Z.shape[0]):
-            for j in range(1, Z[f]):
-                ia = fib_nodes[f, j - 1]
-                ib = fib_nodes[f, j]
-                d0 = R[ib, 0] - R[ia, 0] + fimg[f, j, 0] * edges[0]
-                d1 = R[ib, 1] - R[ia, 1] + fimg[f, j, 1] * edges[1]
-                d2 = R[ib, 2] - R[ia, 2] + fimg[f, j, 2] * edges[2]
-                m = int(np.ceil(np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) / h))
-                du = 1.0 / m if m > 0 else 0.0
-                for q in range(m + 1):
-                    u = q * du
-                    x[0] = R[ia, 0] + u * d0
-                    x[1] = R[ia, 1] + u * d1
-                    x[2] = R[ia, 2] + u * d2
-                    ci = 0
-                    for a in range(3):
-                        y = x[a] - edges[a] * np.floor(x[a] * inv[a])
-                        if y >= edges[a] or y < 0.0:
-                            y = wrap_component(x[a], edges[a])
-                        x[a] = y
-                        c = int(y * scale[a])
-                        if c >= ncell[a]:
-                            c = ncell[a] - 1
-                        ci = ci * ncell[a] + c
-                    if walk == 0:
-                        ent_c[e] = ci
-                        cell_start[ci + 1] += 1
-                    else:
-                        k = cell_start[ci]
-                        cell_start[ci] = k + 1
-                        ent_f[k] = f
-                        ent_j[k] = j
-                        ent_u[k] = u
-                        ent_x[k, 0] = x[0]
-                        ent_x[k, 1] = x[1]
-                        ent_x[k, 2] = x[2]
-                    e += 1
-    # each cursor stopped at the next cell's start: shift back by one cell
+    cid = np.empty(nq, np.int64)
+    for q in range(nq):
+        ci = 0
+        for a in range(3):
+            y = wrap_component(q_P[q, a], edges[a])
+            c = int(y / edges[a] * ncell[a])
+            if c >= ncell[a]:
+                c = ncell[a] - 1
+            ci = ci * ncell[a] + c
+        cid[q] = ci
+        cell_start[ci + 1] += 1
+    for c in range(ncells):
+        cell_start[c + 1] += cell_start[c]
+    for q in range(nq):
+        k = cell_start[cid[q]]
+        q_order[k] = q
+        for a in range(3):
+            q_w[k, a] = wrap_component(q_P[q, a], edges[a])
+        q_w[k, 3] = q_f[q]
+        cell_start[cid[q]] = k + 1
     for c in range(ncells, 0, -1):
         cell_start[c] = cell_start[c - 1]
     cell_start[0] = 0
 
 
 @njit(cache=True, inline="always")
-def _neighbour_cell(i, n, L):
-    """Cell index i folded into 0..n-1, with the box shift that brings it next to i."""
-    if i < 0:
+def _fold(i, n, L):
+    """Unfolded cell index i as (cell 0..n-1, box shift of that image)."""
+    if i >= 0 and i < n:
+        return i, 0.0
+    if i < 0 and i >= -n:
         return i + n, -L
-    if i >= n:
+    if i >= n and i < 2 * n:
         return i - n, L
-    return i, 0.0
+    c = i % n
+    return c, ((i - c) // n) * L
 
 
 @njit(cache=True)
-def _nearest_strand(Px, R, edges, fib_nodes, fimg, ncell, cell_start,
-                    ent_f, ent_j, ent_u, ent_x, f_self, g_excl, j_excl0, j_excl1, changed, rc,
-                    reach2, Qout):
-    """Nearest strand of another fiber to point Px within rc; returns (g, j, tau, dist).
+def _fiber_hits(g, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order, q_w,
+                out_i, out_x, start, cap):
+    """Every (probe, strand of fiber g) pair closer than rc; returns how many.
 
-    Each of the 27 neighbour cells is visited with the box shift that brings it next
-    to P's cell, so sample points need no minimum-image rounding; a cheap test on the
-    stored sample position (within the sampling reach) precedes the exact
-    point-segment distance. Ties keep the first candidate in cell order.
+    The strand's bounding box, grown by rc, is walked cell by cell of the probe grid in
+    the unfolded frame, so each probe is met in the image next to the strand and no
+    minimum image is needed. Hit h (stored while ``start + h < cap``) is
+    ``out_i = (probe, strand j)``, ``out_x = (tau, distance, Q - P)`` with Q the closest
+    point of the strand, tau its parameter along it.
     """
-    best_g = -1
-    best_j = -1
-    best_t = 0.0
-    best_d = rc
-    Pw0 = wrap_component(Px[0], edges[0])
-    Pw1 = wrap_component(Px[1], edges[1])
-    Pw2 = wrap_component(Px[2], edges[2])
-    # P relative to its own wrapped copy: adds back to candidate points below
-    o0 = Px[0] - Pw0
-    o1 = Px[1] - Pw1
-    o2 = Px[2] - Pw2
-    cx = min(int(Pw0 / edges[0] * ncell[0]), ncell[0] - 1)
-    cy = min(int(Pw1 / edges[1] * ncell[1]), ncell[1] - 1)
-    cz = min(int(Pw2 / edges[2] * ncell[2]), ncell[2] - 1)
-    for ox in range(-1, 2):
-        ix, sx = _neighbour_cell(cx + ox, ncell[0], edges[0])
-        for oy in range(-1, 2):
-            iy, sy = _neighbour_cell(cy + oy, ncell[1], edges[1])
-            for oz in range(-1, 2):
-                iz, sz = _neighbour_cell(cz + oz, ncell[2], edges[2])
-                ci = (ix * ncell[1] + iy) * ncell[2] + iz
-                for e in range(cell_start[ci], cell_start[ci + 1]):
-                    # sample point in P's wrapped frame
-                    y0 = ent_x[e, 0] + sx - Pw0
-                    y1 = ent_x[e, 1] + sy - Pw1
-                    y2 = ent_x[e, 2] + sz - Pw2
-                    if y0 * y0 + y1 * y1 + y2 * y2 > reach2:
-                        continue
-                    g = ent_f[e]
-                    if g == f_self or changed[g]:
-                        continue
-                    j = ent_j[e]
-                    if g == g_excl and (j == j_excl0 or j == j_excl1):
-                        continue
-                    ia = fib_nodes[g, j - 1]
-                    ib = fib_nodes[g, j]
-                    d0 = R[ib, 0] - R[ia, 0] + fimg[g, j, 0] * edges[0]
-                    d1 = R[ib, 1] - R[ia, 1] + fimg[g, j, 1] * edges[1]
-                    d2 = R[ib, 2] - R[ia, 2] + fimg[g, j, 2] * edges[2]
-                    dd = d0 * d0 + d1 * d1 + d2 * d2
-                    u = ent_u[e]
-                    # segment start relative to P: A = sample - u d
-                    a0 = y0 - u * d0
-                    a1 = y1 - u * d1
-                    a2 = y2 - u * d2
-                    tau = -(a0 * d0 + a1 * d1 + a2 * d2) / dd if dd > 0.0 else 0.0
-                    if tau < 0.0:
-                        tau = 0.0
-                    elif tau > 1.0:
-                        tau = 1.0
-                    q0 = a0 + tau * d0
-                    q1 = a1 + tau * d1
-                    q2 = a2 + tau * d2
-                    dist = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
-                    if dist < best_d:
-                        best_d = dist
-                        best_g = g
-                        best_j = j
-                        best_t = tau
-                        # closest point, expressed in P's (unwrapped) frame
-                        Qout[0] = Px[0] + q0
-                        Qout[1] = Px[1] + q1
-                        Qout[2] = Px[2] + q2
-    return best_g, best_j, best_t, best_d
+    w0 = edges[0] / ncell[0]
+    w1 = edges[1] / ncell[1]
+    w2 = edges[2] / ncell[2]
+    h = 0
+    for j in range(1, Z[g]):
+        ia = fib_nodes[g, j - 1]
+        ib = fib_nodes[g, j]
+        a0 = wrap_component(R[ia, 0], edges[0])
+        a1 = wrap_component(R[ia, 1], edges[1])
+        a2 = wrap_component(R[ia, 2], edges[2])
+        d0 = R[ib, 0] - R[ia, 0] + fimg[g, j, 0] * edges[0]
+        d1 = R[ib, 1] - R[ia, 1] + fimg[g, j, 1] * edges[1]
+        d2 = R[ib, 2] - R[ia, 2] + fimg[g, j, 2] * edges[2]
+        dd = d0 * d0 + d1 * d1 + d2 * d2
+        idd = 1.0 / dd if dd > 0.0 else 0.0
+        # a probe closer than rc to the strand is within rc + l/2 of its midpoint
+        m0 = a0 + 0.5 * d0
+        m1 = a1 + 0.5 * d1
+        m2 = a2 + 0.5 * d2
+        reach = rc + 0.5 * np.sqrt(dd)
+        reach2 = reach * reach
+        x0 = int(np.floor((min(a0, a0 + d0) - rc) / w0))
+        x1 = int(np.floor((max(a0, a0 + d0) + rc) / w0))
+        y0 = int(np.floor((min(a1, a1 + d1) - rc) / w1))
+        y1 = int(np.floor((max(a1, a1 + d1) + rc) / w1))
+        z0 = int(np.floor((min(a2, a2 + d2) - rc) / w2))
+        z1 = int(np.floor((max(a2, a2 + d2) + rc) / w2))
+        for ix in range(x0, x1 + 1):
+            cx, sx = _fold(ix, ncell[0], edges[0])
+            for iy in range(y0, y1 + 1):
+                cy, sy = _fold(iy, ncell[1], edges[1])
+                for iz in range(z0, z1 + 1):
+                    cz, sz = _fold(iz, ncell[2], edges[2])
+                    ci = (cx * ncell[1] + cy) * ncell[2] + cz
+                    for e in range(cell_start[ci], cell_start[ci + 1]):
+                        p0 = q_w[e, 0] + sx
+                        p1 = q_w[e, 1] + sy
+                        p2 = q_w[e, 2] + sz
+                        e0 = p0 - m0
+                        e1 = p1 - m1
+                        e2 = p2 - m2
+                        if e0 * e0 + e1 * e1 + e2 * e2 > reach2 or q_w[e, 3] == g:
+                            continue
+                        # strand start relative to the probe's image next to it
+                        r0_ = a0 - p0
+                        r1_ = a1 - p1
+                        r2_ = a2 - p2
+                        tau = -(r0_ * d0 + r1_ * d1 + r2_ * d2) * idd
+                        if tau < 0.0:
+                            tau = 0.0
+                        elif tau > 1.0:
+                            tau = 1.0
+                        v0 = r0_ + tau * d0
+                        v1 = r1_ + tau * d1
+                        v2 = r2_ + tau * d2
+                        dist = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+                        if dist < rc:
+                            k = start + h
+                            if k < cap:
+                                out_i[k, 0] = q_order[e]
+                                out_i[k, 1] = j
+                                out_x[k, 0] = tau
+                                out_x[k, 1] = dist
+                                out_x[k, 2] = v0
+                                out_x[k, 3] = v1
+                                out_x[k, 4] = v2
+                            h += 1
+    return h
+
+
+@njit(cache=True, parallel=True)
+def strand_hits(R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order, q_w,
+                hit_i, hit_x, hit_n):
+    """Probe hits of every fiber, one fiber per thread into its own rows of
+    ``hit_i[g]``/``hit_x[g]`` (``hit_n[g]`` counts them; more than the row holds are
+    counted, not stored). Independent of the thread count."""
+    cap = hit_i.shape[1]
+    for g in prange(Z.shape[0]):
+        hit_n[g] = _fiber_hits(g, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start,
+                               q_order, q_w, hit_i[g], hit_x[g], 0, cap)
+
+
+@njit(cache=True)
+def group_candidates(nq, nf, hit_i, hit_x, hit_n, R, edges, fib_nodes, Z, fimg, rc, ncell,
+                    cell_start, q_order, q_w):
+    """Hits grouped by probe, each group in (fiber, strand) order.
+
+    Returns ``(start, cg, cj, cx)``: probe q's candidates are rows
+    ``start[q]:start[q+1]`` with fiber ``cg``, strand ``cj`` and ``cx`` as in
+    :func:`_fiber_hits`. Fibers whose hits overflowed their rows are searched again here.
+    """
+    cap = hit_i.shape[1]
+    start = np.zeros(nq + 1, np.int64)
+    for g in range(nf):
+        if hit_n[g] > cap:
+            # rare: a fiber near many probes; redo it into scratch of the right size
+            tmp_i = np.empty((hit_n[g], 2), np.int32)
+            tmp_x = np.empty((hit_n[g], 5))
+            _fiber_hits(g, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order,
+                        q_w, tmp_i, tmp_x, 0, hit_n[g])
+            for k in range(hit_n[g]):
+                start[tmp_i[k, 0] + 1] += 1
+        else:
+            for k in range(hit_n[g]):
+                start[hit_i[g, k, 0] + 1] += 1
+    for q in range(nq):
+        start[q + 1] += start[q]
+    total = start[nq]
+    cg = np.empty(total, np.int32)
+    cj = np.empty(total, np.int32)
+    cx = np.empty((total, 5))
+    cur = start[:nq].copy()
+    for g in range(nf):
+        n = hit_n[g]
+        if n > cap:
+            src_i = np.empty((n, 2), np.int32)
+            src_x = np.empty((n, 5))
+            _fiber_hits(g, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order,
+                        q_w, src_i, src_x, 0, n)
+        else:
+            src_i = hit_i[g]
+            src_x = hit_x[g]
+        for k in range(n):
+            q = src_i[k, 0]
+            m = cur[q]
+            cur[q] = m + 1
+            cg[m] = g
+            cj[m] = src_i[k, 1]
+            for a in range(5):
+                cx[m, a] = src_x[k, a]
+    return start, cg, cj, cx
 
 
 @njit(cache=True)
 def creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
                   free_nodes, meta, p, changed, counters,
-                  ncell, cell_start, ent_f, ent_j, ent_u, ent_x):
-    """Create slip-links at dangling ends whose n exceeds the window (see module doc)."""
+                  q_of, q_P, start, cg, cj, cx):
+    """Create slip-links at dangling ends whose n exceeds the window (see module doc).
+
+    Fibers are taken in order; each probe takes its nearest candidate strand that is
+    still valid now: on a fiber not changed in this pass (so its strand index and
+    geometry are those of the search) and not beside the end link. Ties go to the
+    first candidate in (fiber, strand) order.
+    """
     lo = p[P.END_LO]
     hi = p[P.END_HI]
     n_min = p[P.N_MIN]
     c0 = p[P.C0]
-    r0 = p[P.R0]
-    rc = p[P.CUTOFF]
-    reach = rc * (1.0 + 0.5 * SAMPLE_STEP)
-    reach2 = reach * reach
-    Px = np.empty(3)
     Q = np.empty(3)
     t = np.empty(3)
     img_a = np.empty(3, np.int32)
@@ -349,35 +418,35 @@ def creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_al
         for side in range(2):
             z = Z[f]
             ent = 0 if side == 0 else z
-            if fn[f, ent] <= hi:
+            q = q_of[f, side]
+            if q == -1 or fn[f, ent] <= hi:
                 continue
-            # end slot, and the strand entry next to it
-            ks = 0 if side == 0 else z - 1
-            js = 1 if side == 0 else z - 1
-            i = fib_nodes[f, ks]
-            rr = 0.0
-            for a in range(3):
-                dj = R[fib_nodes[f, js], a] - R[fib_nodes[f, js - 1], a] + fimg[f, js, a] * edges[a]
-                # outward: away from the neighbouring slot along the end strand
-                t[a] = -dj if side == 0 else dj
-                rr += t[a] * t[a]
-            r = np.sqrt(rr)
-            if r == 0.0:
+            if q == -2:
                 counters[REJECTED] += 1
                 continue
-            for a in range(3):
-                Px[a] = R[i, a] + r0 * t[a] / r
+            ks = 0 if side == 0 else z - 1
+            i = fib_nodes[f, ks]
             # the partner fiber of the end link, and its strands beside that link
             col = 0 if node_fib[i, 0] != f else 1
             g_ex = node_fib[i, col]
             s_ex = node_slot[i, col]
-            g, j, tau, dist = _nearest_strand(Px, R, edges, fib_nodes, fimg, ncell, cell_start,
-                                              ent_f, ent_j, ent_u, ent_x, f, g_ex, s_ex,
-                                              s_ex + 1, changed, rc, reach2, Q)
-            if g < 0:
+            best = -1
+            for m in range(start[q], start[q + 1]):
+                gm = cg[m]
+                jm = cj[m]
+                if changed[gm] or (gm == g_ex and (jm == s_ex or jm == s_ex + 1)):
+                    continue
+                if best < 0 or cx[m, 1] < cx[best, 1]:
+                    best = m
+            if best < 0:
                 counters[UNMATCHED] += 1
                 continue
-            # Q is expressed in the frame of P = R_i + r0 t, so Q - R_i needs no image
+            g = cg[best]
+            j = cj[best]
+            tau = cx[best, 0]
+            for a in range(3):
+                # Q in the frame of P = R_i + r0 t, so Q - R_i needs no image
+                Q[a] = q_P[q, a] + cx[best, 2 + a]
             ll = 0.0
             for a in range(3):
                 x = Q[a] - R[i, a]
@@ -430,37 +499,42 @@ def creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_al
 
 
 @njit(cache=True)
-def wants_creation(Z, fn, p, changed):
-    """True if some unchanged fiber with Z >= 2 has a dangling end above the window."""
-    hi = p[P.END_HI]
-    for f in range(Z.shape[0]):
-        z = Z[f]
-        if z >= 2 and not changed[f] and (fn[f, 0] > hi or fn[f, z] > hi):
-            return True
-    return False
-
-
-@njit(cache=True)
 def topology_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
                   free_nodes, meta, p, changed, counters,
-                  cell_start, ent_f, ent_j, ent_u, ent_x, ent_c):
-    """One pass: removals, then creations against a fresh strand cell list.
+                  q_f, q_P, q_w, q_order, q_of, hit_i, hit_x, hit_n):
+    """One pass: removals, then creations found by one sweep of the strands past the probes.
 
-    The cell-list buffers must hold ``count_samples`` entries and
-    ``cell_grid`` + 1 cell starts (``run_steps`` checks before each pass).
+    Scratch (the caller's, reused across passes): probe arrays of 2 per fiber
+    (``q_f``, ``q_P``, ``q_w``, ``q_order``; ``q_of`` per fiber and side) and hit rows
+    per fiber (``hit_i``, ``hit_x``, ``hit_n``). Returns the most hits one fiber had
+    (the caller may widen the rows when it exceeds them).
     """
     for f in range(Z.shape[0]):
         changed[f] = False
     removal_pass(fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
                  free_nodes, meta, p, changed, counters)
-    if not wants_creation(Z, fn, p, changed):
-        return
+    nq = collect_probes(R, edges, fib_nodes, Z, fn, fimg, p, changed, q_f, q_P, q_of)
+    if nq == 0:
+        # ends with a zero-length strand are still counted as rejected
+        creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
+                      free_nodes, meta, p, changed, counters, q_of, q_P,
+                      np.zeros(1, np.int64), np.zeros(0, np.int32), np.zeros(0, np.int32),
+                      np.zeros((0, 5)))
+        return 0
     rc = p[P.CUTOFF]
-    h = SAMPLE_STEP * rc
     ncell = np.empty(3, np.int64)
-    cell_grid(edges, rc + 0.5 * h, ncell)
-    build_strand_cells(R, edges, fib_nodes, Z, fimg, h, ncell, cell_start,
-                       ent_f, ent_j, ent_u, ent_x, ent_c)
+    ncells = cell_grid(edges, PROBE_CELL * rc, ncell)
+    cell_start = np.empty(ncells + 1, np.int64)
+    bin_probes(q_P, q_f, nq, edges, ncell, q_w, cell_start, q_order)
+    strand_hits(R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order, q_w,
+                hit_i, hit_x, hit_n)
+    most = 0
+    for f in range(Z.shape[0]):
+        if hit_n[f] > most:
+            most = hit_n[f]
+    start, cg, cj, cx = group_candidates(nq, Z.shape[0], hit_i, hit_x, hit_n, R, edges,
+                                        fib_nodes, Z, fimg, rc, ncell, cell_start, q_order,
+                                        q_w)
     creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
-                  free_nodes, meta, p, changed, counters,
-                  ncell, cell_start, ent_f, ent_j, ent_u, ent_x)
+                  free_nodes, meta, p, changed, counters, q_of, q_P, start, cg, cj, cx)
+    return most
