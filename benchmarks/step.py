@@ -1,12 +1,20 @@
 """ns per node-step of the full model step, total and by phase, on 1 and 2 threads.
 
-    python benchmarks/step.py [--config configs/paper.toml] [--steps 200]
+    python benchmarks/step.py [--config configs/paper.toml] [--steps 300]
 
-The network is built and relaxed briefly, then each phase kernel is timed on
-its own over the same states (the total is timed through the compiled step loop).
+The network is built and relaxed briefly; the total is timed through the compiled
+step loop (``Simulation.advance``, compression at the config's rate), then each
+phase kernel is timed on its own over a copy of the same state. Phases: ``fibers``
+(forces and sliding, one fused pass; ``forces`` and ``sliding`` are the same work
+timed apart), ``nodes`` (force gather and motion, one fused pass), topology split
+into ``removal``, ``search`` (probes, probe grid, the strand sweep) and
+``creation``, per step (a pass every ``numerics.topology_every`` steps); then the
+cost of one sample (observables with the virial) and of writing it to HDF5.
 Ratios are against the 1-thread run measured in the same invocation.
 """
 import argparse
+import os
+import tempfile
 import time
 
 import numba
@@ -14,55 +22,107 @@ import numpy as np
 
 from fibernet.config import load_config
 from fibernet.engine import Simulation
+from fibernet.kernels import params as P
 from fibernet.kernels import topology as T
-from fibernet.kernels.forces import compute_forces, gather_nodes
-from fibernet.kernels.motion import move_nodes
+from fibernet.kernels.forces import compute_forces, fiber_columns
 from fibernet.kernels.sliding import slide
+from fibernet.kernels.step import fiber_step, node_step
+
+PHASES = ["forces", "sliding", "fibers", "nodes", "removal", "search", "creation"]
 
 
 def phases(sim, steps):
     net, ws, p = sim.net, sim.ws, sim.p
     dt = sim.config.numerics.dt
     aff = np.ones(3)
-    t = dict.fromkeys(["forces", "gather", "sliding", "motion", "topology"], 0.0)
-    work = net.copy()  # phase timings on a copy: the state stays that of the total run
+    t = dict.fromkeys(PHASES, 0.0)
+    w = net.copy()  # on a copy: the state stays that of the total run
     ch = np.zeros(net.n_fibers, np.bool_)
     cnt = np.zeros(T.N_COUNTERS, np.int64)
+    q_f, q_P, q_w, q_order, q_of, hit_i, hit_x, hit_n = ws.search_buffers
     every = sim.config.numerics.topology_every
+    rc = p[P.CUTOFF]
+    ncell = np.empty(3, np.int64)
+    fn = w.fn.copy()
+    fiber_columns(w.fib_nodes, w.Z, w.node_fib, ws.fib_col)
     for s in range(steps):
         t0 = time.perf_counter()
-        compute_forces(work.R, work.edges, work.fib_nodes, work.Z, work.fn, work.fimg, p,
-                       ws.fslot, ws.kslot, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib, False)
+        compute_forces(w.R, w.edges, w.fib_nodes, w.Z, w.fn, w.fimg, p, ws.fib_col, ws.fnode,
+                       ws.mu, ws.dmu, ws.e_fib, ws.vir_fib, False)
         t1 = time.perf_counter()
-        gather_nodes(work.node_alive, work.node_fib, work.node_slot, ws.fslot, ws.kslot, ws.Fn, ws.Kn)
+        fn[:] = w.fn
         t2 = time.perf_counter()
-        slide(work.Z, work.fn, ws.mu, ws.dmu, p, dt, ws.delta, ws.slide_count)
+        slide(w.Z, fn, ws.mu, ws.dmu, p, dt, ws.delta, ws.slide_count)
         t3 = time.perf_counter()
-        move_nodes(work.R, work.node_alive, ws.Fn, ws.Kn, p, dt, aff, ws.moved)
+        fiber_step(w.R, w.edges, w.fib_nodes, w.Z, w.fn, w.fimg, p, dt, ws.fib_col, ws.fnode,
+                   ws.mu, ws.dmu, ws.e_fib, ws.vir_fib, ws.delta, ws.slide_count)
         t4 = time.perf_counter()
-        if s % every == 0:
-            T.topology_pass(work.R, work.edges, work.fib_nodes, work.Z, work.fn, work.fimg,
-                            work.node_slot, work.node_fib, work.node_alive, work.free_nodes,
-                            work.meta, p, ch, cnt, *ws.search_buffers)
+        node_step(w.R, w.node_alive, ws.fnode, p, dt, aff, ws.moved)
         t5 = time.perf_counter()
-        for k, a, b in (("forces", t0, t1), ("gather", t1, t2), ("sliding", t2, t3),
-                        ("motion", t3, t4), ("topology", t4, t5)):
-            t[k] += b - a
-        if work.spare_nodes < 2 * work.n_fibers:
+        t["forces"] += t1 - t0
+        t["sliding"] += t3 - t2
+        t["fibers"] += t4 - t3
+        t["nodes"] += t5 - t4
+        if s % every == 0:
+            # the pass of topology_pass, phase by phase
+            ch[:] = False
+            a = time.perf_counter()
+            T.removal_pass(w.fib_nodes, w.Z, w.fn, w.fimg, w.node_slot, w.node_fib,
+                           w.node_alive, w.free_nodes, w.meta, p, ch, cnt)
+            b = time.perf_counter()
+            nq = T.collect_probes(w.R, w.edges, w.fib_nodes, w.Z, w.fn, w.fimg, p, ch, q_f,
+                                  q_P, q_of)
+            cells = T.cell_grid(w.edges, T.PROBE_CELL * rc, ncell)
+            cs = np.empty(cells + 1, np.int64)
+            T.bin_probes(q_P, q_f, nq, w.edges, ncell, q_w, cs, q_order)
+            T.strand_hits(w.R, w.edges, w.fib_nodes, w.Z, w.fimg, rc, ncell, cs, q_order, q_w,
+                          hit_i, hit_x, hit_n)
+            start, cg, cj, cx = T.group_candidates(nq, w.n_fibers, hit_i, hit_x, hit_n, w.R,
+                                                   w.edges, w.fib_nodes, w.Z, w.fimg, rc,
+                                                   ncell, cs, q_order, q_w)
+            c = time.perf_counter()
+            T.creation_pass(w.R, w.edges, w.fib_nodes, w.Z, w.fn, w.fimg, w.node_slot,
+                            w.node_fib, w.node_alive, w.free_nodes, w.meta, p, ch, cnt, q_of,
+                            q_P, start, cg, cj, cx)
+            fiber_columns(w.fib_nodes, w.Z, w.node_fib, ws.fib_col)
+            d = time.perf_counter()
+            t["removal"] += b - a
+            t["search"] += c - b
+            t["creation"] += d - c
+        if w.spare_nodes < 2 * w.n_fibers:
             break
     return t
+
+
+def sample_costs(sim, reps=5):
+    """Seconds per sample: observables (virial pass) and writing them to HDF5."""
+    from fibernet.output import Writer
+    ts, tw = [], []
+    with tempfile.TemporaryDirectory() as d:
+        w = Writer(os.path.join(d, "b.h5"), config_toml="", seed=0, versions={},
+                   creator_version="bench")
+        for k in range(reps):
+            t0 = time.perf_counter()
+            s = sim.sample()
+            t1 = time.perf_counter()
+            w.append_sample(k, float(k), s)
+            tw.append(time.perf_counter() - t1)
+            ts.append(t1 - t0)
+        w.close()
+    return min(ts[1:]), min(tw[1:])
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", default="configs/paper.toml")
-    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--threads", default="1,2")
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     a = ap.parse_args()
     cfg = load_config(a.config, a.overrides)
     dt = cfg.numerics.dt
     rows = []
-    for th in (1, 2):
+    for th in [int(x) for x in a.threads.split(",")]:
         if th > numba.config.NUMBA_NUM_THREADS:
             continue
         numba.set_num_threads(th)
@@ -75,17 +135,20 @@ def main():
         sim.advance(a.steps, dt, cfg.compress.rate)
         total = time.perf_counter() - t0
         ph = phases(sim, a.steps)
-        rows.append((th, nodes, total, ph))
+        rows.append((th, nodes, total, ph, sample_costs(sim)))
     base = rows[0][2]
     print(f"config {a.config} {' '.join(a.overrides)}: L = {cfg.box.L:g}, n_t = {cfg.network.n_t:g}, "
-          f"topology every {cfg.numerics.topology_every} steps, {a.steps} steps")
+          f"topology every {cfg.numerics.topology_every} steps, {a.steps} steps, "
+          f"load average {os.getloadavg()[0]:.2f}")
     print(f"{'threads':>7} {'nodes':>7} {'ms/step':>8} {'ns/node-step':>13} {'speed-up':>8}   "
-          + "  ".join(f"{k:>9}" for k in rows[0][3]))
-    for th, nodes, total, ph in rows:
+          + "  ".join(f"{k:>8}" for k in PHASES) + f"  {'sample ms':>9} {'write ms':>8}")
+    for th, nodes, total, ph, (smp, wr) in rows:
         ns = total / a.steps / nodes * 1e9
         print(f"{th:>7} {nodes:>7} {total / a.steps * 1e3:8.3f} {ns:13.1f} {base / total:8.2f}x   "
-              + "  ".join(f"{v / a.steps / nodes * 1e9:9.1f}" for v in ph.values()))
-    print("phase columns: ns per node-step")
+              + "  ".join(f"{v / a.steps / nodes * 1e9:8.1f}" for v in ph.values())
+              + f"  {smp * 1e3:9.2f} {wr * 1e3:8.2f}")
+    print("phase columns: ns per node-step (topology phases: per pass / topology_every); "
+          "fibers = forces + sliding fused, nodes = gather + motion fused")
 
 
 if __name__ == "__main__":

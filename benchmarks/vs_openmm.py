@@ -199,8 +199,7 @@ def energy_check(sim, fz, system, cfg):
         (f"{ref_name} vs OpenMM: bend", rel(ref[1], om[1])),
     ]
     # forces, on the particles that no left-out strand or bend touches
-    gather_nodes(sim.net.node_alive, sim.net.node_fib, sim.net.node_slot,
-                 sim.ws.fslot, sim.ws.kslot, sim.ws.Fn, sim.ws.Kn)  # evaluate() filled the slots
+    gather_nodes(sim.net.node_alive, sim.ws.fnode, sim.ws.Fn, sim.ws.Kn)  # evaluate() filled fnode
     f_fib = sim.ws.Fn[fz["ids"]]
     f_omm = np.asarray(ctx.getState(getForces=True).getForces(asNumpy=True)
                        .value_in_unit(unit.kilojoule_per_mole / unit.nanometer))

@@ -19,7 +19,7 @@ from . import observables as obs
 from .build import BuildInfo, build_network
 from .kernels import params as kparams
 from .kernels import topology as ktopo
-from .kernels.forces import compute_forces
+from .kernels.forces import compute_forces, fiber_columns
 from .kernels.motion import all_finite
 from .kernels.step import NEED_CAPACITY, run_steps
 from .network import Network
@@ -42,8 +42,8 @@ class Workspace:
 
     def fit(self, net: Network) -> None:
         nf, zc, nc = net.n_fibers, net.z_capacity, net.node_capacity
-        self.fslot = np.zeros((nf, zc, 3))
-        self.kslot = np.zeros((nf, zc))
+        self.fib_col = np.zeros((nf, zc), np.int8)
+        self.fnode = np.zeros((nc, 2, 4))
         self.mu = np.zeros((nf, zc + 1))
         self.dmu = np.zeros((nf, zc + 1))
         self.e_fib = np.zeros((nf, 2))
@@ -158,7 +158,7 @@ class Simulation:
                 net.R, net.node_alive, net.node_fib, net.node_slot, net.free_nodes, net.meta,
                 net.fib_nodes, net.Z, net.fn, net.fimg, net.edges, c.edges0, self.p,
                 dt, rate, c.stage_time, c.step, nsteps - done, self.config.numerics.topology_every,
-                ws.fslot, ws.kslot, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib,
+                ws.fib_col, ws.fnode, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib,
                 ws.delta, ws.slide_count, ws.moved, ws.changed, self.counters,
                 *ws.search_buffers, ws.need)
             done += k
@@ -192,8 +192,9 @@ class Simulation:
         """Energies and virial at the current state: (e_stretch, e_bend, stress 3x3)."""
         net, ws = self.net, self.ws
         self._ensure_capacity()
+        fiber_columns(net.fib_nodes, net.Z, net.node_fib, ws.fib_col)
         compute_forces(net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg, self.p,
-                       ws.fslot, ws.kslot, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib)
+                       ws.fib_col, ws.fnode, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib)
         V = float(np.prod(net.edges))
         stress = ws.vir_fib.sum(axis=0) / V
         return float(ws.e_fib[:, 0].sum()), float(ws.e_fib[:, 1].sum()), stress

@@ -5,7 +5,7 @@ import pytest
 from fibernet.config import config_from_dict
 from fibernet.engine import Workspace
 from fibernet.kernels import params as kparams
-from fibernet.kernels.forces import compute_forces, gather_nodes
+from fibernet.kernels.forces import compute_forces, fiber_columns, gather_nodes
 
 
 def small_config(**over):
@@ -35,9 +35,10 @@ def cfg():
 def evaluate(net, p):
     """(U, forces (N,3), mu per entry, stress virial 3x3 / V, workspace)."""
     ws = Workspace(net)
+    fiber_columns(net.fib_nodes, net.Z, net.node_fib, ws.fib_col)
     compute_forces(net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg, p,
-                   ws.fslot, ws.kslot, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib)
-    gather_nodes(net.node_alive, net.node_fib, net.node_slot, ws.fslot, ws.kslot, ws.Fn, ws.Kn)
+                   ws.fib_col, ws.fnode, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib)
+    gather_nodes(net.node_alive, ws.fnode, ws.Fn, ws.Kn)
     U = float(ws.e_fib.sum())
     V = float(np.prod(net.edges))
     return U, ws.Fn.copy(), ws.mu.copy(), ws.vir_fib.sum(axis=0) / V, ws

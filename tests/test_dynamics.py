@@ -204,6 +204,7 @@ def test_fused_step_kernels_equal_the_separate_kernels_to_the_bit(rule):
     """The step loop runs forces+sliding per fiber and gather+motion per node in one
     pass each; that must be the same arithmetic as the separate kernels."""
     from fibernet.engine import Workspace
+    from fibernet.kernels.forces import fiber_columns
     from fibernet.kernels.step import fiber_step, node_step
     cfg, net = perturbed_network("paper", seed=4)
     p = params_for(cfg.replace(**{"model.yield_rule": rule, "model.F_y_slide": 0.02}))
@@ -214,10 +215,10 @@ def test_fused_step_kernels_equal_the_separate_kernels_to_the_bit(rule):
     moved_ref = np.zeros(ref.node_capacity, np.int8)
     move_nodes(ref.R, ref.node_alive, ws.Fn, ws.Kn, p, dt, aff, moved_ref)
     w2 = Workspace(net)
-    fiber_step(net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg, p, dt, w2.fslot,
-               w2.kslot, w2.mu, w2.dmu, w2.e_fib, w2.vir_fib, w2.delta, w2.slide_count)
-    node_step(net.R, net.node_alive, net.node_fib, net.node_slot, w2.fslot, w2.kslot, p, dt,
-              aff, w2.moved)
+    fiber_columns(net.fib_nodes, net.Z, net.node_fib, w2.fib_col)
+    fiber_step(net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg, p, dt, w2.fib_col,
+               w2.fnode, w2.mu, w2.dmu, w2.e_fib, w2.vir_fib, w2.delta, w2.slide_count)
+    node_step(net.R, net.node_alive, w2.fnode, p, dt, aff, w2.moved)
     assert ws.slide_count.sum() > 0 and moved_ref.sum() > 0
     np.testing.assert_array_equal(net.fn, ref.fn)
     np.testing.assert_array_equal(net.R, ref.R)

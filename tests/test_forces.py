@@ -110,12 +110,13 @@ def energy_of_vectors(net, p, A):
     nf = big.n_fibers
     off = np.einsum("ab,fjb->fja", A, d_img)
     # store offsets exactly: edges = scale, images = offset/scale (not integers) -> use float images
-    from fibernet.kernels.forces import compute_forces
+    from fibernet.kernels.forces import compute_forces, fiber_columns
     from fibernet.engine import Workspace
     ws = Workspace(big)
     fimg = off / scale
+    fiber_columns(big.fib_nodes, big.Z, big.node_fib, ws.fib_col)
     compute_forces(big.R, np.full(3, scale), big.fib_nodes, big.Z, big.fn, fimg, p,
-                   ws.fslot, ws.kslot, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib)
+                   ws.fib_col, ws.fnode, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib)
     return float(ws.e_fib.sum())
 
 

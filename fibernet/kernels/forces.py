@@ -44,14 +44,24 @@ def stretch_terms(r, inv_n, k_e, c0, mode):
 
 
 @njit(cache=True, inline="always")
-def fiber_forces(f, R, edges, fib_nodes, Z, fn, fimg, p, fslot, kslot, mu, dmu, e_fib,
+def _store(fnode, i, c, fx, fy, fz, k):
+    fnode[i, c, 0] = fx
+    fnode[i, c, 1] = fy
+    fnode[i, c, 2] = fz
+    fnode[i, c, 3] = k
+
+
+@njit(cache=True, inline="always")
+def fiber_forces(f, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu, e_fib,
                  vir_fib, virial):
     """Forces, stiffness and chemical potentials of fiber f (see :func:`compute_forces`).
 
     One walk along the fiber. Strand j's vector stays in registers for the bend at the
     slot it shares with strand j + 1, and the force and stiffness of the three slots
     that strand j and that bend touch (j - 2, j - 1, j) are summed in registers: slot
-    j - 2 is complete after step j and is stored once.
+    j - 2 is complete after step j and is stored once, straight into its node's row
+    ``fnode[i, c]`` (c = ``fib_col[f, k]``, the column of fiber f at node i), so that
+    the node pass reads each node's two parts from one place.
     """
     k_e = p[P.K_E]
     c0 = p[P.C0]
@@ -116,7 +126,8 @@ def fiber_forces(f, R, edges, fib_nodes, Z, fn, fimg, p, fslot, kslot, mu, dmu, 
             c = (a0 * b0 + a1 * b1 + a2 * b2) * inv
             eb += 0.5 * k_b * (c - 1.0) * (c - 1.0)
             dudc = k_b * (c - 1.0)
-            kb = k_b * (1.0 + abs(c - 1.0)) * (ia + ib) ** 2
+            sab = ia + ib
+            kb = k_b * (1.0 + abs(c - 1.0)) * sab * sab
             ca = c * ia * ia
             cb = c * ib * ib
             # gradients of U wrt the two strand vectors
@@ -150,10 +161,7 @@ def fiber_forces(f, R, edges, fib_nodes, Z, fn, fimg, p, fslot, kslot, mu, dmu, 
                 v21 += ga2 * a1 + gb2 * b1
                 v22 += ga2 * a2 + gb2 * b2
         if j >= 2:
-            fslot[f, j - 2, 0] = px
-            fslot[f, j - 2, 1] = py
-            fslot[f, j - 2, 2] = pz
-            kslot[f, j - 2] = pk
+            _store(fnode, fib_nodes[f, j - 2], fib_col[f, j - 2], px, py, pz, pk)
         px = qx
         py = qy
         pz = qz
@@ -168,15 +176,9 @@ def fiber_forces(f, R, edges, fib_nodes, Z, fn, fimg, p, fslot, kslot, mu, dmu, 
         ia = ib
     # the last two slots (z >= 2), or the only one (z == 1; no force)
     if z >= 2:
-        fslot[f, z - 2, 0] = px
-        fslot[f, z - 2, 1] = py
-        fslot[f, z - 2, 2] = pz
-        kslot[f, z - 2] = pk
+        _store(fnode, fib_nodes[f, z - 2], fib_col[f, z - 2], px, py, pz, pk)
     if z >= 1:
-        fslot[f, z - 1, 0] = qx
-        fslot[f, z - 1, 1] = qy
-        fslot[f, z - 1, 2] = qz
-        kslot[f, z - 1] = qk
+        _store(fnode, fib_nodes[f, z - 1], fib_col[f, z - 1], qx, qy, qz, qk)
     e_fib[f, 0] = es
     e_fib[f, 1] = eb
     if virial:
@@ -193,12 +195,13 @@ def fiber_forces(f, R, edges, fib_nodes, Z, fn, fimg, p, fslot, kslot, mu, dmu, 
 
 @njit(cache=True, parallel=True)
 def compute_forces(R, edges, fib_nodes, Z, fn, fimg, p,
-                   fslot, kslot, mu, dmu, e_fib, vir_fib, virial=True):
-    """Per-fiber pass: forces and stiffness per fiber slot, mu per entry.
+                   fib_col, fnode, mu, dmu, e_fib, vir_fib, virial=True):
+    """Per-fiber pass: forces and stiffness of each node from each of its fibers, mu per entry.
 
-    Outputs (all preallocated, indexed by fiber):
-      ``fslot[f, k]``: force on the node at slot k from fiber f's strands and bends;
-      ``kslot[f, k]``: diagonal stiffness estimate of that node from fiber f;
+    ``fib_col`` must be current (:func:`fiber_columns`). Outputs (all preallocated):
+      ``fnode[i, c, 0:3]``: force on node i from its fiber in column c (``node_fib[i, c]``),
+      its strands and bends; ``fnode[i, c, 3]``: diagonal stiffness estimate of that
+      node from that fiber;
       ``mu[f, j]``, ``dmu[f, j]``: chemical potential and its n-derivative (0 at ends);
       ``e_fib[f, 0:2]``: stretch and bend energy of fiber f;
       ``vir_fib[f, 3, 3]``: sum of (dU/dd) outer d over fiber f's interactions
@@ -206,25 +209,29 @@ def compute_forces(R, edges, fib_nodes, Z, fn, fimg, p,
     Each fiber is handled by one thread, so results are independent of thread count.
     """
     for f in prange(Z.shape[0]):
-        fiber_forces(f, R, edges, fib_nodes, Z, fn, fimg, p, fslot, kslot, mu, dmu, e_fib,
+        fiber_forces(f, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu, e_fib,
                      vir_fib, virial)
 
 
+@njit(cache=True, parallel=True)
+def fiber_columns(fib_nodes, Z, node_fib, fib_col):
+    """``fib_col[f, k]``: which column (0/1) of ``node_fib`` of the node at slot k is f."""
+    for f in prange(Z.shape[0]):
+        for k in range(Z[f]):
+            fib_col[f, k] = 0 if node_fib[fib_nodes[f, k], 0] == f else 1
+
+
 @njit(cache=True, inline="always")
-def node_force(i, node_fib, node_slot, fslot, kslot):
-    """Force (3 components) and stiffness of node i: its two fibers' slot values."""
-    f1 = node_fib[i, 0]
-    s1 = node_slot[i, 0]
-    f2 = node_fib[i, 1]
-    s2 = node_slot[i, 1]
-    return (fslot[f1, s1, 0] + fslot[f2, s2, 0], fslot[f1, s1, 1] + fslot[f2, s2, 1],
-            fslot[f1, s1, 2] + fslot[f2, s2, 2], kslot[f1, s1] + kslot[f2, s2])
+def node_force(i, fnode):
+    """Force (3 components) and stiffness of node i: the sum of its two fibers' parts."""
+    return (fnode[i, 0, 0] + fnode[i, 1, 0], fnode[i, 0, 1] + fnode[i, 1, 1],
+            fnode[i, 0, 2] + fnode[i, 1, 2], fnode[i, 0, 3] + fnode[i, 1, 3])
 
 
 @njit(cache=True, parallel=True)
-def gather_nodes(node_alive, node_fib, node_slot, fslot, kslot, F, K):
-    """Node force and stiffness: sum of the two fibers' slot contributions (gather)."""
+def gather_nodes(node_alive, fnode, F, K):
+    """Node force and stiffness: the sum of the two fibers' parts (gather)."""
     for i in prange(node_alive.shape[0]):
         if not node_alive[i]:
             continue
-        F[i, 0], F[i, 1], F[i, 2], K[i] = node_force(i, node_fib, node_slot, fslot, kslot)
+        F[i, 0], F[i, 1], F[i, 2], K[i] = node_force(i, fnode)

@@ -10,7 +10,7 @@ from numba import njit
 
 from numba import prange
 
-from .forces import fiber_forces, node_force
+from .forces import fiber_columns, fiber_forces, node_force
 from .motion import move_node
 from .sliding import slide_fiber
 from .topology import topology_pass
@@ -20,7 +20,7 @@ NEED_CAPACITY = 1
 
 
 @njit(cache=True, parallel=True)
-def fiber_step(R, edges, fib_nodes, Z, fn, fimg, p, dt, fslot, kslot, mu, dmu, e_fib,
+def fiber_step(R, edges, fib_nodes, Z, fn, fimg, p, dt, fib_col, fnode, mu, dmu, e_fib,
                vir_fib, delta, slide_count):
     """Forces of each fiber, then its sliding step, in one pass over the fibers.
 
@@ -28,13 +28,13 @@ def fiber_step(R, edges, fib_nodes, Z, fn, fimg, p, dt, fslot, kslot, mu, dmu, e
     fiber's sliding reads only its own mu, and its n were read before they change.
     """
     for f in prange(Z.shape[0]):
-        fiber_forces(f, R, edges, fib_nodes, Z, fn, fimg, p, fslot, kslot, mu, dmu, e_fib,
+        fiber_forces(f, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu, e_fib,
                      vir_fib, False)
         slide_fiber(f, Z, fn, mu, dmu, p, dt, delta, slide_count)
 
 
 @njit(cache=True, parallel=True)
-def node_step(R, node_alive, node_fib, node_slot, fslot, kslot, p, dt, aff, moved):
+def node_step(R, node_alive, fnode, p, dt, aff, moved):
     """Gather each node's force and move it, in one pass over the nodes.
 
     Equal, to the bit, to ``gather_nodes`` followed by ``move_nodes``.
@@ -43,7 +43,7 @@ def node_step(R, node_alive, node_fib, node_slot, fslot, kslot, p, dt, aff, move
         if not node_alive[i]:
             moved[i] = 0
             continue
-        F0, F1, F2, K = node_force(i, node_fib, node_slot, fslot, kslot)
+        F0, F1, F2, K = node_force(i, fnode)
         moved[i] = 1 if move_node(i, R, F0, F1, F2, K, p, dt, aff) else 0
 
 
@@ -51,7 +51,7 @@ def node_step(R, node_alive, node_fib, node_slot, fslot, kslot, p, dt, aff, move
 def run_steps(R, node_alive, node_fib, node_slot, free_nodes, meta,
               fib_nodes, Z, fn, fimg, edges, edges0, p,
               dt, rate, tau0, step0, nsteps, topology_every,
-              fslot, kslot, mu, dmu, e_fib, vir_fib, delta, slide_count, moved,
+              fib_col, fnode, mu, dmu, e_fib, vir_fib, delta, slide_count, moved,
               changed, counters,
               q_f, q_P, q_w, q_order, q_of, hit_i, hit_x, hit_n, need):
     """Advance up to ``nsteps`` steps of size dt; returns ``(steps_done, status)``.
@@ -70,6 +70,8 @@ def run_steps(R, node_alive, node_fib, node_slot, free_nodes, meta,
     aff[0] = np.exp(rate * dt)
     aff[1] = aff[0]
     aff[2] = np.exp(-2.0 * rate * dt)
+    # the state may come from Python (build, restore, growth): columns afresh
+    fiber_columns(fib_nodes, Z, node_fib, fib_col)
     for s in range(nsteps):
         if (step0 + s) % topology_every == 0:
             zmax = 0
@@ -84,9 +86,10 @@ def run_steps(R, node_alive, node_fib, node_slot, free_nodes, meta,
                                  q_f, q_P, q_w, q_order, q_of, hit_i, hit_x, hit_n)
             if most > need[0]:
                 need[0] = most
-        fiber_step(R, edges, fib_nodes, Z, fn, fimg, p, dt, fslot, kslot, mu, dmu, e_fib,
+            fiber_columns(fib_nodes, Z, node_fib, fib_col)
+        fiber_step(R, edges, fib_nodes, Z, fn, fimg, p, dt, fib_col, fnode, mu, dmu, e_fib,
                    vir_fib, delta, slide_count)
-        node_step(R, node_alive, node_fib, node_slot, fslot, kslot, p, dt, aff, moved)
+        node_step(R, node_alive, fnode, p, dt, aff, moved)
         tau = tau0 + (s + 1) * dt
         edges[0] = edges0[0] * np.exp(rate * tau)
         edges[1] = edges0[1] * np.exp(rate * tau)

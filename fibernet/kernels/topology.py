@@ -285,14 +285,19 @@ def _fiber_hits(g, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order,
         y1 = int(np.floor((max(a1, a1 + d1) + rc) / w1))
         z0 = int(np.floor((min(a2, a2 + d2) - rc) / w2))
         z1 = int(np.floor((max(a2, a2 + d2) + rc) / w2))
+        nz = ncell[2]
         for ix in range(x0, x1 + 1):
             cx, sx = _fold(ix, ncell[0], edges[0])
             for iy in range(y0, y1 + 1):
                 cy, sy = _fold(iy, ncell[1], edges[1])
-                for iz in range(z0, z1 + 1):
-                    cz, sz = _fold(iz, ncell[2], edges[2])
-                    ci = (cx * ncell[1] + cy) * ncell[2] + cz
-                    for e in range(cell_start[ci], cell_start[ci + 1]):
+                col = (cx * ncell[1] + cy) * nz
+                # the z cells of one column are consecutive in cell order: walk the
+                # strand's z range as runs that do not cross the box, one probe range each
+                iz = z0
+                while iz <= z1:
+                    cz, sz = _fold(iz, nz, edges[2])
+                    run = min(z1 - iz, nz - 1 - cz)
+                    for e in range(cell_start[col + cz], cell_start[col + cz + run + 1]):
                         p0 = q_w[e, 0] + sx
                         p1 = q_w[e, 1] + sy
                         p2 = q_w[e, 2] + sz
@@ -325,6 +330,7 @@ def _fiber_hits(g, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order,
                                 out_x[k, 3] = v1
                                 out_x[k, 4] = v2
                             h += 1
+                    iz += run + 1
     return h
 
 
