@@ -82,7 +82,8 @@ def phases(sim, steps):
                                                    ncell, cs, q_order, q_w)
             c = time.perf_counter()
             T.creation_pass(w.R, w.edges, w.fib_nodes, w.Z, w.fn, w.fimg, w.node_slot,
-                            w.node_fib, w.node_alive, w.free_nodes, w.meta, p, ch, cnt, q_of,
+                            w.node_fib, w.node_alive, w.node_tag, w.free_nodes, w.meta, p, ch,
+                            cnt, q_of,
                             q_P, start, cg, cj, cx)
             fiber_columns(w.fib_nodes, w.Z, w.node_fib, ws.fib_col)
             d = time.perf_counter()

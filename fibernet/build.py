@@ -153,6 +153,8 @@ def assemble(centers, dirs, length, edges, pairs, arcs, n_t, c0) -> Network:
     net.node_fib[node, col] = rod
     net.node_slot[node, col] = slot
     net.meta[1] = nc
+    net.node_tag[:nc] = np.arange(nc)
+    net.meta[2] = nc
     # fiber fractions from arc gaps; ends from the rod ends
     half = 0.5 * length
     net.fn[:] = 0.0

@@ -698,3 +698,52 @@ def plot_command(inputs, out, quantity, van_wyk):
     except OSError as e:
         raise UserError(f"cannot write {out} ({' '.join(str(e).split())})") from None
     click.echo(f"wrote {out}", err=True)
+
+
+# --------------------------------------------------------------------------
+# fibernet export
+# --------------------------------------------------------------------------
+
+
+@main.command("export")
+@click.argument("file", type=click.Path())
+@click.option("--format", "fmt", type=click.Choice(["xdmf", "csv"]), required=True,
+              help="xdmf: the network snapshots as fiber polylines for ParaView (OUT.xmf and "
+                   "OUT.xmf.h5); csv: the observables time series as one table.")
+@click.option("-o", "--output", "out", type=click.Path(),
+              help="Export file: .xmf/.xdmf for xdmf (its data go beside it, in the same "
+                   "name plus .h5), any name for csv (default: FILE's name with .xmf or .csv, "
+                   "beside FILE; a directory puts that name inside it).")
+@click.option("--overwrite", is_flag=True, help="Replace existing export files.")
+def export_command(file, fmt, out, overwrite):
+    """Export FILE for other tools; FILE itself is only read.
+
+    \b
+    --format xdmf: OUT.xmf (XDMF 3) and OUT.xmf.h5 (its data, referred to by file
+    name: move the two together). One time step per network snapshot; each fiber
+    is drawn unwrapped (no segment crosses the periodic box) as a chain of 2-node
+    polyline cells, one per strand, with cell data n, fiber_id, strand and stretch
+    and point data node_id. Open OUT.xmf in ParaView with the XDMF reader.
+    --format csv: one row per sample, columns step, time and every observable,
+    vectors and tensors split (edges_x, stress_xy, Z_hist_0, ...); floats round-trip
+    exactly. Layout and units: docs/export.md.
+
+    \b
+    Examples:
+      fibernet export paper.h5 --format xdmf             # paper.xmf + paper.xmf.h5
+      fibernet export paper.h5 --format csv -o paper-observables.csv
+      fibernet export paper.h5 --format xdmf -o views/paper.xmf --overwrite
+    """
+    from . import export as ex
+    from .output import OutputError
+
+    if out is not None and os.path.isdir(out):
+        out = os.path.join(out, os.path.basename(ex.default_output(file, fmt)))
+    try:
+        if fmt == "xdmf":
+            written = ex.export_xdmf(file, out, overwrite=overwrite)
+        else:
+            written = (ex.export_csv(file, out, overwrite=overwrite)[0],)
+    except OutputError as e:
+        raise UserError(str(e)) from None
+    click.echo(f"wrote {', '.join(written)}", err=True)

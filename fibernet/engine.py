@@ -27,7 +27,9 @@ from .network import Network
 STAGES = ("relax", "compress", "hold")
 PHASES = STAGES + ("final", "done")  # final: the closing sample and snapshot
 MAX_CHUNK = 200  # steps between returns to Python, so progress stays live
-HIT_ROWS = 4     # contact-search hits stored per fiber before the slow path (~0.6 typical)
+# contact-search hits stored per fiber; a fiber with more (a few %) is searched again
+# serially. Rows grown to the largest count would cost ~300 B per strand.
+HIT_ROWS = 8
 
 
 class SimulationError(RuntimeError):
@@ -61,8 +63,8 @@ class Workspace:
         self.q_order = np.zeros(2 * nf, np.int64)
         self.q_of = np.zeros((nf, 2), np.int64)
         self.hit_n = np.zeros(nf, np.int64)
-        self.need = np.zeros(1, np.int64)
-        self.fit_hits(getattr(self, "hit_i", np.zeros((0, HIT_ROWS))).shape[1])
+        self.hit_i = np.zeros((nf, HIT_ROWS, 2), np.int32)
+        self.hit_x = np.zeros((nf, HIT_ROWS, 5))
 
     def _nodes(self):
         # node force/stiffness arrays: the step loop gathers them on the fly; these are
@@ -79,12 +81,6 @@ class Workspace:
     @property
     def Kn(self) -> np.ndarray:
         return self._nodes()[1]
-
-    def fit_hits(self, rows: int) -> None:
-        """Hit rows per fiber of the contact search (more are handled, only slower)."""
-        rows = max(rows, HIT_ROWS)
-        self.hit_i = np.zeros((self.shape[0], rows, 2), np.int32)
-        self.hit_x = np.zeros((self.shape[0], rows, 5))
 
     @property
     def search_buffers(self) -> tuple:
@@ -155,12 +151,13 @@ class Simulation:
         while done < nsteps:
             self._ensure_capacity()
             k, status = run_steps(
-                net.R, net.node_alive, net.node_fib, net.node_slot, net.free_nodes, net.meta,
+                net.R, net.node_alive, net.node_fib, net.node_slot, net.node_tag, net.free_nodes,
+                net.meta,
                 net.fib_nodes, net.Z, net.fn, net.fimg, net.edges, c.edges0, self.p,
                 dt, rate, c.stage_time, c.step, nsteps - done, self.config.numerics.topology_every,
                 ws.fib_col, ws.fnode, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib,
                 ws.delta, ws.slide_count, ws.moved, ws.changed, self.counters,
-                *ws.search_buffers, ws.need)
+                *ws.search_buffers)
             done += k
             c.step += k
             c.time += k * dt
@@ -168,8 +165,6 @@ class Simulation:
             if status == NEED_CAPACITY:
                 net.reserve(spare_nodes=2 * net.n_fibers, z_headroom=2)
                 self.ws.fit(net)
-            if ws.need[0] > ws.hit_i.shape[1]:
-                ws.fit_hits(int(1.25 * ws.need[0]) + 1)
         ce = self.config.numerics.check_every
         if not all_finite(net.R, net.node_alive, net.Z, net.fn):
             raise SimulationError(self._where() + ": non-finite node position or fiber fraction")
@@ -232,12 +227,14 @@ class Simulation:
         net = self.net
         a, b, n, f, img, _ = net.strands()
         alive = np.nonzero(net.node_alive)[0]
+        # the file names slip-links by their tags (ids are reused within a run)
+        tag = net.node_tag
         return dict(
             step=self.clock.step, time=self.clock.time, d_over_d0=self.d_over_d0,
             stage=STAGES.index(self.clock.stage), label=label, edges=net.edges.copy(),
-            node_id=alive.astype(np.int64), position=net.R[alive].copy(),
+            node_id=tag[alive], position=net.R[alive].copy(),
             node_fibers=net.node_fib[alive].astype(np.int64),
-            strand_nodes=np.stack([a, b], axis=1).astype(np.int64), strand_n=n.copy(),
+            strand_nodes=np.stack([tag[a], tag[b]], axis=1), strand_n=n.copy(),
             strand_fiber=f.astype(np.int64), strand_image=img.astype(np.int32),
             end_n=net.end_n(), fiber_Z=net.Z.astype(np.int64))
 

@@ -5,6 +5,9 @@ Nodes (slip-links) ``i``:
     ``node_alive[i]``, ``node_fib[i] = (f, g)`` its two distinct fibers and
     ``node_slot[i]`` its slot on each. Dead ids sit on the free list
     ``free_nodes[0:meta[0]]``; ``meta[1]`` is the high-water mark of ids ever used.
+    Ids are reused; ``node_tag[i]`` names the slip-link for the whole run (tags are
+    handed out in creation order, the next one is ``meta[2]``), which is what the
+    output calls a slip-link's id.
 Fibers ``f``:
     ``Z[f]`` slip-links at ``fib_nodes[f, 0:Z]`` in order along the fiber;
     ``fn[f, 0:Z+1]`` fiber fractions (0 = left dangling end, 1..Z-1 strands,
@@ -30,6 +33,7 @@ class Network:
     node_alive: np.ndarray
     node_fib: np.ndarray
     node_slot: np.ndarray
+    node_tag: np.ndarray
     free_nodes: np.ndarray
     meta: np.ndarray
     fib_nodes: np.ndarray
@@ -51,8 +55,9 @@ class Network:
             node_alive=np.zeros(nc, np.bool_),
             node_fib=np.full((nc, 2), -1, np.int32),
             node_slot=np.full((nc, 2), -1, np.int32),
+            node_tag=np.full(nc, -1, np.int64),
             free_nodes=np.zeros(nc, np.int32),
-            meta=np.zeros(2, np.int64),
+            meta=np.zeros(3, np.int64),
             fib_nodes=np.full((n_fibers, zc), -1, np.int32),
             Z=np.zeros(n_fibers, np.int32),
             fn=fn,
@@ -100,6 +105,8 @@ class Network:
                     d = R[nodes[j]] - R[nodes[j - 1]]
                     net.fimg[f, j] = -np.rint(d / edges).astype(np.int32)
         net.node_alive[:n_nodes] = seen == 2
+        net.node_tag[:n_nodes] = np.arange(n_nodes)
+        net.meta[2] = n_nodes
         dead = np.nonzero(seen[:n_nodes] == 0)[0]
         net.free_nodes[: dead.size] = dead
         net.meta[0] = dead.size
@@ -140,6 +147,7 @@ class Network:
             self.node_alive = _grow(self.node_alive, new, False)
             self.node_fib = _grow(self.node_fib, new, -1)
             self.node_slot = _grow(self.node_slot, new, -1)
+            self.node_tag = _grow(self.node_tag, new, -1)
             self.free_nodes = _grow(self.free_nodes, new, 0)
             assert self.node_capacity == new > old
             grown = True
@@ -196,6 +204,7 @@ class Network:
         - every slot of every fiber holds a live node, each node exactly once per fiber;
         - sum(n) per fiber equals n_t (to ``rtol``) and every n >= n_min (minus round-off);
         - dead nodes are on the free list exactly once; positions and n are finite;
+        - live nodes carry distinct tags below the next tag ``meta[2]``;
         - dangling ends carry a zero image vector.
         """
         nf = self.n_fibers
@@ -236,6 +245,9 @@ class Network:
             raise InvariantError("non-finite node position")
         if np.any(self.fimg[:, 0]) or np.any(self.fimg[np.arange(nf), self.Z]):
             raise InvariantError("dangling end with a non-zero image vector")
+        tags = self.node_tag[alive]
+        if np.any(tags < 0) or np.any(tags >= self.meta[2]) or np.unique(tags).size != tags.size:
+            raise InvariantError("live slip-links without distinct tags below the next tag")
         dead = np.setdiff1d(np.arange(self.meta[1]), alive)
         free = self.free_nodes[: self.meta[0]]
         if free.size != np.unique(free).size or not np.array_equal(np.sort(free), dead):

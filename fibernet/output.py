@@ -26,6 +26,7 @@ import h5py
 import numpy as np
 
 __all__ = [
+    "DIAGNOSTICS",
     "FORMAT_VERSION",
     "OBSERVABLES",
     "OutputError",
@@ -46,7 +47,7 @@ STRESS_UNIT = "k_e/(n0 r0)"
 DIMENSIONLESS = "1"
 
 # Units and descriptions attached to each /observables/<name>/value.
-# Names outside this table are still written, with unit "".
+# Names outside this table and DIAGNOSTICS are still written, with unit "".
 OBSERVABLES: dict[str, tuple[str, str]] = {
     "stage": (
         DIMENSIONLESS,
@@ -112,6 +113,25 @@ OBSERVABLES: dict[str, tuple[str, str]] = {
     "dt": (
         TIME_UNIT,
         "integration time step in use at this sample",
+    ),
+}
+
+# Diagnostics of the dynamics that the engine writes with every sample. They are
+# kept apart from OBSERVABLES (the physical observables, which every caller of the
+# Writer is expected to sample) but are known, so they get a unit and a
+# description too.
+DIAGNOSTICS: dict[str, tuple[str, str]] = {
+    "unmatched": (
+        DIMENSIONLESS,
+        "slip-link creation attempts since the previous sample that found no strand within the cutoff",
+    ),
+    "sliding_fraction": (
+        DIMENSIONLESS,
+        "fraction of the 2 x nodes (slip-link, fiber) contacts whose fiber slid in the last time step",
+    ),
+    "yield_fraction": (
+        DIMENSIONLESS,
+        "fraction of the slip-links that yielded (moved non-affinely) in the last time step",
     ),
 }
 
@@ -455,7 +475,7 @@ class Writer:
         for name, a in arrays.items():
             dtype = np.int64 if a.dtype.kind in "biu" else np.float64
             fill = -1 if dtype is np.int64 else np.nan
-            unit, description = OBSERVABLES.get(name, ("", ""))
+            unit, description = OBSERVABLES.get(name) or DIAGNOSTICS.get(name, ("", ""))
             value = self._element(group, name, a.shape, dtype, fill, unit, description,
                                   step=self._obs_step, time=self._obs_time)
             if self._obs_step is None:

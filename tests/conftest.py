@@ -61,7 +61,8 @@ def topology_pass(net, p, changed=None, counters=None, hit_rows=4):
     if counters is None:
         counters = np.zeros(T.N_COUNTERS, np.int64)
     T.topology_pass(net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg, net.node_slot,
-                    net.node_fib, net.node_alive, net.free_nodes, net.meta, p, changed, counters,
+                    net.node_fib, net.node_alive, net.node_tag, net.free_nodes, net.meta, p,
+                    changed, counters,
                     np.zeros(2 * nf, np.int32), np.zeros((2 * nf, 3)), np.zeros((2 * nf, 4)),
                     np.zeros(2 * nf, np.int64), np.zeros((nf, 2), np.int64),
                     np.zeros((nf, hit_rows, 2), np.int32), np.zeros((nf, hit_rows, 5)),

@@ -948,6 +948,8 @@ def test_random_removals_and_creations_keep_invariants(small_network, ops):
                 m = int(net.meta[1])
                 net.meta[1] += 1
             net.node_alive[m] = True
+            net.node_tag[m] = net.meta[2]
+            net.meta[2] += 1
             net.R[m] = 0.5 * net.edges
             zero = np.zeros(3, np.int32)
             for h, j, side in ((f, jf, 0), (g, jg, 1)):

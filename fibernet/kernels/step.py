@@ -48,20 +48,19 @@ def node_step(R, node_alive, fnode, p, dt, aff, moved):
 
 
 @njit(cache=True)
-def run_steps(R, node_alive, node_fib, node_slot, free_nodes, meta,
+def run_steps(R, node_alive, node_fib, node_slot, node_tag, free_nodes, meta,
               fib_nodes, Z, fn, fimg, edges, edges0, p,
               dt, rate, tau0, step0, nsteps, topology_every,
               fib_col, fnode, mu, dmu, e_fib, vir_fib, delta, slide_count, moved,
               changed, counters,
-              q_f, q_P, q_w, q_order, q_of, hit_i, hit_x, hit_n, need):
+              q_f, q_P, q_w, q_order, q_of, hit_i, hit_x, hit_n):
     """Advance up to ``nsteps`` steps of size dt; returns ``(steps_done, status)``.
 
     The box edges follow ``edges0 * exp(kappa tau)``, ``kappa = rate * (1, 1, -2)``,
     with ``tau = tau0 + steps * dt`` the time since the stage began. ``step0`` is the
     global step count, which times the topology passes. Status NEED_CAPACITY means
     the next topology pass might need more node ids or fiber slots than allocated:
-    grow and call again from the returned step. ``need[0]`` is the most contact-search
-    hits one fiber had in a pass (the engine widens ``hit_i``/``hit_x`` past it).
+    grow and call again from the returned step.
     """
     nf = Z.shape[0]
     cap = R.shape[0]
@@ -81,11 +80,9 @@ def run_steps(R, node_alive, node_fib, node_slot, free_nodes, meta,
             # each fiber changes at most once per pass: one more slot, at most nf new ids
             if zmax + 1 > zcap or meta[0] + cap - meta[1] < nf:
                 return s, NEED_CAPACITY
-            most = topology_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib,
-                                 node_alive, free_nodes, meta, p, changed, counters,
-                                 q_f, q_P, q_w, q_order, q_of, hit_i, hit_x, hit_n)
-            if most > need[0]:
-                need[0] = most
+            topology_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
+                          node_tag, free_nodes, meta, p, changed, counters,
+                          q_f, q_P, q_w, q_order, q_of, hit_i, hit_x, hit_n)
             fiber_columns(fib_nodes, Z, node_fib, fib_col)
         fiber_step(R, edges, fib_nodes, Z, fn, fimg, p, dt, fib_col, fnode, mu, dmu, e_fib,
                    vir_fib, delta, slide_count)

@@ -399,7 +399,7 @@ def group_candidates(nq, nf, hit_i, hit_x, hit_n, R, edges, fib_nodes, Z, fimg, 
 
 @njit(cache=True)
 def creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
-                  free_nodes, meta, p, changed, counters,
+                  node_tag, free_nodes, meta, p, changed, counters,
                   q_of, q_P, start, cg, cj, cx):
     """Create slip-links at dangling ends whose n exceeds the window (see module doc).
 
@@ -474,6 +474,8 @@ def creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_al
                 m = meta[1]
                 meta[1] += 1
             node_alive[m] = True
+            node_tag[m] = meta[2]
+            meta[2] += 1
             for a in range(3):
                 R[m, a] = wrap_component(R[i, a] + t[a], edges[a])
             # split the partner strand: true vectors tau*d and (1-tau)*d
@@ -506,7 +508,7 @@ def creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_al
 
 @njit(cache=True)
 def topology_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
-                  free_nodes, meta, p, changed, counters,
+                  node_tag, free_nodes, meta, p, changed, counters,
                   q_f, q_P, q_w, q_order, q_of, hit_i, hit_x, hit_n):
     """One pass: removals, then creations found by one sweep of the strands past the probes.
 
@@ -523,7 +525,7 @@ def topology_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_al
     if nq == 0:
         # ends with a zero-length strand are still counted as rejected
         creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
-                      free_nodes, meta, p, changed, counters, q_of, q_P,
+                      node_tag, free_nodes, meta, p, changed, counters, q_of, q_P,
                       np.zeros(1, np.int64), np.zeros(0, np.int32), np.zeros(0, np.int32),
                       np.zeros((0, 5)))
         return 0
@@ -542,5 +544,5 @@ def topology_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_al
                                         fib_nodes, Z, fimg, rc, ncell, cell_start, q_order,
                                         q_w)
     creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
-                  free_nodes, meta, p, changed, counters, q_of, q_P, start, cg, cj, cx)
+                  node_tag, free_nodes, meta, p, changed, counters, q_of, q_P, start, cg, cj, cx)
     return most

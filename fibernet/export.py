@@ -1,0 +1,416 @@
+"""Export a fibernet output file for other tools: XDMF for ParaView, CSV for spreadsheets.
+
+Both exports only read the result file (through :func:`fibernet.output.read`, which
+checks every checksum) and never change it. ``docs/export.md`` describes the files.
+
+XDMF (:func:`export_xdmf`)
+    Two files: ``OUT.xmf``, the XDMF 3 description, and ``OUT.xmf.h5``, an HDF5 file
+    holding the derived geometry that ``OUT.xmf`` points at by its bare file name (so
+    the pair can be moved together). One temporal collection, one uniform grid per
+    network snapshot (``/fibernet/snapshots/<k>``), at the snapshot's time:
+
+    * points: the slip-links of each fiber, *unwrapped*: a fiber starts at its first
+      slip-link's position and each next point adds the true strand vector
+      ``position[b] - position[a] + image * edges``, so no segment jumps across the
+      periodic box. Points belong to one fiber each; a slip-link joining two fibers
+      is one point on each of them. A fiber with Z slip-links (Z >= 2) has Z points;
+      fibers with fewer have no strand and are not drawn; dangling ends have no
+      position in the model and are not drawn.
+    * cells: one 2-node ``Polyline`` per strand (XDMF ``TopologyType="Polyline"``,
+      ``NodesPerElement="2"``), grouped by fiber and in order along it; the strands of
+      a fiber share their points, so each fiber is one connected polyline.
+    * cell data: ``n`` (fiber fraction of the strand, n0), ``fiber_id`` (index of the
+      fiber), ``strand`` (row of the strand in the snapshot's ``strand_*`` arrays),
+      ``stretch`` (``|r|/n``, in r0/n0; 1 at the spring's rest).
+    * point data: ``node_id`` (persistent id of the slip-link).
+
+    ``OUT.xmf.h5`` holds ``/snapshots/<k>/{points, segments, n, fiber_id, strand,
+    stretch, node_id}`` and, as attributes of each group, the snapshot's ``step``,
+    ``time``, ``stage``, ``d_over_d0``, ``label`` and box ``edges``.
+
+CSV (:func:`export_csv`)
+    One row per sample of ``/observables``, one column per scalar: ``step``, ``time``,
+    then each observable; vectors and tensors are split into named columns
+    (``edges_x``, ``stress_xy``, ``Z_hist_0``, ...). Integers are written as integers,
+    floats with Python's shortest round-trip representation (exact on reading back),
+    NaN as an empty cell. A single header line, no comment lines.
+
+Existing export files are replaced only with ``overwrite=True``, and only once the new
+files are complete (they are written under temporary names and then renamed).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import xml.etree.ElementTree as ET
+
+import h5py
+import numpy as np
+
+from .output import OBSERVABLES, OutputError, read
+
+__all__ = ["ExportError", "export_csv", "export_xdmf", "default_output", "csv_columns",
+           "fiber_polylines", "XDMF_SUFFIXES", "SIDECAR_SUFFIX"]
+
+XDMF_SUFFIXES = (".xmf", ".xdmf")
+SIDECAR_SUFFIX = ".h5"          # OUT.xmf -> OUT.xmf.h5
+_AXES = "xyz"
+# observables whose axes are the box's x, y, z (others get numeric indices)
+_SPATIAL = {"edges", "stress"}
+# leading CSV columns after step and time; the rest follow OBSERVABLES' order, then by name
+_FIRST = ("stage", "d_over_d0")
+
+
+class ExportError(OutputError):
+    """An export cannot be made; the message is one line naming the file."""
+
+
+# -- file names and safe writing ------------------------------------------------
+
+
+def default_output(path, fmt: str) -> str:
+    """Default export name: the input's name with ``.xmf`` or ``.csv``, beside it."""
+    stem, ext = os.path.splitext(os.fspath(path))
+    if ext.lower() not in (".h5", ".hdf5", ".hdf"):
+        stem = os.fspath(path)
+    return stem + (".xmf" if fmt == "xdmf" else ".csv")
+
+
+def sidecar_path(xmf_path) -> str:
+    """The HDF5 file that ``xmf_path`` refers to: ``OUT.xmf`` -> ``OUT.xmf.h5``."""
+    return os.fspath(xmf_path) + SIDECAR_SUFFIX
+
+
+def _same_file(a: str, b: str) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return os.path.abspath(a) == os.path.abspath(b)
+
+
+def _check_targets(source: str, targets: list[str], overwrite: bool) -> None:
+    for t in targets:
+        if _same_file(source, t):
+            raise ExportError(f"{t}: is the input file itself; choose another output name")
+        if os.path.isdir(t):
+            raise ExportError(f"{t}: is a directory")
+        directory = os.path.dirname(os.path.abspath(t))
+        if not os.path.isdir(directory):
+            raise ExportError(f"{t}: directory {directory} does not exist")
+    existing = [t for t in targets if os.path.lexists(t)]
+    if existing and not overwrite:
+        raise ExportError(f"export file {existing[0]} exists; use --overwrite to replace it")
+
+
+def _tmp_name(path: str) -> str:
+    d, name = os.path.split(os.path.abspath(path))
+    return os.path.join(d, f".{name}.tmp-{os.getpid()}")
+
+
+def _cleanup(*paths: str) -> None:
+    for p in paths:
+        try:
+            os.remove(p)
+        except OSError:
+            pass
+
+
+def _why(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def _check_input(path: str) -> None:
+    """A missing input is reported before anything about the outputs."""
+    if not os.path.isfile(path):
+        _load(path)  # raises the reader's one-line error (no such file, a directory, ...)
+
+
+def _load(path) -> dict:
+    return read(path)  # OutputError, one line, for missing/non-HDF5/damaged/non-fibernet files
+
+
+# -- geometry -------------------------------------------------------------------
+
+
+def _fiber_order(fiber: np.ndarray, a: np.ndarray, b: np.ndarray, path: str, label: str) -> np.ndarray:
+    """Strand rows grouped by fiber and in order along each fiber (a -> b -> ...).
+
+    The snapshot writer stores strands already in this order; this only re-chains
+    a fiber whose strands were stored otherwise, and refuses one that is no chain.
+    """
+    order = np.argsort(fiber, kind="stable")
+    f, aa, bb = fiber[order], a[order], b[order]
+    same = f[1:] == f[:-1]
+    broken = same & (aa[1:] != bb[:-1])
+    if not broken.any():
+        return order
+    bad = set(f[1:][broken].tolist())
+    out = []
+    starts = np.flatnonzero(np.r_[True, ~same])
+    ends = np.r_[starts[1:], len(f)]
+    for s, e in zip(starts, ends):
+        rows = order[s:e]
+        if f[s] not in bad:
+            out.append(rows)
+            continue
+        nxt = {int(a[r]): int(r) for r in rows}
+        heads = set(nxt) - {int(b[r]) for r in rows}
+        if len(nxt) != len(rows) or len(heads) != 1:
+            raise ExportError(f"{path}: snapshot {label}: the strands of fiber {int(f[s])} "
+                              f"do not form a chain")
+        chain, node = [], heads.pop()
+        while node in nxt and len(chain) <= len(rows):
+            r = nxt[node]
+            chain.append(r)
+            node = int(b[r])
+        if len(chain) != len(rows):
+            raise ExportError(f"{path}: snapshot {label}: the strands of fiber {int(f[s])} "
+                              f"do not form a chain")
+        out.append(np.array(chain, dtype=order.dtype))
+    return np.concatenate(out) if out else order
+
+
+def fiber_polylines(snap: dict, path: str = "", label: str = "") -> dict:
+    """Unwrapped polylines of one snapshot (a dict as in ``read(path)["snapshots"]``).
+
+    Returns ``points`` (P, 3) float64 in r0, ``segments`` (M, 2) int64 point indices,
+    and per segment ``n`` (n0), ``fiber_id``, ``strand`` (row in the snapshot's
+    strand arrays) and ``stretch`` (|r|/n, r0/n0), and per point ``node_id``.
+    ``P = M + (number of fibers with at least one strand)``.
+    """
+    edges = np.asarray(snap["edges"], dtype=np.float64)
+    ids = np.asarray(snap["node_id"])
+    pos = np.asarray(snap["position"], dtype=np.float64)
+    sn = np.asarray(snap["strand_nodes"]).reshape(-1, 2)
+    m = sn.shape[0]
+    row_of = np.full(int(ids.max()) + 1 if ids.size else 1, -1, dtype=np.int64)
+    row_of[ids] = np.arange(ids.size)
+    if m and (sn.min() < 0 or sn.max() >= row_of.size or np.any(row_of[sn] < 0)):
+        raise ExportError(f"{path}: snapshot {label}: a strand names a node that is not in "
+                          f"the snapshot")
+    fiber = np.asarray(snap["strand_fiber"], dtype=np.int64)
+    order = _fiber_order(fiber, sn[:, 0], sn[:, 1], path, label)
+    a, b = row_of[sn[order, 0]], row_of[sn[order, 1]]
+    image = np.asarray(snap["strand_image"], dtype=np.float64)[order]
+    vec = pos[b] - pos[a] + image * edges               # true strand vectors
+    f = fiber[order]
+    n = np.asarray(snap["strand_n"], dtype=np.float64)[order]
+
+    starts = np.flatnonzero(np.r_[True, f[1:] != f[:-1]]) if m else np.zeros(0, np.int64)
+    ends = np.r_[starts[1:], m].astype(np.int64)
+    points = np.empty((m + starts.size, 3))
+    node_id = np.empty(m + starts.size, dtype=np.int64)
+    seg = np.empty((m, 2), dtype=np.int64)
+    for k, (s, e) in enumerate(zip(starts, ends)):
+        p0 = s + k                                      # first point of this fiber
+        points[p0] = pos[a[s]]
+        points[p0 + 1: e + k + 1] = pos[a[s]] + np.cumsum(vec[s:e], axis=0)
+        node_id[p0] = ids[a[s]]
+        node_id[p0 + 1: e + k + 1] = ids[b[s:e]]
+        seg[s:e, 0] = np.arange(p0, e + k)
+        seg[s:e, 1] = seg[s:e, 0] + 1
+    with np.errstate(divide="ignore", invalid="ignore"):
+        stretch = np.linalg.norm(vec, axis=1) / n
+    return {"points": points, "segments": seg, "n": n, "fiber_id": f,
+            "strand": order.astype(np.int64), "stretch": stretch, "node_id": node_id}
+
+
+# -- XDMF -----------------------------------------------------------------------
+
+_XDMF_TYPES = {"f": ("Float", 8), "i": ("Int", 8)}
+
+
+def _text_attr(value: str) -> np.ndarray:
+    data = str(value).encode("utf-8")
+    return np.array(data, dtype=h5py.string_dtype("utf-8", max(1, len(data))))
+
+
+def _data_item(parent, h5name: str, dataset: str, array: np.ndarray) -> None:
+    kind, precision = _XDMF_TYPES[array.dtype.kind]
+    item = ET.SubElement(parent, "DataItem", DataType=kind, Precision=str(precision), Format="HDF",
+                         Dimensions=" ".join(str(d) for d in array.shape))
+    item.text = f"{h5name}:{dataset}"
+
+
+def export_xdmf(path, out=None, *, overwrite: bool = False) -> tuple[str, str]:
+    """Write ``out`` (``.xmf``/``.xdmf``; default: ``path`` with ``.xmf``) and its HDF5
+    sidecar ``out + ".h5"``; return both paths.
+
+    ParaView (File > Open, "XDMF Reader" or "Xdmf3 Reader") and meshio's
+    ``meshio.xdmf.TimeSeriesReader`` read the result; see the module docstring
+    and ``docs/export.md`` for the layout. Raises :class:`ExportError` (or
+    :class:`~fibernet.output.OutputError` for an unreadable input) with a
+    one-line message.
+    """
+    path = os.fspath(path)
+    out = default_output(path, "xdmf") if out is None else os.fspath(out)
+    if not out.lower().endswith(XDMF_SUFFIXES):
+        raise ExportError(f"{out}: an XDMF export must be named .xmf or .xdmf")
+    h5_out = sidecar_path(out)
+    h5_name = os.path.basename(h5_out)
+    if ":" in h5_name:
+        raise ExportError(f"{out}: XDMF cannot refer to a file whose name holds ':'")
+    _check_input(path)
+    _check_targets(path, [out, h5_out], overwrite)
+    data = _load(path)
+    snaps = data["snapshots"]
+    if not snaps:
+        raise ExportError(f"{path}: has no network snapshots to export as XDMF "
+                          f"(the run stopped before its first snapshot)")
+
+    root = ET.Element("Xdmf", Version="3.0")
+    domain = ET.SubElement(root, "Domain")
+    series = ET.SubElement(domain, "Grid", Name="fibers", GridType="Collection",
+                           CollectionType="Temporal")
+    tmp_h5, tmp_xmf = _tmp_name(h5_out), _tmp_name(out)
+    try:
+        with h5py.File(tmp_h5, "w") as h5:
+            h5.attrs["description"] = _text_attr(
+                "unwrapped fiber polylines of each network snapshot, for the XDMF file "
+                + os.path.basename(out))
+            h5.attrs["source"] = _text_attr(os.path.basename(path))
+            from . import __version__
+            h5.attrs["fibernet_version"] = _text_attr(__version__)
+            group = h5.create_group("snapshots")
+            for snap in snaps:
+                name = f"{int(snap['index']):03d}"
+                label = str(snap.get("label", name))
+                geo = fiber_polylines(snap, path, name)
+                g = group.create_group(name)
+                for key in ("step", "stage"):
+                    if key in snap:
+                        g.attrs[key] = np.int64(snap[key])
+                for key in ("time", "d_over_d0"):
+                    if key in snap:
+                        g.attrs[key] = np.float64(snap[key])
+                g.attrs["label"] = _text_attr(label)
+                g.attrs["edges"] = np.asarray(snap["edges"], dtype=np.float64)
+                for key, arr in geo.items():
+                    g.create_dataset(key, data=arr)
+
+                grid = ET.SubElement(series, "Grid", Name=f"snapshot {name} {label}",
+                                     GridType="Uniform")
+                ET.SubElement(grid, "Time", Value=repr(float(snap["time"])))
+                for key in ("label", "step", "stage", "d_over_d0"):
+                    if key in snap:
+                        ET.SubElement(grid, "Information", Name=key, Value=str(snap[key]))
+                ET.SubElement(grid, "Information", Name="edges",
+                              Value=" ".join(repr(float(x)) for x in snap["edges"]))
+                topo = ET.SubElement(grid, "Topology", TopologyType="Polyline", NodesPerElement="2",
+                                     NumberOfElements=str(len(geo["segments"])))
+                _data_item(topo, h5_name, f"/snapshots/{name}/segments", geo["segments"])
+                geom = ET.SubElement(grid, "Geometry", GeometryType="XYZ")
+                _data_item(geom, h5_name, f"/snapshots/{name}/points", geo["points"])
+                for key, center in (("n", "Cell"), ("fiber_id", "Cell"), ("strand", "Cell"),
+                                    ("stretch", "Cell"), ("node_id", "Node")):
+                    att = ET.SubElement(grid, "Attribute", Name=key, AttributeType="Scalar",
+                                        Center=center)
+                    _data_item(att, h5_name, f"/snapshots/{name}/{key}", geo[key])
+        ET.indent(root)
+        with open(tmp_xmf, "wb") as fh:
+            fh.write(b'<?xml version="1.0" encoding="utf-8"?>\n')
+            fh.write(b'<!DOCTYPE Xdmf SYSTEM "Xdmf.dtd" []>\n')
+            fh.write(ET.tostring(root, encoding="utf-8"))
+            fh.write(b"\n")
+        os.replace(tmp_h5, h5_out)
+        os.replace(tmp_xmf, out)
+    except OSError as exc:
+        _cleanup(tmp_h5, tmp_xmf)
+        raise ExportError(f"{out}: cannot write ({_why(exc)})") from None
+    except BaseException:
+        _cleanup(tmp_h5, tmp_xmf)
+        raise
+    return out, h5_out
+
+
+# -- CSV ------------------------------------------------------------------------
+
+
+def _order(names) -> list[str]:
+    known = [k for k in OBSERVABLES if k not in _FIRST]
+    rank = {k: i for i, k in enumerate((*_FIRST, *known))}
+    return sorted(names, key=lambda k: (rank.get(k, len(rank)), k))
+
+
+def _suffixes(name: str, shape: tuple) -> list[str]:
+    if not shape:
+        return [name]
+    if name in _SPATIAL and all(d == 3 for d in shape):
+        parts = [[c for c in _AXES]] * len(shape)
+        sep = ""
+    else:
+        parts = [[str(i) for i in range(d)] for d in shape]
+        sep = "_"
+    out = [""]
+    for p in parts:
+        out = [o + (sep if o else "") + x for o in out for x in p]
+    return [f"{name}_{s}" for s in out]
+
+
+def csv_columns(observables: dict) -> list[tuple[str, str, tuple]]:
+    """(column, observable, index) for every CSV column after ``step`` and ``time``.
+
+    Vectors and tensors are flattened in C order: ``edges_x``, ``stress_xy`` (row x,
+    column y), ``Z_hist_3``; an observable of other shape ``(2, 4)`` gives ``name_0_3``.
+    """
+    cols = []
+    for name in _order(observables):
+        shape = tuple(np.asarray(observables[name]["value"]).shape[1:])
+        idx = list(np.ndindex(*shape)) if shape else [()]
+        cols.extend((c, name, i) for c, i in zip(_suffixes(name, shape), idx))
+    return cols
+
+
+def _cell(v) -> str:
+    if isinstance(v, float):
+        if math.isnan(v):
+            return ""
+        return repr(v)
+    return str(v)
+
+
+def export_csv(path, out=None, *, overwrite: bool = False) -> tuple[str, int]:
+    """Write the observables of ``path`` as CSV to ``out`` (default: ``path`` with
+    ``.csv``); return ``(out, rows)``.
+
+    Columns: ``step`` (int), ``time`` (zeta n0/k_e), then the observables (see
+    :func:`csv_columns`), ``stage`` and ``d_over_d0`` first. One header line, one
+    row per sample. Raises :class:`ExportError` with a one-line message.
+    """
+    path = os.fspath(path)
+    out = default_output(path, "csv") if out is None else os.fspath(out)
+    _check_input(path)
+    _check_targets(path, [out], overwrite)
+    obs = _load(path)["observables"]
+    if not obs:
+        raise ExportError(f"{path}: has no observables to export (the run stopped before its "
+                          f"first sample)")
+    rows = min(len(el["step"]) for el in obs.values())
+    first = obs[_order(obs)[0]]
+    step, time = first["step"][:rows], first["time"][:rows]
+    for name, el in obs.items():
+        if not (np.array_equal(el["step"][:rows], step) and np.array_equal(el["time"][:rows], time)):
+            raise ExportError(f"{path}: observable {name} is not sampled with the others")
+    cols = csv_columns(obs)
+    columns = [step.tolist(), time.astype(np.float64).tolist()]
+    for _, name, idx in cols:
+        v = np.asarray(obs[name]["value"][:rows])
+        v = v[(slice(None),) + idx] if idx else v
+        columns.append(v.astype(np.int64 if v.dtype.kind in "biu" else np.float64).tolist())
+    tmp = _tmp_name(out)
+    try:
+        with open(tmp, "w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh, lineterminator="\n")
+            w.writerow(["step", "time", *(c for c, _, _ in cols)])
+            for r in zip(*columns):
+                w.writerow([_cell(v) for v in r])
+        os.replace(tmp, out)
+    except OSError as exc:
+        _cleanup(tmp)
+        raise ExportError(f"{out}: cannot write ({_why(exc)})") from None
+    except BaseException:
+        _cleanup(tmp)
+        raise
+    return out, rows

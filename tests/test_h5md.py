@@ -1,0 +1,249 @@
+"""The output against H5MD 1.1 (tests/h5md_check.py), and MDAnalysis reading it."""
+
+import shutil
+
+import h5py
+import numpy as np
+import pytest
+
+from h5md_check import check
+
+# -- conformance -----------------------------------------------------------------
+
+
+def test_quickstart_output_conforms_to_h5md(quickstart_h5):
+    assert check(quickstart_h5) == []
+
+
+def test_checker_reads_the_metadata_it_checks(quickstart_h5):
+    # Guard against a checker that passes because it looks at nothing.
+    with h5py.File(quickstart_h5, "r") as f:
+        assert f["h5md"].attrs["version"].tolist() == [1, 1]
+        assert {"author", "creator"} <= set(f["h5md"])
+        nodes = f["particles/nodes"]
+        assert {"box", "position", "id"} <= set(nodes)
+        assert nodes["box/edges/step"] == nodes["position/step"]
+        # a varying node count: frames padded, the ids' fill value marking the padding
+        ids = nodes["id/value"]
+        assert ids.fillvalue == -1 and (ids[()] == -1).any()
+        assert ids.id.get_create_plist().fill_value_defined() == h5py.h5d.FILL_VALUE_USER_DEFINED
+
+
+def test_a_file_with_nothing_written_yet_conforms(tmp_path):
+    # what a run killed before its first sample leaves
+    from fibernet.output import Writer
+    path = tmp_path / "early.h5"
+    Writer(path, config_toml="seed = 3\n", seed=3, versions={"fibernet": "0"},
+           creator_version="0").close(complete=False)
+    assert check(path) == []
+
+
+def _del_version(f):
+    del f["h5md"].attrs["version"]
+
+
+def _version_1_0(f):
+    f["h5md"].attrs["version"] = np.array([1, 0], np.int32)
+
+
+def _float_version(f):
+    f["h5md"].attrs["version"] = np.array([1.0, 1.0])
+
+
+def _vlen_author(f):
+    f["h5md/author"].attrs["name"] = "someone"  # h5py writes str as variable-length
+
+
+def _no_creator_version(f):
+    del f["h5md/creator"].attrs["version"]
+
+
+def _no_author(f):
+    del f["h5md/author"]
+
+
+def _value_longer_than_step(f):
+    f["observables/sigma_c/value"].resize((f["observables/sigma_c/step"].shape[0] + 1,))
+
+
+def _float_step(f):
+    g = f["observables/Z_mean"]
+    s = g["step"][()]
+    del g["step"]
+    g.create_dataset("step", data=s.astype(np.float64), maxshape=(None,))
+
+
+def _time_decreasing(f):
+    t = f["observables/sigma_c/time"]
+    t[1] = -1.0
+
+
+def _box_not_hard_linked(f):
+    g = f["particles/nodes/box/edges"]
+    s = g["step"][()]
+    del g["step"]
+    g.create_dataset("step", data=s, maxshape=(None,))
+
+
+def _no_box(f):
+    del f["particles/nodes/box"]
+
+
+def _bad_boundary(f):
+    f["particles/nodes/box"].attrs["boundary"] = np.array([b"periodic", b"open", b"none"], "S8")
+
+
+def _dimension_2(f):
+    f["particles/nodes/box"].attrs["dimension"] = np.int32(2)
+
+
+def _ids_without_fill_value(f):
+    g = f["particles/nodes/id"]
+    v = g["value"][()]
+    del g["value"]
+    g.create_dataset("value", data=v, maxshape=(None, None))
+
+
+def _value_without_step(f):
+    del f["observables/nodes/step"]
+
+
+def _value_fixed_length(f):
+    g = f["observables/Z_mean"]
+    v = g["value"][()]
+    del g["value"]
+    g["value"] = v
+
+
+def _numeric_unit(f):
+    f["observables/sigma_c/value"].attrs["unit"] = 3.0
+
+
+BREAKAGES = [
+    (_del_version, "/h5md: attribute 'version' missing"),
+    (_version_1_0, "/h5md: version is (1, 0)"),
+    (_float_version, "/h5md: attribute 'version' must be Integer[2]"),
+    (_vlen_author, "/h5md/author: attribute 'name' must be a fixed-length string"),
+    (_no_creator_version, "/h5md/creator: attribute 'version' missing"),
+    (_no_author, "/h5md/author: required group missing"),
+    (_value_longer_than_step, "/observables/sigma_c/value: first dimension"),
+    (_float_step, "/observables/Z_mean/step: step must be of Integer type"),
+    (_time_decreasing, "time values are not in increasing order"),
+    (_box_not_hard_linked, "/particles/nodes/box/edges/step: a time-dependent box must share 'step'"),
+    (_no_box, "/particles/nodes/box: required group missing"),
+    (_bad_boundary, "boundary value 'open'"),
+    (_dimension_2, "/particles/nodes/box: attribute 'boundary' must have rank 1 and size D = 2"),
+    (_ids_without_fill_value, "particle ids are not unique (no fill value"),
+    (_value_without_step, "/observables/nodes: time-dependent element lacks the 'step' dataset"),
+    (_value_fixed_length, "/observables/Z_mean/value: first dimension of value must be extendible"),
+    (_numeric_unit, "/observables/sigma_c/value: attribute 'unit' must be a scalar string"),
+]
+
+
+@pytest.fixture(scope="module")
+def broken_copy(quickstart_h5, tmp_path_factory):
+    d = tmp_path_factory.mktemp("h5md_broken")
+
+    def make(breakage):
+        path = d / f"{breakage.__name__}.h5"
+        shutil.copyfile(quickstart_h5, path)
+        with h5py.File(path, "r+") as f:
+            breakage(f)
+        return path
+    return make
+
+
+@pytest.mark.parametrize("breakage, expected", BREAKAGES, ids=[b.__name__.strip("_") for b, _ in BREAKAGES])
+def test_checker_catches_a_broken_copy(broken_copy, breakage, expected):
+    violations = check(broken_copy(breakage))
+    assert any(expected in v for v in violations), violations
+
+
+def test_checker_takes_an_open_file_and_a_units_module(broken_copy):
+    # Declaring the units module makes its rule apply: unit attributes must then be
+    # variable-length ASCII strings, which fibernet's fixed-length ones are not.
+    def _declare_units(f):
+        m = f.create_group("h5md/modules/units")
+        m.attrs["version"] = np.array([1, 0], np.int32)
+        m.attrs["system"] = "SI"
+    with h5py.File(broken_copy(_declare_units), "r") as f:
+        violations = check(f)
+    assert violations and all("variable-length ASCII" in v for v in violations)
+
+
+def test_a_node_id_names_one_slip_link_for_the_whole_run(quickstart_h5):
+    # A slip-link joins the same two fibers all its life, so an id whose fiber pair
+    # changes between snapshots has been given to another slip-link.
+    from fibernet.output import read
+    snaps = read(quickstart_h5)["snapshots"]
+    pairs = {}
+    for s in snaps:
+        for i, fib in zip(s["node_id"].tolist(), np.sort(s["node_fibers"], axis=1).tolist()):
+            assert pairs.setdefault(i, fib) == fib, f"node id {i} joins {pairs[i]}, later {fib}"
+
+
+# -- MDAnalysis --------------------------------------------------------------------
+
+def _n_atoms(path) -> int:
+    with h5py.File(path, "r") as f:
+        return f["particles/nodes/position/value"].shape[1]
+
+
+@pytest.fixture(scope="module")
+def mda():
+    return pytest.importorskip("MDAnalysis")
+
+
+def test_stock_mdanalysis_reader_refuses_reduced_units(mda, quickstart_h5):
+    # Why fibernet ships its own reader class: MDAnalysis's H5MDReader raises on a
+    # unit it does not know, even with convert_units=False.
+    u = mda.Universe.empty(_n_atoms(quickstart_h5), trajectory=False)
+    with pytest.raises(RuntimeError, match="not recognized"):
+        u.load_new(str(quickstart_h5), format="H5MD", convert_units=False)
+
+
+@pytest.fixture(scope="module")
+def universe(mda, quickstart_h5):
+    from fibernet.api import FibernetH5MDReader
+    u = mda.Universe.empty(_n_atoms(quickstart_h5), trajectory=False)
+    u.load_new(str(quickstart_h5), format=FibernetH5MDReader)
+    return u
+
+
+def test_mdanalysis_reads_the_node_trajectory(universe, quickstart_h5):
+    with h5py.File(quickstart_h5, "r") as f:
+        nodes = f["particles/nodes"]
+        step, time = nodes["position/step"][()], nodes["position/time"][()]
+        pos, ids, edges = nodes["position/value"], nodes["id/value"], nodes["box/edges/value"][()]
+        obs_step = f["observables/sigma_c/step"][()]
+        sigma = f["observables/sigma_c/value"][()]
+        assert universe.trajectory.n_frames == len(step) == pos.shape[0]
+        assert universe.atoms.n_atoms == pos.shape[1]
+        # reduced units: nothing converted, and MDAnalysis says it has no units
+        assert universe.trajectory.units == {"time": None, "length": None, "velocity": None, "force": None}
+        for ts in universe.trajectory:
+            k = ts.frame
+            present = ids[k] != -1
+            want = pos[k]
+            # MDAnalysis keeps positions as float32; absent nodes stay NaN
+            np.testing.assert_array_equal(ts.positions[present], want[present].astype(np.float32))
+            assert np.isnan(ts.positions[~present]).all() and np.isnan(want[~present]).all()
+            np.testing.assert_array_equal(ts.dimensions, np.r_[edges[k], 90, 90, 90].astype(np.float32))
+            assert ts.time == time[k]
+            assert ts.data["step"] == step[k]
+            np.testing.assert_array_equal(ts.data["id"], ids[k])
+            # observables: the sample at this frame's step, or none
+            j = np.flatnonzero(obs_step == step[k])
+            if j.size:
+                assert ts.data["sigma_c"] == sigma[j[0]]
+            else:
+                assert "sigma_c" not in ts.data
+        assert sum("sigma_c" in ts.data for ts in universe.trajectory) >= 2  # relaxed and final
+
+
+def test_mdanalysis_refuses_to_convert_reduced_units(mda, quickstart_h5):
+    from fibernet.api import FibernetH5MDReader
+    u = mda.Universe.empty(_n_atoms(quickstart_h5), trajectory=False)
+    with pytest.raises(ValueError, match="readable units"):
+        u.load_new(str(quickstart_h5), format=FibernetH5MDReader, convert_units=True)
+
