@@ -285,23 +285,6 @@ def _check_t_min(v: Mapping[str, Any]) -> str | None:
     return f"expected a value <= relax.t_max = {v['relax.t_max']!r}, got {v['relax.t_min']!r}"
 
 
-def _check_min_image(v: Mapping[str, Any]) -> str | None:
-    # Strands carry explicit image vectors, so only the contact search uses the
-    # minimum image: a probe reaches strand sample points up to 1.25 cutoffs away
-    # (cutoff plus half the sampling step, kernels.topology.SAMPLE_STEP = 0.5),
-    # which is unambiguous only while the most compressed edge exceeds twice that.
-    edge = v["box.L"] * v["compress.d_final"]
-    need = 2.5 * v["model.contact_cutoff"] * v["model.r0"]
-    if edge > need:
-        return None
-    return (
-        f"compressed box edge box.L*compress.d_final = {edge:.6g} must exceed "
-        f"2.5*model.contact_cutoff*model.r0 = {need:.6g} for the minimum-image contact "
-        f"search; expected box.L > {need / v['compress.d_final']:.6g} "
-        f"(or a larger compress.d_final or a smaller model.contact_cutoff)"
-    )
-
-
 def _check_end_window(v: Mapping[str, Any]) -> str | None:
     lo, hi = v["model.end_window"]
     if lo < hi:
@@ -313,12 +296,6 @@ CROSS_CHECKS: tuple[CrossCheck, ...] = (
     CrossCheck("model.end_window", "`model.end_window[0] < model.end_window[1]`", _check_end_window),
     CrossCheck("numerics.n_min", "`numerics.n_min < model.end_window[0]`", _check_n_min),
     CrossCheck("relax.t_min", "`relax.t_min <= relax.t_max`", _check_t_min),
-    CrossCheck(
-        "box.L",
-        "`box.L * compress.d_final > 2.5 * model.contact_cutoff * model.r0` "
-        "(minimum image for the contact search in the most compressed box)",
-        _check_min_image,
-    ),
 )
 
 

@@ -373,7 +373,6 @@ BAD_FILES = [
     ("d_final-1.5", "[compress]\nd_final = 1.5\n", "compress.d_final"),
     ("nan", "[box]\nL = nan\n", "box.L"),
     ("inf", "[relax]\nt_max = inf\n", "relax.t_max"),
-    ("box-too-small", "[box]\nL = 4.0\n[compress]\nd_final = 0.3\n", "box.L"),
     ("t_min-above-t_max", "[relax]\nt_min = 5.0\nt_max = 2.0\n", "relax.t_min"),
 ]
 
@@ -390,10 +389,12 @@ def test_bad_config_file(command, text, key, tmp_path):
     assert not out.exists()
 
 
-def test_box_too_small_message_explains(tmp_path):
+def test_small_compressed_box_is_valid(tmp_path):
+    # the contact search needs no minimum image, so a box compressed below
+    # 2.5 cutoffs is fine (it used to be refused)
     cfg = write(tmp_path / "small.toml", "[box]\nL = 4.0\n[compress]\nd_final = 0.3\n")
-    msg = assert_user_error(invoke("validate", cfg), "box.L", "minimum-image")
-    assert "8.33333" in msg  # the smallest box that would do
+    result = invoke("validate", cfg)
+    assert result.exit_code == 0, result.output
 
 
 @pytest.mark.parametrize("command", ["validate", "run"])
@@ -421,7 +422,7 @@ BAD_SETS = [
     ("bad-value", "compress.rate=-1", "--set compress.rate"),
     ("nan-value", "box.L=nan", "--set box.L"),
     ("string-value", "box.L=big", "--set box.L"),
-    ("box-too-small", "box.L=4", "--set box.L"),
+    ("box-negative", "box.L=-4", "--set box.L"),
 ]
 
 

@@ -167,7 +167,7 @@ def test_set_number_string_list(tmp_path):
     ("model.end_window=[0.5, nan]", ["--set model.end_window[1]", "finite"]),
     ("numerics.n_min=0.6", ["--set numerics.n_min", "end_window"]),
     ("numerics.threads=2.0", ["--set numerics.threads", "integer"]),
-    ("box.L=2", ["--set box.L", "compressed box edge"]),
+    ("box.L=-2", ["--set box.L", "> 0"]),
     ("box.L=1\nseed = 3", ["--set box.L"]),
 ])
 def test_set_errors(tmp_path, item, parts):
@@ -272,7 +272,6 @@ def test_invalid_toml(tmp_path):
     ("[relax]\nt_min = 300.0\n", ["relax.t_min", "relax.t_max"]),
     ("[compress]\nd_final = 1.0\n", ["compress.d_final", "(0, 1)"]),
     ("[compress]\nd_final = 0.0\n", ["compress.d_final", "(0, 1)"]),
-    ("[box]\nL = 8.0\n", ["box.L", "compressed box edge", "box.L > 8.33"]),
     ("[output]\nsnapshots = [0.9, 1.5]\n", ["output.snapshots[1]", "(0, 1]"]),
     ("[output]\nsnapshots = [0.0]\n", ["output.snapshots[0]", "(0, 1]"]),
     ("[output]\nprogress_every = 0\n", ["output.progress_every", "> 0"]),

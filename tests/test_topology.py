@@ -156,12 +156,13 @@ def test_node_ids_are_reused():
 
 # ---- the contact search against brute force ------------------------------------------
 
-def relaxed_small_network(seed=3, L_box=6.0, steps=60):
+def relaxed_small_network(seed=3, L_box=6.0, steps=60, press=60):
     from fibernet.engine import Simulation
-    cfg = small_config(seed=seed, box={"L": L_box})
+    cfg = small_config(seed=seed, box={"L": L_box},
+                       compress={"rate": 0.1, "d_final": 0.2, "sample_dlnd": 0.05})
     sim = Simulation(cfg)
     sim.advance(steps, cfg.numerics.dt, 0.0)
-    sim.advance(steps, cfg.numerics.dt, cfg.compress.rate)  # a deformed box too
+    sim.advance(press, cfg.numerics.dt, cfg.compress.rate)  # a deformed box too
     return sim
 
 
@@ -187,9 +188,11 @@ def brute_force_candidates(net, P_, q_f, rc):
     return out
 
 
-@pytest.mark.parametrize("rows", [1, 64])
-def test_contact_search_finds_exactly_the_strands_within_the_cutoff(rows):
-    sim = relaxed_small_network()
+@pytest.mark.parametrize("rows,press", [(1, 60), (64, 60), (8, 350)])
+def test_contact_search_finds_exactly_the_strands_within_the_cutoff(rows, press):
+    # press = 350 steps leaves a z edge of 6 exp(-2 0.1 7) ~ 1.5 < 2.5 cutoffs: probes
+    # meet strands through several images at once
+    sim = relaxed_small_network(press=press)
     net, p = sim.net, sim.p
     nf = net.n_fibers
     changed = np.zeros(nf, np.bool_)
