@@ -27,9 +27,10 @@ from .network import Network
 STAGES = ("relax", "compress", "hold")
 PHASES = STAGES + ("final", "done")  # final: the closing sample and snapshot
 MAX_CHUNK = 200  # steps between returns to Python, so progress stays live
-# contact-search hits stored per fiber; a fiber with more (a few %) is searched again
-# serially. Rows grown to the largest count would cost ~300 B per strand.
-HIT_ROWS = 8
+# contact-search hits stored per fiber; a fiber with more is searched again (in
+# parallel). 16 rows hold 99.6 % of the fibers on the paper system at
+# ~45 B per strand; rows grown to the largest count would cost ~300 B per strand.
+HIT_ROWS = 16
 
 
 class SimulationError(RuntimeError):

@@ -346,26 +346,51 @@ def strand_hits(R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order, q_
                                q_order, q_w, hit_i[g], hit_x[g], 0, cap)
 
 
+@njit(cache=True, parallel=True)
+def _overflow_hits(over, off, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order,
+                   q_w, ov_i, ov_x):
+    """Hits of the fibers ``over`` (those with more hits than their rows), fiber
+    ``over[m]`` into rows ``off[m]:off[m+1]`` of ``ov_i``/``ov_x``."""
+    for m in prange(over.shape[0]):
+        _fiber_hits(over[m], R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order,
+                    q_w, ov_i, ov_x, off[m], off[m + 1])
+
+
 @njit(cache=True)
 def group_candidates(nq, nf, hit_i, hit_x, hit_n, R, edges, fib_nodes, Z, fimg, rc, ncell,
-                    cell_start, q_order, q_w):
+                     cell_start, q_order, q_w):
     """Hits grouped by probe, each group in (fiber, strand) order.
 
     Returns ``(start, cg, cj, cx)``: probe q's candidates are rows
     ``start[q]:start[q+1]`` with fiber ``cg``, strand ``cj`` and ``cx`` as in
-    :func:`_fiber_hits`. Fibers whose hits overflowed their rows are searched again here.
+    :func:`_fiber_hits`. Fibers whose hits overflowed their rows are searched again
+    (in parallel) into scratch of the right size.
     """
     cap = hit_i.shape[1]
-    start = np.zeros(nq + 1, np.int64)
+    n_over = 0
     for g in range(nf):
         if hit_n[g] > cap:
-            # rare: a fiber near many probes; redo it into scratch of the right size
-            tmp_i = np.empty((hit_n[g], 2), np.int32)
-            tmp_x = np.empty((hit_n[g], 5))
-            _fiber_hits(g, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order,
-                        q_w, tmp_i, tmp_x, 0, hit_n[g])
-            for k in range(hit_n[g]):
-                start[tmp_i[k, 0] + 1] += 1
+            n_over += 1
+    over = np.empty(n_over, np.int64)
+    off = np.zeros(n_over + 1, np.int64)
+    where = np.full(nf, -1, np.int64)
+    m = 0
+    for g in range(nf):
+        if hit_n[g] > cap:
+            over[m] = g
+            where[g] = m
+            off[m + 1] = off[m] + hit_n[g]
+            m += 1
+    ov_i = np.empty((off[n_over], 2), np.int32)
+    ov_x = np.empty((off[n_over], 5))
+    if n_over > 0:
+        _overflow_hits(over, off, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start,
+                       q_order, q_w, ov_i, ov_x)
+    start = np.zeros(nq + 1, np.int64)
+    for g in range(nf):
+        if where[g] >= 0:
+            for k in range(off[where[g]], off[where[g] + 1]):
+                start[ov_i[k, 0] + 1] += 1
         else:
             for k in range(hit_n[g]):
                 start[hit_i[g, k, 0] + 1] += 1
@@ -377,23 +402,21 @@ def group_candidates(nq, nf, hit_i, hit_x, hit_n, R, edges, fib_nodes, Z, fimg, 
     cx = np.empty((total, 5))
     cur = start[:nq].copy()
     for g in range(nf):
+        w = where[g]
         n = hit_n[g]
-        if n > cap:
-            src_i = np.empty((n, 2), np.int32)
-            src_x = np.empty((n, 5))
-            _fiber_hits(g, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order,
-                        q_w, src_i, src_x, 0, n)
-        else:
-            src_i = hit_i[g]
-            src_x = hit_x[g]
         for k in range(n):
-            q = src_i[k, 0]
-            m = cur[q]
-            cur[q] = m + 1
-            cg[m] = g
-            cj[m] = src_i[k, 1]
+            if w >= 0:
+                q = ov_i[off[w] + k, 0]
+                j = ov_i[off[w] + k, 1]
+            else:
+                q = hit_i[g, k, 0]
+                j = hit_i[g, k, 1]
+            r = cur[q]
+            cur[q] = r + 1
+            cg[r] = g
+            cj[r] = j
             for a in range(5):
-                cx[m, a] = src_x[k, a]
+                cx[r, a] = ov_x[off[w] + k, a] if w >= 0 else hit_x[g, k, a]
     return start, cg, cj, cx
 
 
