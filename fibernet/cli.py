@@ -63,7 +63,8 @@ def main():
 
     \b
     Exit codes: 0 done; 1 the run failed (a fault, reported with step, time and
-    d/d0); 2 a mistake in the inputs or a file problem (one line on stderr);
+    d/d0) or, for a sweep, some of its points failed or are missing; 2 a mistake
+    in the inputs or a file problem (one line on stderr);
     130 / 143 stopped by SIGINT / SIGTERM with a checkpoint to resume from.
     """
 
@@ -711,8 +712,8 @@ def plot_command(inputs, out, quantity, van_wyk):
               help="xdmf: the network snapshots as fiber polylines for ParaView (OUT.xmf and "
                    "OUT.xmf.h5); csv: the observables time series as one table.")
 @click.option("-o", "--output", "out", type=click.Path(),
-              help="Export file: .xmf/.xdmf for xdmf (its data go beside it, in the same "
-                   "name plus .h5), any name for csv (default: FILE's name with .xmf or .csv, "
+              help="Export file OUT: .xmf/.xdmf for xdmf (its data go beside it, in OUT "
+                   "plus .h5), any name for csv (default: FILE's name with .xmf or .csv, "
                    "beside FILE; a directory puts that name inside it).")
 @click.option("--overwrite", is_flag=True, help="Replace existing export files.")
 def export_command(file, fmt, out, overwrite):

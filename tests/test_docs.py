@@ -237,24 +237,13 @@ def test_tutorial_commands_exist():
                     f"{ctx.command_path}")
 
 
-# Pages being written alongside this one (issue 7); links to them are only skipped
-# while they are missing. Drop this once they are in.
-PENDING = {"docs/api.md", "docs/export.md"}
-
-
 def test_doc_links_resolve():
     """Relative links of the README, the tutorial and the CLI reference point at files."""
-    broken, pending = [], set()
+    broken = []
     for page in (REPO / "README.md", DOCS / "tutorial.md", DOCS / "cli.md"):
         text = page.read_text(encoding="utf-8")
         for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", text):
             if "://" in target or (page.parent / target).exists():
                 continue
-            where = (page.parent / target).resolve().relative_to(REPO).as_posix()
-            if where in PENDING:
-                pending.add(where)
-            else:
-                broken.append(f"{page.name}: broken link {target}")
+            broken.append(f"{page.name}: broken link {target}")
     assert not broken, broken
-    if pending:
-        pytest.skip(f"not written yet: {', '.join(sorted(pending))}")
