@@ -99,16 +99,20 @@ def build_network(config, rng: np.random.Generator | None = None) -> tuple[Netwo
 
 
 def spatial_order(centers, dirs, edges, length):
-    """Rods sorted by the cell of their centre (cells about a rod long, z fastest).
+    """Rods sorted along a Morton (Z-order) curve through cells a quarter rod long.
 
     Fiber f and its neighbours in space then sit near each other in every per-fiber
     array, and (with nodes numbered along the fibers, see ``assemble``) a node's
-    second fiber is usually close in memory too: at 10^6 nodes the force and gather
-    loops are bound by cache misses otherwise.
+    second fiber is usually close in memory too: at 10^6 nodes the force and node
+    passes are bound by cache misses otherwise. The curve keeps neighbours in all
+    three directions close, where a plain row-major cell order keeps only one.
     """
-    n = np.maximum(1, (edges / max(length, 1.0)).astype(np.int64))
+    n = np.clip((edges / max(0.25 * length, 1.0)).astype(np.int64), 1, 1 << 20)
     c = np.minimum((centers / edges * n).astype(np.int64), n - 1)
-    key = (c[:, 0] * n[1] + c[:, 1]) * n[2] + c[:, 2]
+    key = np.zeros(centers.shape[0], np.int64)
+    for bit in range(int(n.max()).bit_length()):
+        for a in range(3):
+            key |= ((c[:, a] >> bit) & 1) << (3 * bit + a)
     order = np.argsort(key, kind="stable")
     return centers[order], dirs[order]
 
