@@ -55,7 +55,8 @@ def phases(sim, steps):
         slide(w.Z, fn, ws.mu, ws.dmu, p, dt, ws.delta, ws.slide_count)
         t3 = time.perf_counter()
         fiber_step(w.R, w.edges, w.fib_nodes, w.Z, w.fn, w.fimg, p, dt, ws.fib_col, ws.fnode,
-                   ws.mu, ws.dmu, ws.e_fib, ws.vir_fib, ws.delta, ws.slide_count)
+                   ws.thread_rows[0], ws.thread_rows[1], ws.e_fib, ws.vir_fib, ws.thread_rows[2],
+                   ws.slide_count)
         t4 = time.perf_counter()
         node_step(w.R, w.node_alive, ws.fnode, p, dt, aff, ws.moved)
         t5 = time.perf_counter()

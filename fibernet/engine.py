@@ -13,6 +13,7 @@ import math
 import time
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from . import observables as obs
@@ -47,13 +48,16 @@ class Workspace:
         nf, zc, nc = net.n_fibers, net.z_capacity, net.node_capacity
         self.fib_col = np.zeros((nf, zc), np.int8)
         self.fnode = np.zeros((nc, 2, 4))
-        self.mu = np.zeros((nf, zc + 1))
-        self.dmu = np.zeros((nf, zc + 1))
         self.e_fib = np.zeros((nf, 2))
         self.vir_fib = np.zeros((nf, 3, 3))
-        self.delta = np.zeros((nf, zc))
         self.slide_count = np.zeros(nf, np.int64)
+        # mu, dmu and the sliding scratch live one row per thread in the step loop;
+        # kept in a tuple, not as arrays, so checkpoints (which save the workspace's
+        # arrays) do not depend on the thread count
+        nt = numba.config.NUMBA_NUM_THREADS
+        self.thread_rows = (np.zeros((nt, zc + 1)), np.zeros((nt, zc + 1)), np.zeros((nt, zc)))
         self._node_forces = None
+        self._per_fiber = None
         self.moved = np.zeros(nc, np.int8)
         self.changed = np.zeros(nf, np.bool_)
         self.shape = (nf, zc, nc)
@@ -74,6 +78,26 @@ class Workspace:
             nc = self.shape[2]
             self._node_forces = (np.zeros((nc, 3)), np.zeros(nc))
         return self._node_forces
+
+    def _fibers(self):
+        # per-fiber mu, dmu, delta: for diagnostics and tests (compute_forces, slide),
+        # allocated on first use
+        if self._per_fiber is None:
+            nf, zc, _ = self.shape
+            self._per_fiber = (np.zeros((nf, zc + 1)), np.zeros((nf, zc + 1)), np.zeros((nf, zc)))
+        return self._per_fiber
+
+    @property
+    def mu(self) -> np.ndarray:
+        return self._fibers()[0]
+
+    @property
+    def dmu(self) -> np.ndarray:
+        return self._fibers()[1]
+
+    @property
+    def delta(self) -> np.ndarray:
+        return self._fibers()[2]
 
     @property
     def Fn(self) -> np.ndarray:
@@ -156,8 +180,8 @@ class Simulation:
                 net.meta,
                 net.fib_nodes, net.Z, net.fn, net.fimg, net.edges, c.edges0, self.p,
                 dt, rate, c.stage_time, c.step, nsteps - done, self.config.numerics.topology_every,
-                ws.fib_col, ws.fnode, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib,
-                ws.delta, ws.slide_count, ws.moved, ws.changed, self.counters,
+                ws.fib_col, ws.fnode, ws.thread_rows[0], ws.thread_rows[1], ws.e_fib, ws.vir_fib,
+                ws.thread_rows[2], ws.slide_count, ws.moved, ws.changed, self.counters,
                 *ws.search_buffers)
             done += k
             c.step += k
@@ -190,7 +214,8 @@ class Simulation:
         self._ensure_capacity()
         fiber_columns(net.fib_nodes, net.Z, net.node_fib, ws.fib_col)
         compute_forces(net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg, self.p,
-                       ws.fib_col, ws.fnode, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib)
+                       ws.fib_col, ws.fnode, ws.thread_rows[0], ws.thread_rows[1], ws.e_fib,
+                       ws.vir_fib, True, True)
         V = float(np.prod(net.edges))
         stress = ws.vir_fib.sum(axis=0) / V
         return float(ws.e_fib[:, 0].sum()), float(ws.e_fib[:, 1].sum()), stress

@@ -17,7 +17,7 @@ strand :math:`\mu_j = \partial U/\partial n_j` (0 for a dangling end); virial st
 of an affine deformation.
 """
 import numpy as np
-from numba import njit, prange
+from numba import get_thread_id, njit, prange
 
 from . import params as P
 
@@ -52,7 +52,7 @@ def _store(fnode, i, c, fx, fy, fz, k):
 
 
 @njit(cache=True, inline="always")
-def fiber_forces(f, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu, e_fib,
+def fiber_forces(f, row, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu, e_fib,
                  vir_fib, virial):
     """Forces, stiffness and chemical potentials of fiber f (see :func:`compute_forces`).
 
@@ -61,7 +61,9 @@ def fiber_forces(f, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu
     that strand j and that bend touch (j - 2, j - 1, j) are summed in registers: slot
     j - 2 is complete after step j and is stored once, straight into its node's row
     ``fnode[i, c]`` (c = ``fib_col[f, k]``, the column of fiber f at node i), so that
-    the node pass reads each node's two parts from one place.
+    the node pass reads each node's two parts from one place. The chemical
+    potentials go to ``mu[row]``/``dmu[row]``: row f of per-fiber arrays, or a
+    thread's own scratch row when only this fiber's sliding reads them next.
     """
     k_e = p[P.K_E]
     c0 = p[P.C0]
@@ -72,10 +74,10 @@ def fiber_forces(f, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu
     eb = 0.0
     # virial accumulated in registers, stored once per fiber
     v00 = v01 = v02 = v10 = v11 = v12 = v20 = v21 = v22 = 0.0
-    mu[f, 0] = 0.0
-    dmu[f, 0] = 0.0
-    mu[f, z] = 0.0
-    dmu[f, z] = 0.0
+    mu[row, 0] = 0.0
+    dmu[row, 0] = 0.0
+    mu[row, z] = 0.0
+    dmu[row, z] = 0.0
     # slot accumulators: p* = slot j - 2, q* = slot j - 1, c* = slot j
     px = py = pz = pk = 0.0
     qx = qy = qz = qk = 0.0
@@ -92,8 +94,8 @@ def fiber_forces(f, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu
         ib = 1.0 / r if r > 0.0 else 0.0
         u, dudr, m, dm, krr = stretch_terms(r, 1.0 / fn[f, j], k_e, c0, mode)
         es += u
-        mu[f, j] = m
-        dmu[f, j] = dm
+        mu[row, j] = m
+        dmu[row, j] = dm
         g = dudr * ib
         # transverse stiffness dudr/r only stiffens when the strand is in tension
         kk = krr
@@ -195,7 +197,7 @@ def fiber_forces(f, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu
 
 @njit(cache=True, parallel=True)
 def compute_forces(R, edges, fib_nodes, Z, fn, fimg, p,
-                   fib_col, fnode, mu, dmu, e_fib, vir_fib, virial=True):
+                   fib_col, fnode, mu, dmu, e_fib, vir_fib, virial=True, by_thread=False):
     """Per-fiber pass: forces and stiffness of each node from each of its fibers, mu per entry.
 
     ``fib_col`` must be current (:func:`fiber_columns`). Outputs (all preallocated):
@@ -203,13 +205,16 @@ def compute_forces(R, edges, fib_nodes, Z, fn, fimg, p,
       its strands and bends; ``fnode[i, c, 3]``: diagonal stiffness estimate of that
       node from that fiber;
       ``mu[f, j]``, ``dmu[f, j]``: chemical potential and its n-derivative (0 at ends);
+      with ``by_thread`` they are scratch instead, one row per thread (not kept);
       ``e_fib[f, 0:2]``: stretch and bend energy of fiber f;
       ``vir_fib[f, 3, 3]``: sum of (dU/dd) outer d over fiber f's interactions
       (only when ``virial``; the step loop skips it, samples ask for it).
     Each fiber is handled by one thread, so results are independent of thread count.
     """
     for f in prange(Z.shape[0]):
-        fiber_forces(f, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu, e_fib,
+        # (int64 both ways: numba would unify the unsigned thread id and f to float)
+        row = np.int64(get_thread_id()) if by_thread else np.int64(f)
+        fiber_forces(f, row, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu, e_fib,
                      vir_fib, virial)
 
 

@@ -19,8 +19,9 @@ from . import params as P
 
 
 @njit(cache=True, inline="always")
-def slide_fiber(f, Z, fn, mu, dmu, p, dt, delta, slide_count):
-    """One sliding step of fiber f's entries ``fn[f]`` in place (see :func:`slide`)."""
+def slide_fiber(f, row, Z, fn, mu, dmu, p, dt, delta, slide_count):
+    """One sliding step of fiber f's entries ``fn[f]`` in place (see :func:`slide`),
+    from its chemical potentials in ``mu[row]``/``dmu[row]``, scratch ``delta[row]``."""
     zeta_s = p[P.ZETA_S]
     fy_in = p[P.F_Y_SLIDE]
     fy_end = p[P.F_Y_END]
@@ -30,16 +31,16 @@ def slide_fiber(f, Z, fn, mu, dmu, p, dt, delta, slide_count):
     z = Z[f]
     cnt = 0
     for k in range(z):
-        ft = mu[f, k] - mu[f, k + 1]
+        ft = mu[row, k] - mu[row, k + 1]
         fy = fy_end if (k == 0 or k == z - 1) else fy_in
         if abs(ft) > fy:
-            kk = dmu[f, k] + dmu[f, k + 1]
+            kk = dmu[row, k] + dmu[row, k + 1]
             if kk < 0.0:
                 kk = 0.0
             if bingham:
                 # drive reduced by the threshold; never reaches past it, so no cap
                 drive = ft - fy if ft > 0.0 else ft + fy
-                delta[f, k] = dt * drive / (zeta_s + dt * kk)
+                delta[row, k] = dt * drive / (zeta_s + dt * kk)
                 cnt += 1
                 continue
             d = dt * ft / (zeta_s + dt * kk)
@@ -48,29 +49,29 @@ def slide_fiber(f, Z, fn, mu, dmu, p, dt, delta, slide_count):
                 cap = (abs(ft) - fy) / kk
                 if abs(d) > cap:
                     d = cap if d > 0.0 else -cap
-            delta[f, k] = d
+            delta[row, k] = d
             cnt += 1
         else:
-            delta[f, k] = 0.0
+            delta[row, k] = 0.0
     slide_count[f] = cnt
     if cnt == 0:
         return
     # limit the outflow of each entry j (to j+1 if delta[j] > 0, to j-1 if delta[j-1] < 0)
     for j in range(z + 1):
         out = 0.0
-        if j < z and delta[f, j] > 0.0:
-            out += delta[f, j]
-        if j > 0 and delta[f, j - 1] < 0.0:
-            out -= delta[f, j - 1]
+        if j < z and delta[row, j] > 0.0:
+            out += delta[row, j]
+        if j > 0 and delta[row, j - 1] < 0.0:
+            out -= delta[row, j - 1]
         if out > 0.0 and fn[f, j] - out < n_min:
             room = fn[f, j] - n_min
             s = room / out if room > 0.0 else 0.0
-            if j < z and delta[f, j] > 0.0:
-                delta[f, j] *= s
-            if j > 0 and delta[f, j - 1] < 0.0:
-                delta[f, j - 1] *= s
+            if j < z and delta[row, j] > 0.0:
+                delta[row, j] *= s
+            if j > 0 and delta[row, j - 1] < 0.0:
+                delta[row, j - 1] *= s
     for k in range(z):
-        d = delta[f, k]
+        d = delta[row, k]
         fn[f, k] -= d
         fn[f, k + 1] += d
 
@@ -82,4 +83,4 @@ def slide(Z, fn, mu, dmu, p, dt, delta, slide_count):
     ``slide_count[f]`` receives the number of slip-links of fiber f that slid.
     """
     for f in prange(Z.shape[0]):
-        slide_fiber(f, Z, fn, mu, dmu, p, dt, delta, slide_count)
+        slide_fiber(f, f, Z, fn, mu, dmu, p, dt, delta, slide_count)

@@ -8,7 +8,7 @@ and capacity growth.
 import numpy as np
 from numba import njit
 
-from numba import prange
+from numba import get_thread_id, prange
 
 from .forces import fiber_columns, fiber_forces, node_force
 from .motion import move_node
@@ -26,11 +26,14 @@ def fiber_step(R, edges, fib_nodes, Z, fn, fimg, p, dt, fib_col, fnode, mu, dmu,
 
     Equal, to the bit, to ``compute_forces`` (no virial) followed by ``slide``: a
     fiber's sliding reads only its own mu, and its n were read before they change.
+    So mu, dmu and the sliding scratch delta are one row per thread (rows
+    ``numba.get_thread_id()``), which stay in cache, not arrays over all fibers.
     """
     for f in prange(Z.shape[0]):
-        fiber_forces(f, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu, e_fib,
-                     vir_fib, False)
-        slide_fiber(f, Z, fn, mu, dmu, p, dt, delta, slide_count)
+        row = np.int64(get_thread_id())
+        fiber_forces(f, row, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu,
+                     e_fib, vir_fib, False)
+        slide_fiber(f, row, Z, fn, mu, dmu, p, dt, delta, slide_count)
 
 
 @njit(cache=True, parallel=True)
