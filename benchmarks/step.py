@@ -26,7 +26,7 @@ from fibernet.kernels import params as P
 from fibernet.kernels import topology as T
 from fibernet.kernels.forces import compute_forces, fiber_columns
 from fibernet.kernels.sliding import slide
-from fibernet.kernels.step import compact_offsets, fiber_step, gather_compact, node_step, scatter_fn
+from fibernet.kernels.step import fiber_step, node_step
 
 PHASES = ["forces", "sliding", "fibers", "nodes", "removal", "search", "creation"]
 
@@ -45,9 +45,6 @@ def phases(sim, steps):
     ncell = np.empty(3, np.int64)
     fn = w.fn.copy()
     fiber_columns(w.fib_nodes, w.Z, w.node_fib, ws.fib_col)
-    off, c_nodes, c_fn, c_img, c_col = ws.compact
-    compact_offsets(w.Z, off)
-    gather_compact(w.Z, off, w.fib_nodes, w.fn, w.fimg, ws.fib_col, c_nodes, c_fn, c_img, c_col)
     for s in range(steps):
         t0 = time.perf_counter()
         compute_forces(w.R, w.edges, w.fib_nodes, w.Z, w.fn, w.fimg, p, ws.fib_col, ws.fnode,
@@ -57,7 +54,7 @@ def phases(sim, steps):
         t2 = time.perf_counter()
         slide(w.Z, fn, ws.mu, ws.dmu, p, dt, ws.delta, ws.slide_count)
         t3 = time.perf_counter()
-        fiber_step(w.R, w.edges, c_nodes, w.Z, off, c_fn, c_img, p, dt, c_col, ws.fnode,
+        fiber_step(w.R, w.edges, w.fib_nodes, w.Z, w.fn, w.fimg, p, dt, ws.fib_col, ws.fnode,
                    ws.thread_rows[0], ws.thread_rows[1], ws.e_fib, ws.vir_fib, ws.thread_rows[2],
                    ws.slide_count)
         t4 = time.perf_counter()
@@ -68,8 +65,7 @@ def phases(sim, steps):
         t["fibers"] += t4 - t3
         t["nodes"] += t5 - t4
         if s % every == 0:
-            # the pass of topology_pass, phase by phase, on the network's rows
-            scatter_fn(w.Z, off, c_fn, w.fn)
+            # the pass of topology_pass, phase by phase
             ch[:] = False
             a = time.perf_counter()
             T.removal_pass(w.fib_nodes, w.Z, w.fn, w.fimg, w.node_slot, w.node_fib,
@@ -91,9 +87,6 @@ def phases(sim, steps):
                             cnt, q_of,
                             q_P, start, cg, cj, cx)
             fiber_columns(w.fib_nodes, w.Z, w.node_fib, ws.fib_col)
-            compact_offsets(w.Z, off)
-            gather_compact(w.Z, off, w.fib_nodes, w.fn, w.fimg, ws.fib_col, c_nodes, c_fn, c_img,
-                           c_col)
             d = time.perf_counter()
             t["removal"] += b - a
             t["search"] += c - b

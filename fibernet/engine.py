@@ -58,13 +58,6 @@ class Workspace:
         self.thread_rows = (np.zeros((nt, zc + 1)), np.zeros((nt, zc + 1)), np.zeros((nt, zc)))
         self._node_forces = None
         self._per_fiber = None
-        # compact copy of the per-fiber rows for the step loop (kernels.step.gather_compact),
-        # with room for every fiber to grow by a few slots; a tuple, not saved in checkpoints
-        total = int(net.Z.sum()) + nf
-        ccap = total + max(2 * nf, total // 4) + 16
-        self.compact = (np.zeros(nf + 1, np.int64), np.zeros((1, ccap), np.int32),
-                        np.zeros((1, ccap)), np.zeros((1, ccap, 3), np.int32),
-                        np.zeros((1, ccap), np.int8))
         self.moved = np.zeros(nc, np.int8)
         self.changed = np.zeros(nf, np.bool_)
         self.shape = (nf, zc, nc)
@@ -189,7 +182,6 @@ class Simulation:
                 dt, rate, c.stage_time, c.step, nsteps - done, self.config.numerics.topology_every,
                 ws.fib_col, ws.fnode, ws.thread_rows[0], ws.thread_rows[1], ws.e_fib, ws.vir_fib,
                 ws.thread_rows[2], ws.slide_count, ws.moved, ws.changed, self.counters,
-                *ws.compact,
                 *ws.search_buffers)
             done += k
             c.step += k

@@ -201,13 +201,11 @@ def test_bingham_rule_drives_with_excess_force():
 
 @pytest.mark.parametrize("rule", ["gate", "bingham"])
 def test_fused_step_kernels_equal_the_separate_kernels_to_the_bit(rule):
-    """The step loop runs forces+sliding per fiber (on a compact copy of the fiber rows,
-    with mu in per-thread rows) and gather+motion per node in one pass each; that must
-    be the same arithmetic as the separate kernels on the network's own rows."""
+    """The step loop runs forces+sliding per fiber and gather+motion per node in one
+    pass each; that must be the same arithmetic as the separate kernels."""
     from fibernet.engine import Workspace
     from fibernet.kernels.forces import fiber_columns
-    from fibernet.kernels.step import (compact_offsets, fiber_step, gather_compact, node_step,
-                                       scatter_fn)
+    from fibernet.kernels.step import fiber_step, node_step
     cfg, net = perturbed_network("paper", seed=4)
     p = params_for(cfg.replace(**{"model.yield_rule": rule, "model.F_y_slide": 0.02}))
     dt, aff = 0.05, np.array([1.001, 1.001, 1.0 / 1.001 ** 2])
@@ -218,14 +216,9 @@ def test_fused_step_kernels_equal_the_separate_kernels_to_the_bit(rule):
     move_nodes(ref.R, ref.node_alive, ws.Fn, ws.Kn, p, dt, aff, moved_ref)
     w2 = Workspace(net)
     fiber_columns(net.fib_nodes, net.Z, net.node_fib, w2.fib_col)
-    off, c_nodes, c_fn, c_img, c_col = w2.compact
-    compact_offsets(net.Z, off)
-    gather_compact(net.Z, off, net.fib_nodes, net.fn, net.fimg, w2.fib_col, c_nodes, c_fn, c_img,
-                   c_col)
-    fiber_step(net.R, net.edges, c_nodes, net.Z, off, c_fn, c_img, p, dt, c_col,
+    fiber_step(net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg, p, dt, w2.fib_col,
                w2.fnode, *w2.thread_rows[:2], w2.e_fib, w2.vir_fib, w2.thread_rows[2],
                w2.slide_count)
-    scatter_fn(net.Z, off, c_fn, net.fn)
     node_step(net.R, net.node_alive, w2.fnode, p, dt, aff, w2.moved)
     assert ws.slide_count.sum() > 0 and moved_ref.sum() > 0
     np.testing.assert_array_equal(net.fn, ref.fn)

@@ -52,20 +52,18 @@ def _store(fnode, i, c, fx, fy, fz, k):
 
 
 @njit(cache=True, inline="always")
-def fiber_forces(f, row, frow, base, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu,
-                 dmu, e_fib, vir_fib, virial):
+def fiber_forces(f, row, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu, e_fib,
+                 vir_fib, virial):
     """Forces, stiffness and chemical potentials of fiber f (see :func:`compute_forces`).
 
     One walk along the fiber. Strand j's vector stays in registers for the bend at the
     slot it shares with strand j + 1, and the force and stiffness of the three slots
     that strand j and that bend touch (j - 2, j - 1, j) are summed in registers: slot
     j - 2 is complete after step j and is stored once, straight into its node's row
-    ``fnode[i, c]`` (c = ``fib_col``, the column of fiber f at node i), so that
+    ``fnode[i, c]`` (c = ``fib_col[f, k]``, the column of fiber f at node i), so that
     the node pass reads each node's two parts from one place. The chemical
     potentials go to ``mu[row]``/``dmu[row]``: row f of per-fiber arrays, or a
-    thread's own scratch row when only this fiber's sliding reads them next. The
-    fiber's entries are read at ``[frow, base + j]``: ``(f, 0)`` for the network's
-    per-fiber rows, ``(0, off[f])`` for the compact copy the step loop uses.
+    thread's own scratch row when only this fiber's sliding reads them next.
     """
     k_e = p[P.K_E]
     c0 = p[P.C0]
@@ -87,14 +85,14 @@ def fiber_forces(f, row, frow, base, R, edges, fib_nodes, Z, fn, fimg, p, fib_co
     a0 = a1 = a2 = 0.0
     ia = 0.0
     for j in range(1, z):
-        na = fib_nodes[frow, base + j - 1]
-        nb = fib_nodes[frow, base + j]
-        b0 = R[nb, 0] - R[na, 0] + fimg[frow, base + j, 0] * edges[0]
-        b1 = R[nb, 1] - R[na, 1] + fimg[frow, base + j, 1] * edges[1]
-        b2 = R[nb, 2] - R[na, 2] + fimg[frow, base + j, 2] * edges[2]
+        na = fib_nodes[f, j - 1]
+        nb = fib_nodes[f, j]
+        b0 = R[nb, 0] - R[na, 0] + fimg[f, j, 0] * edges[0]
+        b1 = R[nb, 1] - R[na, 1] + fimg[f, j, 1] * edges[1]
+        b2 = R[nb, 2] - R[na, 2] + fimg[f, j, 2] * edges[2]
         r = np.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
         ib = 1.0 / r if r > 0.0 else 0.0
-        u, dudr, m, dm, krr = stretch_terms(r, 1.0 / fn[frow, base + j], k_e, c0, mode)
+        u, dudr, m, dm, krr = stretch_terms(r, 1.0 / fn[f, j], k_e, c0, mode)
         es += u
         mu[row, j] = m
         dmu[row, j] = dm
@@ -165,7 +163,7 @@ def fiber_forces(f, row, frow, base, R, edges, fib_nodes, Z, fn, fimg, p, fib_co
                 v21 += ga2 * a1 + gb2 * b1
                 v22 += ga2 * a2 + gb2 * b2
         if j >= 2:
-            _store(fnode, fib_nodes[frow, base + j - 2], fib_col[frow, base + j - 2], px, py, pz, pk)
+            _store(fnode, fib_nodes[f, j - 2], fib_col[f, j - 2], px, py, pz, pk)
         px = qx
         py = qy
         pz = qz
@@ -180,9 +178,9 @@ def fiber_forces(f, row, frow, base, R, edges, fib_nodes, Z, fn, fimg, p, fib_co
         ia = ib
     # the last two slots (z >= 2), or the only one (z == 1; no force)
     if z >= 2:
-        _store(fnode, fib_nodes[frow, base + z - 2], fib_col[frow, base + z - 2], px, py, pz, pk)
+        _store(fnode, fib_nodes[f, z - 2], fib_col[f, z - 2], px, py, pz, pk)
     if z >= 1:
-        _store(fnode, fib_nodes[frow, base + z - 1], fib_col[frow, base + z - 1], qx, qy, qz, qk)
+        _store(fnode, fib_nodes[f, z - 1], fib_col[f, z - 1], qx, qy, qz, qk)
     e_fib[f, 0] = es
     e_fib[f, 1] = eb
     if virial:
@@ -216,8 +214,8 @@ def compute_forces(R, edges, fib_nodes, Z, fn, fimg, p,
     for f in prange(Z.shape[0]):
         # (int64 both ways: numba would unify the unsigned thread id and f to float)
         row = np.int64(get_thread_id()) if by_thread else np.int64(f)
-        fiber_forces(f, row, f, 0, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu,
-                     e_fib, vir_fib, virial)
+        fiber_forces(f, row, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu, e_fib,
+                     vir_fib, virial)
 
 
 @njit(cache=True, parallel=True)

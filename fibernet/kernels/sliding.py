@@ -19,10 +19,9 @@ from . import params as P
 
 
 @njit(cache=True, inline="always")
-def slide_fiber(f, row, frow, base, Z, fn, mu, dmu, p, dt, delta, slide_count):
-    """One sliding step of fiber f's entries ``fn[frow, base:base + Z + 1]`` in place
-    (see :func:`slide`), from its chemical potentials in ``mu[row]``/``dmu[row]``,
-    scratch ``delta[row]``."""
+def slide_fiber(f, row, Z, fn, mu, dmu, p, dt, delta, slide_count):
+    """One sliding step of fiber f's entries ``fn[f]`` in place (see :func:`slide`),
+    from its chemical potentials in ``mu[row]``/``dmu[row]``, scratch ``delta[row]``."""
     zeta_s = p[P.ZETA_S]
     fy_in = p[P.F_Y_SLIDE]
     fy_end = p[P.F_Y_END]
@@ -64,8 +63,8 @@ def slide_fiber(f, row, frow, base, Z, fn, mu, dmu, p, dt, delta, slide_count):
             out += delta[row, j]
         if j > 0 and delta[row, j - 1] < 0.0:
             out -= delta[row, j - 1]
-        if out > 0.0 and fn[frow, base + j] - out < n_min:
-            room = fn[frow, base + j] - n_min
+        if out > 0.0 and fn[f, j] - out < n_min:
+            room = fn[f, j] - n_min
             s = room / out if room > 0.0 else 0.0
             if j < z and delta[row, j] > 0.0:
                 delta[row, j] *= s
@@ -73,8 +72,8 @@ def slide_fiber(f, row, frow, base, Z, fn, mu, dmu, p, dt, delta, slide_count):
                 delta[row, j - 1] *= s
     for k in range(z):
         d = delta[row, k]
-        fn[frow, base + k] -= d
-        fn[frow, base + k + 1] += d
+        fn[f, k] -= d
+        fn[f, k + 1] += d
 
 
 @njit(cache=True, parallel=True)
@@ -84,4 +83,4 @@ def slide(Z, fn, mu, dmu, p, dt, delta, slide_count):
     ``slide_count[f]`` receives the number of slip-links of fiber f that slid.
     """
     for f in prange(Z.shape[0]):
-        slide_fiber(f, f, f, 0, Z, fn, mu, dmu, p, dt, delta, slide_count)
+        slide_fiber(f, f, Z, fn, mu, dmu, p, dt, delta, slide_count)

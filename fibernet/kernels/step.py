@@ -6,7 +6,9 @@ The loop runs ``nsteps`` steps and returns to Python only for sampling, output
 and capacity growth.
 """
 import numpy as np
-from numba import get_thread_id, njit, prange
+from numba import njit
+
+from numba import get_thread_id, prange
 
 from .forces import fiber_columns, fiber_forces, node_force
 from .motion import move_node
@@ -17,60 +19,21 @@ OK = 0
 NEED_CAPACITY = 1
 
 
-@njit(cache=True)
-def compact_offsets(Z, off):
-    """``off[f]``: where fiber f's Z + 1 entries start in the compact copy; returns the total."""
-    off[0] = 0
-    for f in range(Z.shape[0]):
-        off[f + 1] = off[f] + Z[f] + 1
-    return off[Z.shape[0]]
-
-
 @njit(cache=True, parallel=True)
-def gather_compact(Z, off, fib_nodes, fn, fimg, fib_col, c_nodes, c_fn, c_img, c_col):
-    """Compact copy of the per-fiber rows: fiber f's entries at ``[0, off[f] + j]``.
-
-    The network's rows are padded to the longest fiber (capacity ~3x the mean Z);
-    the step loop's fiber pass reads this copy instead, so that consecutive fibers
-    are consecutive in memory and no padding is fetched.
-    """
-    for f in prange(Z.shape[0]):
-        o = off[f]
-        z = Z[f]
-        for j in range(z + 1):
-            c_fn[0, o + j] = fn[f, j]
-            for a in range(3):
-                c_img[0, o + j, a] = fimg[f, j, a]
-        for k in range(z):
-            c_nodes[0, o + k] = fib_nodes[f, k]
-            c_col[0, o + k] = fib_col[f, k]
-
-
-@njit(cache=True, parallel=True)
-def scatter_fn(Z, off, c_fn, fn):
-    """The compact copy's fiber fractions back into the network's rows."""
-    for f in prange(Z.shape[0]):
-        o = off[f]
-        for j in range(Z[f] + 1):
-            fn[f, j] = c_fn[0, o + j]
-
-
-@njit(cache=True, parallel=True)
-def fiber_step(R, edges, fib_nodes, Z, off, fn, fimg, p, dt, fib_col, fnode, mu, dmu, e_fib,
+def fiber_step(R, edges, fib_nodes, Z, fn, fimg, p, dt, fib_col, fnode, mu, dmu, e_fib,
                vir_fib, delta, slide_count):
     """Forces of each fiber, then its sliding step, in one pass over the fibers.
 
-    Works on the compact copy (``off``, see :func:`gather_compact`). Equal, to the
-    bit, to ``compute_forces`` (no virial) followed by ``slide`` on the network's
-    rows: a fiber's sliding reads only its own mu, and its n were read before they
-    change. So mu, dmu and the sliding scratch delta are one row per thread (rows
+    Equal, to the bit, to ``compute_forces`` (no virial) followed by ``slide``: a
+    fiber's sliding reads only its own mu, and its n were read before they change.
+    So mu, dmu and the sliding scratch delta are one row per thread (rows
     ``numba.get_thread_id()``), which stay in cache, not arrays over all fibers.
     """
     for f in prange(Z.shape[0]):
         row = np.int64(get_thread_id())
-        fiber_forces(f, row, 0, off[f], R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode,
-                     mu, dmu, e_fib, vir_fib, False)
-        slide_fiber(f, row, 0, off[f], Z, fn, mu, dmu, p, dt, delta, slide_count)
+        fiber_forces(f, row, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu,
+                     e_fib, vir_fib, False)
+        slide_fiber(f, row, Z, fn, mu, dmu, p, dt, delta, slide_count)
 
 
 @njit(cache=True, parallel=True)
@@ -92,7 +55,7 @@ def run_steps(R, node_alive, node_fib, node_slot, node_tag, free_nodes, meta,
               fib_nodes, Z, fn, fimg, edges, edges0, p,
               dt, rate, tau0, step0, nsteps, topology_every,
               fib_col, fnode, mu, dmu, e_fib, vir_fib, delta, slide_count, moved,
-              changed, counters, off, c_nodes, c_fn, c_img, c_col,
+              changed, counters,
               q_f, q_P, q_w, q_order, q_of, hit_i, hit_x, hit_n):
     """Advance up to ``nsteps`` steps of size dt; returns ``(steps_done, status)``.
 
@@ -109,34 +72,26 @@ def run_steps(R, node_alive, node_fib, node_slot, node_tag, free_nodes, meta,
     aff[0] = np.exp(rate * dt)
     aff[1] = aff[0]
     aff[2] = np.exp(-2.0 * rate * dt)
-    # the state may come from Python (build, restore, growth): columns and the
-    # compact copy afresh; between topology passes only n changes, in the copy
+    # the state may come from Python (build, restore, growth): columns afresh
     fiber_columns(fib_nodes, Z, node_fib, fib_col)
-    compact_offsets(Z, off)
-    gather_compact(Z, off, fib_nodes, fn, fimg, fib_col, c_nodes, c_fn, c_img, c_col)
-    ccap = c_fn.shape[1]
     for s in range(nsteps):
         if (step0 + s) % topology_every == 0:
             zmax = 0
             for f in range(nf):
                 if Z[f] > zmax:
                     zmax = Z[f]
-            scatter_fn(Z, off, c_fn, fn)
             # each fiber changes at most once per pass: one more slot, at most nf new ids
-            if zmax + 1 > zcap or meta[0] + cap - meta[1] < nf or off[nf] + nf > ccap:
+            if zmax + 1 > zcap or meta[0] + cap - meta[1] < nf:
                 return s, NEED_CAPACITY
             topology_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
                           node_tag, free_nodes, meta, p, changed, counters,
                           q_f, q_P, q_w, q_order, q_of, hit_i, hit_x, hit_n)
             fiber_columns(fib_nodes, Z, node_fib, fib_col)
-            compact_offsets(Z, off)
-            gather_compact(Z, off, fib_nodes, fn, fimg, fib_col, c_nodes, c_fn, c_img, c_col)
-        fiber_step(R, edges, c_nodes, Z, off, c_fn, c_img, p, dt, c_col, fnode, mu, dmu, e_fib,
+        fiber_step(R, edges, fib_nodes, Z, fn, fimg, p, dt, fib_col, fnode, mu, dmu, e_fib,
                    vir_fib, delta, slide_count)
         node_step(R, node_alive, fnode, p, dt, aff, moved)
         tau = tau0 + (s + 1) * dt
         edges[0] = edges0[0] * np.exp(rate * tau)
         edges[1] = edges0[1] * np.exp(rate * tau)
         edges[2] = edges0[2] * np.exp(-2.0 * rate * tau)
-    scatter_fn(Z, off, c_fn, fn)
     return nsteps, OK
