@@ -130,3 +130,60 @@ def test_defaults_are_the_literal_reading(base_run):
     assert [s["sigma_c"] for s in rec2.samples] == [s["sigma_c"] for s in rec.samples]
     _, rec3 = run(small_config(model={"F_y_end": 0.01}))
     assert [s["sigma_c"] for s in rec3.samples] != [s["sigma_c"] for s in rec.samples]
+
+
+def test_step_loop_equals_the_plain_kernels_to_the_bit():
+    """run_steps (compact fiber copy, per-thread mu rows, fused passes, its own topology
+    scratch) against the plain per-fiber kernels called one by one from Python, over
+    steps that include topology passes: the same network to the bit."""
+    import math
+
+    import numpy as np
+    from conftest import params_for, small_config, topology_pass
+    from fibernet.engine import Simulation
+    from fibernet.kernels.forces import compute_forces, fiber_columns, gather_nodes
+    from fibernet.kernels.motion import move_nodes
+    from fibernet.kernels.sliding import slide
+
+    cfg = small_config(seed=7)
+    sim = Simulation(cfg)
+    dt, rate, every = cfg.numerics.dt, cfg.compress.rate, cfg.numerics.topology_every
+    sim.advance(3 * every, dt, 0.0)                  # relaxed a little, off step 0
+    ref = sim.net.copy()
+    p = params_for(cfg)
+    n = 4 * every + 3
+    edges0 = sim.clock.edges0.copy()
+    tau0, step0 = sim.clock.stage_time, sim.clock.step
+    sim.advance(n, dt, rate)
+
+    from fibernet.engine import Workspace
+    ws = Workspace(ref)
+    aff = np.array([math.exp(rate * dt), math.exp(rate * dt), math.exp(-2.0 * rate * dt)])
+    created = 0
+    for s in range(n):
+        if (step0 + s) % every == 0:
+            ref.reserve(spare_nodes=2 * ref.n_fibers, z_headroom=2)
+            if ws.shape != (ref.n_fibers, ref.z_capacity, ref.node_capacity):
+                ws = Workspace(ref)
+            c = topology_pass(ref, p)
+            created += int(c[0] + c[1])
+        fiber_columns(ref.fib_nodes, ref.Z, ref.node_fib, ws.fib_col)
+        compute_forces(ref.R, ref.edges, ref.fib_nodes, ref.Z, ref.fn, ref.fimg, p, ws.fib_col,
+                       ws.fnode, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib, False)
+        gather_nodes(ref.node_alive, ws.fnode, ws.Fn, ws.Kn)
+        slide(ref.Z, ref.fn, ws.mu, ws.dmu, p, dt, ws.delta, ws.slide_count)
+        move_nodes(ref.R, ref.node_alive, ws.Fn, ws.Kn, p, dt, aff, ws.moved)
+        # math.exp, as the compiled loop (libm); numpy's vector exp may differ by an ulp
+        tau = tau0 + (s + 1) * dt
+        ref.edges[:] = [edges0[0] * math.exp(rate * tau), edges0[1] * math.exp(rate * tau),
+                        edges0[2] * math.exp(-2.0 * rate * tau)]
+    assert created > 0                               # the passes did change the network
+    net = sim.net
+    zc = min(net.z_capacity, ref.z_capacity)
+    np.testing.assert_array_equal(net.Z, ref.Z)
+    np.testing.assert_array_equal(net.node_alive[: ref.node_capacity], ref.node_alive[: net.node_capacity])
+    np.testing.assert_array_equal(net.fib_nodes[:, :zc], ref.fib_nodes[:, :zc])
+    np.testing.assert_array_equal(net.fn[:, : zc + 1], ref.fn[:, : zc + 1])
+    alive = np.nonzero(net.node_alive)[0]
+    np.testing.assert_array_equal(net.R[alive], ref.R[alive])
+    np.testing.assert_array_equal(net.edges, ref.edges)
