@@ -38,7 +38,11 @@ def one(L, steps, threads):
     net = sim.net
     strands = int(net.Z[net.Z > 0].sum() - np.count_nonzero(net.Z) + 2 * net.n_fibers)
     arrays = sum(v.nbytes for v in vars(net).values() if isinstance(v, np.ndarray))
-    arrays += sum(v.nbytes for v in vars(sim.ws).values() if isinstance(v, np.ndarray))
+    for v in vars(sim.ws).values():
+        # arrays kept in tuples too (per-thread rows, diagnostics allocated on demand)
+        for a in (v if isinstance(v, tuple) else (v,)):
+            if isinstance(a, np.ndarray):
+                arrays += a.nbytes
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     return dict(L=L, nodes=net.n_nodes, strands=strands, build_s=t_build, ms_step=1e3 * t / steps,
                 ns_node_step=1e9 * t / steps / net.n_nodes, bytes_per_strand=arrays / strands,
