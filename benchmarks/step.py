@@ -58,7 +58,7 @@ def phases(sim, steps):
                    ws.thread_rows[0], ws.thread_rows[1], ws.e_fib, ws.vir_fib, ws.thread_rows[2],
                    ws.slide_count)
         t4 = time.perf_counter()
-        node_step(w.R, w.node_alive, ws.fnode, p, dt, aff, ws.moved)
+        node_step(w.R, w.node_alive, ws.fnode, p, dt, aff, ws.moved, w.meta[1])
         t5 = time.perf_counter()
         t["forces"] += t1 - t0
         t["sliding"] += t3 - t2

@@ -219,7 +219,7 @@ def test_fused_step_kernels_equal_the_separate_kernels_to_the_bit(rule):
     fiber_step(net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg, p, dt, w2.fib_col,
                w2.fnode, *w2.thread_rows[:2], w2.e_fib, w2.vir_fib, w2.thread_rows[2],
                w2.slide_count)
-    node_step(net.R, net.node_alive, w2.fnode, p, dt, aff, w2.moved)
+    node_step(net.R, net.node_alive, w2.fnode, p, dt, aff, w2.moved, net.meta[1])
     assert ws.slide_count.sum() > 0 and moved_ref.sum() > 0
     np.testing.assert_array_equal(net.fn, ref.fn)
     np.testing.assert_array_equal(net.R, ref.R)

@@ -37,12 +37,13 @@ def fiber_step(R, edges, fib_nodes, Z, fn, fimg, p, dt, fib_col, fnode, mu, dmu,
 
 
 @njit(cache=True, parallel=True)
-def node_step(R, node_alive, fnode, p, dt, aff, moved):
-    """Gather each node's force and move it, in one pass over the nodes.
+def node_step(R, node_alive, fnode, p, dt, aff, moved, n_used):
+    """Gather each node's force and move it, in one pass over the node ids below
+    ``n_used`` (the high-water mark ``meta[1]``: ids above it were never alive).
 
     Equal, to the bit, to ``gather_nodes`` followed by ``move_nodes``.
     """
-    for i in prange(R.shape[0]):
+    for i in prange(n_used):
         if not node_alive[i]:
             moved[i] = 0
             continue
@@ -89,7 +90,7 @@ def run_steps(R, node_alive, node_fib, node_slot, node_tag, free_nodes, meta,
             fiber_columns(fib_nodes, Z, node_fib, fib_col)
         fiber_step(R, edges, fib_nodes, Z, fn, fimg, p, dt, fib_col, fnode, mu, dmu, e_fib,
                    vir_fib, delta, slide_count)
-        node_step(R, node_alive, fnode, p, dt, aff, moved)
+        node_step(R, node_alive, fnode, p, dt, aff, moved, meta[1])
         tau = tau0 + (s + 1) * dt
         edges[0] = edges0[0] * np.exp(rate * tau)
         edges[1] = edges0[1] * np.exp(rate * tau)
