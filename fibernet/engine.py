@@ -38,6 +38,16 @@ class SimulationError(RuntimeError):
     """The run cannot go on (non-finite state, broken invariant); message is one line."""
 
 
+# Workspace arrays made only when asked for: name -> shape from (fibers, slots, nodes)
+_ON_DEMAND = {
+    "mu": lambda nf, zc, nc: (nf, zc + 1),
+    "dmu": lambda nf, zc, nc: (nf, zc + 1),
+    "delta": lambda nf, zc, nc: (nf, zc),
+    "Fn": lambda nf, zc, nc: (nc, 3),
+    "Kn": lambda nf, zc, nc: (nc,),
+}
+
+
 class Workspace:
     """Scratch arrays of the kernels, sized to the network's capacities."""
 
@@ -56,8 +66,7 @@ class Workspace:
         # arrays) do not depend on the thread count
         nt = numba.config.NUMBA_NUM_THREADS
         self.thread_rows = (np.zeros((nt, zc + 1)), np.zeros((nt, zc + 1)), np.zeros((nt, zc)))
-        self._node_forces = None
-        self._per_fiber = None
+        self._on_demand = {}
         self.moved = np.zeros(nc, np.int8)
         self.changed = np.zeros(nf, np.bool_)
         self.shape = (nf, zc, nc)
@@ -71,41 +80,17 @@ class Workspace:
         self.hit_i = np.zeros((nf, HIT_ROWS, 2), np.int32)
         self.hit_x = np.zeros((nf, HIT_ROWS, 5))
 
-    def _nodes(self):
-        # node force/stiffness arrays: the step loop gathers them on the fly; these are
-        # for diagnostics and tests (gather_nodes), allocated on first use
-        if self._node_forces is None:
-            nc = self.shape[2]
-            self._node_forces = (np.zeros((nc, 3)), np.zeros(nc))
-        return self._node_forces
-
-    def _fibers(self):
-        # per-fiber mu, dmu, delta: for diagnostics and tests (compute_forces, slide),
-        # allocated on first use
-        if self._per_fiber is None:
-            nf, zc, _ = self.shape
-            self._per_fiber = (np.zeros((nf, zc + 1)), np.zeros((nf, zc + 1)), np.zeros((nf, zc)))
-        return self._per_fiber
-
-    @property
-    def mu(self) -> np.ndarray:
-        return self._fibers()[0]
-
-    @property
-    def dmu(self) -> np.ndarray:
-        return self._fibers()[1]
-
-    @property
-    def delta(self) -> np.ndarray:
-        return self._fibers()[2]
-
-    @property
-    def Fn(self) -> np.ndarray:
-        return self._nodes()[0]
-
-    @property
-    def Kn(self) -> np.ndarray:
-        return self._nodes()[1]
+    def __getattr__(self, name):
+        # arrays the step loop never holds (it keeps mu in per-thread rows and gathers
+        # node forces on the fly): for diagnostics and tests (compute_forces, slide,
+        # gather_nodes), made on first use and kept in a dict, outside the checkpoints
+        shape = _ON_DEMAND.get(name)
+        made = self.__dict__.get("_on_demand")
+        if shape is None or made is None:
+            raise AttributeError(name)
+        if name not in made:
+            made[name] = np.zeros(shape(*self.shape))
+        return made[name]
 
     @property
     def search_buffers(self) -> tuple:

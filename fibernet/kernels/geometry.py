@@ -20,3 +20,12 @@ def wrap_component(x, L):
     if y >= L:  # floor rounding can leave exactly L
         y -= L
     return y
+
+
+@njit(cache=True, inline="always")
+def cell_component(y, L, n):
+    """Index 0..n-1 of the cell holding wrapped coordinate ``y`` (n cells across L)."""
+    c = int(y / L * n)
+    if c >= n:  # y / L rounds to 1 for y just below L
+        c = n - 1
+    return c

@@ -8,7 +8,7 @@ cells hold every candidate.
 import numpy as np
 from numba import njit
 
-from .geometry import wrap_component
+from .geometry import cell_component, wrap_component
 
 
 @njit(cache=True)
@@ -67,10 +67,7 @@ def close_pairs(centers, dirs, length, edges, reach, h, out_pairs, out_geo, max_
             for a in range(3):
                 xw = wrap_component(centers[i, a] + s * dirs[i, a], edges[a])
                 pos[q, a] = xw
-                c = int(xw / edges[a] * ncell[a])
-                if c >= ncell[a]:
-                    c = ncell[a] - 1
-                ci = ci * ncell[a] + c
+                ci = ci * ncell[a] + cell_component(xw, edges[a], ncell[a])
             cell[q] = ci
             start[ci + 1] += 1
             q += 1

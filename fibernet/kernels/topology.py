@@ -30,7 +30,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import params as P
-from .geometry import wrap_component
+from .geometry import cell_component, wrap_component
 
 # counters[...] indices
 REMOVED = 0
@@ -177,7 +177,6 @@ def collect_probes(R, edges, fib_nodes, Z, fn, fimg, p, changed, q_f, q_P, q_of)
             i = fib_nodes[f, ks]
             ia = fib_nodes[f, js - 1]
             ib = fib_nodes[f, js]
-            rr = 0.0
             t0 = R[ib, 0] - R[ia, 0] + fimg[f, js, 0] * edges[0]
             t1 = R[ib, 1] - R[ia, 1] + fimg[f, js, 1] * edges[1]
             t2 = R[ib, 2] - R[ia, 2] + fimg[f, js, 2] * edges[2]
@@ -210,14 +209,12 @@ def bin_probes(q_P, q_f, nq, edges, ncell, q_w, cell_start, q_order):
     for c in range(ncells + 1):
         cell_start[c] = 0
     cid = np.empty(nq, np.int64)
+    y = np.empty((nq, 3))
     for q in range(nq):
         ci = 0
         for a in range(3):
-            y = wrap_component(q_P[q, a], edges[a])
-            c = int(y / edges[a] * ncell[a])
-            if c >= ncell[a]:
-                c = ncell[a] - 1
-            ci = ci * ncell[a] + c
+            y[q, a] = wrap_component(q_P[q, a], edges[a])
+            ci = ci * ncell[a] + cell_component(y[q, a], edges[a], ncell[a])
         cid[q] = ci
         cell_start[ci + 1] += 1
     for c in range(ncells):
@@ -226,7 +223,7 @@ def bin_probes(q_P, q_f, nq, edges, ncell, q_w, cell_start, q_order):
         k = cell_start[cid[q]]
         q_order[k] = q
         for a in range(3):
-            q_w[k, a] = wrap_component(q_P[q, a], edges[a])
+            q_w[k, a] = y[q, a]
         q_w[k, 3] = q_f[q]
         cell_start[cid[q]] = k + 1
     for c in range(ncells, 0, -1):
@@ -537,8 +534,7 @@ def topology_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_al
 
     Scratch (the caller's, reused across passes): probe arrays of 2 per fiber
     (``q_f``, ``q_P``, ``q_w``, ``q_order``; ``q_of`` per fiber and side) and hit rows
-    per fiber (``hit_i``, ``hit_x``, ``hit_n``). Returns the most hits one fiber had
-    (the caller may widen the rows when it exceeds them).
+    per fiber (``hit_i``, ``hit_x``, ``hit_n``).
     """
     for f in range(Z.shape[0]):
         changed[f] = False
@@ -546,12 +542,12 @@ def topology_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_al
                  free_nodes, meta, p, changed, counters)
     nq = collect_probes(R, edges, fib_nodes, Z, fn, fimg, p, changed, q_f, q_P, q_of)
     if nq == 0:
-        # ends with a zero-length strand are still counted as rejected
-        creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
-                      node_tag, free_nodes, meta, p, changed, counters, q_of, q_P,
-                      np.zeros(1, np.int64), np.zeros(0, np.int32), np.zeros(0, np.int32),
-                      np.zeros((0, 5)))
-        return 0
+        # nothing can be created, so every end with a zero-length strand is a rejection
+        for f in range(Z.shape[0]):
+            for side in range(2):
+                if q_of[f, side] == -2:
+                    counters[REJECTED] += 1
+        return
     rc = p[P.CUTOFF]
     ncell = np.empty(3, np.int64)
     ncells = cell_grid(edges, PROBE_CELL * rc, ncell)
@@ -559,13 +555,8 @@ def topology_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_al
     bin_probes(q_P, q_f, nq, edges, ncell, q_w, cell_start, q_order)
     strand_hits(R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order, q_w,
                 hit_i, hit_x, hit_n)
-    most = 0
-    for f in range(Z.shape[0]):
-        if hit_n[f] > most:
-            most = hit_n[f]
     start, cg, cj, cx = group_candidates(nq, Z.shape[0], hit_i, hit_x, hit_n, R, edges,
                                         fib_nodes, Z, fimg, rc, ncell, cell_start, q_order,
                                         q_w)
     creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
                   node_tag, free_nodes, meta, p, changed, counters, q_of, q_P, start, cg, cj, cx)
-    return most
