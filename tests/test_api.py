@@ -74,7 +74,7 @@ def test_dataframe(res):
 
 
 def test_dataframe_columns_match_the_csv_export(res):
-    export = pytest.importorskip("fibernet.export")
+    from fibernet import export
     pytest.importorskip("pandas")
     want = [c for c, _, _ in export.csv_columns(res._data["observables"])]
     assert list(res.to_pandas().columns[2:]) == want
@@ -158,7 +158,7 @@ def test_polylines_are_unwrapped_fibers(res):
 
 
 def test_polylines_match_the_xdmf_export(res):
-    export = pytest.importorskip("fibernet.export")
+    from fibernet import export
     snap = res.snapshots[-1]
     geo = export.fiber_polylines(snap.data)
     lines = snap.polylines()
