@@ -35,8 +35,22 @@ class BuildInfo:
 
 
 def fiber_count(config) -> int:
+    """F = rho_s L^3 n0 / n_t rods (at least 2). Overflows for absurd boxes: ask
+    :func:`fibernet.limits.check` first, which refuses them in one line."""
     L = config.box.L
     return max(2, int(round(config.network.strand_density * L ** 3 * config.model.n0 / config.network.n_t)))
+
+
+def contact_count(config) -> int:
+    """N_c = F (n_t/n0 - 1) / 2 initial contacts, so that the mean strand content is n0
+    (``network.n_t`` is given in units of n0)."""
+    return int(round(fiber_count(config) * (config.network.n_t - 1.0) / 2.0))
+
+
+def fiber_contour(config) -> float:
+    """Rod length n_t r0/n0 (r0), with ``n_t`` in strand content (``network.n_t`` n0)."""
+    m = config.model
+    return (config.network.n_t * m.n0) * (m.r0 / m.n0)
 
 
 def random_rods(rng: np.random.Generator, n_rods: int, edges: np.ndarray):
@@ -85,8 +99,8 @@ def build_network(config, rng: np.random.Generator | None = None) -> tuple[Netwo
     L = config.box.L
     edges = np.full(3, L)
     n_rods = fiber_count(config)
-    n_target = int(round(n_rods * (n_t / m.n0 - 1.0) / 2.0))
-    length = n_t * c0
+    n_target = contact_count(config)
+    length = fiber_contour(config)
     gap = config.numerics.n_min * m.n0 * c0
     centers, dirs = random_rods(rng, n_rods, edges)
     centers, dirs = spatial_order(centers, dirs, edges, length)

@@ -1,12 +1,9 @@
 """Command line: parse, load, call, report. No physics here."""
 from __future__ import annotations
 
-import contextlib
 import os
 import shlex
-import signal
 import sys
-import threading
 from importlib import resources
 
 import click
@@ -23,11 +20,26 @@ class UserError(click.ClickException):
         click.echo(f"fibernet: error: {self.message}", err=True)
 
 
-def _load(config_path, overrides):
+def _load(config_path, overrides, check=True):
+    """The resolved config; with ``check``, also refused here, before any file is made,
+    when it cannot or must not run (fibernet.limits). Its warnings are the run's
+    reporter's to show, once the run really starts."""
     try:
-        return load_config(config_path, list(overrides))
+        cfg = load_config(config_path, list(overrides))
+        return _checked(cfg) if check else cfg
     except ConfigError as e:
         raise UserError(str(e)) from None
+
+
+def _checked(cfg):
+    """``cfg``, or a UserError from :func:`fibernet.limits.check`."""
+    from .limits import check
+
+    try:
+        check(cfg)
+    except ConfigError as e:
+        raise UserError(str(e)) from None
+    return cfg
 
 
 def default_config_path():
@@ -35,17 +47,81 @@ def default_config_path():
     return str(resources.files("fibernet") / "quickstart.toml")
 
 
+# A command-line process (the console script, python -m fibernet) may end itself at
+# once when a stop request finds no safe point in time; the CLI called in-process
+# (tests, notebooks) must not, and stops at the next safe point instead.
+HARD_STOP = False
+
+
+def entry():
+    """The console script: :func:`main` as its own process."""
+    global HARD_STOP
+    HARD_STOP = True
+    main()
+
+
 set_option = click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE",
                           help="Override one config key (repeatable), e.g. --set compress.rate=0.1")
 
 
+def check_thread_env() -> None:
+    """Refuse a NUMBA_NUM_THREADS that numba cannot use, before anything imports numba.
+
+    numba reads the variable once, at its import: 0 or a negative number then fail with
+    a 22-line traceback, and text that is no number gives a 9-line warning and all the
+    cores instead of the number meant. More threads than cores is numba's to allow.
+    """
+    text = os.environ.get("NUMBA_NUM_THREADS")
+    if text is None:
+        return
+    try:
+        n = int(text)  # the conversion numba applies
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise UserError(f"environment variable NUMBA_NUM_THREADS={text!r}: expected a whole "
+                        f"number of threads >= 1 (unset it to use all cores)")
+
+
+_NO_ARGS_IS_HELP = getattr(click.exceptions, "NoArgsIsHelpError", ())  # click >= 8.2
+
+
+def _one_line_usage(e: click.UsageError) -> click.ClickException:
+    """click's usage error (usage, hint and message on 4+ lines) as one UserError line."""
+    if isinstance(e, _NO_ARGS_IS_HELP):
+        return e  # a bare group prints its help: asked for, not a mistake to shorten
+    names = []
+    ctx = e.ctx
+    while ctx is not None and ctx.parent is not None:
+        names.append(ctx.info_name)
+        ctx = ctx.parent
+    command = " ".join(["fibernet", *reversed(names)])
+    text = " ".join(e.format_message().split()).rstrip(".")
+    return UserError(f"{text[:1].lower()}{text[1:]} (see {command} --help)")
+
+
 class FibernetGroup(click.Group):
-    """Keeps the arguments as given, so the output file records the real command line."""
+    """Keeps the arguments as given, so the output file records the real command line;
+    reports every usage error (bad option value, missing argument) in one line."""
     args: list[str] = []
 
     def main(self, args=None, *a, **kw):
         FibernetGroup.args = list(sys.argv[1:] if args is None else args)
         return super().main(args, *a, **kw)
+
+    def parse_args(self, ctx, args):
+        try:
+            return super().parse_args(ctx, args)
+        except click.UsageError as e:
+            raise _one_line_usage(e) from None
+
+    def invoke(self, ctx):
+        # Subcommands (and the sweep group's) parse their options in here.
+        try:
+            check_thread_env()
+            return super().invoke(ctx)
+        except click.UsageError as e:
+            raise _one_line_usage(e) from None
 
 
 @click.group(cls=FibernetGroup, context_settings={"help_option_names": ["-h", "--help"]})
@@ -110,23 +186,30 @@ def run(config, out, overrides, overwrite, resume, quiet):
     if resume and overwrite:
         raise UserError("--resume and --overwrite exclude each other")
     if not resume and not overwrite:
+        from .runner import is_empty_start
+
+        from .output import is_complete
+
         cpath = checkpoint.path_for(out)
-        if os.path.lexists(cpath):
+        if os.path.lexists(cpath) and not is_complete(out):
             raise UserError(f"{cpath} holds a checkpoint of an unfinished run of {out}; use --resume "
                             f"to continue it or --overwrite to start over")
-        if os.path.exists(out):
+        if os.path.lexists(out) and not is_empty_start(out):
             raise UserError(f"output file {out} exists; use --overwrite to replace it or -o to choose another")
+        if os.path.lexists(out) and not quiet:
+            click.echo(f"fibernet: {out} holds no sample of an earlier run that stopped before its "
+                       f"first checkpoint; replacing it", err=True)
     _run(cfg, out, overwrite=overwrite, resume=resume, quiet=quiet)
 
 
 def _run(cfg, out, *, overwrite, resume, quiet):
     """Run with signal handling and map every outcome to its message and exit code."""
-    from . import checkpoint
+    from . import checkpoint, guard
     from .build import BuildError
     from .engine import SimulationError
     from .output import OutputError, WriteError
     from .progress import Reporter
-    from .runner import Interrupted, StopFlag
+    from .runner import Aborted, Interrupted, StopFlag
     from .runner import run as run_config
 
     reporter = Reporter("quiet" if quiet else "auto", every=cfg.output.progress_every)
@@ -135,16 +218,22 @@ def _run(cfg, out, *, overwrite, resume, quiet):
     hook = sys.unraisablehook
     sys.unraisablehook = _quiet_hdf5_unraisable(hook)
     try:
-        with _stop_on_signals(stop):
-            summary = run_config(cfg, out, overwrite=overwrite, reporter=reporter, resume=resume,
-                                 command=shlex.join(["fibernet", *FibernetGroup.args]), stop=stop)
+        summary = guard.supervise(
+            lambda: run_config(cfg, out, overwrite=overwrite, reporter=reporter, resume=resume,
+                               command=shlex.join(["fibernet", *FibernetGroup.args]), stop=stop),
+            stop, echo=_echo_err, hard=HARD_STOP)
     except Interrupted as e:
-        click.echo(f"fibernet: interrupted by {_signal_name(e.signum)} at {e.where}; checkpoint in "
-                   f"{e.checkpoint}; resume with: {again}", err=True)
+        if e.checkpoint is None:
+            click.echo(f"fibernet: interrupted by {_signal_name(e.signum)} during {e.where}; "
+                       f"nothing was written", err=True)
+        else:
+            click.echo(f"fibernet: interrupted by {_signal_name(e.signum)} at {e.where}; checkpoint "
+                       f"in {e.checkpoint}; resume with: {again}", err=True)
         sys.exit(128 + e.signum)
-    except _Abort as e:
-        click.echo(f"fibernet: stopped by a second {_signal_name(e.signum)} without a new checkpoint; "
-                   f"resume from the last one with: {again}", err=True)
+    except Aborted as e:
+        click.echo(f"fibernet: stopped by a second {_signal_name(e.signum)} without a new checkpoint"
+                   + (f"; resume from the last one with: {again}" if e.checkpoint else
+                      "; no checkpoint was written"), err=True)
         sys.exit(128 + e.signum)
     except checkpoint.ResumeError as e:
         raise UserError(f"{e} (--overwrite starts the run over)") from None
@@ -157,7 +246,7 @@ def _run(cfg, out, *, overwrite, resume, quiet):
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(UserError.exit_code)
-    except (OutputError, BuildError) as e:
+    except (OutputError, BuildError, ConfigError) as e:
         raise UserError(str(e)) from None
     except SimulationError as e:
         click.echo(f"fibernet: run failed: {e}", err=True)
@@ -179,41 +268,9 @@ def _quiet_hdf5_unraisable(default):
     return hook
 
 
-class _Abort(BaseException):
-    """A second signal: stop now, without the checkpoint (the last one stays)."""
-
-    def __init__(self, signum):
-        super().__init__(signum)
-        self.signum = signum
-
-
 def _signal_name(signum: int) -> str:
-    try:
-        return signal.Signals(signum).name
-    except ValueError:
-        return f"signal {signum}"
-
-
-@contextlib.contextmanager
-def _stop_on_signals(stop):
-    """SIGINT and SIGTERM ask the run to stop at its next safe point; a second one stops
-    it at once. Installed only around a command-line run, never by library calls."""
-    def handler(signum, frame):
-        if stop:
-            raise _Abort(signum)
-        stop.request(signum)
-        click.echo(f"fibernet: {_signal_name(signum)} received; stopping at the next safe point "
-                   f"with a checkpoint (send it again to stop at once)", err=True)
-
-    if threading.current_thread() is not threading.main_thread():
-        yield  # signal handlers can only be set from the main thread
-        return
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+    from .guard import signal_name
+    return signal_name(signum)
 
 
 @main.command("resume")
@@ -257,7 +314,7 @@ def resume_command(output, overrides, quiet):
         cfg = checkpoint.stored_config(toml, source)
     except OutputError as e:
         raise UserError(str(e)) from None
-    cfg = _neutral_overrides(cfg, overrides)
+    cfg = _checked(_neutral_overrides(cfg, overrides))
     if state == "checkpoint" and found.meta.get("code") != checkpoint.code_digest() and not quiet:
         click.echo(f"fibernet: warning: {found.path} was written by other fibernet code; the "
                    f"resumed samples may differ in the last bits from an uninterrupted run's",
@@ -271,7 +328,8 @@ def _neutral_overrides(cfg, overrides):
     keys = []
     for item in overrides:
         key = item.partition("=")[0].strip()
-        if key not in RESUME_NEUTRAL_KEYS:
+        # an empty key is left to load_config, which names it as such
+        if key and key not in RESUME_NEUTRAL_KEYS:
             raise UserError(f"--set {key}: resume can change only {', '.join(RESUME_NEUTRAL_KEYS)}; "
                             f"other keys change the results (start a new run for them)")
         keys.append(key)
@@ -281,7 +339,8 @@ def _neutral_overrides(cfg, overrides):
         given = load_config(None, list(overrides))
         return cfg.replace(**{k: given.get(k) for k in keys})
     except ConfigError as e:
-        raise UserError(str(e)) from None
+        # its source would read <defaults> or <replace>: the values came from here
+        raise UserError(": ".join(["resume command line", *([e.key] if e.key else []), e.message])) from None
 
 
 @main.command()
@@ -290,12 +349,27 @@ def _neutral_overrides(cfg, overrides):
 def validate(config, overrides):
     """Check CONFIG and print the fully resolved config (all defaults filled in).
 
+    The config is also checked as a run would check it before building: refused
+    (exit 2) when it cannot fit in this machine's memory, when its box is degenerate
+    or its time step is known to give wrong numbers; warnings go to stderr. The
+    estimate (fibers, slip-links, peak memory, work) ends the output as TOML
+    comments, so the output stays a valid config.
+
     \b
     Example:
       fibernet validate configs/paper.toml --set model.F_y_slide=1e-3
     """
-    cfg = _load(config or default_config_path(), overrides)
+    from . import limits
+
+    cfg = _load(config or default_config_path(), overrides, check=False)
+    try:
+        notes = limits.check(cfg)
+    except ConfigError as e:
+        raise UserError(str(e)) from None
+    for note in notes:
+        click.echo(f"fibernet: warning: {note}", err=True)
     click.echo(cfg.to_toml(), nl=False)
+    click.echo("\n".join(f"# {line}" for line in limits.report(cfg)))
 
 
 # --------------------------------------------------------------------------
@@ -375,13 +449,15 @@ def _sweep(parameter, kind, base, values, out_dir, replicas, jobs, executor, sch
         parsed = sw.parse_values(values)
     except sw.SweepError as e:
         raise UserError(str(e)) from None
-    cfg = _load(base, overrides)
+    cfg = _load(base, overrides, check=False)  # the points are checked, not the base
     if out_dir is None:
         out_dir = f"{os.path.splitext(os.path.basename(base))[0]}-{kind}"
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         raise UserError(f"--out {out_dir} exists and is not a directory")
     try:
         plan = sw.make_plan(cfg, parameter, parsed, out_dir, replicas)
+        # every point, before anything is written (a summary runs nothing)
+        notes = [] if summarize else sw.check_plan(plan)
     except sw.SweepError as e:
         raise UserError(str(e)) from None
 
@@ -432,12 +508,26 @@ def _sweep(parameter, kind, base, values, out_dir, replicas, jobs, executor, sch
                  + (f", {jobs} jobs" if executor == "process" or scheduler == "local" else "")
                  + (f" on {scheduler}" if executor == "dask" else ""))
         echo(f"sweep {parameter} in {out_dir}: {where}")
+        for note in notes:
+            echo(f"fibernet: warning: {note}")
+    from . import guard
+    from .runner import Aborted, Interrupted
+
+    stop = guard.StopFlag()
     try:
-        results = sw.execute(points, executor="serial" if task is not None else executor, jobs=jobs,
-                             scheduler=scheduler, force=force, echo=echo, total=len(plan),
-                             command=shlex.join(["fibernet", *FibernetGroup.args]))
+        results = guard.supervise(
+            lambda: sw.execute(points, executor="serial" if task is not None else executor,
+                               jobs=jobs, scheduler=scheduler, force=force, echo=echo,
+                               total=len(plan), command=shlex.join(["fibernet", *FibernetGroup.args]),
+                               stop=stop),
+            stop, echo=_echo_err, hard=HARD_STOP, what="the sweep")
     except sw.SweepError as e:
         raise UserError(str(e)) from None
+    except (Interrupted, Aborted) as e:
+        click.echo(f"fibernet: sweep interrupted by {_signal_name(e.signum)}; finished points are "
+                   f"kept and the others continue from their checkpoints when the same command "
+                   f"is run again", err=True)
+        sys.exit(128 + e.signum)
     failed = [(p, results[p.index]) for p in points if results[p.index]["status"] == "failed"]
     if task is None:
         _write_summary(sw, plan, out_dir, echo, report=not failed)
@@ -587,7 +677,8 @@ def _config_line(cfg) -> str:
 
 
 def _describe(file, data, cfg) -> list[str]:
-    from . import checkpoint
+    from . import checkpoint, guard
+    from .output import OutputError
 
     obs = data["observables"]
     attrs = data["attrs"]
@@ -653,6 +744,9 @@ def _describe(file, data, cfg) -> list[str]:
     resumes = attrs.get("resumes")
     if isinstance(resumes, list) and resumes:
         lines.append(f"resumed    : {_count(len(resumes), 'time')}, the last at {resumes[-1].get('at', '?')}")
+    owner = guard.owner_of(file)
+    if owner:
+        lines.append(f"running    : being written now by {owner}")
     if data.get("command"):
         lines.append(f"command    : {data['command']}")
     return lines

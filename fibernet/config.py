@@ -690,6 +690,8 @@ def _parse_override(item: str, source: str) -> tuple[str, Any]:
         raise ConfigError(source, f"--set {item}", "expected section.key=value")
     key, _, text = item.partition("=")
     key = key.strip()
+    if not key:
+        raise ConfigError(source, f"--set {item}", "the key before '=' is empty; expected section.key=value")
     if key not in FIELDS:
         raise ConfigError(source, f"--set {key}", _unknown_dotted(key))
     try:
@@ -718,7 +720,11 @@ def load_config(path: str | os.PathLike | None, overrides: Sequence[str] = ()) -
         source = os.fspath(path)
         try:
             with open(path, "rb") as fh:
-                raw = tomllib.load(fh)
+                data = fh.read()
+            # utf-8-sig drops one leading byte order mark (Notepad and PowerShell write
+            # one): the TOML spec allows it in a UTF-8 document (toml-lang/toml#437),
+            # but tomllib reads it as a stray character at line 1, column 1.
+            raw = tomllib.loads(data.decode("utf-8-sig"))
         except OSError as e:
             raise ConfigError(source, None, f"cannot read config file: {e.strerror or e}") from None
         except UnicodeDecodeError as e:

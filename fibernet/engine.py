@@ -34,6 +34,59 @@ MAX_CHUNK = 200  # steps between returns to Python, so progress stays live
 HIT_ROWS = 16
 
 
+def compress_steps(config) -> tuple[float, int]:
+    """(dt', n_steps): the compression's step dt' = t_end / ceil(t_end/dt), shortened from
+    ``numerics.dt`` so that the run ends exactly at d_final after t_end = -ln(d_final)/(2 rate)."""
+    t_end = -math.log(config.compress.d_final) / (2.0 * config.compress.rate)
+    n_steps = max(1, int(math.ceil(t_end / config.numerics.dt - 1e-9)))
+    return t_end / n_steps, n_steps
+
+
+def snapshot_plan(config, dt: float) -> tuple[dict, list]:
+    """({step: d/d0} of the snapshots written during compression, [(d, why, other d)] of
+    the requested ones that are not).
+
+    Each ``output.snapshots`` value d in (d_final, 1) goes to its nearest step,
+    round(-ln(d)/(2 rate dt)). ``why`` says why one is not written: "outside" (d is not
+    in (d_final, 1); d = d_final or 1 is the final or the relaxed snapshot), "start"
+    (its nearest step is the compression's step 0, which is the relaxed state) or "same
+    step" (``other`` is a later value on the same step, which replaces it).
+    """
+    cfg = config.compress
+    snaps: dict[int, float] = {}
+    dropped = []
+    for d in config.output.snapshots:
+        if not cfg.d_final < d < 1.0:
+            dropped.append((d, "outside", None))
+            continue
+        step = int(round(-math.log(d) / (2 * cfg.rate) / dt))
+        if step == 0:
+            dropped.append((d, "start", None))
+            continue
+        if step in snaps:
+            dropped.append((snaps[step], "same step", d))
+        snaps[step] = d
+    return snaps, dropped
+
+
+def compress_plan(config):
+    """(dt', rate, n_steps, events, sample steps, {snapshot step: d/d0}) of the compression.
+
+    dt' and n_steps from :func:`compress_steps`; samples fall on the nearest step to each
+    value of a grid of spacing ``compress.sample_dlnd`` in ln(d/d0), snapshots as
+    :func:`snapshot_plan` says. Computed from the config alone (no network), so the plan
+    can be checked (:mod:`fibernet.limits`) before anything is built.
+    """
+    cfg = config.compress
+    rate = cfg.rate
+    dt, n_steps = compress_steps(config)
+    grid = np.arange(0.0, -math.log(cfg.d_final), cfg.sample_dlnd)[1:]
+    sample_steps = set(int(round(g / (2 * rate) / dt)) for g in grid)
+    snaps, _ = snapshot_plan(config, dt)
+    events = [ev for ev in sorted((sample_steps | set(snaps) | {n_steps}) - {0}) if ev <= n_steps]
+    return dt, rate, n_steps, events, sample_steps, snaps
+
+
 class SimulationError(RuntimeError):
     """The run cannot go on (non-finite state, broken invariant); message is one line."""
 
@@ -424,24 +477,8 @@ class Simulation:
         return self.relaxed
 
     def compress_plan(self):
-        """(dt', rate, n_steps, events, sample steps, {snapshot step: d/d0}) of the compression.
-
-        The step is shortened to ``dt' = t_end / ceil(t_end/dt)`` so that the run ends
-        exactly at d_final; samples fall on the nearest step to each ln(d/d0) grid value.
-        """
-        cfg = self.config.compress
-        rate = cfg.rate
-        t_end = -math.log(cfg.d_final) / (2.0 * rate)
-        n_steps = max(1, int(math.ceil(t_end / self.config.numerics.dt - 1e-9)))
-        dt = t_end / n_steps
-        grid = np.arange(0.0, -math.log(cfg.d_final), cfg.sample_dlnd)[1:]
-        sample_steps = set(int(round(g / (2 * rate) / dt)) for g in grid)
-        snaps = {}
-        for d in self.config.output.snapshots:
-            if cfg.d_final < d < 1.0:
-                snaps[int(round(-math.log(d) / (2 * rate) / dt))] = d
-        events = [ev for ev in sorted((sample_steps | set(snaps) | {n_steps}) - {0}) if ev <= n_steps]
-        return dt, rate, n_steps, events, sample_steps, snaps
+        """The compression's schedule: :func:`compress_plan` of this run's config."""
+        return compress_plan(self.config)
 
     def compress(self, sink) -> None:
         """Constant-volume compression at Hencky rate ``rate`` down to ``d_final``

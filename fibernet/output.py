@@ -798,7 +798,9 @@ def _read_file(f: h5py.File, path: str) -> dict:
     seed = _to_python(params["seed"])
     versions = json.loads(_to_python(params["versions"]))
 
-    observables = {name: _element_arrays(g, path) for name, g in f["observables"].items()}
+    # h5py's item iterators hold its global lock while suspended: lists, so that an
+    # error raised mid-iteration leaves no suspended generator holding it (see read)
+    observables = {name: _element_arrays(g, path) for name, g in list(f["observables"].items())}
 
     nodes = f["particles/nodes"]
     pos = _element_arrays(nodes["position"], path, full=False)
@@ -818,7 +820,7 @@ def _read_file(f: h5py.File, path: str) -> dict:
     for name in sorted((k for k in snap_group if k.isdigit()), key=int):
         g = snap_group[name]
         snap = {"index": int(name)}
-        snap.update({k: _to_python(v) for k, v in g.attrs.items()})
+        snap.update({k: _to_python(v) for k, v in list(g.attrs.items())})
         for key in _SNAPSHOT_ARRAYS:
             ds = g[key]
             _check_chunks(ds, path)
@@ -833,7 +835,7 @@ def _read_file(f: h5py.File, path: str) -> dict:
 
     json_names = set(json.loads(_to_python(fib.attrs[_JSON_ATTRS]))) if _JSON_ATTRS in fib.attrs else set()
     attrs = {}
-    for key, v in fib.attrs.items():
+    for key, v in list(fib.attrs.items()):
         if key == _JSON_ATTRS:
             continue
         v = _to_python(v)
@@ -868,14 +870,20 @@ def read(path) -> dict:
     """
     path = os.fspath(path)
     f = _open(path)
+    problem = None
     try:
         return _read_file(f, path)
-    except OutputError:
-        raise
+    except OutputError as exc:
+        problem = str(exc)
     except Exception as exc:
-        raise OutputError(f"{path}: damaged fibernet output file ({_one_line(exc)})") from None
+        problem = f"{path}: damaged fibernet output file ({_one_line(exc)})"
     finally:
         f.close()
+    # raised outside the handler, so the error carries no traceback of h5py's frames:
+    # a suspended h5py iterator in them would hold h5py's global lock for as long as
+    # the error lives, and every other thread (a run in guard.supervise's worker)
+    # would wait on it for ever
+    raise OutputError(problem)
 
 
 def is_complete(path) -> bool:

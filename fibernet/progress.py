@@ -43,6 +43,18 @@ class Reporter:
             n = sim.net
             self._line(f"built {n.n_fibers} fibers, {n.n_nodes} slip-links "
                        f"(D_c = {sim.build_info.D_c:.4g}) in a {sim.config.box.L:g}^3 box", final=True)
+        if self.mode != "quiet":
+            # what the config costs in accuracy (fibernet.limits), said where the run
+            # starts: after the checks that may still refuse it, so a refused command
+            # stays one line, and on every resume
+            from .limits import warnings
+            for w in warnings(sim.config):
+                self._line(f"fibernet: warning: {w}", final=True)
+
+    def warn(self, text: str) -> None:
+        """One ``fibernet: warning: ...`` line (not in quiet mode)."""
+        if self.mode != "quiet":
+            self._line(f"fibernet: warning: {text}", final=True)
 
     def sample(self, sim, s):
         self.sigma_c = s["sigma_c"]

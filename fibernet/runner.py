@@ -12,6 +12,7 @@ import os
 import platform
 import signal
 import sys
+import threading
 import time
 import uuid
 
@@ -19,6 +20,8 @@ import numpy as np
 
 from . import __version__
 from . import checkpoint as ckpt
+from . import guard
+from .guard import LockedError, StopFlag, pause_point  # noqa: F401 (StopFlag: part of the API)
 from .engine import Simulation, SimulationError
 from .output import OutputError, Writer, read
 
@@ -30,29 +33,20 @@ def versions() -> dict:
             "h5py": h5py.__version__, "python": platform.python_version()}
 
 
-def set_threads(n: int) -> None:
-    """Numba worker threads for this process (0 = all cores numba sees)."""
+def set_threads(n: int) -> int:
+    """Numba worker threads for the calling thread (0 = all numba may use); returns the
+    count used, which is ``n`` capped at NUMBA_NUM_THREADS (numba's thread count is
+    per calling thread, so this is set in the thread that runs the kernels)."""
     import numba
-    if n > 0:
-        numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
-
-
-class StopFlag:
-    """Asks a run to stop at its next safe point; set from a signal handler (the CLI's)."""
-
-    def __init__(self):
-        self.signum = 0
-
-    def request(self, signum: int) -> None:
-        if not self.signum:
-            self.signum = int(signum)
-
-    def __bool__(self) -> bool:
-        return self.signum != 0
+    limit = numba.config.NUMBA_NUM_THREADS
+    used = limit if n <= 0 else min(n, limit)
+    numba.set_num_threads(used)
+    return used
 
 
 class Interrupted(Exception):
-    """The run stopped on request; ``checkpoint`` is the file it can resume from (or None)."""
+    """The run stopped on request; ``checkpoint`` is the file it can resume from (or None:
+    stopped before there was any state, and nothing was written)."""
 
     def __init__(self, signum: int, path: str | None, checkpoint: str | None, where: str):
         self.signum = signum
@@ -61,6 +55,16 @@ class Interrupted(Exception):
         self.where = where
         super().__init__(f"{_signal_name(signum)} at {where}"
                          + (f"; checkpoint in {checkpoint}" if checkpoint else ""))
+
+
+class Aborted(Exception):
+    """A second stop request: the run stopped at a safe point without a new checkpoint;
+    ``checkpoint`` is the earlier one that stays (or None)."""
+
+    def __init__(self, signum: int, checkpoint: str | None):
+        self.signum = signum
+        self.checkpoint = checkpoint
+        super().__init__(f"stopped by a second {_signal_name(signum)}")
 
 
 class WriterSink:
@@ -99,6 +103,7 @@ class WriterSink:
             self.reporter.progress(sim, fraction)
 
     def at_safe_point(self, sim, stage_end):
+        pause_point(sim.clock.stage, self.keeper.stop if self.keeper else self.stop)
         if self.keeper is not None:
             self.keeper.safe_point(sim, self, stage_end)
         elif self.stop:
@@ -120,25 +125,55 @@ class _Keeper:
         self.stop = stop if stop is not None else StopFlag()
         self.writer = writer
         self.good = None
+        self.sink = None
         self.last: float | None = None
         self.written_at = ""        # `where` of the checkpoint on disk, "" before the first
+        self.written_reason = ""
+        # the run's thread and a hard stop from the main thread (guard.supervise) may
+        # both want to write; one at a time, and the hard stop sees a finished write
+        self.lock = threading.RLock()
 
     def safe_point(self, sim, sink, stage_end: bool) -> None:
-        self.good = (sim.state(), sim._where(), sim.clock.stage, sink.n_samples, sink.n_snapshots)
-        now = time.monotonic()
-        reason = None
-        if self.stop:
-            reason = f"stop ({_signal_name(self.stop.signum)})"
-        elif self.last is None:
-            reason = "start" if not self.base["resumes"] else "resume"
-        elif stage_end:
-            reason = f"end of {sim.clock.stage}"
-        elif self.every > 0 and now - self.last >= self.every:
-            reason = "periodic"
-        if reason is not None:
-            self.write(reason, sink)
+        if self.stop.urgent:
+            raise Aborted(self.stop.signum, self.path if self.written_at else None)
+        with self.lock:
+            self.good = (sim.state(), sim._where(), sim.clock.stage, sink.n_samples, sink.n_snapshots)
+            self.sink = sink
+            now = time.monotonic()
+            reason = None
+            if self.stop:
+                reason = f"stop ({_signal_name(self.stop.signum)})"
+            elif self.last is None:
+                reason = "start" if not self.base["resumes"] else "resume"
+            elif stage_end:
+                reason = f"end of {sim.clock.stage}"
+            elif self.every > 0 and now - self.last >= self.every:
+                reason = "periodic"
+            if reason is not None:
+                self.write(reason, sink)
         if self.stop:
             raise Interrupted(self.stop.signum, self.out, self.path, self.good[1])
+
+    def on_abort(self, urgent: bool) -> str:
+        """A hard stop (guard.supervise): checkpoint the last safe point unless ``urgent``
+        or already done; says where the state to resume from is."""
+        again = f"resume with: fibernet resume {self.out}"
+        if not self.lock.acquire(timeout=30):
+            return f"{self.kept()}; {again}"
+        try:
+            if self.good is not None and not urgent and not (
+                    self.written_at == self.good[1] and self.written_reason.startswith("stop")):
+                try:
+                    self.write(f"stop ({_signal_name(self.stop.signum or signal.SIGTERM)})",
+                               self.sink)
+                except OutputError as e:
+                    return f"{e}; {self.kept()}; {again}"
+                return f"checkpoint at {self.written_at} in {self.path}; {again}"
+            if not self.written_at:
+                return "no checkpoint was written"
+            return f"{self.kept()}; {again}"
+        finally:
+            self.lock.release()
 
     def write(self, reason: str, sink) -> None:
         (sim_meta, sim_arrays), where, stage, n_samples, n_snaps = self.good
@@ -164,6 +199,7 @@ class _Keeper:
         ckpt.save(self.path, meta, arrays)
         self.last = time.monotonic()
         self.written_at = where
+        self.written_reason = reason
         try:
             # no flush of its own: the file reaches disk with the next sample, so a
             # checkpoint adds no moment at which a kill could catch the file mid-write
@@ -202,17 +238,27 @@ def _signal_name(signum: int) -> str:
 # --------------------------------------------------------------------------
 
 
+def partial_path(out_path) -> str:
+    """Where ``--overwrite`` writes a new run of ``out_path`` until it is complete."""
+    d, name = os.path.split(os.path.abspath(os.fspath(out_path)))
+    return os.path.join(d, f".{name}.partial")
+
+
 def resume_state(out_path, config=None):
     """What resuming ``out_path`` would do: ``(state, found)`` with state
 
-    * ``"checkpoint"``: continue from ``found``, a :class:`checkpoint.Checkpoint`;
-    * ``"complete"``: the file is finished, nothing to do (``found``: its data);
-    * ``"restart"``: an unfinished file with no checkpoint (killed while building the
-      network): start it again (``found``: its data);
+    * ``"checkpoint"``: continue from ``found``, a :class:`checkpoint.Checkpoint`
+      that belongs to ``out_path`` (see :func:`check_belongs`);
+    * ``"complete"``: the file is finished, nothing to do (``found``: its data),
+      whatever checkpoint lies beside it;
+    * ``"restart"``: an unfinished file with no checkpoint (killed while building
+      its network or before its first checkpoint): start it again (``found``: its data);
     * ``"missing"``: neither file nor checkpoint.
 
-    With ``config``, one that differs from the stored config in anything that changes
-    results raises :class:`checkpoint.ResumeError`, as does a damaged checkpoint or file.
+    ``fibernet resume`` and ``fibernet run --resume`` (and sweeps) all come here. With
+    ``config``, one that differs from the stored config in anything that changes
+    results raises :class:`checkpoint.ResumeError`, as do a damaged checkpoint or file
+    and a checkpoint of another run.
     """
     out = os.fspath(out_path)
     cpath = ckpt.path_for(out)
@@ -228,24 +274,66 @@ def resume_state(out_path, config=None):
             if found is None:
                 raise ckpt.ResumeError(str(e)) from None
             # the checkpoint holds everything the file should: it is rebuilt from it
+    if found is not None and data is not None and data["complete"] and _overwriting(found, out):
+        data = None  # X is the old result that `--overwrite` keeps until the new one ends
+    if data is not None and data["complete"]:
+        _same_config(data["config_toml"], config, out, out)
+        if found is not None and data["attrs"].get("run_id") == found.meta["run_id"]:
+            try:
+                os.remove(cpath)  # this run's own, left over from the moment it finished
+            except OSError:
+                pass
+        return "complete", data
     if found is not None:
-        if data is not None and data["complete"]:
-            if data["attrs"].get("run_id") == found.meta["run_id"]:
-                _same_config(data["config_toml"], config, out, out)
-                try:
-                    os.remove(cpath)  # left over from the moment the run finished
-                except OSError:
-                    pass
-                return "complete", data
-            if found.meta["data_file"] == os.path.basename(out):
-                raise ckpt.ResumeError(f"{out} is a finished run that {cpath} does not belong to; "
-                                       f"remove one of them")
+        check_belongs(found, out, data)
         _same_config(found.config_toml, config, out, cpath)
         return "checkpoint", found
     if data is None:
         return "missing", None
     _same_config(data["config_toml"], config, out, out)
-    return ("complete" if data["complete"] else "restart"), data
+    return "restart", data
+
+
+def _overwriting(found, out: str) -> bool:
+    """``found`` is the checkpoint of a ``--overwrite`` run of ``out`` whose partial file,
+    written by that run (same run id), is there."""
+    part = partial_path(out)
+    if found.meta.get("data_file") != os.path.basename(part) or not os.path.exists(part):
+        return False
+    try:
+        return read(part)["attrs"].get("run_id") == found.meta["run_id"]
+    except OutputError:
+        return True  # damaged by a kill mid-write: the checkpoint rebuilds it
+
+
+def check_belongs(found, out: str, data: dict | None) -> None:
+    """Refuse (:class:`checkpoint.ResumeError`) a checkpoint that is not ``out``'s own.
+
+    A checkpoint names the output it was written for and the file it writes into
+    (``out`` itself, or ``.OUT.partial`` for an ``--overwrite`` run); that file, where
+    it can be read, carries the checkpoint's run id and config. A checkpoint renamed
+    or copied beside another file therefore never writes into, renames or deletes a
+    file of another run.
+    """
+    meta, cpath, name = found.meta, found.path, os.path.basename(out)
+    own = meta.get("output", meta["data_file"])
+    allowed = (name, os.path.basename(partial_path(out)))
+    if own != name or meta["data_file"] not in allowed:
+        raise ckpt.ResumeError(f"{cpath} is the checkpoint of {own}, not of {name} (renamed or "
+                               f"copied?); move it back beside {own} or remove it")
+    target = os.path.join(os.path.dirname(os.path.abspath(out)), meta["data_file"])
+    if target != os.path.abspath(out):
+        try:
+            data = read(target) if os.path.lexists(target) else None
+        except OutputError:
+            data = None  # damaged by a kill mid-write: the checkpoint rebuilds it
+    if data is None:
+        return
+    if data["attrs"].get("run_id") != meta["run_id"] or data["config_toml"] != found.config_toml:
+        raise ckpt.ResumeError(f"{cpath} belongs to another run than {target} (run id "
+                               f"{meta['run_id'][:8]}, the file's "
+                               f"{str(data['attrs'].get('run_id', 'none'))[:8]}); remove the "
+                               f"checkpoint or choose another output")
 
 
 def _same_config(stored_toml: str, config, out: str, source: str) -> None:
@@ -257,6 +345,44 @@ def _same_config(stored_toml: str, config, out: str, source: str) -> None:
         shown = "; ".join(changes[:5]) + ("; ..." if len(changes) > 5 else "")
         raise ckpt.ResumeError(f"cannot resume {out}: the config differs from the one in {source} "
                                f"({shown}); only {', '.join(ckpt.RESUME_NEUTRAL_KEYS)} may change")
+
+
+def is_empty_start(out: str, *, owned: bool = False) -> bool:
+    """``out`` is what a run killed before its first checkpoint leaves: a readable,
+    unfinished fibernet file with no sample, no checkpoint and no live owner (``owned``:
+    the caller holds its lock). Such a file holds nothing to keep, and a rerun replaces
+    it without ``--overwrite``."""
+    if os.path.lexists(ckpt.path_for(out)) or (not owned and guard.owner_of(out)):
+        return False
+    try:
+        data = read(out)
+    except OutputError:
+        return False
+    steps = [len(el["step"]) for el in data["observables"].values()]
+    return not data["complete"] and not any(steps) and not data["snapshots"]
+
+
+def _check_names(out: str) -> None:
+    """Every file a run writes beside ``out`` must be creatable: refuse up front a missing
+    or read-only directory, and a name
+    whose checkpoint (``OUT.ckpt.tmp``) would be too long, instead of failing at the
+    first checkpoint with a file already written."""
+    d = os.path.dirname(os.path.abspath(out)) or "."
+    if not os.path.isdir(d):
+        raise OutputError(f"{out}: directory {d} does not exist")
+    if not os.access(d, os.W_OK | os.X_OK):
+        raise OutputError(f"{out}: directory {d} is not writable")
+    try:
+        limit = os.pathconf(d, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        limit = 255
+    longest = max(len(os.path.basename(ckpt.path_for(out)) + ".tmp"),
+                  len(os.path.basename(partial_path(out))),
+                  len(os.path.basename(guard.lock_path(out))))
+    if len(os.fsencode(os.path.basename(out))) + (longest - len(os.path.basename(out))) > limit:
+        raise OutputError(f"{out}: file name too long for its checkpoint {os.path.basename(out)}"
+                          f".ckpt.tmp (at most {limit} bytes in this directory; shorten the name "
+                          f"by {len(os.fsencode(os.path.basename(out))) + longest - len(os.path.basename(out)) - limit})")
 
 
 # --------------------------------------------------------------------------
@@ -271,17 +397,28 @@ def run(config, out_path: str | os.PathLike | None = None, *, overwrite: bool = 
     Returns a summary: counts after relaxation, the final sample, wall time, path.
     ``out_path=None`` runs without writing a file (tests, benchmarks).
 
+    The output is owned for the whole run through ``OUT.lock`` (:class:`guard.OutputLock`):
+    a second process on the same output raises :class:`guard.LockedError` before it
+    opens anything. The network is built before the output file is created, so a run
+    that fails or is stopped before its first step leaves no file.
+
     ``resume=True`` continues ``out_path`` from its checkpoint (``OUT.h5.ckpt``) when
-    there is one, returns the stored summary (with ``already_complete``) when the file
-    is finished, and starts afresh otherwise; :class:`checkpoint.ResumeError` when the
-    config differs or the checkpoint is unusable. ``stop`` (a :class:`StopFlag`) makes
-    the run checkpoint and raise :class:`Interrupted` at its next safe point once set.
+    there is one of this output's run, returns the stored summary (with
+    ``already_complete``) when the file is finished, and starts afresh otherwise;
+    :class:`checkpoint.ResumeError` when the config differs or the checkpoint is
+    unusable or another run's. ``stop`` (a :class:`StopFlag`) makes the run
+    checkpoint and raise :class:`Interrupted` at its next safe point once set.
     Faults raise :class:`engine.SimulationError` after checkpointing the last good state.
     """
-    set_threads(config.numerics.threads)
+    used = set_threads(config.numerics.threads)
+    if config.numerics.threads > used and reporter is not None and hasattr(reporter, "warn"):
+        reporter.warn(f"numerics.threads = {config.numerics.threads} is more than the {used} "
+                      f"threads numba may use here (NUMBA_NUM_THREADS or the cores); running on "
+                      f"{used}")
     t0 = time.perf_counter()
+    stop = stop if stop is not None else StopFlag()
     if out_path is None:
-        sim = Simulation(config)
+        sim = _build(config, stop)
         sink = WriterSink(None, reporter, stop=stop)
         if reporter:
             reporter.start(sim)
@@ -292,6 +429,41 @@ def run(config, out_path: str | os.PathLike | None = None, *, overwrite: bool = 
         return summary
 
     out = os.fspath(out_path)
+    _check_names(out)
+    command = command or " ".join(sys.argv)
+    lock = guard.OutputLock(out, command)
+    try:
+        lock.acquire()
+    except LockedError as e:
+        raise OutputError(str(e)) from None
+    release = stop.on_abort(lambda urgent: lock.release())
+    try:
+        return _run_owned(config, out, overwrite=overwrite, reporter=reporter, command=command,
+                          resume=resume, stop=stop, t0=t0)
+    finally:
+        stop.forget(release)
+        lock.release()
+
+
+def _build(config, stop: StopFlag) -> Simulation:
+    """The network, built while no file exists yet: a stop during the build (hard, from
+    guard.supervise, or at its end) leaves nothing behind."""
+    from . import limits
+
+    limits.check(config)  # a LimitError (ConfigError) for what cannot fit or run sanely
+    note = stop.on_abort(lambda urgent: "stopped while building the network; nothing was written")
+    try:
+        pause_point("build", stop)
+        sim = Simulation(config)
+    finally:
+        stop.forget(note)
+    if stop:
+        raise Interrupted(stop.signum, None, None, "the network build")
+    return sim
+
+
+def _run_owned(config, out, *, overwrite, reporter, command, resume, stop, t0) -> dict:
+    state = None
     if resume:
         state, found = resume_state(out, config)
         if state == "complete":
@@ -299,39 +471,55 @@ def run(config, out_path: str | os.PathLike | None = None, *, overwrite: bool = 
             return dict(summary, path=out, already_complete=True)
         if state == "checkpoint":
             return _resume(config, out, found, reporter=reporter, command=command, stop=stop)
-        if state == "restart":
-            overwrite = True  # an unfinished file without a checkpoint holds nothing to keep
-
+    empty = os.path.lexists(out) and is_empty_start(out, owned=True)
+    if os.path.lexists(out) and not overwrite and state != "restart" and not empty:
+        raise OutputError(f"output file {out} exists; use --overwrite")
     write_path = out
-    if overwrite and os.path.exists(write_path) and not (resume and state == "restart"):
-        # keep the old result until the new one is complete
-        d, name = os.path.split(os.path.abspath(write_path))
-        write_path = os.path.join(d, f".{name}.partial")
-    command = command or " ".join(sys.argv)
+    if os.path.lexists(out) and overwrite and state is None and not empty:
+        write_path = partial_path(out)  # keep the old result until the new one is complete
+    sim = _build(config, stop)
+
     vers = versions()
     writer = Writer(write_path, config_toml=config.to_toml(), seed=config.seed,
-                    versions=vers, creator_version=__version__, overwrite=overwrite,
+                    versions=vers, creator_version=__version__, overwrite=True,
                     command=command)
+    keeper = None
+
+    def remove_if_empty(urgent):
+        # a file with no checkpoint beside it holds nothing to resume: ours, so removed
+        if keeper is None or not keeper.written_at:
+            _close_quietly(writer)
+            _remove_quietly(write_path)
+        return None
+
+    cleanup = stop.on_abort(remove_if_empty)
     try:
-        run_id = uuid.uuid4().hex
-        writer.set_attr("run_id", run_id)
-        base = {"run_id": run_id, "config_toml": config.to_toml(), "seed": config.seed,
-                "command": command, "versions": vers, "fibernet": __version__,
-                "code": ckpt.code_digest(), "data_file": os.path.basename(write_path),
-                "output": os.path.basename(out), "resumes": []}
-        sim = Simulation(config)
-        keeper = _Keeper(ckpt.path_for(out), out, base, config.output.checkpoint_every, stop, writer)
-        sink = WriterSink(writer, reporter, keeper)
-        if reporter:
-            reporter.start(sim)
-    except BaseException:
-        _close_quietly(writer)
-        raise
-    return _execute(sim, sink, keeper, writer, out, write_path, reporter, t0)
+        try:
+            run_id = uuid.uuid4().hex
+            writer.set_attr("run_id", run_id)
+            base = {"run_id": run_id, "config_toml": config.to_toml(), "seed": config.seed,
+                    "command": command, "versions": vers, "fibernet": __version__,
+                    "code": ckpt.code_digest(), "data_file": os.path.basename(write_path),
+                    "output": os.path.basename(out), "resumes": []}
+            keeper = _Keeper(ckpt.path_for(out), out, base, config.output.checkpoint_every, stop,
+                             writer)
+            sink = WriterSink(writer, reporter, keeper)
+            if reporter:
+                reporter.start(sim)
+        except BaseException:
+            remove_if_empty(True)
+            raise
+        return _execute(sim, sink, keeper, writer, out, write_path, reporter, t0, stop=stop,
+                        on_failure=remove_if_empty)
+    finally:
+        stop.forget(cleanup)
 
 
 def _resume(config, out, found, *, reporter, command, stop):
+    from . import limits
+
     t0 = time.perf_counter()
+    limits.check(config)
     meta = found.meta
     try:
         sim = Simulation.from_state(config, meta["sim"], found.sim_arrays())
@@ -339,6 +527,7 @@ def _resume(config, out, found, *, reporter, command, stop):
     except (ValueError, KeyError, TypeError) as e:
         raise ckpt.ResumeError(f"{found.path}: checkpoint does not fit this fibernet "
                                f"({' '.join(str(e).split())})") from None
+    # check_belongs made sure this is OUT or its .partial, written by this run
     write_path = os.path.join(os.path.dirname(os.path.abspath(out)), meta["data_file"])
     # The file is rebuilt from the checkpoint rather than cut back: whatever a kill
     # left in it (a half-flushed sample, damaged metadata) then cannot matter.
@@ -373,7 +562,8 @@ def _resume(config, out, found, *, reporter, command, stop):
     except BaseException:
         _close_quietly(writer)
         raise
-    return _execute(sim, sink, keeper, writer, out, write_path, reporter, t0, sim_wall=True)
+    return _execute(sim, sink, keeper, writer, out, write_path, reporter, t0, sim_wall=True,
+                    stop=stop)
 
 
 _SUMMARY_KEYS = ("fibers", "initial_contacts", "D_c", "relaxed_nodes", "relaxed_Z_mean",
@@ -406,17 +596,22 @@ def _summary(sim, sink, path, wall) -> dict:
     }
 
 
-def _execute(sim, sink, keeper, writer, out, write_path, reporter, t0, sim_wall=False) -> dict:
+def _execute(sim, sink, keeper, writer, out, write_path, reporter, t0, sim_wall=False, *,
+             stop: StopFlag, on_failure=None) -> dict:
+    abort = stop.on_abort(keeper.on_abort)
     try:
         try:
             sim.run(sink)
         except SimulationError as e:
             raise SimulationError(f"{e}; {keeper.fault(sink)}") from None
         except ckpt.CheckpointError:
+            if on_failure is not None:
+                on_failure(False)
             raise  # names its file and says the previous checkpoint is kept
         except OutputError as e:
             hint = f"; resume with: fibernet resume {out}" if keeper.written_at else ""
             raise type(e)(f"{e}; {keeper.kept()}{hint}") from None
+        stop.forget(abort)
         # a resumed run reports the wall time of all its pieces
         wall = time.perf_counter() - (sim.wall0 if sim_wall else t0)
         summary = _summary(sim, sink, out, wall)
@@ -425,6 +620,7 @@ def _execute(sim, sink, keeper, writer, out, write_path, reporter, t0, sim_wall=
                 writer.set_attr(k, v)
         writer.close(complete=True)
         writer = None
+        _verify(write_path, out, keeper, sink)
         if write_path != out:
             os.replace(write_path, out)
         try:
@@ -435,8 +631,38 @@ def _execute(sim, sink, keeper, writer, out, write_path, reporter, t0, sim_wall=
             reporter.finish(sim, summary)
         return summary
     finally:
+        stop.forget(abort)
         if writer is not None:
             _close_quietly(writer)
+
+
+def _verify(write_path: str, out: str, keeper: _Keeper, sink: WriterSink) -> None:
+    """The finished file, read back, is this run's and holds every sample written: what
+    another process (one that ignores the lock) or the file system did to it under the
+    run is found here, and the run fails with its checkpoint kept instead of exiting 0."""
+    try:
+        data = read(write_path)
+        problem = None
+        if data["attrs"].get("run_id") != keeper.base["run_id"]:
+            problem = "it carries another run id"
+        elif not data["complete"]:
+            problem = "it is not marked complete"
+        elif any(len(el["step"]) != sink.n_samples for el in data["observables"].values()):
+            problem = "samples are missing"
+        elif len(data["snapshots"]) != sink.n_snapshots:
+            problem = "snapshots are missing"
+    except OutputError as e:
+        problem = str(e)
+    if problem:
+        raise OutputError(f"{write_path} was damaged while this run wrote it ({problem}); "
+                          f"{keeper.kept()}; rebuild it with: fibernet resume {out}")
+
+
+def _remove_quietly(path: str) -> None:
+    try:
+        os.remove(path)
+    except OSError:
+        pass
 
 
 def _close_quietly(writer: Writer) -> None:

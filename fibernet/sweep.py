@@ -167,6 +167,34 @@ def make_plan(base: Config, parameter: str, values, out_dir: str, replicas: int 
     return points
 
 
+def check_plan(plan: list[Point]) -> list[str]:
+    """Every point through :func:`fibernet.limits.check` before anything is written.
+
+    Raises :class:`SweepError` naming the first point refused (a point too big for this
+    machine, a degenerate box at one n_t, a dt too long for one rate). Returns the
+    points' warnings, each once: prefixed with its value, or with "every point" when
+    all points share it; replicas of a value share theirs.
+    """
+    from . import limits
+
+    found: dict[str, list[str]] = {}
+    values = []
+    for p in plan:
+        try:
+            notes = limits.check(p.config)
+        except limits.LimitError as e:
+            raise SweepError(f"point {p.index} ({p.label}): {e.key}: {e.message}") from None
+        value = f"{SHORT_NAMES[p.parameter]} = {format_value(p.parameter, p.value)}"
+        if value not in values:
+            values.append(value)
+        for note in notes:
+            where = found.setdefault(note, [])
+            if value not in where:
+                where.append(value)
+    return [f"{'every point' if len(where) == len(values) > 1 else ', '.join(where)}: {note}"
+            for note, where in found.items()]
+
+
 def write_manifest(plan: list[Point], out_dir: str, base: Config, replicas: int) -> str:
     """Record the sweep in ``out_dir/sweep.json`` (atomically: array tasks race on it)."""
     p0 = plan[0]
@@ -189,6 +217,8 @@ def write_manifest(plan: list[Point], out_dir: str, base: Config, replicas: int)
 
 def read_manifest(out_dir: str) -> dict:
     path = os.path.join(out_dir, MANIFEST)
+    if os.path.isfile(out_dir):
+        raise SweepError(f"{out_dir} is a file, not a sweep directory")
     if not os.path.isdir(out_dir):
         raise SweepError(f"{out_dir}: no such directory")
     try:
@@ -254,13 +284,16 @@ def point_status(config: Config, path: str) -> tuple[str, str]:
 
 
 def run_point(config_toml: str, path: str, *, force: bool = False, threads: int = 0,
-              command: str = "") -> dict:
+              command: str = "", stop=None) -> dict:
     """Run one point unless its file is already complete; never raises for a failed run.
 
     The single entry point of every executor: it takes plain values (the resolved
     config as TOML text, the output path) so that it travels to a process pool or
     Dask worker unchanged. ``threads`` caps numba's threads for this run (0: as
     the config says). Returns ``{"status": "done" | "skipped" | "failed", ...}``.
+    ``stop`` (a :class:`fibernet.guard.StopFlag`, in-process executors only) stops the
+    point at its next safe point with a checkpoint: :class:`runner.Interrupted` is
+    raised, not reported as a failure.
     """
     t0 = time.perf_counter()
     try:
@@ -284,15 +317,18 @@ def run_point(config_toml: str, path: str, *, force: bool = False, threads: int 
         if not force:
             try:
                 summary = runner.run(config, path, overwrite=True, reporter=None, command=command,
-                                     resume=True)
+                                     resume=True, stop=stop)
             except ResumeError:
                 summary = None
         if summary is None:
-            summary = runner.run(config, path, overwrite=True, reporter=None, command=command)
+            summary = runner.run(config, path, overwrite=True, reporter=None, command=command,
+                                 stop=stop)
         import numba
         return {"status": "done", "path": path, "final_sigma_c": summary["final_sigma_c"],
                 "final_d_over_d0": summary["final_d_over_d0"], "threads": numba.get_num_threads(),
                 "pid": os.getpid(), "wall_time": time.perf_counter() - t0}
+    except (runner.Interrupted, runner.Aborted):
+        raise
     except Exception as e:
         return {"status": "failed", "path": path, "error": _one_line(e),
                 "wall_time": time.perf_counter() - t0}
@@ -344,8 +380,13 @@ class _Log:
 
 def execute(points: list[Point], *, executor: str = "serial", jobs: int = 1,
             scheduler: str | None = None, force: bool = False, command: str = "",
-            echo=None, total: int | None = None) -> dict[int, dict]:
+            echo=None, total: int | None = None, stop=None) -> dict[int, dict]:
     """Run ``points``; returns {point index: run_point result}. Never stops at a failure.
+
+    ``stop`` (a :class:`fibernet.guard.StopFlag`) ends the sweep with
+    :class:`runner.Interrupted`: a serial point checkpoints at its next safe point,
+    process workers are terminated (their points continue from their last
+    checkpoint when the sweep is run again).
 
     Complete files are skipped here already, so a finished sweep starts no workers.
     ``echo`` (a callable taking one line) gets the progress lines; ``total`` is the
@@ -372,15 +413,30 @@ def execute(points: list[Point], *, executor: str = "serial", jobs: int = 1,
 
     if executor == "serial":
         for p in todo:
-            log.start(p)
-            record(p, run_point(p.config.to_toml(), p.path, force=force, command=command))
+            log.start(p, "resumed" if _resumes(p, force) else "started")
+            record(p, run_point(p.config.to_toml(), p.path, force=force, command=command,
+                                stop=stop))
     elif executor == "process":
-        _execute_processes(todo, jobs, force, command, log, record)
+        _execute_processes(todo, jobs, force, command, log, record, stop)
     elif executor == "dask":
         _execute_dask(todo, jobs, scheduler or "local", force, command, log, record)
     else:
         raise SweepError(f"unknown executor {executor!r}; expected serial, process or dask")
     return results
+
+
+def _resumes(p: Point, force: bool) -> bool:
+    """Whether run_point will continue ``p`` from its checkpoint, for its start line.
+
+    The runner's own answer (resume_state), so the line says what run_point does:
+    a checkpoint it would refuse (damaged, another run's) means a fresh start.
+    """
+    if force:
+        return False
+    try:
+        return runner.resume_state(p.path, p.config)[0] == "checkpoint"
+    except Exception:  # ResumeError, or anything run_point will report as the point's failure
+        return False
 
 
 def _workers(jobs: int, n_points: int, log: _Log) -> int:
@@ -390,7 +446,7 @@ def _workers(jobs: int, n_points: int, log: _Log) -> int:
     return max(1, min(jobs, n_points, cores))
 
 
-def _execute_processes(todo, jobs, force, command, log, record) -> None:
+def _execute_processes(todo, jobs, force, command, log, record, stop=None) -> None:
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
@@ -404,18 +460,35 @@ def _execute_processes(todo, jobs, force, command, log, record) -> None:
     running: dict = {}
     pool = None
     clean = False
+
+    def terminate(urgent=False):
+        # SIGTERM ends a worker at once (it has no handler): its point keeps its last
+        # checkpoint and continues from it when the sweep is run again
+        n = 0
+        for proc in list((getattr(pool, "_processes", None) or {}).values()):
+            proc.terminate()
+            n += 1
+        return f"{n} running point{'s' if n != 1 else ''} stopped; run the same command again " \
+               f"to continue" if n else None
+
+    abort = stop.on_abort(terminate) if stop is not None else None
     try:
         while pending or running:
+            if stop:
+                raise runner.Interrupted(stop.signum, None, None, "the sweep")
             if pool is None:
                 pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
             # At most one point per worker is handed out, so "started" is when a
             # point really starts and an interrupted sweep leaves nothing queued.
             while pending and len(running) < workers:
                 p = pending.popleft()
+                # asked before the submit: the worker then has the file to itself
+                verb = "resumed" if _resumes(p, force) else "started"
                 running[pool.submit(run_point, p.config.to_toml(), os.path.abspath(p.path),
                                     force=force, threads=threads, command=command)] = p
-                log.start(p)
-            done, _ = wait(list(running), return_when=FIRST_COMPLETED)
+                log.start(p, verb)
+            # woken now and then to see a stop request
+            done, _ = wait(list(running), timeout=0.2, return_when=FIRST_COMPLETED)
             broken = False
             for fut in done:
                 p = running.pop(fut)
@@ -446,9 +519,10 @@ def _execute_processes(todo, jobs, force, command, log, record) -> None:
                 # the running points to finish. Their files stay incomplete and
                 # are redone by the next run.
                 # (_processes is private, hence the guard.)
-                for proc in list((getattr(pool, "_processes", None) or {}).values()):
-                    proc.terminate()
+                terminate()
             pool.shutdown(wait=clean, cancel_futures=True)
+        if abort is not None:
+            stop.forget(abort)
 
 
 def _execute_dask(todo, jobs, scheduler, force, command, log, record) -> None:
@@ -483,6 +557,7 @@ def _execute_dask(todo, jobs, scheduler, force, command, log, record) -> None:
         token = uuid.uuid4().hex[:8]
         futures = {}
         for p in todo:
+            verb = "submitted to resume" if _resumes(p, force) else "submitted"
             # Absolute paths: workers need not share the client's working directory,
             # only its file system.
             fut = client.submit(run_point, p.config.to_toml(), os.path.abspath(p.path), force=force,
@@ -490,7 +565,7 @@ def _execute_dask(todo, jobs, scheduler, force, command, log, record) -> None:
                                 key=f"fibernet-{SHORT_NAMES[p.parameter]}-{p.index}-{token}")
             futures[fut] = p
             # the scheduler decides when it starts
-            log.start(p, "submitted")
+            log.start(p, verb)
         for fut in as_completed(list(futures)):
             p = futures[fut]
             try:

@@ -86,3 +86,19 @@ def quickstart_h5(tmp_path_factory):
     out = tmp_path_factory.mktemp("quickstart") / "quickstart.h5"
     run(load_config(root / "configs" / "quickstart.toml"), out)
     return out
+
+
+@pytest.fixture(scope="session")
+def kill_setup(tmp_path_factory):
+    """The kill-test config and an uninterrupted run of it, made in this process."""
+    from helpers import KILL_TOML
+
+    from fibernet.config import load_config
+    from fibernet.runner import run
+
+    d = tmp_path_factory.mktemp("kill")
+    cfg_path = d / "kill.toml"
+    cfg_path.write_text(KILL_TOML)
+    ref = d / "ref.h5"
+    run(load_config(cfg_path), ref)
+    return {"dir": d, "config": cfg_path, "ref": ref}

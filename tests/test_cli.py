@@ -327,7 +327,10 @@ def test_validate_prints_resolved_toml(tiny_config):
     assert parsed["box"]["L"] == 6.0
     assert parsed["hold"]["t"] == 0.0  # a default, not in the file
     assert config_from_dict(parsed) == load_config(tiny_config)
-    assert result.stdout == load_config(tiny_config).to_toml()
+    # the resolved config, then the run's estimate as TOML comments (fibernet.limits)
+    text = load_config(tiny_config).to_toml()
+    assert result.stdout.startswith(text)
+    assert all(line.startswith("# estimate: ") for line in result.stdout[len(text):].splitlines())
 
 
 def test_validate_set_override(tiny_config):

@@ -24,7 +24,7 @@ BASE = {
     "box": {"L": 6.0},
     "network": {"n_t": 5.0},
     "relax": {"t_max": 2.0, "t_min": 1.0, "sample_dt": 1.0},
-    "compress": {"rate": 0.2, "d_final": 0.5},
+    "compress": {"rate": 0.2, "d_final": 0.5, "sample_dlnd": 0.05},
     "numerics": {"dt": 0.02, "threads": 1},
 }
 

@@ -3,8 +3,9 @@ disks, damaged files, fuzzed configs and topology, and a long soak.
 
 Runs that are killed and resumed are compared with an uninterrupted run of the same
 config, sample by sample and bit for bit (wall-clock time aside). The subprocess
-tests poll the checkpoint file for the state they need instead of sleeping, so they
-do not depend on the speed of the machine.
+tests stop the run at a named pause point (``FIBERNET_PAUSE_AT``, guard.pause_point)
+before they signal or kill it, so the moment is the test's, never a race with the
+clock, and nothing depends on the speed of the machine.
 """
 
 from __future__ import annotations
@@ -14,8 +15,6 @@ import math
 import os
 import resource
 import signal
-import subprocess
-import sys
 import time
 import tomllib
 from pathlib import Path
@@ -23,142 +22,23 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fibernet import checkpoint, cli, engine, runner
+from fibernet import checkpoint, engine, guard, runner
 from fibernet.config import ConfigError, config_from_dict, load_config
 from fibernet.network import InvariantError, Network
 from fibernet.output import OutputError, is_complete, read
 
 from conftest import small_config
+from helpers import (REPO, assert_one_line_error, assert_same_run, fibernet_process, invoke,
+                     lines_of, paused_process, text_of)
 
-REPO = Path(__file__).resolve().parents[1]
-
-# Long enough in compression (about 1700 steps, a second or two) for a kill to land
-# in it, with a checkpoint every 0.05 s of wall time.
-KILL_TOML = """\
-seed = 3
-[box]
-L = 6.0
-[network]
-n_t = 5.0
-[relax]
-t_max = 4.0
-t_min = 2.0
-sample_dt = 1.0
-[compress]
-rate = 0.01
-d_final = 0.5
-sample_dlnd = 0.05
-[numerics]
-dt = 0.02
-[output]
-checkpoint_every = 0.05
-"""
 
 # A fast one for in-process runs; hold included so that every stage is resumed.
 QUICK = dict(relax={"t_max": 2.0, "t_min": 1.0, "sample_dt": 0.5},
              compress={"rate": 0.2, "d_final": 0.6, "sample_dlnd": 0.1},
              hold={"t": 0.3, "sample_dt": 0.1}, output={"snapshots": [0.8]})
-
-
-# --------------------------------------------------------------------------
-# helpers
-# --------------------------------------------------------------------------
-
-
-def invoke(*args):
-    return CliRunner().invoke(cli.main, [str(a) for a in args], catch_exceptions=True)
-
-
-def text_of(result) -> str:
-    try:
-        err = result.stderr or ""
-    except ValueError:
-        err = ""
-    return result.stdout + err
-
-
-def lines_of(text: str) -> list[str]:
-    return [line for line in text.splitlines() if line.strip()]
-
-
-def assert_one_line_error(result, code: int, *parts: str) -> str:
-    text = text_of(result)
-    assert result.exit_code == code, (result.exit_code, text, result.exception)
-    assert "Traceback" not in text
-    assert result.exception is None or isinstance(result.exception, SystemExit), result.exception
-    lines = lines_of(text)
-    assert len(lines) == 1, text
-    for part in parts:
-        assert part in lines[0], (part, lines[0])
-    return lines[0]
-
-
-def assert_same_run(ref, path) -> None:
-    """Every sample, snapshot and trajectory frame equal to the bit (wall time aside)."""
-    a, b = read(ref), read(path)
-    assert b["complete"]
-    assert a["observables"].keys() == b["observables"].keys()
-    for name, el in a["observables"].items():
-        for part in ("step", "time", "value"):
-            if name == "wall_time" and part == "value":
-                continue
-            x, y = el[part], b["observables"][name][part]
-            assert x.dtype == y.dtype and np.array_equal(x, y), (name, part)
-    assert len(a["snapshots"]) == len(b["snapshots"])
-    for x, y in zip(a["snapshots"], b["snapshots"]):
-        assert x.keys() == y.keys()
-        for k in x:
-            assert np.array_equal(x[k], y[k]), k
-    for k in a["trajectory"]:
-        assert np.array_equal(a["trajectory"][k], b["trajectory"][k], equal_nan=True), k
-    for k in ("final_sigma_c", "final_nodes", "relaxed_nodes", "relaxed_sigma_c", "relax_time",
-              "relax_settled", "steps", "samples", "snapshots", "initial_contacts"):
-        assert a["attrs"][k] == b["attrs"][k], k
-    assert a["seed"] == b["seed"]
-    assert checkpoint.config_changes(checkpoint.stored_config(a["config_toml"], "a"),
-                                     checkpoint.stored_config(b["config_toml"], "b")) == []
-
-
-def fibernet_process(args, cwd, **kw):
-    env = dict(os.environ, PYTHONPATH=str(REPO))
-    return subprocess.Popen([sys.executable, "-m", "fibernet", *map(str, args)], cwd=cwd, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
-
-
-def wait_for_checkpoint(path, proc, timeout=240.0, inside=True):
-    """Wait until ``path`` holds a checkpoint taken inside the compression stage
-    (``inside=False``: or at its start)."""
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        if proc.poll() is not None:
-            out, err = proc.communicate()
-            pytest.fail(f"the run ended (exit {proc.returncode}) before a compression checkpoint: {err}")
-        try:
-            c = checkpoint.load(path)
-        except OutputError:
-            c = None
-        if c is not None:
-            pos = c.meta["sim"]["pos"]
-            if pos["phase"] == "compress" and (pos["done"] > 0 or not inside):
-                return c
-        time.sleep(0.01)
-    proc.kill()
-    pytest.fail("no compression checkpoint in time")
-
-
-@pytest.fixture(scope="module")
-def kill_setup(tmp_path_factory):
-    """The kill-test config and an uninterrupted run of it, made in this process."""
-    d = tmp_path_factory.mktemp("kill")
-    cfg_path = d / "kill.toml"
-    cfg_path.write_text(KILL_TOML)
-    ref = d / "ref.h5"
-    runner.run(load_config(cfg_path), ref)
-    return {"dir": d, "config": cfg_path, "ref": ref}
 
 
 @pytest.fixture(scope="module")
@@ -182,8 +62,8 @@ def write_toml(path: Path, cfg) -> Path:
 
 def test_sigkill_mid_compression_then_resume_is_bitwise_identical(kill_setup, tmp_path):
     out = tmp_path / "killed.h5"
-    proc = fibernet_process(["run", kill_setup["config"], "-o", out, "-q"], tmp_path)
-    wait_for_checkpoint(checkpoint.path_for(out), proc)
+    proc, _ = paused_process(["run", kill_setup["config"], "-o", out, "-q"], tmp_path,
+                             "compress@4:hold")
     proc.kill()
     proc.wait(timeout=60)
     assert proc.returncode == -signal.SIGKILL
@@ -203,22 +83,32 @@ def test_sigkill_mid_compression_then_resume_is_bitwise_identical(kill_setup, tm
     assert len(resumes) == 1 and resumes[0]["at"] == c.where
 
 
-def test_sigterm_checkpoints_and_exits_143_then_resume(kill_setup, tmp_path):
+@pytest.mark.parametrize("pause", ["compress@3", "compress@3:hold"], ids=["safe-point", "grace"])
+def test_sigterm_checkpoints_and_exits_143_then_resume(pause, kill_setup, tmp_path):
+    """The promise: SIGTERM ends the run with exit 143 and a checkpoint of the safe point
+    named in the last line, whatever cadence wrote checkpoints before it. Before, the
+    test sent the signal at a wall-clock moment and found the label of a periodic
+    checkpoint written at the same safe point on a slow machine; now the run is
+    paused at a known safe point when the signal comes. With ``:hold`` the run does
+    not look at the stop request (as inside a long compiled chunk), and the hard stop
+    after the grace period checkpoints the last safe point itself."""
     out = tmp_path / "termed.h5"
-    proc = fibernet_process(["run", kill_setup["config"], "-o", out], tmp_path)
-    wait_for_checkpoint(checkpoint.path_for(out), proc)
+    proc, _ = paused_process(["run", kill_setup["config"], "-o", out], tmp_path, pause)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 143, err
     assert "Traceback" not in err
     last = lines_of(err)[-1]
-    assert last.startswith("fibernet: interrupted by SIGTERM at step "), last
+    if pause.endswith(":hold"):
+        assert "no safe point within 1 s" in last, last
+    else:
+        assert last.startswith("fibernet: interrupted by SIGTERM at step "), last
     assert f"resume with: fibernet resume {out}" in last
-    # the checkpoint is of the moment it stopped, and the file is closed as unfinished
     c = checkpoint.load(checkpoint.path_for(out))
     assert c.meta["reason"] == "stop (SIGTERM)" and c.where in last
+    assert c.meta["sim"]["pos"]["phase"] == "compress"
     assert not is_complete(out)
-    assert len(read(out)["observables"]["stage"]["step"]) == c.meta["out"]["samples"]
+    assert not os.path.exists(guard.lock_path(out))
 
     # `run --resume` with the same config (and another checkpoint cadence) continues it
     res = invoke("run", kill_setup["config"], "-o", out, "--resume", "-q",
@@ -228,6 +118,48 @@ def test_sigterm_checkpoints_and_exits_143_then_resume(kill_setup, tmp_path):
     # a second resume of a finished file does nothing
     again = invoke("resume", out)
     assert again.exit_code == 0 and "already complete" in text_of(again)
+
+
+def test_second_signal_stops_at_once_and_keeps_the_last_checkpoint(kill_setup, tmp_path):
+    """A run that cannot reach a safe point (paused with ``:hold``) gets SIGTERM, then a
+    second one: it ends at once, without a new checkpoint; the earlier one resumes."""
+    out = tmp_path / "twice.h5"
+    proc, _ = paused_process(["run", kill_setup["config"], "-o", out], tmp_path,
+                             "compress@3:hold", env={"FIBERNET_STOP_GRACE": "600"})
+    before = checkpoint.load(checkpoint.path_for(out))
+    proc.send_signal(signal.SIGTERM)
+    for line in proc.stderr:  # the first one has been handled when it says so
+        if "SIGTERM received" in line:
+            break
+    else:
+        pytest.fail("the first SIGTERM was not acknowledged")
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    last = lines_of(err)[-1]
+    assert "second SIGTERM" in last and f"fibernet resume {out}" in last, last
+    c = checkpoint.load(checkpoint.path_for(out))
+    assert c.where == before.where and c.meta["reason"] != "stop (SIGTERM)"
+    assert not is_complete(out) and not os.path.exists(guard.lock_path(out))
+    assert invoke("resume", out, "-q").exit_code == 0
+    assert_same_run(kill_setup["ref"], out)
+
+
+def test_sigterm_while_building_exits_143_and_leaves_nothing(kill_setup, tmp_path):
+    """Issue 11.4: the build (a compiled contact search that never looks at the stop
+    request, here a pause with ``:hold``) answers SIGTERM within the grace period:
+    exit 143, no output, checkpoint or lock left; the plain rerun then works."""
+    out = tmp_path / "built.h5"
+    proc, marker = paused_process(["run", kill_setup["config"], "-o", out], tmp_path, "build:hold")
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert "nothing was written" in lines_of(err)[-1]
+    marker.unlink()
+    assert os.listdir(tmp_path) == []
+    proc = fibernet_process(["run", kill_setup["config"], "-o", out, "-q"], tmp_path)
+    assert proc.wait(timeout=240) == 0
+    assert_same_run(kill_setup["ref"], out)
 
 
 @pytest.mark.parametrize("every", ["0.05", "1000"], ids=["checkpoint-or-file", "file-first"])
@@ -240,12 +172,13 @@ def test_full_disk_keeps_the_previous_checkpoint(every, kill_setup, tmp_path):
     def no_sigxfsz():
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # write() fails with EFBIG instead
 
-    proc = fibernet_process(["run", kill_setup["config"], "-o", out, "-q",
-                             "--set", f"output.checkpoint_every={every}"], tmp_path,
-                            preexec_fn=no_sigxfsz)
-    c = wait_for_checkpoint(checkpoint.path_for(out), proc, inside=every != "1000")
+    proc, marker = paused_process(["run", kill_setup["config"], "-o", out, "-q",
+                                   "--set", f"output.checkpoint_every={every}"], tmp_path,
+                                  "compress@4:hold", preexec_fn=no_sigxfsz)
+    c = checkpoint.load(checkpoint.path_for(out))
     limit = os.path.getsize(out) + 1024
     resource.prlimit(proc.pid, resource.RLIMIT_FSIZE, (limit, limit))
+    marker.unlink()
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 2, err
     assert "Traceback" not in err
@@ -417,7 +350,9 @@ def test_run_resume_starts_a_run_that_has_nothing_to_resume(quick_ref, tmp_path)
     assert_one_line_error(invoke("resume", tmp_path / "nothing.h5"), 2, "no such file")
 
 
-def test_killed_before_the_first_checkpoint_restarts_from_the_stored_config(quick_ref, tmp_path):
+def test_a_build_that_fails_leaves_no_file(quick_ref, tmp_path):
+    """Issue 11.3: the network is built before the output exists. Before: the failed
+    build left an empty unfinished early.h5 that blocked the rerun without --overwrite."""
     out = tmp_path / "early.h5"
     with pytest.raises(RuntimeError):
         with pytest.MonkeyPatch.context() as mp:
@@ -425,10 +360,41 @@ def test_killed_before_the_first_checkpoint_restarts_from_the_stored_config(quic
                 raise RuntimeError("killed while building")
             mp.setattr(runner, "Simulation", boom)
             runner.run(quick_ref["config"], out)
-    assert os.path.exists(out) and not os.path.exists(checkpoint.path_for(out))
-    res = invoke("resume", out, "-q")
+    assert sorted(os.listdir(tmp_path)) == []  # no output, checkpoint or lock
+    cfg_path = write_toml(tmp_path.parent / f"{tmp_path.name}.toml", quick_ref["config"])
+    res = invoke("run", cfg_path, "-o", out, "-q")  # the plain rerun, no --overwrite
     assert res.exit_code == 0, text_of(res)
     assert_same_run(quick_ref["ref"], out)
+
+
+def test_an_empty_failed_start_is_replaced_by_the_rerun(quick_ref, tmp_path):
+    """A kill between the file's creation and its first checkpoint (a window of a few
+    ms) leaves an unfinished file with no sample and no checkpoint: `run` without
+    --overwrite and `resume` both start it again."""
+    from fibernet.output import Writer
+
+    cfg_path = write_toml(tmp_path / "q.toml", quick_ref["config"])
+    for command in (["run", cfg_path, "-o"], ["resume"]):
+        out = tmp_path / f"empty-{command[0]}.h5"
+        Writer(out, config_toml=quick_ref["config"].to_toml(), seed=quick_ref["config"].seed,
+               versions={}, creator_version="0").close(complete=False)
+        assert runner.is_empty_start(str(out))
+        res = invoke(*command, out, "-q")
+        assert res.exit_code == 0, text_of(res)
+        assert_same_run(quick_ref["ref"], out)
+    # a file with samples is a result: never replaced without --overwrite
+    res = invoke("run", cfg_path, "-o", tmp_path / "empty-run.h5", "-q")
+    assert_one_line_error(res, 2, "exists", "--overwrite")
+
+
+def test_checkpoint_name_too_long_is_refused_before_any_file(quick_ref, tmp_path):
+    """Before: a name that fit but whose OUT.ckpt.tmp did not failed at the first
+    checkpoint, leaving an unfinished file behind."""
+    limit = os.pathconf(tmp_path, "PC_NAME_MAX")
+    out = tmp_path / ("x" * (limit - 3) + ".h5")  # fits; its .ckpt.tmp does not
+    cfg_path = write_toml(tmp_path.parent / f"{tmp_path.name}-long.toml", quick_ref["config"])
+    assert_one_line_error(invoke("run", cfg_path, "-o", out, "-q"), 2, "too long")
+    assert os.listdir(tmp_path) == []
 
 
 # --------------------------------------------------------------------------
@@ -464,22 +430,6 @@ def test_sigint_exits_130_with_a_checkpoint(quick_ref, tmp_path, monkeypatch):
     assert last.startswith("fibernet: interrupted by SIGINT at step ")
     assert last.endswith(f"resume with: fibernet resume {out}")
     assert checkpoint.load(checkpoint.path_for(out)).meta["reason"] == "stop (SIGINT)"
-    monkeypatch.undo()
-    assert invoke("resume", out, "-q").exit_code == 0
-    assert_same_run(quick_ref["ref"], out)
-
-
-def test_second_signal_stops_at_once_and_keeps_the_last_checkpoint(quick_ref, tmp_path, monkeypatch):
-    cfg_path = write_toml(tmp_path / "q.toml", quick_ref["config"])
-    out = tmp_path / "twice.h5"
-    signal_at_safe_point(monkeypatch, 6, [signal.SIGTERM, signal.SIGTERM])
-    res = invoke("run", cfg_path, "-o", out, "-q")
-    text = text_of(res)
-    assert res.exit_code == 143, text
-    assert "second SIGTERM" in lines_of(text)[-1] and "fibernet resume" in lines_of(text)[-1]
-    c = checkpoint.load(checkpoint.path_for(out))
-    assert c.meta["reason"] != "stop (SIGTERM)"  # the earlier checkpoint, untouched
-    assert not is_complete(out)
     monkeypatch.undo()
     assert invoke("resume", out, "-q").exit_code == 0
     assert_same_run(quick_ref["ref"], out)

@@ -195,7 +195,7 @@ def fiber_forces(f, row, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu
         vir_fib[f, 2, 2] = v22
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, nogil=True)
 def compute_forces(R, edges, fib_nodes, Z, fn, fimg, p,
                    fib_col, fnode, mu, dmu, e_fib, vir_fib, virial=True, by_thread=False):
     """Per-fiber pass: forces and stiffness of each node from each of its fibers, mu per entry.
@@ -218,7 +218,7 @@ def compute_forces(R, edges, fib_nodes, Z, fn, fimg, p,
                      vir_fib, virial)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, nogil=True)
 def fiber_columns(fib_nodes, Z, node_fib, fib_col):
     """``fib_col[f, k]``: which column (0/1) of ``node_fib`` of the node at slot k is f."""
     for f in prange(Z.shape[0]):
@@ -233,7 +233,7 @@ def node_force(i, fnode):
             fnode[i, 0, 2] + fnode[i, 1, 2], fnode[i, 0, 3] + fnode[i, 1, 3])
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, nogil=True)
 def gather_nodes(node_alive, fnode, F, K):
     """Node force and stiffness: the sum of the two fibers' parts (gather)."""
     for i in prange(node_alive.shape[0]):

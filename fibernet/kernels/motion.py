@@ -48,7 +48,7 @@ def move_node(i, R, F0, F1, F2, K, p, dt, aff):
     return False
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, nogil=True)
 def move_nodes(R, node_alive, F, K, p, dt, aff, moved):
     """Advance node positions in place; ``aff`` (3,) is diag(exp(kappa dt)).
 
@@ -61,7 +61,7 @@ def move_nodes(R, node_alive, F, K, p, dt, aff, moved):
         moved[i] = 1 if move_node(i, R, F[i, 0], F[i, 1], F[i, 2], K[i], p, dt, aff) else 0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def all_finite(R, node_alive, Z, fn):
     """True if every live position and every fiber fraction is finite."""
     for i in range(R.shape[0]):

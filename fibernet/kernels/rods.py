@@ -11,7 +11,7 @@ from numba import njit
 from .geometry import cell_component, wrap_component
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def segment_closest(c1, u1, h1, c2, u2, h2):
     """Closest approach of segments ``c1 + s u1`` (|s| <= h1), ``c2 + t u2`` (|t| <= h2).
 
@@ -36,7 +36,7 @@ def segment_closest(c1, u1, h1, c2, u2, h2):
     return np.sqrt(x0 * x0 + x1 * x1 + x2 * x2), s, t
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def close_pairs(centers, dirs, length, edges, reach, h, out_pairs, out_geo, max_out):
     """Rod pairs (i < j, image m of rod j) whose closest approach is below ``reach``.
 
@@ -137,7 +137,7 @@ def close_pairs(centers, dirs, length, edges, reach, h, out_pairs, out_geo, max_
     return nout
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def greedy_contacts(order, pairs, arcs, n_rods, length, gap, n_target, max_per_rod):
     """Accept contacts in the given order (closest first) until ``n_target``.
 

@@ -76,7 +76,7 @@ def slide_fiber(f, row, Z, fn, mu, dmu, p, dt, delta, slide_count):
         fn[f, k + 1] += d
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, nogil=True)
 def slide(Z, fn, mu, dmu, p, dt, delta, slide_count):
     """Apply one sliding step to ``fn`` in place; ``delta[f, k]`` is scratch.
 

@@ -19,7 +19,7 @@ OK = 0
 NEED_CAPACITY = 1
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, nogil=True)
 def fiber_step(R, edges, fib_nodes, Z, fn, fimg, p, dt, fib_col, fnode, mu, dmu, e_fib,
                vir_fib, delta, slide_count):
     """Forces of each fiber, then its sliding step, in one pass over the fibers.
@@ -36,7 +36,7 @@ def fiber_step(R, edges, fib_nodes, Z, fn, fimg, p, dt, fib_col, fnode, mu, dmu,
         slide_fiber(f, row, Z, fn, mu, dmu, p, dt, delta, slide_count)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, nogil=True)
 def node_step(R, node_alive, fnode, p, dt, aff, moved, n_used):
     """Gather each node's force and move it, in one pass over the node ids below
     ``n_used`` (the high-water mark ``meta[1]``: ids above it were never alive).
@@ -51,7 +51,7 @@ def node_step(R, node_alive, fnode, p, dt, aff, moved, n_used):
         moved[i] = 1 if move_node(i, R, F0, F1, F2, K, p, dt, aff) else 0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def run_steps(R, node_alive, node_fib, node_slot, node_tag, free_nodes, meta,
               fib_nodes, Z, fn, fimg, edges, edges0, p,
               dt, rate, tau0, step0, nsteps, topology_every,

@@ -44,7 +44,7 @@ N_COUNTERS = 4
 PROBE_CELL = 3.0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def remove_slot(f, k, fib_nodes, Z, fn, fimg, node_slot, node_fib):
     """Take slot k out of fiber f: entries k and k+1 merge, later slots shift left."""
     z = Z[f]
@@ -72,7 +72,7 @@ def remove_slot(f, k, fib_nodes, Z, fn, fimg, node_slot, node_fib):
         fimg[f, z, a] = 0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def insert_slot(f, k, node, n_left, n_right, img_left, img_right,
                 fib_nodes, Z, fn, fimg, node_slot, node_fib, side):
     """Put ``node`` at slot k of fiber f, splitting entry k into (n_left, n_right).
@@ -104,7 +104,7 @@ def insert_slot(f, k, node, n_left, n_right, img_left, img_right,
     Z[f] = z + 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def remove_node(i, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive, free_nodes, meta):
     """Remove slip-link i from both its fibers and put its id on the free list."""
     f1 = node_fib[i, 0]
@@ -118,7 +118,7 @@ def remove_node(i, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive, free
     meta[0] += 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def removal_pass(fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
                  free_nodes, meta, p, changed, counters):
     """Remove end slip-links whose dangling end n fell below the window."""
@@ -144,7 +144,7 @@ def removal_pass(fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
         counters[REMOVED] += 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def cell_grid(edges, width, ncell):
     """Cells per edge, each at least ``width`` wide; returns the cell count."""
     for a in range(3):
@@ -152,7 +152,7 @@ def cell_grid(edges, width, ncell):
     return ncell[0] * ncell[1] * ncell[2]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def collect_probes(R, edges, fib_nodes, Z, fn, fimg, p, changed, q_f, q_P, q_of):
     """Probe points of every dangling end that asks for a new slip-link; returns their count.
 
@@ -199,7 +199,7 @@ def collect_probes(R, edges, fib_nodes, Z, fn, fimg, p, changed, q_f, q_P, q_of)
     return nq
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def bin_probes(q_P, q_f, nq, edges, ncell, q_w, cell_start, q_order):
     """Probes wrapped into the box and sorted by cell: the probes of cell c are rows
     ``cell_start[c]:cell_start[c+1]`` of ``q_w`` (wrapped position, then the fiber id
@@ -244,7 +244,7 @@ def _fold(i, n, L):
     return c, ((i - c) // n) * L
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _fiber_hits(g, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order, q_w,
                 out_i, out_x, start, cap):
     """Every (probe, strand of fiber g) pair closer than rc; returns how many.
@@ -331,7 +331,7 @@ def _fiber_hits(g, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order,
     return h
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, nogil=True)
 def strand_hits(R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order, q_w,
                 hit_i, hit_x, hit_n):
     """Probe hits of every fiber, one fiber per thread into its own rows of
@@ -343,7 +343,7 @@ def strand_hits(R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order, q_
                                q_order, q_w, hit_i[g], hit_x[g], 0, cap)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, nogil=True)
 def _overflow_hits(over, off, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order,
                    q_w, ov_i, ov_x):
     """Hits of the fibers ``over`` (those with more hits than their rows), fiber
@@ -353,7 +353,7 @@ def _overflow_hits(over, off, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_star
                     q_w, ov_i, ov_x, off[m], off[m + 1])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def group_candidates(nq, nf, hit_i, hit_x, hit_n, R, edges, fib_nodes, Z, fimg, rc, ncell,
                      cell_start, q_order, q_w):
     """Hits grouped by probe, each group in (fiber, strand) order.
@@ -417,7 +417,7 @@ def group_candidates(nq, nf, hit_i, hit_x, hit_n, R, edges, fib_nodes, Z, fimg, 
     return start, cg, cj, cx
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
                   node_tag, free_nodes, meta, p, changed, counters,
                   q_of, q_P, start, cg, cj, cx):
@@ -526,7 +526,7 @@ def creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_al
             break
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def topology_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
                   node_tag, free_nodes, meta, p, changed, counters,
                   q_f, q_P, q_w, q_order, q_of, hit_i, hit_x, hit_n):

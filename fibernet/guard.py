@@ -1,0 +1,384 @@
+"""What keeps a user's results safe while a run is under way.
+
+* :class:`OutputLock`: ``OUT.h5.lock`` beside an output file, held with ``flock``
+  for the whole run by the one process that writes ``OUT.h5`` (and its checkpoint).
+  A second process (a requeued batch job, a second ``fibernet resume``, a sweep
+  started twice on one folder) is refused in one line naming the owner's host and
+  pid, before it opens anything for writing. The lock dies with its process, so a
+  killed run leaves at most a stale lock file, which the next run takes over.
+* :class:`StopFlag` and :func:`supervise`: SIGINT/SIGTERM handling that answers in
+  every phase. The work runs in a worker thread while the main thread waits for it
+  and handles signals (Python runs signal handlers in the main thread only, and the
+  compiled kernels release the GIL, ``nogil=True``). The first signal asks the run to
+  stop at its next safe point, where it checkpoints; if no safe point comes within
+  ``GRACE`` seconds (a long build, a long compiled chunk on a big box) or a second
+  signal comes, the abort actions the run registered on the flag run (write the
+  checkpoint of the last safe point, remove a file that holds nothing yet, release
+  the lock) and the process exits 128 + signal at once.
+
+``docs/reliability.md`` lists every promise and the test that checks it.
+"""
+from __future__ import annotations
+
+import contextlib
+import errno
+import json
+import os
+import signal
+import socket
+import sys
+import threading
+import time
+
+LOCK_SUFFIX = ".lock"
+_LOCK_FORMAT = "fibernet-lock"
+# seconds between a stop request and the hard stop when no safe point comes: short
+# enough that Ctrl-C answers within 2 s, long enough for a checkpoint of the paper
+# system (~10 ms) or a 64^3 box (~0.3 s) to be written at the safe point itself
+GRACE = 1.0
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX
+    fcntl = None
+
+
+class LockedError(OSError):
+    """Another live process owns the output; the message is one line naming it."""
+
+
+def lock_path(out_path) -> str:
+    return os.fspath(out_path) + LOCK_SUFFIX
+
+
+def _owner_text(record: dict) -> str:
+    host, pid = record.get("host", "?"), record.get("pid", "?")
+    since = record.get("started", "")
+    return f"pid {pid} on {host}" + (f" (since {since})" if since else "")
+
+
+def _read_record(fd: int) -> dict | None:
+    """The lock file's JSON record; {} when empty; None when it is not a fibernet lock."""
+    try:
+        os.lseek(fd, 0, os.SEEK_SET)
+        raw = os.read(fd, 65536)
+    except OSError:
+        return None
+    if not raw.strip():
+        return {}
+    try:
+        rec = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError):
+        return None
+    return rec if isinstance(rec, dict) and rec.get("format") == _LOCK_FORMAT else None
+
+
+def _pid_alive(pid) -> bool:
+    try:
+        os.kill(int(pid), 0)
+    except (OSError, ValueError, TypeError) as e:
+        return getattr(e, "errno", None) == errno.EPERM
+    return True
+
+
+class OutputLock:
+    """Exclusive ownership of one output file, for one process, for one run.
+
+    ``acquire()`` raises :class:`LockedError` while another process holds it, and
+    refuses a ``OUT.lock`` that is not a fibernet lock (a file fibernet did not
+    write is never overwritten). ``release()`` removes the lock file. Safe across
+    processes on one host and, where the file system supports ``flock`` (local
+    disks, NFSv4, Lustre with flock), across hosts.
+    """
+
+    def __init__(self, out_path, command: str = ""):
+        self.out = os.fspath(out_path)
+        self.path = lock_path(self.out)
+        self.command = command
+        self._fd: int | None = None
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def acquire(self) -> "OutputLock":
+        if self._fd is not None:
+            return self
+        for _ in range(100):  # a lock file released and removed between open and flock: again
+            try:
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
+            except OSError as e:
+                raise LockedError(f"{self.out}: cannot create lock file {self.path} "
+                                  f"({e.strerror or e})") from None
+            try:
+                locked = self._try_lock(fd)
+            except BaseException:
+                os.close(fd)
+                raise
+            if not locked:
+                rec = _read_record(fd) or {}
+                os.close(fd)
+                raise LockedError(f"{self.out} is being written by another fibernet process, "
+                                  f"{_owner_text(rec)} (lock {self.path}); wait for it to finish "
+                                  f"or stop it first")
+            try:
+                same = os.path.samestat(os.fstat(fd), os.stat(self.path))
+            except FileNotFoundError:
+                same = False
+            if not same:
+                os.close(fd)
+                continue
+            rec = _read_record(fd)
+            if rec is None:
+                os.close(fd)
+                raise LockedError(f"{self.path} exists and is not a fibernet lock file; "
+                                  f"remove it or choose another output name")
+            record = {"format": _LOCK_FORMAT, "host": socket.gethostname(), "pid": os.getpid(),
+                      "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "output": self.out,
+                      "command": self.command}
+            os.ftruncate(fd, 0)
+            os.lseek(fd, 0, os.SEEK_SET)
+            os.write(fd, (json.dumps(record) + "\n").encode("utf-8"))
+            self._fd = fd
+            return self
+        raise LockedError(f"{self.out}: lock file {self.path} keeps changing; is another "
+                          f"process starting the same run?")
+
+    def _try_lock(self, fd: int) -> bool:
+        if fcntl is None:
+            return True
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return True
+        except BlockingIOError:
+            return False
+        except OSError as e:
+            if e.errno not in (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS):
+                raise
+        # no flock on this file system: the record's pid decides, on this host only
+        rec = _read_record(fd)
+        if rec and rec.get("host") == socket.gethostname() and _pid_alive(rec.get("pid")) \
+                and rec.get("pid") != os.getpid():
+            return False
+        if rec and rec.get("host") not in (None, socket.gethostname()):
+            return False  # cannot tell whether it lives: the safe answer
+        return True
+
+    def release(self) -> None:
+        fd, self._fd = self._fd, None
+        if fd is None:
+            return
+        try:
+            # removed while still held, so nobody can lock the old file and think it theirs
+            os.unlink(self.path)
+        except OSError:
+            pass
+        os.close(fd)
+
+    def __enter__(self) -> "OutputLock":
+        return self.acquire()
+
+    def __exit__(self, *exc) -> bool:
+        self.release()
+        return False
+
+
+def owner_of(out_path) -> str | None:
+    """Who holds ``out_path``'s lock now ("pid N on HOST"), or None when nobody does."""
+    path = lock_path(out_path)
+    if fcntl is None or not os.path.lexists(path):
+        return None
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_CLOEXEC", 0))
+    except OSError:
+        return None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return _owner_text(_read_record(fd) or {})
+        except OSError:
+            return None
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return None
+    finally:
+        os.close(fd)
+
+
+# --------------------------------------------------------------------------
+# stopping
+# --------------------------------------------------------------------------
+
+
+class StopFlag:
+    """Asks a run to stop at its next safe point; set from a signal handler.
+
+    ``on_abort(fn)`` registers what must happen if the process has to stop before
+    the next safe point: ``fn(urgent)`` returns a short note or None, and ``urgent``
+    (a second signal) asks it to skip anything slow, such as writing a checkpoint.
+    The run removes its actions with the returned handle when they no longer apply.
+    ``urgent`` set on the flag itself means: stop at the next safe point without a
+    new checkpoint (a second signal where the process cannot be ended at once).
+    """
+
+    def __init__(self):
+        self.signum = 0
+        self.urgent = False
+        self._actions: dict[int, object] = {}
+        self._next = 0
+        self.lock = threading.RLock()
+
+    def request(self, signum: int) -> None:
+        if not self.signum:
+            self.signum = int(signum)
+
+    def __bool__(self) -> bool:
+        return self.signum != 0
+
+    def on_abort(self, fn) -> int:
+        with self.lock:
+            self._next += 1
+            self._actions[self._next] = fn
+            return self._next
+
+    def forget(self, handle: int) -> None:
+        with self.lock:
+            self._actions.pop(handle, None)
+
+    def abort(self, urgent: bool = False) -> list[str]:
+        """Run the abort actions, newest first; their notes, in that order."""
+        notes = []
+        with self.lock:
+            actions = list(self._actions.values())[::-1]
+            self._actions.clear()
+        for fn in actions:
+            try:
+                note = fn(urgent)
+            except Exception as e:  # an abort action must never stop the others
+                note = f"({' '.join(str(e).split()) or type(e).__name__})"
+            if note:
+                notes.append(note)
+        return notes
+
+
+def signal_name(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
+
+
+def grace_seconds() -> float:
+    """Seconds from a stop request to the hard stop: ``FIBERNET_STOP_GRACE`` or GRACE."""
+    try:
+        return max(0.0, float(os.environ.get("FIBERNET_STOP_GRACE", GRACE)))
+    except ValueError:
+        return GRACE
+
+
+def supervise(work, stop: StopFlag, *, echo=None, hard: bool = True, what: str = "the run"):
+    """Run ``work()`` in a worker thread and return its result (or raise its error).
+
+    In the main thread SIGINT/SIGTERM set ``stop`` and print one line; the work is
+    expected to stop at its next safe point. With ``hard`` (a command-line process),
+    if the work has not ended :func:`grace_seconds` later, or on a second signal,
+    ``stop.abort()`` runs and the process exits with 128 + signal (``echo`` gets the
+    last line). Without ``hard`` (the CLI called in-process, as tests do) a second
+    signal sets ``stop.urgent`` and the work stops at its next safe point without a
+    new checkpoint. Called from another thread, where signals cannot be handled, it
+    simply calls ``work()``.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return work()
+    echo = echo or (lambda text: print(text, file=sys.stderr, flush=True))
+    grace = grace_seconds()
+    box: dict = {}
+    asked = {"at": None, "count": 0}
+
+    def handler(signum, frame):
+        asked["count"] += 1
+        if asked["count"] == 1:
+            stop.request(signum)
+            asked["at"] = time.monotonic()
+            echo(f"fibernet: {signal_name(signum)} received; stopping at the next safe point "
+                 f"with a checkpoint (send it again to stop at once)")
+        else:
+            stop.urgent = True
+
+    def target():
+        try:
+            box["result"] = work()
+        except BaseException as e:  # handed to the main thread as it is
+            box["error"] = e
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        worker = threading.Thread(target=target, name="fibernet-run", daemon=True)
+        worker.start()
+        while worker.is_alive():
+            worker.join(0.05)
+            if not hard or not worker.is_alive():
+                continue
+            late = asked["at"] is not None and time.monotonic() - asked["at"] > grace
+            if asked["count"] > 1 or late:
+                _hard_stop(stop, echo, what, second=asked["count"] > 1, grace=grace)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    if "error" in box:
+        raise box["error"]
+    return box.get("result")
+
+
+def _hard_stop(stop: StopFlag, echo, what: str, second: bool, grace: float):
+    signum = stop.signum or signal.SIGTERM
+    why = (f"a second {signal_name(signum)}" if second
+           else f"{signal_name(signum)} (no safe point within {grace:g} s)")
+    notes = stop.abort(urgent=second)
+    echo(f"fibernet: {what} stopped by {why}" + (": " + "; ".join(notes) if notes else ""))
+    with contextlib.suppress(Exception):
+        sys.stdout.flush()
+        sys.stderr.flush()
+    # the worker may be inside a compiled kernel or an HDF5 call: no interpreter
+    # clean-up can be trusted to finish, and the abort actions have done what matters
+    os._exit(128 + signum)
+
+
+# --------------------------------------------------------------------------
+# pause points: tests drive the moment of a signal or a kill, not the clock
+# --------------------------------------------------------------------------
+
+_PAUSE_COUNTS: dict[str, int] = {}
+
+
+def pause_point(phase: str, stop: StopFlag | None = None) -> None:
+    """Block here when ``FIBERNET_PAUSE_AT`` names this point; for tests only.
+
+    ``FIBERNET_PAUSE_AT=PHASE[@K][:hold]`` pauses at the K-th (default 1st) pass of
+    this process through a point of ``PHASE`` ("build", or the stage of a safe
+    point: "relax", "compress", "hold"). While paused the file
+    ``$FIBERNET_PAUSE_DIR/fibernet-paused`` (default: the working directory) exists;
+    deleting it ends the pause, and so does a stop request unless ``:hold`` is given
+    (which stands for a compiled kernel that cannot look at the flag). Unset, it
+    costs one dictionary look-up.
+    """
+    spec = os.environ.get("FIBERNET_PAUSE_AT")
+    if not spec:
+        return
+    name, _, mode = spec.partition(":")
+    where, _, k = name.partition("@")
+    if where != phase:
+        return
+    _PAUSE_COUNTS[phase] = _PAUSE_COUNTS.get(phase, 0) + 1
+    if _PAUSE_COUNTS[phase] != (int(k) if k else 1):
+        return
+    marker = os.path.join(os.environ.get("FIBERNET_PAUSE_DIR", "."), "fibernet-paused")
+    with open(marker, "w") as fh:
+        fh.write(f"{os.getpid()} {phase}\n")
+    t0 = time.monotonic()
+    while os.path.exists(marker) and time.monotonic() - t0 < 600:
+        if stop and mode != "hold":
+            break
+        time.sleep(0.01)
+    with contextlib.suppress(OSError):
+        os.remove(marker)

@@ -1,0 +1,475 @@
+"""What a config will cost, and whether it is sane to run, decided before anything is built.
+
+A config can be valid key by key (``fibernet.config``) and still be one that cannot or
+should not run: too big for this machine (``box.L = 1000`` asks for terabytes), a
+degenerate box (two fibers crossing each other through their own periodic images), or
+a time step the scheme is known to get wrong (``numerics.dt = 1`` at the paper's rate
+gives sigma_c 29 % high at d/d0 = 0.5 and 79 % at 0.3, with exit 0). This module
+owns those judgements:
+
+* :func:`estimate`: fibers, slip-links, strands, peak memory and work of a run, from
+  the config alone (the counts are the build's own, :func:`fibernet.build.fiber_count`
+  and :func:`fibernet.build.contact_count`).
+* :func:`check`: raises :class:`LimitError` (one line naming the keys) for a config
+  that must not run and returns one-line warnings for one that runs with a known cost
+  in accuracy. The command line calls it before it creates any file (``fibernet run``,
+  ``resume``, ``validate`` and every point of a sweep, up front).
+
+Thresholds and where they come from are in the comments next to each constant and in
+``docs/model.md`` ("Limits checked before a run").
+"""
+from __future__ import annotations
+
+import itertools
+import math
+import os
+from dataclasses import dataclass
+
+from .config import ConfigError
+
+__all__ = ["Estimate", "LimitError", "available_memory", "check", "estimate", "report", "warnings"]
+
+
+class LimitError(ConfigError):
+    """A config that must not run. A :class:`~fibernet.config.ConfigError`, so every
+    caller that reports config errors in one line (exit 2) reports these the same way;
+    ``key`` names the keys to change."""
+
+
+# --------------------------------------------------------------------------
+# measured constants
+# --------------------------------------------------------------------------
+
+# Peak resident memory of a run = BASE_BYTES + strands x (BYTES_PER_STRAND + snapshots x
+# BYTES_PER_STRAND_SNAPSHOT), strands = F + 2 N_c (= strand_density L^3) and snapshots
+# the ones the run writes (relaxed, final and those of the compression): a run keeps
+# every snapshot it wrote until it ends, for its checkpoints. Measured with `python
+# benchmarks/memory.py --sizes 16,32,48,64` (one `fibernet run configs/paper.toml --set
+# box.L=L` per process, in few steps but holding what a full run holds; peak RSS from
+# os.wait4's ru_maxrss; 2 threads, 2026-12): with the 5 default snapshots the peak is
+# 258 MB + 1304 B/strand (281 / 656 / 1645 / 3497 MiB), with 2 snapshots 238 MB + 980
+# B/strand, so ~108 B/strand per snapshot and ~764 B/strand for the rest; each size is
+# within 6 % of the line. The build's contact search is not the peak (1115 MiB at 64^3,
+# a third of the run's). docs/performance.md ("Memory") has the table.
+BASE_BYTES = 240 * 2**20
+BYTES_PER_STRAND = 764
+BYTES_PER_STRAND_SNAPSHOT = 108
+# The run keeps every sample too (18 observables, ~2.8 kB each as Python objects; counted
+# with sys.getsizeof and nbytes, not measured as RSS): negligible at the defaults (~160
+# samples), gigabytes at compress.sample_dlnd = 1e-6.
+BYTES_PER_SAMPLE = 3000
+# Memory the estimate may use: a run whose estimate exceeds the available memory is
+# refused; within 10 % of it, it gets a warning (the estimate is a fit, not a bound).
+MEMORY_MARGIN = 0.9
+
+# Steps are counted in int64 and stage times in float64: beyond 2^53 steps neither is
+# exact, and no such run could end anyway.
+MAX_STEPS = 2**53
+
+# Work: ns per node-step of the whole step on one core, docs/performance.md ("Scaling
+# with box size": 107 ns at 16^3 to 177-190 ns at 64^3). Only for the rough time shown,
+# and for a warning when that is beyond a month (a step or rate typed wrong).
+NS_PER_NODE_STEP = 150.0
+LONG_RUN_S = 30 * 86400
+
+# Degenerate boxes (issue 11): with fewer fibers than this a "network" is a handful
+# of rods whose statistics mean nothing (box.L = 1, n_t = 20 builds 2 rods that cross
+# each other 19 times through their own periodic images).
+MIN_FIBERS = 10
+# A box edge shorter than 2 r0 is shorter than two rest lengths of a strand: every
+# strand reaches its own periodic image and the rods wrap the box many times.
+MIN_EDGE_R0 = 2.0
+
+# The time step. Measured (2026-12, `fibernet run configs/paper.toml --set
+# numerics.dt=...` and the same for configs/paper-soft-slide.toml; the tables are in
+# docs/model.md, "Time step limits"): sigma_c per cent high against the converged value,
+# at d/d0 = 0.5 and 0.3.
+#
+# Literal reading (model.F_y_slide = model.F_y): the error is set by the strain per step
+# rate x dt, as docs/model.md found (the same 7 % at rate 0.1, dt 0.01 and at rate 0.01,
+# dt 0.1). Reference dt = 0.005 at rate 1e-2; the 1e-2 point is dt = 1 (issue 11).
+LITERAL_ERRORS = {
+    0.5: ((1e-4, 0.5), (3e-4, 2.4), (1e-3, 6.6), (3e-3, 13.7), (5e-3, 19.7), (1e-2, 29.0)),
+    0.3: ((1e-4, 0.5), (3e-4, 1.8), (1e-3, 9.3), (3e-3, 25.7), (5e-3, 40.8), (1e-2, 79.0)),
+}
+# Accurate (0.5 %, less than the 2 % between seeds) up to rate x dt = 1e-4: the paper's
+# rate 1e-2 with the default dt = 0.01 is at that bound.
+ACCURATE_STRAIN_PER_STEP = 1e-4
+# Refused from 1e-2 on, the first measured point where sigma_c is more than 50 % high
+# (79 % at d/d0 = 0.3): a wrong number, not an approximate one. Between 1e-4 and 1e-2 a
+# run goes ahead with a warning giving the expected error (the fastest point of the
+# paper's rate sweep, rate 0.1 at dt = 0.01, is 1e-3: 7-9 % high).
+REFUSED_STRAIN_PER_STEP = 1e-2
+#
+# Soft sliding (model.F_y_slide below model.F_y, e.g. 1e-3 in the soft-slide reading of
+# Fig. 3): the error is set by dt itself, not by rate x dt. At rate 1e-2 dt = 0.01 is
+# 45 % high (10^3 box, against dt -> 0 extrapolated from dt = 0.00125 and 0.0025, where
+# the error halves with dt; the 16^3 box gives the same at dt = 0.005 and 0.01); 21 % at
+# rate 1e-3 and 22 % at rate 0.1 (docs/rate-study.md), so the table is the worst case.
+# Where a slip-link barely resists sliding, a step resolves the sliding of a short
+# strand (stiffness ~ k_e/n_min^2 = 400) only when dt < zeta_s n_min^2/k_e = 5e-4; the
+# yield cap, which makes the literal reading converge, does not bind when F_y_slide ~ 0.
+SOFT_SLIDE_ERRORS = {  # (dt, % high) at rate 1e-2
+    0.5: ((0.00125, 7.0), (0.0025, 14.0), (0.005, 25.0), (0.01, 45.0), (0.03, 106.0),
+          (0.1, 253.0), (0.3, 490.0), (0.5, 634.0)),
+}
+SOFT_SLIDE_ACCURATE_DT = 5e-4  # ~3 %, first order from the 7 % at 0.00125
+# Refused from dt = 0.03 on, the first measured point more than 50 % high (106 %).
+SOFT_SLIDE_REFUSED_DT = 0.03
+
+
+# --------------------------------------------------------------------------
+# estimate
+# --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """What a run of a config will use, before it is built.
+
+    ``fibers`` F and ``slip_links`` N_c are the build's exact counts (floats only when
+    they are too large to build); ``strands`` = F + 2 N_c; ``snapshots`` the network
+    snapshots the run writes and ``samples`` an upper bound of its samples; ``peak_bytes``
+    the peak resident memory from the measured line (bytes); ``steps`` an upper bound
+    (relaxation to ``relax.t_max``, compression, hold) and ``node_steps`` = N_c x steps,
+    the work.
+    """
+
+    fibers: float
+    slip_links: float
+    strands: float
+    snapshots: int
+    samples: float
+    peak_bytes: float
+    steps: float
+    node_steps: float
+
+    @property
+    def cpu_seconds(self) -> float:
+        """Rough single-core time at NS_PER_NODE_STEP."""
+        return self.node_steps * NS_PER_NODE_STEP * 1e-9
+
+
+def _cube(x: float) -> float:
+    try:
+        return x ** 3
+    except OverflowError:  # float ** raises rather than giving inf
+        return math.inf
+
+
+def estimate(config) -> Estimate:
+    """Counts, memory and work of ``config`` (a resolved Config), without building."""
+    from .build import contact_count, fiber_count
+    from .engine import compress_steps, snapshot_plan
+
+    net, m, num = config.network, config.model, config.numerics
+    rods = net.strand_density * _cube(config.box.L) * m.n0 / net.n_t
+    if rods < 2**53:
+        fibers, slip_links = fiber_count(config), contact_count(config)
+    else:  # no such network can be built; the counts only have to say how far off it is
+        fibers, slip_links = rods, rods * (net.n_t - 1.0) / 2.0
+    strands = fibers + 2 * slip_links
+    t_end = -math.log(config.compress.d_final) / (2.0 * config.compress.rate)
+    steps = (config.relax.t_max + t_end + config.hold.t) / num.dt
+    snapshots = 2  # relaxed and final
+    if steps <= MAX_STEPS:  # else the run is refused and no plan can be made
+        dt, n_compress = compress_steps(config)
+        snapshots += len(snapshot_plan(config, dt)[0])
+        steps = math.ceil(config.relax.t_max / num.dt - 1e-9) + n_compress
+        if config.hold.t > 0:
+            steps += max(1, round(config.hold.t / num.dt))
+    samples = (config.relax.t_max / config.relax.sample_dt - math.log(config.compress.d_final)
+               / config.compress.sample_dlnd + config.hold.t / config.hold.sample_dt + 3)
+    peak = (BASE_BYTES + strands * (BYTES_PER_STRAND + snapshots * BYTES_PER_STRAND_SNAPSHOT)
+            + samples * BYTES_PER_SAMPLE)
+    return Estimate(fibers=fibers, slip_links=slip_links, strands=strands, snapshots=snapshots,
+                    samples=samples, peak_bytes=peak, steps=steps,
+                    node_steps=float(slip_links) * steps)
+
+
+def available_memory() -> int | None:
+    """Bytes this process may still use: MemAvailable from /proc/meminfo (else free
+    physical pages from ``os.sysconf``), lowered to the room left under this process's
+    cgroup memory limit where there is one (batch systems set it per job). ``None``
+    when none of these can be read."""
+    free = None
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    free = int(line.split()[1]) * 1024
+                    break
+    except (OSError, ValueError, IndexError):
+        pass
+    if free is None:
+        try:
+            free = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):
+            return None
+    room = _cgroup_room()
+    return free if room is None else min(free, room)
+
+
+def _cgroup_room() -> int | None:
+    """limit - usage of this process's memory cgroup (v2 or v1), None when unlimited."""
+    try:
+        with open("/proc/self/cgroup") as fh:
+            entries = [line.rstrip("\n").split(":", 2) for line in fh]
+    except OSError:
+        return None
+    candidates = []
+    for _, controllers, path in (e for e in entries if len(e) == 3):
+        if controllers == "":  # v2
+            for d in (f"/sys/fs/cgroup{path}", "/sys/fs/cgroup"):
+                candidates.append((f"{d}/memory.max", f"{d}/memory.current"))
+        elif "memory" in controllers.split(","):  # v1
+            for d in (f"/sys/fs/cgroup/memory{path}", "/sys/fs/cgroup/memory"):
+                candidates.append((f"{d}/memory.limit_in_bytes", f"{d}/memory.usage_in_bytes"))
+    for limit_file, usage_file in candidates:
+        try:
+            with open(limit_file) as fh:
+                limit = fh.read().strip()
+            with open(usage_file) as fh:
+                usage = int(fh.read().strip())
+        except (OSError, ValueError):
+            continue
+        if limit == "max" or int(limit) >= 2**62:  # v1 writes "unlimited" as ~2^63
+            return None
+        return max(0, int(limit) - usage)
+    return None
+
+
+# --------------------------------------------------------------------------
+# check
+# --------------------------------------------------------------------------
+
+
+def check(config, *, available: float | None = None) -> list[str]:
+    """Refuse a config that must not run; return the warnings for one that may.
+
+    Raises :class:`LimitError` (``str(e)``: ``"<source>: <keys>: <why, with numbers>"``)
+    for, in this order: a box edge under MIN_EDGE_R0 r0, a strand count that overflows,
+    more than MAX_STEPS steps, fewer than MIN_FIBERS fibers, a time step longer than a
+    sample spacing, a strain per step ``compress.rate x numerics.dt`` of
+    REFUSED_STRAIN_PER_STEP or more, soft sliding with dt >= SOFT_SLIDE_REFUSED_DT, and a
+    peak memory estimate above the ``available`` bytes (``None``: :func:`available_memory`,
+    and no memory test where that cannot be read). Returns one-line warnings (no prefix):
+    memory close to the available, a step above the accurate range with its expected
+    error, a run of more than a month on one core, fibers longer than the box, and each
+    requested snapshot the run will not write, with why.
+    """
+    if available is None:
+        available = available_memory()
+    notes: list[str] = []
+
+    def refuse(key: str, message: str) -> LimitError:
+        return LimitError(config.source, key, message)
+
+    m = config.model
+    L = config.box.L
+    if L < MIN_EDGE_R0 * m.r0:
+        raise refuse("box.L", f"a box edge of {L:g} is shorter than {MIN_EDGE_R0:g} r0 = "
+                              f"{MIN_EDGE_R0 * m.r0:g}: every strand would reach its own periodic "
+                              f"image; use box.L >= {MIN_EDGE_R0 * m.r0:g}")
+    est = estimate(config)
+    if not math.isfinite(est.strands):
+        raise refuse("box.L, network.strand_density",
+                     f"strand_density x L^3 = {config.network.strand_density:g} x {L:g}^3 strands "
+                     f"is beyond any machine's memory")
+    if not est.steps <= MAX_STEPS:
+        raise refuse("numerics.dt, compress.rate",
+                     f"the run would take ~{est.steps:.3g} steps of {config.numerics.dt:g} "
+                     f"(relax.t_max + compression + hold.t over numerics.dt), more than 2^53")
+    if est.fibers < MIN_FIBERS:
+        need = (MIN_FIBERS * config.network.n_t / (config.network.strand_density * m.n0)) ** (1 / 3)
+        raise refuse("box.L, network.strand_density, network.n_t",
+                     f"the box holds only {_count(est.fibers)} fiber"
+                     f"{'' if est.fibers == 1 else 's'} (strand_density x L^3 / n_t); at "
+                     f"least {MIN_FIBERS} make a network: use box.L >= {_round_up(need)} at "
+                     f"this density and n_t")
+    dt_notes = _dt_warnings(config, refuse)  # its refusals before memory: they name the cause
+    if available is not None:
+        if est.peak_bytes > available:
+            raise refuse("box.L, network.strand_density",
+                         f"the run would need ~{_bytes(est.peak_bytes)} of memory "
+                         f"({_count(est.fibers)} fibers, {_count(est.strands)} strands) and "
+                         f"{_bytes(available)} is available")
+        if est.peak_bytes > MEMORY_MARGIN * available:
+            notes.append(f"box.L, network.strand_density: the run needs ~{_bytes(est.peak_bytes)} "
+                         f"of the {_bytes(available)} of memory available; it may not fit")
+    notes += dt_notes
+    if est.cpu_seconds > LONG_RUN_S:
+        notes.append(f"numerics.dt, box.L: the run needs up to {est.node_steps:.3g} node-steps, "
+                     f"~{_duration(est.cpu_seconds)} on one core")
+    contour = _contour(config)
+    if L < contour:
+        # neither the build nor the topology pass links a fiber to itself (build.py,
+        # kernels/topology.py), so where a fiber crosses its own image nothing holds it
+        notes.append(f"network.n_t: the fibers ({contour:g} r0 long) are longer than the box "
+                     f"edge (box.L = {L:g}): a fiber meets its own periodic images, and no "
+                     f"slip-link forms there (a fiber never links to itself)")
+    notes += _snapshot_warnings(config)
+    return notes
+
+
+def warnings(config) -> list[str]:
+    """:func:`check`'s warnings for a run already under way (its reporter shows them):
+    no memory test (the network already holds its memory) and no refusal."""
+    try:
+        return check(config, available=math.inf)
+    except LimitError:
+        return []
+
+
+def _contour(config) -> float:
+    from .build import fiber_contour
+    return fiber_contour(config)
+
+
+def _dt_warnings(config, refuse) -> list[str]:
+    """A step longer than a sample spacing cannot place the samples (several fall on
+    one step and the d/d0 grid is lost); otherwise dt is judged by the measured errors
+    above: the strain per step for the literal reading, dt itself for soft sliding."""
+    dt = config.numerics.dt
+    rate = config.compress.rate
+    spacings = [("relax.sample_dt", config.relax.sample_dt)] if config.relax.t_max > 0 else []
+    spacings.append(("compress.sample_dlnd / (2 compress.rate)",
+                     config.compress.sample_dlnd / (2.0 * rate)))
+    if config.hold.t > 0:
+        spacings.append(("hold.sample_dt", config.hold.sample_dt))
+    for name, spacing in spacings:
+        if dt > spacing * (1 + 1e-9):
+            raise refuse("numerics.dt", f"a step of {dt:g} is longer than the sample spacing "
+                                        f"{name} = {spacing:.4g}; use numerics.dt <= {spacing:.4g}")
+    strain = rate * dt
+    m = config.model
+    soft = m.F_y_slide < m.F_y
+    good = _nice_dt(ACCURATE_STRAIN_PER_STEP / rate)
+    if soft:
+        good = min(good, SOFT_SLIDE_ACCURATE_DT)
+    if strain >= REFUSED_STRAIN_PER_STEP * (1 - 1e-9):
+        raise refuse("numerics.dt",
+                     f"compress.rate x numerics.dt = {strain:.3g} strain per step is at or above "
+                     f"{REFUSED_STRAIN_PER_STEP:g}, where sigma_c is measured 29 % (d/d0 = 0.5) "
+                     f"to 79 % (0.3) high (docs/model.md); use numerics.dt <= {good:g}")
+    if soft and dt >= SOFT_SLIDE_REFUSED_DT * (1 - 1e-9):
+        raise refuse("numerics.dt",
+                     f"a step of {dt:g} with model.F_y_slide = {m.F_y_slide:g} below model.F_y = "
+                     f"{m.F_y:g} (soft sliding) gives sigma_c "
+                     f"{_interpolate(SOFT_SLIDE_ERRORS[0.5], dt)} high at d/d0 = 0.5 "
+                     f"(measured at compress.rate = 0.01, docs/model.md); use numerics.dt <= {good:g}")
+    if soft and dt > SOFT_SLIDE_ACCURATE_DT * (1 + 1e-9):
+        return [(f"numerics.dt: a step of {dt:g} with model.F_y_slide = {m.F_y_slide:g} below "
+                 f"model.F_y = {m.F_y:g} (soft sliding) is not converged: expect sigma_c at "
+                 f"d/d0 = 0.5 up to {_interpolate(SOFT_SLIDE_ERRORS[0.5], dt)} high (measured at "
+                 f"compress.rate = 0.01, the worst of 1e-3, 1e-2 and 1e-1; docs/model.md); "
+                 f"numerics.dt = {good:g} is accurate")]
+    if strain > ACCURATE_STRAIN_PER_STEP * (1 + 1e-9):
+        return [(f"numerics.dt: compress.rate x numerics.dt = {strain:.3g} strain per step is "
+                 f"above {ACCURATE_STRAIN_PER_STEP:g}, the accurate range: expect sigma_c "
+                 f"{_interpolate(LITERAL_ERRORS[0.5], strain)} high at d/d0 = 0.5 and "
+                 f"{_interpolate(LITERAL_ERRORS[0.3], strain)} at 0.3"
+                 f"{' (more with soft sliding)' if soft else ''} (docs/model.md); numerics.dt = "
+                 f"{good:g} is accurate at this rate")]
+    return []
+
+
+def _nice_dt(limit: float) -> float:
+    """The largest 1-2-5 value at most ``limit``."""
+    e = math.floor(math.log10(limit))
+    for mant in (5, 2, 1):
+        if mant * 10.0 ** e <= limit * (1 + 1e-9):
+            return float(f"{mant * 10.0 ** e:.1g}")
+    return float(f"{5 * 10.0 ** (e - 1):.1g}")
+
+
+def _interpolate(points, x: float) -> str:
+    """Percent at x from measured (x, percent) points, log-log between them."""
+    (x0, y0), (x1, y1) = points[0], points[-1]
+    if x < x0:
+        return f"under {y0:g} %"
+    if x > x1:
+        return f"over {y1:g} %"
+    for (a, ya), (b, yb) in itertools.pairwise(points):
+        if a <= x <= b:
+            t = math.log(x / a) / math.log(b / a)
+            v = math.exp(math.log(ya) + t * math.log(yb / ya))
+            return f"about {v:.0f} %" if v >= 9.5 else f"about {v:.1f} %"
+    return f"about {y1:g} %"
+
+
+def _snapshot_warnings(config) -> list[str]:
+    """One warning per requested snapshot the compression will not write."""
+    from .engine import compress_steps, snapshot_plan
+
+    dt, _ = compress_steps(config)
+    _, dropped = snapshot_plan(config, dt)
+    d_final = config.compress.d_final
+    out = []
+    for d, why, other in dropped:
+        if why == "outside":
+            # d = d_final is the final snapshot, d = 1 the relaxed one: nothing is lost
+            if math.isclose(d, d_final, rel_tol=1e-9) or math.isclose(d, 1.0, rel_tol=1e-9):
+                continue
+            out.append(f"output.snapshots: d/d0 = {d:g} is below compress.d_final = {d_final:g}; "
+                       f"the compression never reaches it, so it is not written")
+        elif why == "start":
+            out.append(f"output.snapshots: d/d0 = {d:g} is less than half a compression step "
+                       f"(dt = {dt:.4g}) from d/d0 = 1, so it is not written (the relaxed "
+                       f"snapshot is the state there); a smaller numerics.dt places it")
+        elif other == d:
+            out.append(f"output.snapshots: d/d0 = {d:g} is given twice; it is written once")
+        else:
+            out.append(f"output.snapshots: d/d0 = {d:g} and {other:g} fall on the same "
+                       f"compression step (dt = {dt:.4g}); only d/d0 = {other:g} is written; "
+                       f"a smaller numerics.dt separates them")
+    return out
+
+
+# --------------------------------------------------------------------------
+# formatting
+# --------------------------------------------------------------------------
+
+
+def report(config, available: float | None = None) -> list[str]:
+    """The estimate as lines for ``fibernet validate`` (which prints them as comments)."""
+    est = estimate(config)
+    if available is None:
+        available = available_memory()
+    room = "" if available is None else f" of {_bytes(available)} available"
+    return [(f"estimate: {_count(est.fibers)} fibers, {_count(est.slip_links)} slip-links, "
+             f"{_count(est.strands)} strands (before relaxation)"),
+            f"estimate: ~{_bytes(est.peak_bytes)} peak memory{room}",
+            (f"estimate: <= {_count(est.steps)} steps, {est.node_steps:.3g} node-steps, "
+             f"~{_duration(est.cpu_seconds)} on one core")]
+
+
+def _count(x: float) -> str:
+    return f"{int(x)}" if x < 1e9 else f"{x:.3g}"
+
+
+def _bytes(n: float) -> str:
+    for unit, size in (("EiB", 2**60), ("PiB", 2**50), ("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20)):
+        if n >= size:
+            return f"{n / size:.3g} {unit}"
+    return f"{n / 2**10:.3g} KiB"
+
+
+def _duration(s: float) -> str:
+    if s < 120:
+        return f"{s:.0f} s"
+    if s < 7200:
+        return f"{s / 60:.0f} min"
+    if s < 2 * 86400:
+        return f"{s / 3600:.3g} h"
+    if s < 2 * 365 * 86400:
+        return f"{s / 86400:.3g} days"
+    return f"{s / (365 * 86400):.3g} years"
+
+
+def _round_up(x: float) -> str:
+    """x rounded up to two significant digits."""
+    if x <= 0 or not math.isfinite(x):
+        return f"{x:g}"
+    e = math.floor(math.log10(x)) - 1
+    return f"{math.ceil(x / 10.0 ** e - 1e-9) * 10.0 ** e:g}"

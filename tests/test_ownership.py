@@ -1,0 +1,309 @@
+"""Issue 11, data loss: one owner per output file, checkpoints that only resume their
+own run, and a run that notices its file was damaged under it.
+
+Each case here destroyed or hid a user's result on d9bb961 (the issue's reports):
+a second ``fibernet resume`` on a live run truncated its file; a checkpoint copied
+beside another file wrote into the file named inside it and renamed it over the
+other. The moments are driven by pause points (``FIBERNET_PAUSE_AT``), never by
+the clock.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import random
+import shutil
+import signal
+import threading
+import time
+
+import h5py
+import numba
+import pytest
+
+from fibernet import checkpoint, guard, kernels, runner
+from fibernet.output import OutputError, is_complete, read
+
+from helpers import (assert_one_line_error, assert_same_run, fibernet_process, invoke, lines_of,
+                     paused_process, text_of)
+
+
+def digest(path) -> str:
+    return hashlib.sha256(open(path, "rb").read()).hexdigest()
+
+
+def stopped_run(config, out, monkeypatch, k=5, **run_kw):
+    """``out`` stopped at its k-th safe point with a checkpoint (in process)."""
+    stop = runner.StopFlag()
+    real = runner._Keeper.safe_point
+    count = {"n": 0}
+
+    def safe_point(self, sim, sink, stage_end):
+        count["n"] += 1
+        if count["n"] == k:
+            stop.request(signal.SIGTERM)
+        return real(self, sim, sink, stage_end)
+
+    with monkeypatch.context() as m:
+        m.setattr(runner._Keeper, "safe_point", safe_point)
+        with pytest.raises(runner.Interrupted):
+            runner.run(config, out, stop=stop, **run_kw)
+    assert os.path.exists(checkpoint.path_for(out))
+
+
+# --------------------------------------------------------------------------
+# 1. a second process on a live run's file
+# --------------------------------------------------------------------------
+
+
+def test_a_second_process_is_refused_and_the_first_finishes_a_correct_file(kill_setup, tmp_path):
+    out = tmp_path / "live.h5"
+    proc, marker = paused_process(["run", kill_setup["config"], "-o", out, "-q"], tmp_path,
+                                  "compress@3:hold")
+    lock = guard.lock_path(out)
+    record = open(lock).read()
+    assert f'"pid": {proc.pid}' in record
+    before = digest(out), digest(checkpoint.path_for(out))
+    # what a requeued batch job, a second terminal or a careless script would do
+    for args in (["resume", out], ["run", kill_setup["config"], "-o", out, "--resume"],
+                 ["run", kill_setup["config"], "-o", out, "--overwrite"]):
+        line = assert_one_line_error(invoke(*args), 2, str(out), f"pid {proc.pid}")
+        assert "being written by another fibernet process" in line
+    # the same from another process, as the issue ran it
+    second = fibernet_process(["resume", out], tmp_path)
+    _, err = second.communicate(timeout=240)
+    assert second.returncode == 2 and len(lines_of(err)) == 1 and f"pid {proc.pid}" in err, err
+    assert (digest(out), digest(checkpoint.path_for(out))) == before
+    ins = invoke("inspect", out)
+    assert ins.exit_code == 0 and f"being written now by pid {proc.pid}" in ins.stdout
+
+    marker.unlink()
+    _, err = proc.communicate(timeout=240)
+    assert proc.returncode == 0, err
+    assert_same_run(kill_setup["ref"], out)
+    assert sorted(os.listdir(tmp_path)) == ["live.h5"]  # no checkpoint, no lock left
+
+
+def test_a_stale_lock_of_a_killed_run_is_taken_over(kill_setup, tmp_path):
+    out = tmp_path / "stale.h5"
+    proc, _ = paused_process(["run", kill_setup["config"], "-o", out, "-q"], tmp_path,
+                             "compress@2:hold")
+    proc.kill()
+    proc.wait(timeout=60)
+    assert os.path.exists(guard.lock_path(out)) and guard.owner_of(out) is None
+    res = invoke("resume", out, "-q")
+    assert res.exit_code == 0, text_of(res)
+    assert_same_run(kill_setup["ref"], out)
+    assert not os.path.exists(guard.lock_path(out))
+
+
+def test_a_lock_file_fibernet_did_not_write_is_never_overwritten(kill_setup, tmp_path):
+    out = tmp_path / "mine.h5"
+    lock = guard.lock_path(out)
+    with open(lock, "w") as fh:
+        fh.write("my notes\n")
+    assert_one_line_error(invoke("run", kill_setup["config"], "-o", out, "-q"), 2,
+                          "not a fibernet lock file")
+    assert open(lock).read() == "my notes\n" and not os.path.exists(out)
+
+
+def test_two_locks_in_one_process_exclude_each_other(tmp_path):
+    out = tmp_path / "x.h5"
+    with guard.OutputLock(out):
+        with pytest.raises(guard.LockedError, match=f"pid {os.getpid()}"):
+            guard.OutputLock(out).acquire()
+        assert guard.owner_of(out).startswith(f"pid {os.getpid()}")
+    assert guard.owner_of(out) is None and not os.path.exists(guard.lock_path(out))
+
+
+def test_a_run_whose_file_is_damaged_under_it_does_not_exit_0(kill_setup, tmp_path):
+    """A process that ignores the lock (an older fibernet, a script) truncates the file
+    of a live run: the run must not report success; the checkpoint rebuilds it."""
+    out = tmp_path / "hit.h5"
+    proc, marker = paused_process(["run", kill_setup["config"], "-o", out, "-q"], tmp_path,
+                                  "compress@3:hold")
+    with open(out, "r+b") as fh:
+        fh.truncate(0)  # what h5py.File(out, "w") did before it met HDF5's own lock
+    marker.unlink()
+    _, err = proc.communicate(timeout=240)
+    assert proc.returncode != 0, err
+    assert "Traceback" not in err
+    assert os.path.exists(checkpoint.path_for(out))
+    res = invoke("resume", out, "-q")
+    assert res.exit_code == 0, text_of(res)
+    assert_same_run(kill_setup["ref"], out)
+
+
+def test_a_file_replaced_under_the_run_is_reported(kill_setup, tmp_path):
+    out = tmp_path / "swapped.h5"
+    proc, marker = paused_process(["run", kill_setup["config"], "-o", out, "-q"], tmp_path,
+                                  "compress@3:hold")
+    os.replace(shutil.copy(kill_setup["ref"], tmp_path / "other.h5"), out)
+    marker.unlink()
+    _, err = proc.communicate(timeout=240)
+    assert proc.returncode == 2, err
+    line = lines_of(err)[-1]
+    assert "was damaged while this run wrote it" in line and "another run id" in line, line
+    assert digest(out) == digest(kill_setup["ref"])  # the file put there is not touched
+
+
+# --------------------------------------------------------------------------
+# 2. a checkpoint resumes only its own output
+# --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("command", ["resume", "run --resume"])
+def test_a_checkpoint_beside_another_file_is_refused(command, kill_setup, tmp_path, monkeypatch):
+    from fibernet.config import load_config
+
+    cfg = load_config(kill_setup["config"])
+    a, b, c = tmp_path / "a.h5", tmp_path / "b.h5", tmp_path / "c.h5"
+    stopped_run(cfg, a, monkeypatch)
+    shutil.copy(kill_setup["ref"], b)  # a finished, unrelated result
+    kept = {p: digest(p) for p in (a, b, checkpoint.path_for(a))}
+
+    def call(out):
+        args = ["resume", out] if command == "resume" else \
+            ["run", kill_setup["config"], "-o", out, "--resume"]
+        return invoke(*args, "-q")
+
+    # a complete file is complete, whatever lies beside it
+    shutil.copy(checkpoint.path_for(a), checkpoint.path_for(b))
+    res = call(b)
+    assert res.exit_code == 0, text_of(res)
+    # a checkpoint renamed beside a missing file is not another file's to write
+    os.replace(checkpoint.path_for(b), checkpoint.path_for(c))
+    assert_one_line_error(call(c), 2, "is the checkpoint of a.h5, not of c.h5")
+    assert not os.path.exists(c)
+    assert {p: digest(p) for p in kept} == kept
+
+    # the same name, but another run's checkpoint (a copy from another directory)
+    other = tmp_path / "elsewhere"
+    other.mkdir()
+    stopped_run(cfg.replace(seed=99), other / "a.h5", monkeypatch, k=4)
+    os.remove(checkpoint.path_for(c))
+    shutil.copy(checkpoint.path_for(other / "a.h5"), checkpoint.path_for(a))
+    assert_one_line_error(call(a), 2, "belongs to another run")
+    assert digest(a) == kept[a]
+
+
+def test_an_overwrite_run_resumes_into_its_partial_file(kill_setup, tmp_path, monkeypatch):
+    """``--overwrite`` keeps the old result until the new one ends: a kill in between
+    resumes the new run (its checkpoint names the partial file, which carries its run
+    id) instead of calling the old file complete."""
+    from fibernet.config import load_config
+
+    out = tmp_path / "o.h5"
+    shutil.copy(kill_setup["ref"], out)
+    cfg = load_config(kill_setup["config"]).replace(seed=5)
+    stopped_run(cfg, out, monkeypatch, k=4, overwrite=True)
+    assert digest(out) == digest(kill_setup["ref"])
+    assert os.path.exists(runner.partial_path(out))
+    state, _ = runner.resume_state(out)
+    assert state == "checkpoint"
+    ref = tmp_path / "ref5.h5"
+    runner.run(cfg, ref)
+    runner.run(cfg, out, resume=True)
+    assert_same_run(ref, out)
+    assert not os.path.exists(runner.partial_path(out))
+
+
+# --------------------------------------------------------------------------
+# 4. every phase answers a signal
+# --------------------------------------------------------------------------
+
+
+def test_every_compiled_entry_point_releases_the_gil():
+    """A kernel that holds the GIL would keep the main thread, and with it the signal
+    handlers of guard.supervise, from running until it returns (the n_t = 1e6 build
+    ignored SIGTERM for minutes)."""
+    import importlib
+    import pkgutil
+
+    found = []
+    for mod in pkgutil.iter_modules(kernels.__path__):
+        m = importlib.import_module(f"fibernet.kernels.{mod.name}")
+        for name, obj in vars(m).items():
+            if isinstance(obj, numba.core.registry.CPUDispatcher) and obj.__module__ == m.__name__:
+                if obj.targetoptions.get("inline", "never") == "always":
+                    continue  # compiled into its callers only
+                found.append((f"{mod.name}.{name}", obj.targetoptions.get("nogil", False)))
+    assert len(found) > 10
+    assert [n for n, nogil in found if not nogil] == []
+
+
+def test_a_failed_read_leaves_h5py_usable_from_other_threads(tmp_path, kill_setup):
+    """Reading a damaged file used to leave a suspended h5py iterator, holding h5py's
+    global lock, in the error's traceback: the next run, in guard.supervise's worker
+    thread, then waited for ever (found while making this change)."""
+    blob = open(kill_setup["ref"], "rb").read()
+    at = [i for i in range(len(blob)) if blob.startswith(b"OHDR", i)]
+    bad = bytearray(blob)
+    bad[at[len(at) // 2] + 12:at[len(at) // 2] + 20] = b"\xa5" * 8
+    path = tmp_path / "bad.h5"
+    path.write_bytes(bytes(bad))
+    try:
+        read(path)
+    except OutputError as e:
+        err = e  # kept alive, as click keeps the error it reports
+    else:
+        pytest.skip("this damage happens to be readable with this HDF5")
+    box = {}
+    t = threading.Thread(target=lambda: box.setdefault("ok", h5py.is_hdf5(str(path))), daemon=True)
+    t.start()
+    t.join(60)
+    assert not t.is_alive() and box["ok"], err
+
+
+def test_sigterm_stops_a_process_sweep_and_its_workers(kill_setup, tmp_path):
+    """Worker processes used to outlive a SIGTERM'd sweep and finish their points."""
+    cfg = kill_setup["config"]
+    d = tmp_path / "sw"
+    args = ["sweep", "rate", cfg, "--values", "0.01,0.02", "--jobs", "2", "--out", d, "-q"]
+    proc, marker = paused_process(args, tmp_path, "compress@3:hold")
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert "run the same command again" in lines_of(err)[-1] or "interrupted" in lines_of(err)[-1]
+    # no worker holds a point any more: every lock is free
+    points = [n for n in os.listdir(d) if n.startswith("rate-") and n.endswith(".h5")]
+    assert len(points) == 2
+    for name in points:
+        assert guard.owner_of(d / name) is None, name
+    marker.unlink()
+    res = invoke(*args)
+    assert res.exit_code == 0, text_of(res)
+    assert all(is_complete(d / n) for n in points)
+
+
+# --------------------------------------------------------------------------
+# stress: kill at a random moment, resume, compare; once with a second process
+# --------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_twenty_kills_at_random_moments_each_resume_bit_for_bit(kill_setup, tmp_path):
+    rng = random.Random(11)
+    phases = ["relax@2", "relax@4", "compress@1", "compress@4", "compress@8", "compress@12"]
+    for cycle in range(20):
+        d = tmp_path / f"c{cycle}"
+        d.mkdir()
+        out = d / "s.h5"
+        if cycle % 2:
+            # at a safe point chosen at random (stage end, mid-stage, just after start)
+            proc, marker = paused_process(["run", kill_setup["config"], "-o", out, "-q"], d,
+                                          rng.choice(phases) + ":hold")
+            if cycle == 7:
+                second = fibernet_process(["resume", out], d)
+                _, err = second.communicate(timeout=240)
+                assert second.returncode == 2 and "being written" in err, err
+        else:
+            # anywhere at all: start-up, build, a kernel, an HDF5 write
+            proc = fibernet_process(["run", kill_setup["config"], "-o", out, "-q"], d)
+            time.sleep(rng.uniform(0.0, 4.0))
+        proc.kill()
+        proc.wait(timeout=60)
+        res = invoke("resume", out, "-q") if os.path.exists(out) or os.path.exists(
+            checkpoint.path_for(out)) else invoke("run", kill_setup["config"], "-o", out, "-q")
+        assert res.exit_code == 0, (cycle, text_of(res))
+        assert_same_run(kill_setup["ref"], out)
