@@ -49,6 +49,10 @@ class ResumeError(CheckpointError):
     """The run cannot be resumed (no usable checkpoint, or another config)."""
 
 
+class ForeignCheckpoint(ResumeError):
+    """The checkpoint beside an output belongs to another output or run."""
+
+
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return text or type(exc).__name__

@@ -1,6 +1,7 @@
 """Command line: parse, load, call, report. No physics here."""
 from __future__ import annotations
 
+import contextlib
 import os
 import shlex
 import sys
@@ -155,7 +156,7 @@ def main():
               help="Continue OUT from its checkpoint (OUT.ckpt) if it has one; a finished OUT "
                    "is left as it is; otherwise the run starts. Refused if the config differs "
                    "in anything but threads, check_every and output cadence.")
-@click.option("-q", "--quiet", is_flag=True, help="No progress output and no summary.")
+@click.option("-q", "--quiet", is_flag=True, help="No progress output, no warnings and no summary.")
 def run(config, out, overrides, overwrite, resume, quiet):
     """Build, relax and compress one network; write one HDF5 file.
 
@@ -236,7 +237,8 @@ def _run(cfg, out, *, overwrite, resume, quiet):
                       "; no checkpoint was written"), err=True)
         sys.exit(128 + e.signum)
     except checkpoint.ResumeError as e:
-        raise UserError(f"{e} (--overwrite starts the run over)") from None
+        hint = "" if isinstance(e, checkpoint.ForeignCheckpoint) else " (--overwrite starts the run over)"
+        raise UserError(f"{e}{hint}") from None
     except checkpoint.CheckpointError as e:
         raise UserError(f"{e}; the previous checkpoint is kept; resume with: {again}") from None
     except WriteError as e:
@@ -273,12 +275,40 @@ def _signal_name(signum: int) -> str:
     return signal_name(signum)
 
 
+class _Signalled(BaseException):
+    def __init__(self, signum):
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _raise_on_signals():
+    """SIGINT/SIGTERM raise :class:`_Signalled` in the main thread: for commands that are
+    plain Python and numpy (export), whose clean-up is their ``except`` clauses."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise _Signalled(signum)
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
 @main.command("resume")
 @click.argument("output", type=click.Path())
 @click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE",
               help="Change a setting that does not change results (numerics.threads, "
                    "numerics.check_every, output.checkpoint_every, output.progress_every).")
-@click.option("-q", "--quiet", is_flag=True, help="No progress output and no summary.")
+@click.option("-q", "--quiet", is_flag=True, help="No progress output, no warnings and no summary.")
 def resume_command(output, overrides, quiet):
     """Continue the run of OUTPUT from its checkpoint OUTPUT.ckpt.
 
@@ -301,7 +331,9 @@ def resume_command(output, overrides, quiet):
     try:
         state, found = resume_state(output)
     except OutputError as e:
-        raise UserError(f"{e} (--overwrite with fibernet run starts the run over)") from None
+        hint = "" if isinstance(e, checkpoint.ForeignCheckpoint) else \
+            " (--overwrite with fibernet run starts the run over)"
+        raise UserError(f"{e}{hint}") from None
     if state == "missing":
         raise UserError(f"{output}: no such file, and no checkpoint {checkpoint.path_for(output)}")
     if state == "complete":
@@ -835,10 +867,16 @@ def export_command(file, fmt, out, overwrite):
     if out is not None and os.path.isdir(out):
         out = os.path.join(out, os.path.basename(ex.default_output(file, fmt)))
     try:
-        if fmt == "xdmf":
-            written = ex.export_xdmf(file, out, overwrite=overwrite)
-        else:
-            written = (ex.export_csv(file, out, overwrite=overwrite)[0],)
+        with _raise_on_signals():
+            if fmt == "xdmf":
+                written = ex.export_xdmf(file, out, overwrite=overwrite)
+            else:
+                written = (ex.export_csv(file, out, overwrite=overwrite)[0],)
     except OutputError as e:
         raise UserError(str(e)) from None
+    except _Signalled as e:
+        # the exporter writes temporary files and removes them on any exception
+        click.echo(f"fibernet: export interrupted by {_signal_name(e.signum)}; nothing was "
+                   f"written", err=True)
+        sys.exit(128 + e.signum)
     click.echo(f"wrote {', '.join(written)}", err=True)

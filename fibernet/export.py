@@ -49,6 +49,7 @@ import xml.etree.ElementTree as ET
 import h5py
 import numpy as np
 
+from .guard import pause_point
 from .output import OBSERVABLES, OutputError, read
 
 __all__ = ["ExportError", "export_csv", "export_xdmf", "default_output", "csv_columns",
@@ -314,6 +315,7 @@ def export_xdmf(path, out=None, *, overwrite: bool = False) -> tuple[str, str]:
             fh.write(b'<!DOCTYPE Xdmf SYSTEM "Xdmf.dtd" []>\n')
             fh.write(ET.tostring(root, encoding="utf-8"))
             fh.write(b"\n")
+        pause_point("export")
         os.replace(tmp_h5, h5_out)
         os.replace(tmp_xmf, out)
     except OSError as exc:
@@ -406,6 +408,7 @@ def export_csv(path, out=None, *, overwrite: bool = False) -> tuple[str, int]:
             w.writerow(["step", "time", *(c for c, _, _ in cols)])
             for r in zip(*columns):
                 w.writerow([_cell(v) for v in r])
+        pause_point("export")
         os.replace(tmp, out)
     except OSError as exc:
         _cleanup(tmp)

@@ -319,7 +319,7 @@ def check_belongs(found, out: str, data: dict | None) -> None:
     own = meta.get("output", meta["data_file"])
     allowed = (name, os.path.basename(partial_path(out)))
     if own != name or meta["data_file"] not in allowed:
-        raise ckpt.ResumeError(f"{cpath} is the checkpoint of {own}, not of {name} (renamed or "
+        raise ckpt.ForeignCheckpoint(f"{cpath} is the checkpoint of {own}, not of {name} (renamed or "
                                f"copied?); move it back beside {own} or remove it")
     target = os.path.join(os.path.dirname(os.path.abspath(out)), meta["data_file"])
     if target != os.path.abspath(out):
@@ -330,7 +330,7 @@ def check_belongs(found, out: str, data: dict | None) -> None:
     if data is None:
         return
     if data["attrs"].get("run_id") != meta["run_id"] or data["config_toml"] != found.config_toml:
-        raise ckpt.ResumeError(f"{cpath} belongs to another run than {target} (run id "
+        raise ckpt.ForeignCheckpoint(f"{cpath} belongs to another run than {target} (run id "
                                f"{meta['run_id'][:8]}, the file's "
                                f"{str(data['attrs'].get('run_id', 'none'))[:8]}); remove the "
                                f"checkpoint or choose another output")

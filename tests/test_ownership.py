@@ -307,3 +307,18 @@ def test_twenty_kills_at_random_moments_each_resume_bit_for_bit(kill_setup, tmp_
             checkpoint.path_for(out)) else invoke("run", kill_setup["config"], "-o", out, "-q")
         assert res.exit_code == 0, (cycle, text_of(res))
         assert_same_run(kill_setup["ref"], out)
+
+
+@pytest.mark.parametrize("fmt", ["csv", "xdmf"])
+def test_sigterm_during_an_export_leaves_no_file(fmt, kill_setup, tmp_path):
+    src = tmp_path / "src.h5"
+    shutil.copy(kill_setup["ref"], src)
+    before = digest(src)
+    proc, _ = paused_process(["export", src, "--format", fmt], tmp_path, "export")
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert "export interrupted by SIGTERM; nothing was written" in lines_of(err)[-1]
+    assert sorted(os.listdir(tmp_path)) == ["fibernet-paused", "src.h5"] or \
+        sorted(os.listdir(tmp_path)) == ["src.h5"]
+    assert digest(src) == before
