@@ -38,8 +38,7 @@ def main():
         for k_b in (p[P.K_B], 0.0):
             q = p.copy()
             q[P.K_B] = k_b
-            args = (net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg, q, ws.fib_col,
-                    ws.fnode, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib, False)
+            args = (net.arrays(), q, ws.step_scratch(by_thread=False), False)
             compute_forces(*args)
             best = np.inf
             for _ in range(a.repeat):

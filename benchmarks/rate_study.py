@@ -129,7 +129,6 @@ def rate_shape(specs, out):
     from matplotlib.figure import Figure
     fig = Figure(figsize=(5.5, 4))
     ax = fig.add_subplot()
-    lines = ["| reading | d/d0 | " + " | ".join(["rate", "sigma_c"]) + " |", "|---|---|---|---|"]
     table = {}
     for spec in specs:
         label, _, dirs = spec.partition("=")

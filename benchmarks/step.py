@@ -37,28 +37,26 @@ def phases(sim, steps):
     aff = np.ones(3)
     t = dict.fromkeys(PHASES, 0.0)
     w = net.copy()  # on a copy: the state stays that of the total run
-    ch = np.zeros(net.n_fibers, np.bool_)
-    cnt = np.zeros(T.N_COUNTERS, np.int64)
-    q_f, q_P, q_w, q_order, q_of, hit_i, hit_x, hit_n = ws.search_buffers
+    topo = ws.topo_scratch(np.zeros(T.N_COUNTERS, np.int64))._replace(
+        changed=np.zeros(net.n_fibers, np.bool_))
     every = sim.config.numerics.topology_every
     rc = p[P.CUTOFF]
     ncell = np.empty(3, np.int64)
     fn = w.fn.copy()
     fiber_columns(w.fib_nodes, w.Z, w.node_fib, ws.fib_col)
+    per_fiber, per_thread = ws.step_scratch(by_thread=False), ws.step_scratch()
     for s in range(steps):
+        wa = w.arrays()
         t0 = time.perf_counter()
-        compute_forces(w.R, w.edges, w.fib_nodes, w.Z, w.fn, w.fimg, p, ws.fib_col, ws.fnode,
-                       ws.mu, ws.dmu, ws.e_fib, ws.vir_fib, False)
+        compute_forces(wa, p, per_fiber, False)
         t1 = time.perf_counter()
         fn[:] = w.fn
         t2 = time.perf_counter()
         slide(w.Z, fn, ws.mu, ws.dmu, p, dt, ws.delta, ws.slide_count)
         t3 = time.perf_counter()
-        fiber_step(w.R, w.edges, w.fib_nodes, w.Z, w.fn, w.fimg, p, dt, ws.fib_col, ws.fnode,
-                   ws.thread_rows[0], ws.thread_rows[1], ws.e_fib, ws.vir_fib, ws.thread_rows[2],
-                   ws.slide_count)
+        fiber_step(wa, p, dt, per_thread)
         t4 = time.perf_counter()
-        node_step(w.R, w.node_alive, ws.fnode, p, dt, aff, ws.moved, w.meta[1])
+        node_step(wa, per_thread, p, dt, aff)
         t5 = time.perf_counter()
         t["forces"] += t1 - t0
         t["sliding"] += t3 - t2
@@ -66,26 +64,18 @@ def phases(sim, steps):
         t["nodes"] += t5 - t4
         if s % every == 0:
             # the pass of topology_pass, phase by phase
-            ch[:] = False
+            topo.changed[:] = False
             a = time.perf_counter()
-            T.removal_pass(w.fib_nodes, w.Z, w.fn, w.fimg, w.node_slot, w.node_fib,
-                           w.node_alive, w.free_nodes, w.meta, p, ch, cnt)
+            T.removal_pass(wa, p, topo)
             b = time.perf_counter()
-            nq = T.collect_probes(w.R, w.edges, w.fib_nodes, w.Z, w.fn, w.fimg, p, ch, q_f,
-                                  q_P, q_of)
+            nq = T.collect_probes(wa, p, topo)
             cells = T.cell_grid(w.edges, T.PROBE_CELL * rc, ncell)
             cs = np.empty(cells + 1, np.int64)
-            T.bin_probes(q_P, q_f, nq, w.edges, ncell, q_w, cs, q_order)
-            T.strand_hits(w.R, w.edges, w.fib_nodes, w.Z, w.fimg, rc, ncell, cs, q_order, q_w,
-                          hit_i, hit_x, hit_n)
-            start, cg, cj, cx = T.group_candidates(nq, w.n_fibers, hit_i, hit_x, hit_n, w.R,
-                                                   w.edges, w.fib_nodes, w.Z, w.fimg, rc,
-                                                   ncell, cs, q_order, q_w)
+            T.bin_probes(topo, nq, w.edges, ncell, cs)
+            T.strand_hits(wa, topo, rc, ncell, cs)
+            start, cg, cj, cx = T.group_candidates(nq, wa, topo, rc, ncell, cs)
             c = time.perf_counter()
-            T.creation_pass(w.R, w.edges, w.fib_nodes, w.Z, w.fn, w.fimg, w.node_slot,
-                            w.node_fib, w.node_alive, w.node_tag, w.free_nodes, w.meta, p, ch,
-                            cnt, q_of,
-                            q_P, start, cg, cj, cx)
+            T.creation_pass(wa, p, topo, start, cg, cj, cx)
             fiber_columns(w.fib_nodes, w.Z, w.node_fib, ws.fib_col)
             d = time.perf_counter()
             t["removal"] += b - a

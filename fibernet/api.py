@@ -21,22 +21,19 @@ reduced units (``docs/output.md``); ``res.units[name]`` gives each observable's.
 from __future__ import annotations
 
 import os
+import shlex
 from typing import Any
 
 import h5py
 import numpy as np
 
-from .output import (LENGTH_UNIT, OBSERVABLES, TIME_UNIT, OutputError, _open,
-                     _to_python, read)
+from .output import observable_attrs, read
+from .vocabulary import LENGTH, TIME, Stage, column_names, ordered
 
-__all__ = ["Run", "Snapshot", "load"]
-
-_AXES = "xyz"
-# observables whose axes are the box's x, y, z; others get numeric column suffixes
-_SPATIAL = {"edges", "stress"}
+__all__ = ["Run", "Snapshot", "load", "fiber_order", "describe", "describe_checkpoint"]
 
 
-def load(path) -> "Run":
+def load(path) -> Run:
     """Load a fibernet output file (``fibernet run``'s ``OUT.h5``) into a :class:`Run`.
 
     Raises :class:`~fibernet.output.OutputError` with the same one-line message
@@ -46,43 +43,8 @@ def load(path) -> "Run":
     """
     path = os.fspath(path)
     data = read(path)
-    units, descriptions = _observable_attrs(path, data["observables"])
+    units, descriptions = observable_attrs(path, data["observables"])
     return Run(path, data, units, descriptions)
-
-
-def _observable_attrs(path: str, observables: dict) -> tuple[dict, dict]:
-    """The ``unit`` and ``description`` attributes of each ``/observables/<name>/value``."""
-    units: dict[str, str] = {}
-    descriptions: dict[str, str] = {}
-    f = _open(path)
-    try:
-        for name in observables:
-            attrs = f[f"observables/{name}/value"].attrs
-            units[name] = str(_to_python(attrs["unit"])) if "unit" in attrs else ""
-            descriptions[name] = str(_to_python(attrs["description"])) if "description" in attrs else ""
-    except (OSError, KeyError, RuntimeError) as exc:
-        raise OutputError(f"{path}: damaged fibernet output file ({' '.join(str(exc).split())})") from None
-    finally:
-        f.close()
-    return units, descriptions
-
-
-def _column_names(name: str, shape: tuple) -> list[str]:
-    """``edges_x``, ``stress_xy`` (row x, column y), ``Z_hist_3``; C order."""
-    if not shape:
-        return [name]
-    if name in _SPATIAL and all(d == 3 for d in shape):
-        return [f"{name}_{''.join(_AXES[i] for i in idx)}" for idx in np.ndindex(*shape)]
-    return [f"{name}_{'_'.join(map(str, idx))}" for idx in np.ndindex(*shape)]
-
-
-def _ordered(names) -> list[str]:
-    """``stage``, ``d_over_d0``, the rest of OBSERVABLES in order, then others by name
-    (the column order of ``fibernet export --format csv``)."""
-    first = ("stage", "d_over_d0")
-    known = [*first, *(k for k in OBSERVABLES if k not in first)]
-    rank = {k: i for i, k in enumerate(known)}
-    return sorted(names, key=lambda k: (rank.get(k, len(rank)), k))
 
 
 class Run:
@@ -115,7 +77,8 @@ class Run:
         self.path = path
         self._data = data
         obs = data["observables"]
-        self.observables: dict[str, np.ndarray] = {name: obs[name]["value"] for name in _ordered(obs)}
+        # in the column order of ``fibernet export --format csv`` (vocabulary.ordered)
+        self.observables: dict[str, np.ndarray] = {name: obs[name]["value"] for name in ordered(obs)}
         if obs:
             first = obs[next(iter(self.observables))]
             self.step, self.time = first["step"], first["time"]
@@ -181,7 +144,7 @@ class Run:
             value = np.asarray(value)
             shape = value.shape[1:]
             flat = value.reshape(len(value), -1)
-            for j, col in enumerate(_column_names(name, shape)):
+            for j, col in enumerate(column_names(name, shape)):
                 columns[col] = flat[:, j]
         df = pd.DataFrame(columns)
         df.index.name = "sample"
@@ -200,18 +163,15 @@ class Run:
     def config(self):
         """The resolved run configuration as a :class:`fibernet.Config` (or a dict)."""
         if self._config is None:
-            from .config import ConfigError, config_from_dict
+            from .config import Config, ConfigError, tomllib
+            from .errors import one_line
             try:
-                import tomllib
-            except ModuleNotFoundError:  # Python < 3.11
-                import tomli as tomllib  # type: ignore[no-redef]
-            raw = tomllib.loads(self.config_toml)
-            try:
-                self._config = config_from_dict(raw, f"{self.path} (stored config)")
+                self._config = Config.from_toml(self.config_toml, f"{self.path} (stored config)")
             except (ConfigError, ValueError) as exc:
+                raw = tomllib.loads(self.config_toml)  # text that is no TOML raises, as before
                 import warnings
                 warnings.warn(f"{self.path}: the stored config does not validate with this fibernet "
-                              f"({' '.join(str(exc).split())}); returning it as a dict", stacklevel=2)
+                              f"({one_line(exc)}); returning it as a dict", stacklevel=2)
                 self._config = raw
         return self._config
 
@@ -263,6 +223,49 @@ class Run:
         if "fibers" in self.attrs:
             head += f", {self.attrs['fibers']} fibers"
         return head + "\n  " + "\n  ".join(parts) + ">"
+
+
+def fiber_order(fiber, a, b) -> np.ndarray:
+    """Strand rows grouped by fiber and in order along each fiber (a -> b -> ...).
+
+    ``fiber``, ``a``, ``b``: (M,) the fiber of each strand and the nodes (ids or rows,
+    one numbering) at its two ends. Returns (M,) int64 row indices: fibers in
+    increasing order, each fiber's strands chained from the node no strand of it
+    ends at. The snapshot writer stores strands already in this order (the stable
+    sort by fiber is then the answer); only a fiber whose strands were stored
+    otherwise is re-chained. Raises ``ValueError`` naming a fiber whose strands do
+    not form one chain. The one ordering :class:`Snapshot` and the exporter
+    (:func:`fibernet.export.fiber_polylines`) use.
+    """
+    fiber, a, b = np.asarray(fiber), np.asarray(a), np.asarray(b)
+    order = np.argsort(fiber, kind="stable")
+    f, aa, bb = fiber[order], a[order], b[order]
+    same = f[1:] == f[:-1]
+    broken = same & (aa[1:] != bb[:-1])
+    if not broken.any():
+        return order
+    bad = set(f[1:][broken].tolist())
+    out = []
+    starts = np.flatnonzero(np.r_[True, ~same])
+    ends = np.r_[starts[1:], len(f)]
+    for s, e in zip(starts, ends):
+        rows = order[s:e]
+        if f[s] not in bad:
+            out.append(rows)
+            continue
+        nxt = {int(a[r]): int(r) for r in rows}
+        heads = set(nxt) - {int(b[r]) for r in rows}
+        chain = []
+        if len(nxt) == len(rows) and len(heads) == 1:
+            node = heads.pop()
+            while node in nxt and len(chain) <= len(rows):
+                r = nxt[node]
+                chain.append(r)
+                node = int(b[r])
+        if len(chain) != len(rows):
+            raise ValueError(f"the strands of fiber {int(f[s])} do not form a chain")
+        out.append(np.array(chain, dtype=order.dtype))
+    return np.concatenate(out) if out else order
 
 
 class Snapshot:
@@ -335,32 +338,18 @@ class Snapshot:
 
     def strand_vectors(self) -> np.ndarray:
         """(M, 3) true strand vectors ``positions[b] - positions[a] + image * edges`` (r0)."""
-        ab = self.strands
-        return self.positions[ab[:, 1]] - self.positions[ab[:, 0]] + self.image * self.edges
+        # imported here: the kernels package imports numba, which reading a file does not need
+        from .kernels.geometry import strand_vectors
+        pos, ab = self.positions, self.strands
+        return strand_vectors(pos[ab[:, 0]], pos[ab[:, 1]], self.image, self.edges)
 
     def _fiber_order(self) -> np.ndarray:
-        """Strand rows grouped by fiber and in order along each fiber (a -> b -> ...)."""
-        fib = np.asarray(self.fiber)
+        """Strand rows grouped by fiber and in order along each fiber (:func:`fiber_order`)."""
         ab = self.strands
-        order = np.argsort(fib, kind="stable")
-        f, a, b = fib[order], ab[order, 0], ab[order, 1]
-        same = f[1:] == f[:-1]
-        if not np.any(same & (a[1:] != b[:-1])):
-            return order
-        out = []  # stored out of order: chain each fiber from the node no strand ends at
-        for fiber in np.unique(f):
-            rows = order[f == fiber]
-            nxt = {int(ab[r, 0]): int(r) for r in rows}
-            heads = set(nxt) - {int(ab[r, 1]) for r in rows}
-            chain = []
-            node = heads.pop() if len(heads) == 1 and len(nxt) == len(rows) else None
-            while node in nxt and len(chain) < len(rows):
-                chain.append(nxt[node])
-                node = int(ab[nxt[node], 1])
-            if len(chain) != len(rows):
-                raise ValueError(f"snapshot {self.label}: the strands of fiber {int(fiber)} do not form a chain")
-            out.extend(chain)
-        return np.asarray(out, dtype=np.int64)
+        try:
+            return fiber_order(self.fiber, ab[:, 0], ab[:, 1])
+        except ValueError as e:
+            raise ValueError(f"snapshot {self.label}: {e}") from None
 
     def polylines(self) -> list[np.ndarray]:
         """Each fiber's slip-links in order along it, unwrapped: a list of F arrays (Z_f, 3).
@@ -394,11 +383,135 @@ class Snapshot:
                 f"{self.n_nodes} slip-links, {self.n_strands} strands, {self.n_fibers} fibers>")
 
 
+# -- what a file holds (fibernet inspect) -----------------------------------
+
+
+def _count(n: int, word: str) -> str:
+    return f"{n} {word}{'' if n == 1 else 's'}"
+
+
+def _config_line(cfg) -> str:
+    return (f"seed {cfg.seed}; box.L = {cfg.box.L:g}, n_t = {cfg.network.n_t:g}, "
+            f"rate = {cfg.compress.rate:g}, d_final = {cfg.compress.d_final:g}, "
+            f"hold.t = {cfg.hold.t:g}, dt = {cfg.numerics.dt:g}")
+
+
+def _stages(data: dict, cfg) -> str:
+    """How far each stage got, from the samples' ``stage`` and ``d_over_d0``."""
+    obs, attrs, complete = data["observables"], data["attrs"], data["complete"]
+    stage = obs["stage"]["value"] if "stage" in obs else []
+    d = obs["d_over_d0"]["value"] if "d_over_d0" in obs else []
+    labels = [s.get("label", "?") for s in data["snapshots"]]
+    n = {st: sum(1 for s in stage if s == st) for st in Stage}
+    relax = "done" if complete or "relaxed" in labels else (
+        "in progress" if n[Stage.RELAX] else "not started")
+    if "relax_time" in attrs:
+        relax += f", t = {attrs['relax_time']:.4g}" + ("" if attrs.get("relax_settled") else ", t_max")
+    comp_d = [x for x, s in zip(d, stage) if s == Stage.COMPRESS]
+    if complete or (comp_d and abs(comp_d[-1] - cfg.compress.d_final) < 1e-9):
+        comp = "done"
+    elif comp_d:
+        comp = f"in progress, d/d0 = {comp_d[-1]:.4g} of {cfg.compress.d_final:g}"
+    else:
+        comp = "not started"
+    parts = [f"relax {relax} ({_count(n[Stage.RELAX], 'sample')})",
+             f"compress {comp} ({_count(n[Stage.COMPRESS], 'sample')})"]
+    if cfg.hold.t > 0:
+        hold = "done" if complete else ("in progress" if n[Stage.HOLD] else "not started")
+        parts.append(f"hold {hold} ({_count(n[Stage.HOLD], 'sample')})")
+    return "; ".join(parts)
+
+
+def describe(path, data: dict, cfg) -> list[str]:
+    """What ``fibernet inspect PATH`` says of an output file: its lines.
+
+    ``data``: the file as :func:`fibernet.output.read` gives it; ``cfg``: its stored
+    config. Whether it is complete, how far each stage got, its samples and
+    snapshots, its checkpoint (:mod:`fibernet.checkpoint`, beside it or as last
+    noted in the file), the result, resumes, a live writer (:mod:`fibernet.guard`)
+    and the command that made it.
+    """
+    from . import checkpoint, guard
+
+    path = os.fspath(path)
+    obs, attrs, complete = data["observables"], data["attrs"], data["complete"]
+    stage = obs["stage"]["value"] if "stage" in obs else []
+    d = obs["d_over_d0"]["value"] if "d_over_d0" in obs else []
+    labels = [s.get("label", "?") for s in data["snapshots"]]
+    lines = [f"file       : {path}: fibernet output, "
+             + ("complete" if complete else "INCOMPLETE (stopped, killed, failed or still running)"),
+             f"config     : {_config_line(cfg)}",
+             f"stages     : {_stages(data, cfg)}"]
+    if len(stage):
+        last = len(stage) - 1
+        sig = obs["sigma_c"]["value"][last] if "sigma_c" in obs else float("nan")
+        lines.append(f"samples    : {len(stage)}, the last at step {int(obs['stage']['step'][last])}, "
+                     f"t = {float(obs['stage']['time'][last]):.6g}, d/d0 = {float(d[last]):.4f}, "
+                     f"sigma_c = {float(sig):.5g}")
+    else:
+        lines.append("samples    : 0")
+    lines.append(f"snapshots  : {len(labels)}" + (f" ({', '.join(labels)})" if labels else ""))
+    cpath = checkpoint.path_for(path)
+    note = attrs.get("last_checkpoint")
+    if os.path.lexists(cpath):
+        try:
+            c = checkpoint.load(cpath)
+        except checkpoint.CheckpointError as e:
+            lines.append(f"checkpoint : damaged: {e}")
+        else:
+            if complete and c.meta.get("run_id") == attrs.get("run_id"):
+                lines.append(f"checkpoint : {cpath} is left over from the finished run")
+            else:
+                lines.append(f"checkpoint : {cpath}, {c.where}, {c.meta['sim']['pos']['phase']} "
+                             f"({c.meta.get('reason', '?')}, written {c.meta.get('created', '?')})")
+                lines.append(f"resume with: fibernet resume {shlex.quote(path)}")
+    elif isinstance(note, dict):
+        lines.append(f"checkpoint : last at {note.get('where', '?')} ({note.get('reason', '?')}, "
+                     f"written {note.get('created', '?')})"
+                     + ("" if complete else f"; {note.get('file', cpath)} is gone"))
+    else:
+        lines.append("checkpoint : none")
+    if complete and "final_sigma_c" in attrs:
+        lines.append(f"result     : sigma_c = {attrs['final_sigma_c']:.6g} at d/d0 = "
+                     f"{attrs['final_d_over_d0']:.4f}, {attrs.get('steps', '?')} steps, "
+                     f"wall time {attrs.get('wall_time', float('nan')):.1f} s")
+    resumes = attrs.get("resumes")
+    if isinstance(resumes, list) and resumes:
+        lines.append(f"resumed    : {_count(len(resumes), 'time')}, the last at {resumes[-1].get('at', '?')}")
+    owner = guard.owner_of(path)
+    if owner:
+        lines.append(f"running    : being written now by {owner}")
+    if data.get("command"):
+        lines.append(f"command    : {data['command']}")
+    return lines
+
+
+def describe_checkpoint(found, cfg) -> list[str]:
+    """What ``fibernet inspect OUT.ckpt`` says of a checkpoint (a
+    :class:`fibernet.checkpoint.Checkpoint`, ``cfg`` its stored config): its lines."""
+    from . import checkpoint
+
+    meta = found.meta
+    out = meta["out"]
+    labels = [s["label"] for s in out["snapshots"]]
+    lines = [f"file       : {found.path}: fibernet checkpoint of {meta.get('output', '?')}",
+             f"config     : {_config_line(cfg)}",
+             f"state      : {found.where}, {meta['sim']['pos']['phase']} "
+             f"({meta.get('reason', '?')}, written {meta.get('created', '?')})",
+             f"samples    : {out['samples']}",
+             f"snapshots  : {len(labels)}" + (f" ({', '.join(labels)})" if labels else "")]
+    if meta.get("resumes"):
+        lines.append(f"resumed    : {_count(len(meta['resumes']), 'time')} before")
+    if meta.get("code") != checkpoint.code_digest():
+        lines.append("code       : written by other fibernet code than this one")
+    return lines
+
+
 # -- MDAnalysis ------------------------------------------------------------
 
 # fibernet's reduced units, which MDAnalysis has no conversion for: they are read
 # as "no unit" (None), so MDAnalysis leaves the numbers as stored.
-_REDUCED_UNITS = {"length": {LENGTH_UNIT}, "time": {TIME_UNIT}}
+_REDUCED_UNITS = {"length": {LENGTH}, "time": {TIME}}
 _READER = None
 
 

@@ -7,7 +7,7 @@ strands per fiber are ``Z + 1`` (dangling ends counted), so
 ``<n> = n0`` needs ``N_c = F (n_t/n0 - 1) / 2`` contacts.
 
 Instead of tuning a contact distance D_c and re-tuning after dropping contacts
-closer than ``n_min`` in arc length (MODEL.md: one re-tune is not enough), the pairs
+closer than ``n_min`` in arc length (the model notes, shared/MODEL.md in the steering repository: one re-tune is not enough), the pairs
 are taken in order of increasing distance and each is kept unless it lies within
 ``n_min`` (arc) of a rod end or of a contact already kept on either rod, until
 exactly ``N_c`` are kept. ``D_c`` is then the distance of the last one kept, which
@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .kernels import rods as K
+from .kernels.geometry import images_of
+from .kernels.state import NEXT_TAG, USED
 from .network import Network
 
 
@@ -170,9 +172,9 @@ def assemble(centers, dirs, length, edges, pairs, arcs, n_t, c0) -> Network:
     net.node_alive[:nc] = True
     net.node_fib[node, col] = rod
     net.node_slot[node, col] = slot
-    net.meta[1] = nc
+    net.meta[USED] = nc
     net.node_tag[:nc] = np.arange(nc)
-    net.meta[2] = nc
+    net.meta[NEXT_TAG] = nc
     # fiber fractions from arc gaps; ends from the rod ends
     half = 0.5 * length
     net.fn[:] = 0.0
@@ -187,8 +189,8 @@ def assemble(centers, dirs, length, edges, pairs, arcs, n_t, c0) -> Network:
     prev = np.nonzero(inner)[0] - 1
     cur = np.nonzero(inner)[0]
     d_true = frame[cur] - frame[prev]
-    d_wrapped = R[node[cur]] - R[node[prev]]
-    net.fimg[rod[cur], slot[cur]] = np.rint((d_true - d_wrapped) / edges).astype(np.int32)
+    img = images_of(d_true, R[node[prev]], R[node[cur]], edges)
+    net.fimg[rod[cur], slot[cur]] = img.astype(np.int32)
     # n of each strand is its arc gap; fix the round-off so that sum(n) = n_t per fiber
     s = net.fiber_n_sum()
     net.fn[np.arange(n_rods), net.Z] += n_t - s

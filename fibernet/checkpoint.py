@@ -6,9 +6,15 @@ central directory) holding
 
 * ``meta.json``: a JSON document (format marker, the resolved config, where the
   stage loop stands, provenance), stored as bytes;
-* ``sim/...``: the simulation state of :meth:`fibernet.engine.Simulation.state`;
+* ``sim/...``: the simulation state (:func:`sim_state`; its scalars are
+  ``meta["sim"]``);
 * ``out/...``: every sample and snapshot written so far, so that the output file
-  can be rebuilt exactly as far as the checkpoint goes, whatever happened to it.
+  can be rebuilt exactly as far as the checkpoint goes, whatever happened to it
+  (:func:`pack`).
+
+This module owns that layout: what is saved and under which name, both ways
+(:func:`pack` and :func:`sim_state` write it, :class:`Checkpoint` and
+:func:`restore` read it back).
 
 It is written to ``OUT.h5.ckpt.tmp``, flushed to disk, renamed over the old one
 and the directory entry synced: a crash at any moment leaves either the previous
@@ -16,33 +22,45 @@ checkpoint or the new one, never a mixture. ``docs/reliability.md`` has the rest
 """
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import hashlib
 import json
 import math
 import os
 import pathlib
-import tomllib
+import time
 
 import numpy as np
 
-from .config import Config, ConfigError, config_from_dict
-from .output import OutputError
+from .config import Config, ConfigError
+from .errors import one_line
 
 FORMAT = "fibernet-checkpoint"
 FORMAT_VERSION = 1
 SUFFIX = ".ckpt"
 _META = "meta.json"
 
-# Settings that change how a run is carried out but not one bit of what it computes
-# (results do not depend on the thread count; check_every only reads the state), so
-# a run may be resumed with other values of them.
-RESUME_NEUTRAL_KEYS = ("numerics.threads", "numerics.check_every",
-                       "output.checkpoint_every", "output.progress_every")
+# The workspace arrays saved (``sim/ws/<name>``): all the kernels' scratch, since a
+# kernel may carry some of it from one step to the next (the yield flags ``moved``
+# that the next sample reads, the search's hit rows) and a resumed run must then
+# start from the same bits. A new workspace array is added here, or stated below as
+# not saved; a test compares this list with the workspace. Left out: the per-thread
+# rows ``thread_rows`` (mu, dmu, sliding scratch; rewritten before every use, and
+# their number is the thread count, which a resume may change) and the arrays made
+# on demand for diagnostics.
+WORKSPACE_FIELDS = ("fib_col", "fnode", "e_fib", "vir_fib", "slide_count", "moved", "changed",
+                    "q_f", "q_P", "q_w", "q_order", "q_of", "hit_n", "hit_i", "hit_x")
+WORKSPACE_NOT_SAVED = ("thread_rows",)
+# the samples a simulation keeps between safe points (``sim/<key>/<observable>``)
+SAMPLE_FIELDS = ("prev", "relaxed", "final")
 
 
-class CheckpointError(OutputError):
-    """A checkpoint cannot be written or read; the message is one line naming the file."""
+class CheckpointError(Exception):
+    """A checkpoint cannot be written or read; the message is one line naming the file.
+
+    Not an :class:`~fibernet.output.OutputError`: a checkpoint is its own file, and
+    callers that report both say which one failed."""
 
 
 class ResumeError(CheckpointError):
@@ -51,11 +69,6 @@ class ResumeError(CheckpointError):
 
 class ForeignCheckpoint(ResumeError):
     """The checkpoint beside an output belongs to another output or run."""
-
-
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split())
-    return text or type(exc).__name__
 
 
 def path_for(out_path) -> str:
@@ -72,8 +85,8 @@ def code_digest() -> str:
     to an uninterrupted one only if they have not changed in between."""
     here = pathlib.Path(__file__).parent
     h = hashlib.sha1()
-    for p in sorted(here.glob("kernels/*.py")) + [here / n for n in
-                                                  ("engine.py", "network.py", "observables.py")]:
+    for p in sorted(here.glob("kernels/*.py")) + [here / n for n in (
+            "engine.py", "network.py", "observables.py", "checkpoint.py")]:
         h.update(p.name.encode())
         h.update(p.read_bytes())
     return h.hexdigest()[:16]
@@ -96,7 +109,7 @@ def save(path, meta: dict, arrays: dict[str, np.ndarray]) -> None:
     try:
         text = json.dumps(doc, sort_keys=True, allow_nan=True)
     except (TypeError, ValueError) as e:
-        raise CheckpointError(f"{path}: cannot encode checkpoint ({_one_line(e)})") from None
+        raise CheckpointError(f"{path}: cannot encode checkpoint ({one_line(e)})") from None
     members = {_META: np.frombuffer(text.encode("utf-8"), np.uint8)}
     members.update(arrays)
     try:
@@ -111,7 +124,7 @@ def save(path, meta: dict, arrays: dict[str, np.ndarray]) -> None:
             os.remove(tmp)
         except OSError:
             pass
-        why = e.strerror or _one_line(e)
+        why = e.strerror or one_line(e)
         raise CheckpointError(f"{path}: cannot write checkpoint ({why})") from None
 
 
@@ -146,7 +159,7 @@ class Checkpoint:
         return self.meta["config_toml"]
 
     def config(self) -> Config:
-        return config_from_dict(tomllib.loads(self.config_toml), self.path)
+        return Config.from_toml(self.config_toml, self.path)
 
     @property
     def where(self) -> str:
@@ -199,7 +212,7 @@ def load(path) -> Checkpoint:
     except CheckpointError:
         raise
     except Exception as e:
-        raise CheckpointError(f"{path}: damaged or truncated checkpoint ({_one_line(e)})") from None
+        raise CheckpointError(f"{path}: damaged or truncated checkpoint ({one_line(e)})") from None
     return Checkpoint(path, meta, arrays)
 
 
@@ -213,25 +226,154 @@ def peek(path) -> Checkpoint | None:
 # --------------------------------------------------------------------------
 
 
-def _flat(cfg: Config) -> dict:
-    return cfg.flat()
-
-
 def _show(v) -> str:
     if isinstance(v, float) and math.isfinite(v):
         return repr(v)
     return json.dumps(v) if isinstance(v, (list, str)) else str(v)
 
 
-def config_changes(stored: Config, given: Config, neutral=RESUME_NEUTRAL_KEYS) -> list[str]:
-    """``key: stored -> given`` for every key that differs and changes results."""
-    a, b = _flat(stored), _flat(given)
-    return [f"{k}: {_show(a[k])} -> {_show(b.get(k))}" for k in a
-            if k not in neutral and a[k] != b.get(k)]
+def config_changes(stored: Config, given: Config) -> list[str]:
+    """``key: stored -> given`` for every key that differs and changes results
+    (:meth:`Config.changes`)."""
+    return [f"{k}: {_show(a)} -> {_show(b)}" for k, (a, b) in stored.changes(given).items()]
 
 
 def stored_config(text: str, source: str) -> Config:
     try:
-        return config_from_dict(tomllib.loads(text), source)
+        return Config.from_toml(text, source)
     except (ConfigError, ValueError) as e:
-        raise ResumeError(f"{source}: unreadable stored config ({_one_line(e)})") from None
+        raise ResumeError(f"{source}: unreadable stored config ({one_line(e)})") from None
+
+
+# --------------------------------------------------------------------------
+# the layout: what a checkpoint holds, under which names
+# --------------------------------------------------------------------------
+# The dynamics are deterministic once the network is built (the seed is used only
+# there), so the arrays below plus the stage position determine every later sample.
+
+
+def sim_state(sim) -> tuple[dict, dict[str, np.ndarray]]:
+    """The full state of ``sim`` (an :class:`fibernet.engine.Simulation`) as
+    (JSON-able meta, {name: array}); arrays are copies.
+
+    Names: ``net/<field>`` for every array field of the network (its other fields in
+    ``meta["net"]``), ``ws/<name>`` for :data:`WORKSPACE_FIELDS`, ``counters``,
+    ``clock/edges0`` and ``<key>/<observable>`` for the kept samples of
+    :data:`SAMPLE_FIELDS`.
+    """
+    arrays: dict[str, np.ndarray] = {}
+    meta: dict = {"net": {}, "samples": {}}
+    for f in dataclasses.fields(sim.net):
+        v = getattr(sim.net, f.name)
+        if isinstance(v, np.ndarray):
+            arrays[f"net/{f.name}"] = v.copy()
+        else:
+            meta["net"][f.name] = v
+    for name in WORKSPACE_FIELDS:
+        arrays[f"ws/{name}"] = getattr(sim.ws, name).copy()
+    arrays["counters"] = sim.counters.copy()
+    arrays["clock/edges0"] = sim.clock.edges0.copy()
+    for key in SAMPLE_FIELDS:
+        s = getattr(sim, key)
+        if s is not None:
+            meta["samples"][key] = list(s)
+            for name, v in s.items():
+                arrays[f"{key}/{name}"] = np.array(v)
+    c = sim.clock
+    meta.update(
+        clock={"step": int(c.step), "time": float(c.time), "stage": c.stage,
+               "stage_time": float(c.stage_time)},
+        pos=dataclasses.asdict(sim.pos),
+        ws_shape=list(sim.ws.shape),
+        relax_time=float(sim.relax_time), relax_settled=bool(sim.relax_settled),
+        build_info=dataclasses.asdict(sim.build_info),
+        wall_elapsed=time.perf_counter() - sim.wall0,
+    )
+    return meta, arrays
+
+
+def restore(cls, config, meta: dict, arrays):
+    """The simulation (of class ``cls``) that :func:`sim_state` described, ready to run.
+
+    ``config`` must be the one the state was taken with, apart from settings that do
+    not change results. Raises ``ValueError`` (one line) when the state does not fit
+    this version's arrays.
+    """
+    from .build import BuildInfo
+    from .engine import PHASES, Clock, Position
+    from .network import Network
+
+    def get(name):
+        if name not in arrays:
+            raise ValueError(f"state has no array {name!r}")
+        return np.asarray(arrays[name])
+
+    kw = {}
+    for f in dataclasses.fields(Network):
+        kw[f.name] = meta["net"][f.name] if f.name in meta["net"] else get(f"net/{f.name}").copy()
+    net = Network(**kw)
+    sim = cls(config, net=net)
+    saved = {k.partition("/")[2] for k in arrays if k.startswith("ws/")}
+    if saved != set(WORKSPACE_FIELDS):
+        raise ValueError("workspace arrays differ from this version's "
+                         f"({', '.join(sorted(saved ^ set(WORKSPACE_FIELDS)))})")
+    for name in WORKSPACE_FIELDS:
+        a, v = getattr(sim.ws, name), get(f"ws/{name}")
+        if v.dtype != a.dtype or v.ndim != a.ndim:
+            raise ValueError(f"workspace array {name!r} is {v.dtype} {v.shape}, "
+                             f"expected {a.dtype} with {a.ndim} dimensions")
+        setattr(sim.ws, name, v.copy())
+    sim.ws.shape = tuple(meta["ws_shape"])
+    sim.counters[:] = get("counters")
+    c = meta["clock"]
+    sim.clock = Clock(step=int(c["step"]), time=float(c["time"]), stage=c["stage"],
+                      stage_time=float(c["stage_time"]), edges0=get("clock/edges0").copy())
+    sim.pos = Position(**meta["pos"])
+    if sim.pos.phase not in PHASES:
+        raise ValueError(f"unknown phase {sim.pos.phase!r}")
+    for key, names in meta["samples"].items():
+        setattr(sim, key, {n: _plain(get(f"{key}/{n}")) for n in names})
+    sim.relax_time = float(meta["relax_time"])
+    sim.relax_settled = bool(meta["relax_settled"])
+    sim.build_info = BuildInfo(**meta["build_info"])
+    sim.wall0 = time.perf_counter() - float(meta["wall_elapsed"])
+    return sim
+
+
+def _plain(a: np.ndarray):
+    """A stored sample value back as the engine made it: 0-d arrays as Python scalars."""
+    return a.item() if a.ndim == 0 else a.copy()
+
+
+def pack(base: dict, state: tuple[dict, dict], samples: list, snapshots: list,
+         **about) -> tuple[dict, dict[str, np.ndarray]]:
+    """(meta, arrays) of a checkpoint, for :func:`save`.
+
+    ``base``: the run's provenance (run id, config, versions, files); ``state``: the
+    simulation's :func:`sim_state`; ``samples``: ``[(step, time, sample)]`` and
+    ``snapshots``: ``Writer.write_snapshot`` keyword dicts, everything written to the
+    output so far; ``about``: where and why (``reason``, ``created``, ``where``,
+    ``stage``). Samples go to ``out/step``, ``out/time`` and ``out/sample/<name>``
+    (one row each), snapshot arrays to ``out/snap/<k>/<name>`` and their other values
+    to ``meta["out"]["snapshots"]``: what :meth:`Checkpoint.samples` and
+    :meth:`Checkpoint.snapshots` read back.
+    """
+    sim_meta, sim_arrays = state
+    arrays = {f"sim/{k}": v for k, v in sim_arrays.items()}
+    keys = list(samples[0][2]) if samples else []
+    arrays["out/step"] = np.array([s[0] for s in samples], np.int64)
+    arrays["out/time"] = np.array([s[1] for s in samples], np.float64)
+    for k in keys:
+        arrays[f"out/sample/{k}"] = np.stack([np.asarray(s[2][k]) for s in samples])
+    snap_attrs = []
+    for i, snap in enumerate(snapshots):
+        attrs = {}
+        for k, v in snap.items():
+            if isinstance(v, np.ndarray):
+                arrays[f"out/snap/{i}/{k}"] = v
+            else:
+                attrs[k] = v.item() if isinstance(v, np.generic) else v
+        snap_attrs.append(attrs)
+    meta = dict(base, **about, sim=sim_meta,
+                out={"samples": len(samples), "sample_keys": keys, "snapshots": snap_attrs})
+    return meta, arrays

@@ -10,7 +10,8 @@ from importlib import resources
 import click
 
 from . import __version__
-from .config import ConfigError, load_config
+from .config import RESULT_NEUTRAL_KEYS, ConfigError, load_config
+from .errors import one_line
 
 
 class UserError(click.ClickException):
@@ -97,7 +98,7 @@ def _one_line_usage(e: click.UsageError) -> click.ClickException:
         names.append(ctx.info_name)
         ctx = ctx.parent
     command = " ".join(["fibernet", *reversed(names)])
-    text = " ".join(e.format_message().split()).rstrip(".")
+    text = one_line(e.format_message()).rstrip(".")
     return UserError(f"{text[:1].lower()}{text[1:]} (see {command} --help)")
 
 
@@ -176,8 +177,6 @@ def run(config, out, overrides, overwrite, resume, quiet):
       fibernet run configs/paper.toml --set hold.t=50 --overwrite
       fibernet run configs/paper.toml -o paper.h5 --resume     # in a requeued batch job
     """
-    from . import checkpoint
-
     path = config or default_config_path()
     cfg = _load(path, overrides)
     if out is None:
@@ -187,19 +186,16 @@ def run(config, out, overrides, overwrite, resume, quiet):
     if resume and overwrite:
         raise UserError("--resume and --overwrite exclude each other")
     if not resume and not overwrite:
-        from .runner import is_empty_start
+        from .checkpoint import CheckpointError
+        from .output import OutputError
+        from .runner import check_new_run
 
-        from .output import is_complete
-
-        cpath = checkpoint.path_for(out)
-        if os.path.lexists(cpath) and not is_complete(out):
-            raise UserError(f"{cpath} holds a checkpoint of an unfinished run of {out}; use --resume "
-                            f"to continue it or --overwrite to start over")
-        if os.path.lexists(out) and not is_empty_start(out):
-            raise UserError(f"output file {out} exists; use --overwrite to replace it or -o to choose another")
-        if os.path.lexists(out) and not quiet:
-            click.echo(f"fibernet: {out} holds no sample of an earlier run that stopped before its "
-                       f"first checkpoint; replacing it", err=True)
+        try:
+            note = check_new_run(out)
+        except (CheckpointError, OutputError) as e:
+            raise UserError(str(e)) from None
+        if note and not quiet:
+            click.echo(f"fibernet: {note}", err=True)
     _run(cfg, out, overwrite=overwrite, resume=resume, quiet=quiet)
 
 
@@ -306,8 +302,8 @@ def _raise_on_signals():
 @main.command("resume")
 @click.argument("output", type=click.Path())
 @click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE",
-              help="Change a setting that does not change results (numerics.threads, "
-                   "numerics.check_every, output.checkpoint_every, output.progress_every).")
+              help=f"Change a setting that does not change results "
+                   f"({', '.join(RESULT_NEUTRAL_KEYS)}).")
 @click.option("-q", "--quiet", is_flag=True, help="No progress output, no warnings and no summary.")
 def resume_command(output, overrides, quiet):
     """Continue the run of OUTPUT from its checkpoint OUTPUT.ckpt.
@@ -330,7 +326,7 @@ def resume_command(output, overrides, quiet):
         raise UserError(f"{output}: is a directory")
     try:
         state, found = resume_state(output)
-    except OutputError as e:
+    except (checkpoint.CheckpointError, OutputError) as e:
         hint = "" if isinstance(e, checkpoint.ForeignCheckpoint) else \
             " (--overwrite with fibernet run starts the run over)"
         raise UserError(f"{e}{hint}") from None
@@ -344,7 +340,7 @@ def resume_command(output, overrides, quiet):
     source = found.path if state == "checkpoint" else output
     try:
         cfg = checkpoint.stored_config(toml, source)
-    except OutputError as e:
+    except checkpoint.CheckpointError as e:
         raise UserError(str(e)) from None
     cfg = _checked(_neutral_overrides(cfg, overrides))
     if state == "checkpoint" and found.meta.get("code") != checkpoint.code_digest() and not quiet:
@@ -355,14 +351,12 @@ def resume_command(output, overrides, quiet):
 
 
 def _neutral_overrides(cfg, overrides):
-    from .checkpoint import RESUME_NEUTRAL_KEYS
-
     keys = []
     for item in overrides:
         key = item.partition("=")[0].strip()
         # an empty key is left to load_config, which names it as such
-        if key and key not in RESUME_NEUTRAL_KEYS:
-            raise UserError(f"--set {key}: resume can change only {', '.join(RESUME_NEUTRAL_KEYS)}; "
+        if key and key not in RESULT_NEUTRAL_KEYS:
+            raise UserError(f"--set {key}: resume can change only {', '.join(RESULT_NEUTRAL_KEYS)}; "
                             f"other keys change the results (start a new run for them)")
         keys.append(key)
     if not keys:
@@ -503,14 +497,10 @@ def _sweep(parameter, kind, base, values, out_dir, replicas, jobs, executor, sch
             click.echo(f"{p.index}\t{sw.format_value(parameter, p.value)}\t{p.path}")
         return
 
-    if scheduler is not None and executor is None:
-        executor = "dask"
-    if executor is None:
-        executor = "process" if jobs > 1 else "serial"
-    if scheduler is not None and executor != "dask":
-        raise UserError("--scheduler needs --executor dask")
-    if executor == "dask" and scheduler is None:
-        scheduler = "local"
+    try:
+        executor, scheduler = sw.choose_executor(executor, jobs, scheduler)
+    except sw.SweepError as e:
+        raise UserError(str(e)) from None
 
     task = None
     if task_id is not None and task_id.strip().lower() not in ("", "all") and not summarize:
@@ -526,7 +516,7 @@ def _sweep(parameter, kind, base, values, out_dir, replicas, jobs, executor, sch
         os.makedirs(out_dir, exist_ok=True)
         sw.write_manifest(plan, out_dir, cfg, replicas)
     except OSError as e:
-        raise UserError(f"cannot write to {out_dir} ({' '.join(str(e).split())})") from None
+        raise UserError(f"cannot write to {out_dir} ({one_line(e)})") from None
     echo = None if quiet else _echo_err
 
     if summarize:
@@ -576,7 +566,7 @@ def _write_summary(sw, plan, out_dir, echo, report=True):
     try:
         paths, problems = sw.summarize(plan, out_dir)
     except OSError as e:
-        raise UserError(f"cannot write the summary in {out_dir} ({' '.join(str(e).split())})") from None
+        raise UserError(f"cannot write the summary in {out_dir} ({one_line(e)})") from None
     if echo:
         echo(f"summary: {', '.join(paths)}")
     if report and problems:
@@ -661,28 +651,16 @@ def inspect_command(file):
       fibernet inspect paper.h5
       fibernet inspect paper.h5.ckpt
     """
-    from . import checkpoint
+    from . import api, checkpoint
     from .output import OutputError, read
 
     if file.endswith(checkpoint.SUFFIX) and not os.path.isdir(file):
         try:
             c = checkpoint.load(file)
             cfg = checkpoint.stored_config(c.config_toml, file)
-        except OutputError as e:
+        except checkpoint.CheckpointError as e:
             raise UserError(str(e)) from None
-        out = c.meta["out"]
-        labels = [s["label"] for s in out["snapshots"]]
-        lines = [f"file       : {file}: fibernet checkpoint of {c.meta.get('output', '?')}",
-                 f"config     : {_config_line(cfg)}",
-                 f"state      : {c.where}, {c.meta['sim']['pos']['phase']} "
-                 f"({c.meta.get('reason', '?')}, written {c.meta.get('created', '?')})",
-                 f"samples    : {out['samples']}",
-                 f"snapshots  : {len(labels)}" + (f" ({', '.join(labels)})" if labels else "")]
-        if c.meta.get("resumes"):
-            lines.append(f"resumed    : {_count(len(c.meta['resumes']), 'time')} before")
-        if c.meta.get("code") != checkpoint.code_digest():
-            lines.append("code       : written by other fibernet code than this one")
-        click.echo("\n".join(lines))
+        click.echo("\n".join(api.describe_checkpoint(c, cfg)))
         return
     try:
         data = read(file)
@@ -693,95 +671,9 @@ def inspect_command(file):
         raise UserError(str(e)) from None
     try:
         cfg = checkpoint.stored_config(data["config_toml"], file)
-    except OutputError as e:
+    except checkpoint.CheckpointError as e:
         raise UserError(str(e)) from None
-    click.echo("\n".join(_describe(file, data, cfg)))
-
-
-def _count(n: int, word: str) -> str:
-    return f"{n} {word}{'' if n == 1 else 's'}"
-
-
-def _config_line(cfg) -> str:
-    return (f"seed {cfg.seed}; box.L = {cfg.box.L:g}, n_t = {cfg.network.n_t:g}, "
-            f"rate = {cfg.compress.rate:g}, d_final = {cfg.compress.d_final:g}, "
-            f"hold.t = {cfg.hold.t:g}, dt = {cfg.numerics.dt:g}")
-
-
-def _describe(file, data, cfg) -> list[str]:
-    from . import checkpoint, guard
-    from .output import OutputError
-
-    obs = data["observables"]
-    attrs = data["attrs"]
-    complete = data["complete"]
-    stage = obs["stage"]["value"] if "stage" in obs else []
-    d = obs["d_over_d0"]["value"] if "d_over_d0" in obs else []
-    labels = [s.get("label", "?") for s in data["snapshots"]]
-    lines = [f"file       : {file}: fibernet output, "
-             + ("complete" if complete else "INCOMPLETE (stopped, killed, failed or still running)"),
-             f"config     : {_config_line(cfg)}"]
-    n_relax = sum(1 for s in stage if s == 0)
-    n_comp = sum(1 for s in stage if s == 1)
-    n_hold = sum(1 for s in stage if s == 2)
-    relax = "done" if complete or "relaxed" in labels else ("in progress" if n_relax else "not started")
-    if "relax_time" in attrs:
-        relax += f", t = {attrs['relax_time']:.4g}" + ("" if attrs.get("relax_settled") else ", t_max")
-    comp_d = [x for x, s in zip(d, stage) if s == 1]
-    if complete or (comp_d and abs(comp_d[-1] - cfg.compress.d_final) < 1e-9):
-        comp = "done"
-    elif comp_d:
-        comp = f"in progress, d/d0 = {comp_d[-1]:.4g} of {cfg.compress.d_final:g}"
-    else:
-        comp = "not started"
-    parts = [f"relax {relax} ({_count(n_relax, 'sample')})",
-             f"compress {comp} ({_count(n_comp, 'sample')})"]
-    if cfg.hold.t > 0:
-        hold = "done" if complete else ("in progress" if n_hold else "not started")
-        parts.append(f"hold {hold} ({_count(n_hold, 'sample')})")
-    lines.append("stages     : " + "; ".join(parts))
-    if len(stage):
-        last = len(stage) - 1
-        sig = obs["sigma_c"]["value"][last] if "sigma_c" in obs else float("nan")
-        lines.append(f"samples    : {len(stage)}, the last at step {int(obs['stage']['step'][last])}, "
-                     f"t = {float(obs['stage']['time'][last]):.6g}, d/d0 = {float(d[last]):.4f}, "
-                     f"sigma_c = {float(sig):.5g}")
-    else:
-        lines.append("samples    : 0")
-    lines.append(f"snapshots  : {len(labels)}" + (f" ({', '.join(labels)})" if labels else ""))
-    cpath = checkpoint.path_for(file)
-    note = attrs.get("last_checkpoint")
-    if os.path.lexists(cpath):
-        try:
-            c = checkpoint.load(cpath)
-        except OutputError as e:
-            lines.append(f"checkpoint : damaged: {e}")
-        else:
-            if complete and c.meta.get("run_id") == attrs.get("run_id"):
-                lines.append(f"checkpoint : {cpath} is left over from the finished run")
-            else:
-                lines.append(f"checkpoint : {cpath}, {c.where}, {c.meta['sim']['pos']['phase']} "
-                             f"({c.meta.get('reason', '?')}, written {c.meta.get('created', '?')})")
-                lines.append(f"resume with: fibernet resume {shlex.quote(file)}")
-    elif isinstance(note, dict):
-        lines.append(f"checkpoint : last at {note.get('where', '?')} ({note.get('reason', '?')}, "
-                     f"written {note.get('created', '?')})"
-                     + ("" if complete else f"; {note.get('file', cpath)} is gone"))
-    else:
-        lines.append("checkpoint : none")
-    if complete and "final_sigma_c" in attrs:
-        lines.append(f"result     : sigma_c = {attrs['final_sigma_c']:.6g} at d/d0 = "
-                     f"{attrs['final_d_over_d0']:.4f}, {attrs.get('steps', '?')} steps, "
-                     f"wall time {attrs.get('wall_time', float('nan')):.1f} s")
-    resumes = attrs.get("resumes")
-    if isinstance(resumes, list) and resumes:
-        lines.append(f"resumed    : {_count(len(resumes), 'time')}, the last at {resumes[-1].get('at', '?')}")
-    owner = guard.owner_of(file)
-    if owner:
-        lines.append(f"running    : being written now by {owner}")
-    if data.get("command"):
-        lines.append(f"command    : {data['command']}")
-    return lines
+    click.echo("\n".join(api.describe(file, data, cfg)))
 
 
 # --------------------------------------------------------------------------
@@ -813,7 +705,8 @@ def plot_command(inputs, out, quantity, van_wyk):
       fibernet plot a.h5 b.h5 -o ab.svg
     """
     from .output import OutputError
-    from .plot import PlotError, plot as make_plot
+    from .plot import PlotError
+    from .plot import plot as make_plot
 
     if out is None:
         where = inputs[0] if len(inputs) == 1 and os.path.isdir(inputs[0]) else ""
@@ -823,7 +716,7 @@ def plot_command(inputs, out, quantity, van_wyk):
     except (PlotError, OutputError) as e:
         raise UserError(str(e)) from None
     except OSError as e:
-        raise UserError(f"cannot write {out} ({' '.join(str(e).split())})") from None
+        raise UserError(f"cannot write {out} ({one_line(e)})") from None
     click.echo(f"wrote {out}", err=True)
 
 

@@ -11,7 +11,6 @@ Regenerate the docs with ``python -m fibernet.config > docs/config.md``.
 
 from __future__ import annotations
 
-import dataclasses
 import difflib
 import math
 import numbers
@@ -26,6 +25,9 @@ try:
 except ModuleNotFoundError:  # Python < 3.11
     import tomli as tomllib  # type: ignore[no-redef]
 
+from .errors import one_line
+from .vocabulary import DENSITY, ENERGY, FORCE, FRACTION, LENGTH, RATE, TIME, WALL
+
 __all__ = [
     "ConfigError",
     "Range",
@@ -35,6 +37,7 @@ __all__ = [
     "FIELDS",
     "SECTIONS",
     "CROSS_CHECKS",
+    "RESULT_NEUTRAL_KEYS",
     "BoxConfig",
     "NetworkConfig",
     "ModelConfig",
@@ -64,17 +67,13 @@ class ConfigError(Exception):
     """
 
     def __init__(self, source: str, key: str | None, message: str):
-        self.source = _one_line(str(source))
-        self.key = None if key is None else _one_line(str(key))
-        self.message = _one_line(str(message))
+        # one_line knows every line-breaking character (\v, \x85, \u2028...) that
+        # user-supplied keys or TOML messages might smuggle in
+        self.source = one_line(str(source))
+        self.key = None if key is None else one_line(str(key))
+        self.message = one_line(str(message))
         parts = [self.source] + ([self.key] if self.key is not None else []) + [self.message]
         super().__init__(": ".join(parts))
-
-
-def _one_line(text: str) -> str:
-    # splitlines() knows every line-breaking character (\v, \x85, \u2028...)
-    # that user-supplied keys or TOML messages might smuggle in.
-    return " ".join(part.strip() for part in text.splitlines()) if text else text
 
 
 # --------------------------------------------------------------------------
@@ -122,7 +121,11 @@ class Field:
     ``key`` is the dotted path (``"model.F_y"``; top-level keys have no dot).
     For ``FLOATS`` the range applies to every element and ``length`` (if not
     ``None``) fixes the array length. ``default_from`` names the key whose
-    resolved value is used when this one is absent.
+    resolved value is used when this one is absent. ``neutral`` marks a key that
+    changes how a run is carried out but not one bit of what it computes (results
+    do not depend on the thread count; the invariant checks and the wall-clock
+    cadences only read the state): a run may be resumed, and a sweep point's file
+    counts as its result, with other values of it.
     """
 
     key: str
@@ -134,6 +137,7 @@ class Field:
     choices: tuple[str, ...] = ()
     length: int | None = None
     default_from: str | None = None
+    neutral: bool = False
 
     @property
     def section(self) -> str:
@@ -162,9 +166,9 @@ class Field:
 
 _POS = Range(lo=0, lo_open=True)
 _NONNEG = Range(lo=0)
-_TIME = "zeta n0/k_e"
-_ENERGY = "k_e r0^2/n0"
-_FORCE = "k_e r0/n0"
+_TIME = TIME
+_ENERGY = ENERGY
+_FORCE = FORCE
 
 SECTIONS: dict[str, str] = {
     "": "Top-level keys.",
@@ -182,11 +186,11 @@ SCHEMA: tuple[Field, ...] = (
     Field("seed", INT, 0, "-", "Random seed; the whole run is reproducible from it.",
           Range(0, 2**32 - 1)),
     # Numba's np.random.seed() takes a uint32, hence the upper bound above.
-    Field("box.L", FLOAT, 16.0, "r0", "Edge of the initial cubic box.", _POS),
-    Field("network.n_t", FLOAT, 10.0, "n0",
+    Field("box.L", FLOAT, 16.0, LENGTH, "Edge of the initial cubic box.", _POS),
+    Field("network.n_t", FLOAT, 10.0, FRACTION,
           "Fiber length: total strand content n summed along one fiber.",
           Range(lo=1.0, lo_open=True)),
-    Field("network.strand_density", FLOAT, 10.0, "r0^-3",
+    Field("network.strand_density", FLOAT, 10.0, DENSITY,
           "Strands (dangling ends included) per unit volume before relaxation.", _POS),
     Field("model.k_e", FLOAT, 1.0, "reference",
           "Strand spring constant; its value sets the energy scale.", _POS),
@@ -215,14 +219,14 @@ SCHEMA: tuple[Field, ...] = (
           '(stiffness k_e/n^2); "hookean" = 0.5 k_e n (r/n - r0/n0)^2 (stiffness k_e/n, an elastic '
           'rod of length proportional to n).',
           choices=("paper", "hookean")),
-    Field("model.end_window", FLOATS, (0.5, 1.5), "n0",
+    Field("model.end_window", FLOATS, (0.5, 1.5), FRACTION,
           "Dangling-end content window `[lo, hi]` with `0 < lo < hi`: an end longer than `hi` "
           "creates a slip-link, one shorter than `lo` releases its last slip-link.",
           _POS, length=2),
-    Field("model.contact_cutoff", FLOAT, 1.0, "r0",
+    Field("model.contact_cutoff", FLOAT, 1.0, LENGTH,
           "Search radius for the partner of a new slip-link.", _POS),
     Field("numerics.dt", FLOAT, 0.01, _TIME, "Time step.", _POS),
-    Field("numerics.n_min", FLOAT, 0.05, "n0",
+    Field("numerics.n_min", FLOAT, 0.05, FRACTION,
           "Smallest strand content any strand may reach; below `model.end_window[0]`.", _POS),
     Field("numerics.topology_every", INT, 10, "steps",
           "Time steps between topology passes (slip-link creation and removal). 10 changes "
@@ -230,9 +234,10 @@ SCHEMA: tuple[Field, ...] = (
     Field("numerics.yield_cap", BOOL, True, "-",
           "Stop each implicit node and sliding step at the linearised yield surface instead of "
           "letting stiff links jump past it (docs/model.md: makes sigma_c converge in dt)."),
-    Field("numerics.threads", INT, 0, "-", "Numba threads; 0 uses all cores.", _NONNEG),
+    Field("numerics.threads", INT, 0, "-", "Numba threads; 0 uses all cores.", _NONNEG,
+          neutral=True),
     Field("numerics.check_every", INT, 0, "steps",
-          "Time steps between invariant checks; 0 never checks.", _NONNEG),
+          "Time steps between invariant checks; 0 never checks.", _NONNEG, neutral=True),
     Field("relax.t_max", FLOAT, 200.0, _TIME, "Maximum relaxation time.", _NONNEG),
     Field("relax.t_min", FLOAT, 20.0, _TIME,
           "Minimum relaxation time before settling is tested; at most `relax.t_max`.", _NONNEG),
@@ -241,7 +246,7 @@ SCHEMA: tuple[Field, ...] = (
           "stress norm between successive checks are all below this.", _POS),
     Field("relax.sample_dt", FLOAT, 5.0, _TIME,
           "Time between samples (and settling checks) during relaxation.", _POS),
-    Field("compress.rate", FLOAT, 1e-2, "k_e/(zeta n0)",
+    Field("compress.rate", FLOAT, 1e-2, RATE,
           "Hencky biaxial strain rate, magnitude of d(ln d)/dt.", _POS),
     Field("compress.d_final", FLOAT, 0.3, "-",
           "Final compression ratio d/d0 (d: box edge along the compression axis).",
@@ -254,13 +259,17 @@ SCHEMA: tuple[Field, ...] = (
     Field("output.snapshots", FLOATS, (0.9, 0.7, 0.5), "-",
           "Values of d/d0 at which network snapshots are written; a snapshot is also always "
           "written after relaxation and at the end.", Range(0, 1, lo_open=True)),
-    Field("output.checkpoint_every", FLOAT, 300.0, "s (wall)",
-          "Wall-clock time between checkpoints; 0 disables periodic checkpoints.", _NONNEG),
-    Field("output.progress_every", FLOAT, 5.0, "s (wall)",
-          "Wall-clock time between plain progress log lines.", _POS),
+    Field("output.checkpoint_every", FLOAT, 300.0, f"{WALL} (wall)",
+          "Wall-clock time between checkpoints; 0 disables periodic checkpoints.", _NONNEG,
+          neutral=True),
+    Field("output.progress_every", FLOAT, 5.0, f"{WALL} (wall)",
+          "Wall-clock time between plain progress log lines.", _POS, neutral=True),
 )
 
 FIELDS: dict[str, Field] = {f.key: f for f in SCHEMA}
+
+# The keys that do not change results (``Field.neutral``), in schema order.
+RESULT_NEUTRAL_KEYS: tuple[str, ...] = tuple(f.key for f in SCHEMA if f.neutral)
 
 
 @dataclass(frozen=True)
@@ -451,9 +460,27 @@ class Config:
                 out[section] = value
         return out
 
+    def changes(self, other: Config) -> dict[str, tuple[Any, Any]]:
+        """``{key: (value here, value in other)}`` for every key whose values differ and
+        that changes results (keys marked ``neutral`` in ``SCHEMA`` are left out), in
+        schema order: whether ``other`` computes the same run as this config."""
+        a, b = self.flat(), other.flat()
+        return {k: (a[k], b.get(k)) for k in a
+                if not FIELDS[k].neutral and a[k] != b.get(k)}
+
     def to_toml(self) -> str:
         """Fully resolved TOML text; loading it gives an equal ``Config``."""
         return _dict_to_toml(self.to_dict())
+
+    @classmethod
+    def from_toml(cls, text: str, source: str = "<toml>") -> Config:
+        """The config of TOML ``text`` (a stored ``config_toml``, ``to_toml()``'s output).
+
+        As :func:`config_from_dict` of the parsed text: ``ConfigError`` naming
+        ``source`` for an invalid config; text that is no TOML raises the parser's
+        ``TOMLDecodeError`` (a ``ValueError``), as ``tomllib.loads`` does.
+        """
+        return config_from_dict(tomllib.loads(text), source)
 
     def replace(self, **changes: Any) -> Config:
         """Validated copy with dotted keys changed: ``cfg.replace(**{"network.n_t": 20.0})``.
@@ -472,14 +499,6 @@ class Config:
             section, _, name = key.rpartition(".")
             (raw[section] if section else raw)[name] = value
         return _build(raw, "<replace>", lambda k: k)
-
-
-for _section, _cls in _SECTION_CLASSES.items():
-    _names = [f.name for f in dataclasses.fields(_cls)]
-    assert _names == [f.name for f in SCHEMA if f.section == _section], _section
-assert list(SECTIONS) == [""] + list(_SECTION_CLASSES)
-assert [f.key for f in SCHEMA if not f.section] == ["seed"]
-del _section, _cls, _names
 
 
 # --------------------------------------------------------------------------
@@ -835,7 +854,7 @@ def reference_markdown() -> str:
         "(`--set model.end_window=[0.4,1.6]`) or else taken as a plain string",
         "(`--set model.stretch=hookean`). Overrides are validated like the file.",
         "",
-        "Units: length `r0`, energy `k_e r0^2/n0`, time `zeta n0/k_e`, strand content `n0`;",
+        f"Units: length `{LENGTH}`, energy `{ENERGY}`, time `{TIME}`, strand content `{FRACTION}`;",
         "`reference` marks the four parameters that define these scales.",
         "Booleans are never accepted as numbers; an integer is accepted where a float is",
         "expected, but not the other way round. NaN and infinity are rejected everywhere.",
@@ -872,6 +891,18 @@ def reference_markdown() -> str:
     out.append("")
     for cc in CROSS_CHECKS:
         out.append(f"- `{cc.key}`: {cc.doc}")
+    out.append("")
+    out.append("## Keys that do not change results")
+    out.append("")
+    out.append("These change how a run is carried out, not one bit of what it computes: "
+               "`fibernet resume --set`")
+    out.append("may change them, and a sweep point's finished file that differs from its "
+               "point only in them")
+    out.append("is still its result.")
+    out.append("")
+    for f in SCHEMA:
+        if f.neutral:
+            out.append(f"- `{f.key}`")
     out.append("")
     out.append("## Defaults as TOML")
     out.append("")

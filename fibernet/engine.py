@@ -8,7 +8,6 @@ deciding when to stop.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -22,10 +21,11 @@ from .kernels import params as kparams
 from .kernels import topology as ktopo
 from .kernels.forces import compute_forces, fiber_columns
 from .kernels.motion import all_finite
+from .kernels.state import USED, StepScratch, TopoScratch
 from .kernels.step import NEED_CAPACITY, run_steps
 from .network import Network
+from .vocabulary import STAGES
 
-STAGES = ("relax", "compress", "hold")
 PHASES = STAGES + ("final", "done")  # final: the closing sample and snapshot
 MAX_CHUNK = 200  # steps between returns to Python, so progress stays live
 # contact-search hits stored per fiber; a fiber with more is searched again (in
@@ -102,7 +102,11 @@ _ON_DEMAND = {
 
 
 class Workspace:
-    """Scratch arrays of the kernels, sized to the network's capacities."""
+    """Scratch arrays of the kernels, sized to the network's capacities.
+
+    Kept as plain attributes (checkpoints save them by name); the kernels take them
+    as the records :meth:`step_scratch` and :meth:`topo_scratch` build.
+    """
 
     def __init__(self, net: Network):
         self.fit(net)
@@ -145,10 +149,20 @@ class Workspace:
             made[name] = np.zeros(shape(*self.shape))
         return made[name]
 
-    @property
-    def search_buffers(self) -> tuple:
-        return (self.q_f, self.q_P, self.q_w, self.q_order, self.q_of,
-                self.hit_i, self.hit_x, self.hit_n)
+    def step_scratch(self, by_thread: bool = True) -> StepScratch:
+        """Force, sliding and motion scratch as the kernels take it: mu, dmu and the
+        sliding scratch one row per thread (the step loop, ``compute_forces(...,
+        by_thread=True)``), or one row per fiber, kept (``by_thread=False``)."""
+        rows = self.thread_rows if by_thread else (self.mu, self.dmu, self.delta)
+        return StepScratch(fib_col=self.fib_col, fnode=self.fnode, mu=rows[0], dmu=rows[1],
+                           delta=rows[2], e_fib=self.e_fib, vir_fib=self.vir_fib,
+                           slide_count=self.slide_count, moved=self.moved)
+
+    def topo_scratch(self, counters: np.ndarray) -> TopoScratch:
+        """The topology pass's scratch, adding its events to ``counters``."""
+        return TopoScratch(changed=self.changed, counters=counters, q_f=self.q_f,
+                           q_P=self.q_P, q_w=self.q_w, q_order=self.q_order, q_of=self.q_of,
+                           hit_i=self.hit_i, hit_x=self.hit_x, hit_n=self.hit_n)
 
 
 @dataclass
@@ -213,14 +227,11 @@ class Simulation:
         done = 0
         while done < nsteps:
             self._ensure_capacity()
+            # records built afresh: capacity growth may have replaced arrays
             k, status = run_steps(
-                net.R, net.node_alive, net.node_fib, net.node_slot, net.node_tag, net.free_nodes,
-                net.meta,
-                net.fib_nodes, net.Z, net.fn, net.fimg, net.edges, c.edges0, self.p,
-                dt, rate, c.stage_time, c.step, nsteps - done, self.config.numerics.topology_every,
-                ws.fib_col, ws.fnode, ws.thread_rows[0], ws.thread_rows[1], ws.e_fib, ws.vir_fib,
-                ws.thread_rows[2], ws.slide_count, ws.moved, ws.changed, self.counters,
-                *ws.search_buffers)
+                net.arrays(), ws.step_scratch(), ws.topo_scratch(self.counters), self.p,
+                c.edges0, dt, rate, c.stage_time, c.step, nsteps - done,
+                self.config.numerics.topology_every)
             done += k
             c.step += k
             c.time += k * dt
@@ -251,9 +262,7 @@ class Simulation:
         net, ws = self.net, self.ws
         self._ensure_capacity()
         fiber_columns(net.fib_nodes, net.Z, net.node_fib, ws.fib_col)
-        compute_forces(net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg, self.p,
-                       ws.fib_col, ws.fnode, ws.thread_rows[0], ws.thread_rows[1], ws.e_fib,
-                       ws.vir_fib, True, True)
+        compute_forces(net.arrays(), self.p, ws.step_scratch(by_thread=True), True, True)
         V = float(np.prod(net.edges))
         stress = ws.vir_fib.sum(axis=0) / V
         return float(ws.e_fib[:, 0].sum()), float(ws.e_fib[:, 1].sum()), stress
@@ -281,7 +290,7 @@ class Simulation:
             "rejected": int(self.counters[ktopo.REJECTED]),
             "unmatched": int(self.counters[ktopo.UNMATCHED]),
             "sliding_fraction": float(self.ws.slide_count.sum() / max(2 * nodes, 1)),
-            "yield_fraction": float(self.ws.moved[: net.meta[1]].sum() / max(nodes, 1)),
+            "yield_fraction": float(self.ws.moved[: net.meta[USED]].sum() / max(nodes, 1)),
             "wall_time": time.perf_counter() - self.wall0,
         }
         self.counters[:] = 0
@@ -303,90 +312,26 @@ class Simulation:
             end_n=net.end_n(), fiber_Z=net.Z.astype(np.int64))
 
     # ---- state for checkpoints ------------------------------------------------------
-    # The dynamics are deterministic once the network is built (the seed is used only
-    # there), so the arrays below plus the stage position determine every later sample.
-    # Network and workspace are saved field by field, all of them: scratch that a
-    # kernel may carry from one step to the next (cell lists, yield flags read by the
-    # next sample) is then never forgotten when a field is added.
-    _SAMPLES = ("prev", "relaxed", "final")
-
+    # What is saved, and under which names, is the checkpoint format's
+    # (fibernet.checkpoint.sim_state / restore): state that is added to the simulation
+    # (or a workspace array a kernel carries from step to step) is added there.
     def state(self) -> tuple[dict, dict[str, np.ndarray]]:
-        """The full state as (JSON-able meta, {name: array}); arrays are copies."""
-        arrays: dict[str, np.ndarray] = {}
-        meta: dict = {"net": {}, "samples": {}}
-        for f in dataclasses.fields(self.net):
-            v = getattr(self.net, f.name)
-            if isinstance(v, np.ndarray):
-                arrays[f"net/{f.name}"] = v.copy()
-            else:
-                meta["net"][f.name] = v
-        for name, v in vars(self.ws).items():
-            if isinstance(v, np.ndarray):
-                arrays[f"ws/{name}"] = v.copy()
-        arrays["counters"] = self.counters.copy()
-        arrays["clock/edges0"] = self.clock.edges0.copy()
-        for key in self._SAMPLES:
-            s = getattr(self, key)
-            if s is not None:
-                meta["samples"][key] = list(s)
-                for name, v in s.items():
-                    arrays[f"{key}/{name}"] = np.array(v)
-        c = self.clock
-        meta.update(
-            clock={"step": int(c.step), "time": float(c.time), "stage": c.stage,
-                   "stage_time": float(c.stage_time)},
-            pos=dataclasses.asdict(self.pos),
-            ws_shape=list(self.ws.shape),
-            relax_time=float(self.relax_time), relax_settled=bool(self.relax_settled),
-            build_info=dataclasses.asdict(self.build_info),
-            wall_elapsed=time.perf_counter() - self.wall0,
-        )
-        return meta, arrays
+        """The full state as (JSON-able meta, {name: array}); arrays are copies
+        (:func:`fibernet.checkpoint.sim_state`)."""
+        from .checkpoint import sim_state
+        return sim_state(self)
 
     @classmethod
-    def from_state(cls, config, meta: dict, arrays) -> "Simulation":
+    def from_state(cls, config, meta: dict, arrays) -> Simulation:
         """The simulation that :meth:`state` described, ready to ``run`` on.
 
         ``config`` must be the one the state was taken with, apart from settings that
         do not change results (threads, output cadence). Raises ``ValueError`` (one
-        line) when the state does not fit this version's arrays.
+        line) when the state does not fit this version's arrays
+        (:func:`fibernet.checkpoint.restore`).
         """
-        def get(name):
-            if name not in arrays:
-                raise ValueError(f"state has no array {name!r}")
-            return np.asarray(arrays[name])
-
-        kw = {}
-        for f in dataclasses.fields(Network):
-            kw[f.name] = meta["net"][f.name] if f.name in meta["net"] else get(f"net/{f.name}").copy()
-        net = Network(**kw)
-        sim = cls(config, net=net)
-        fresh = {k: v for k, v in vars(sim.ws).items() if isinstance(v, np.ndarray)}
-        saved = {k.partition("/")[2] for k in arrays if k.startswith("ws/")}
-        if saved != set(fresh):
-            raise ValueError("workspace arrays differ from this version's "
-                             f"({', '.join(sorted(saved ^ set(fresh)))})")
-        for name, a in fresh.items():
-            v = get(f"ws/{name}")
-            if v.dtype != a.dtype or v.ndim != a.ndim:
-                raise ValueError(f"workspace array {name!r} is {v.dtype} {v.shape}, "
-                                 f"expected {a.dtype} with {a.ndim} dimensions")
-            setattr(sim.ws, name, v.copy())
-        sim.ws.shape = tuple(meta["ws_shape"])
-        sim.counters[:] = get("counters")
-        c = meta["clock"]
-        sim.clock = Clock(step=int(c["step"]), time=float(c["time"]), stage=c["stage"],
-                          stage_time=float(c["stage_time"]), edges0=get("clock/edges0").copy())
-        sim.pos = Position(**meta["pos"])
-        if sim.pos.phase not in PHASES:
-            raise ValueError(f"unknown phase {sim.pos.phase!r}")
-        for key, names in meta["samples"].items():
-            setattr(sim, key, {n: _plain(get(f"{key}/{n}")) for n in names})
-        sim.relax_time = float(meta["relax_time"])
-        sim.relax_settled = bool(meta["relax_settled"])
-        sim.build_info = BuildInfo(**meta["build_info"])
-        sim.wall0 = time.perf_counter() - float(meta["wall_elapsed"])
-        return sim
+        from .checkpoint import restore
+        return restore(cls, config, meta, arrays)
 
     # ---- stages -------------------------------------------------------------------
     # The stage loops keep their place in ``self.pos`` (and the relaxation's previous
@@ -533,11 +478,6 @@ class Simulation:
             sink.on_progress(self, pos.done / max(total, 1))
             if pos.done < target:
                 self._safe_point(sink)
-
-
-def _plain(a: np.ndarray):
-    """A stored sample value back as the engine made it: 0-d arrays as Python scalars."""
-    return a.item() if a.ndim == 0 else a.copy()
 
 
 @contextlib.contextmanager

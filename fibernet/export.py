@@ -49,19 +49,17 @@ import xml.etree.ElementTree as ET
 import h5py
 import numpy as np
 
+from .api import fiber_order
+from .errors import one_line
 from .guard import pause_point
-from .output import OBSERVABLES, OutputError, read
+from .output import OutputError, read
+from .vocabulary import column_names, ordered
 
 __all__ = ["ExportError", "export_csv", "export_xdmf", "default_output", "csv_columns",
            "fiber_polylines", "XDMF_SUFFIXES", "SIDECAR_SUFFIX"]
 
 XDMF_SUFFIXES = (".xmf", ".xdmf")
 SIDECAR_SUFFIX = ".h5"          # OUT.xmf -> OUT.xmf.h5
-_AXES = "xyz"
-# observables whose axes are the box's x, y, z (others get numeric indices)
-_SPATIAL = {"edges", "stress"}
-# leading CSV columns after step and time; the rest follow OBSERVABLES' order, then by name
-_FIRST = ("stage", "d_over_d0")
 
 
 class ExportError(OutputError):
@@ -118,10 +116,6 @@ def _cleanup(*paths: str) -> None:
             pass
 
 
-def _why(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
-
-
 def _check_input(path: str) -> None:
     """A missing input is reported before anything about the outputs."""
     if not os.path.isfile(path):
@@ -133,44 +127,6 @@ def _load(path) -> dict:
 
 
 # -- geometry -------------------------------------------------------------------
-
-
-def _fiber_order(fiber: np.ndarray, a: np.ndarray, b: np.ndarray, path: str, label: str) -> np.ndarray:
-    """Strand rows grouped by fiber and in order along each fiber (a -> b -> ...).
-
-    The snapshot writer stores strands already in this order; this only re-chains
-    a fiber whose strands were stored otherwise, and refuses one that is no chain.
-    """
-    order = np.argsort(fiber, kind="stable")
-    f, aa, bb = fiber[order], a[order], b[order]
-    same = f[1:] == f[:-1]
-    broken = same & (aa[1:] != bb[:-1])
-    if not broken.any():
-        return order
-    bad = set(f[1:][broken].tolist())
-    out = []
-    starts = np.flatnonzero(np.r_[True, ~same])
-    ends = np.r_[starts[1:], len(f)]
-    for s, e in zip(starts, ends):
-        rows = order[s:e]
-        if f[s] not in bad:
-            out.append(rows)
-            continue
-        nxt = {int(a[r]): int(r) for r in rows}
-        heads = set(nxt) - {int(b[r]) for r in rows}
-        if len(nxt) != len(rows) or len(heads) != 1:
-            raise ExportError(f"{path}: snapshot {label}: the strands of fiber {int(f[s])} "
-                              f"do not form a chain")
-        chain, node = [], heads.pop()
-        while node in nxt and len(chain) <= len(rows):
-            r = nxt[node]
-            chain.append(r)
-            node = int(b[r])
-        if len(chain) != len(rows):
-            raise ExportError(f"{path}: snapshot {label}: the strands of fiber {int(f[s])} "
-                              f"do not form a chain")
-        out.append(np.array(chain, dtype=order.dtype))
-    return np.concatenate(out) if out else order
 
 
 def fiber_polylines(snap: dict, path: str = "", label: str = "") -> dict:
@@ -192,10 +148,15 @@ def fiber_polylines(snap: dict, path: str = "", label: str = "") -> dict:
         raise ExportError(f"{path}: snapshot {label}: a strand names a node that is not in "
                           f"the snapshot")
     fiber = np.asarray(snap["strand_fiber"], dtype=np.int64)
-    order = _fiber_order(fiber, sn[:, 0], sn[:, 1], path, label)
+    try:
+        order = fiber_order(fiber, sn[:, 0], sn[:, 1])
+    except ValueError as e:
+        raise ExportError(f"{path}: snapshot {label}: {e}") from None
     a, b = row_of[sn[order, 0]], row_of[sn[order, 1]]
     image = np.asarray(snap["strand_image"], dtype=np.float64)[order]
-    vec = pos[b] - pos[a] + image * edges               # true strand vectors
+    # imported here: the kernels package imports numba, which reading a file does not need
+    from .kernels.geometry import strand_vectors
+    vec = strand_vectors(pos[a], pos[b], image, edges)  # true strand vectors
     f = fiber[order]
     n = np.asarray(snap["strand_n"], dtype=np.float64)[order]
 
@@ -320,7 +281,7 @@ def export_xdmf(path, out=None, *, overwrite: bool = False) -> tuple[str, str]:
         os.replace(tmp_xmf, out)
     except OSError as exc:
         _cleanup(tmp_h5, tmp_xmf)
-        raise ExportError(f"{out}: cannot write ({_why(exc)})") from None
+        raise ExportError(f"{out}: cannot write ({one_line(exc)})") from None
     except BaseException:
         _cleanup(tmp_h5, tmp_xmf)
         raise
@@ -330,38 +291,19 @@ def export_xdmf(path, out=None, *, overwrite: bool = False) -> tuple[str, str]:
 # -- CSV ------------------------------------------------------------------------
 
 
-def _order(names) -> list[str]:
-    known = [k for k in OBSERVABLES if k not in _FIRST]
-    rank = {k: i for i, k in enumerate((*_FIRST, *known))}
-    return sorted(names, key=lambda k: (rank.get(k, len(rank)), k))
-
-
-def _suffixes(name: str, shape: tuple) -> list[str]:
-    if not shape:
-        return [name]
-    if name in _SPATIAL and all(d == 3 for d in shape):
-        parts = [[c for c in _AXES]] * len(shape)
-        sep = ""
-    else:
-        parts = [[str(i) for i in range(d)] for d in shape]
-        sep = "_"
-    out = [""]
-    for p in parts:
-        out = [o + (sep if o else "") + x for o in out for x in p]
-    return [f"{name}_{s}" for s in out]
-
-
 def csv_columns(observables: dict) -> list[tuple[str, str, tuple]]:
     """(column, observable, index) for every CSV column after ``step`` and ``time``.
 
-    Vectors and tensors are flattened in C order: ``edges_x``, ``stress_xy`` (row x,
-    column y), ``Z_hist_3``; an observable of other shape ``(2, 4)`` gives ``name_0_3``.
+    Observables in table order (:func:`fibernet.vocabulary.ordered`); vectors and
+    tensors flattened in C order (:func:`fibernet.vocabulary.column_names`):
+    ``edges_x``, ``stress_xy`` (row x, column y), ``Z_hist_3``; an observable of other
+    shape ``(2, 4)`` gives ``name_0_3``.
     """
     cols = []
-    for name in _order(observables):
+    for name in ordered(observables):
         shape = tuple(np.asarray(observables[name]["value"]).shape[1:])
         idx = list(np.ndindex(*shape)) if shape else [()]
-        cols.extend((c, name, i) for c, i in zip(_suffixes(name, shape), idx))
+        cols.extend((c, name, i) for c, i in zip(column_names(name, shape), idx))
     return cols
 
 
@@ -390,7 +332,7 @@ def export_csv(path, out=None, *, overwrite: bool = False) -> tuple[str, int]:
         raise ExportError(f"{path}: has no observables to export (the run stopped before its "
                           f"first sample)")
     rows = min(len(el["step"]) for el in obs.values())
-    first = obs[_order(obs)[0]]
+    first = obs[ordered(obs)[0]]
     step, time = first["step"][:rows], first["time"][:rows]
     for name, el in obs.items():
         if not (np.array_equal(el["step"][:rows], step) and np.array_equal(el["time"][:rows], time)):
@@ -412,7 +354,7 @@ def export_csv(path, out=None, *, overwrite: bool = False) -> tuple[str, int]:
         os.replace(tmp, out)
     except OSError as exc:
         _cleanup(tmp)
-        raise ExportError(f"{out}: cannot write ({_why(exc)})") from None
+        raise ExportError(f"{out}: cannot write ({one_line(exc)})") from None
     except BaseException:
         _cleanup(tmp)
         raise

@@ -30,6 +30,8 @@ import sys
 import threading
 import time
 
+from .errors import one_line
+
 LOCK_SUFFIX = ".lock"
 _LOCK_FORMAT = "fibernet-lock"
 # seconds between a stop request and the hard stop when no safe point comes: short
@@ -101,7 +103,7 @@ class OutputLock:
     def held(self) -> bool:
         return self._fd is not None
 
-    def acquire(self) -> "OutputLock":
+    def acquire(self) -> OutputLock:
         if self._fd is not None:
             return self
         for _ in range(100):  # a lock file released and removed between open and flock: again
@@ -175,7 +177,7 @@ class OutputLock:
             pass
         os.close(fd)
 
-    def __enter__(self) -> "OutputLock":
+    def __enter__(self) -> OutputLock:
         return self.acquire()
 
     def __exit__(self, *exc) -> bool:
@@ -255,7 +257,7 @@ class StopFlag:
             try:
                 note = fn(urgent)
             except Exception as e:  # an abort action must never stop the others
-                note = f"({' '.join(str(e).split()) or type(e).__name__})"
+                note = f"({one_line(e)})"
             if note:
                 notes.append(note)
         return notes
@@ -285,8 +287,8 @@ def supervise(work, stop: StopFlag, *, echo=None, hard: bool = True, what: str =
     ``stop.abort()`` runs and the process exits with 128 + signal (``echo`` gets the
     last line). Without ``hard`` (the CLI called in-process, as tests do) a second
     signal sets ``stop.urgent`` and the work stops at its next safe point without a
-    new checkpoint. Called from another thread, where signals cannot be handled, it
-    simply calls ``work()``.
+    new checkpoint, and a third leaves the worker behind. Called from another thread,
+    where signals cannot be handled, it simply calls ``work()``.
     """
     if threading.current_thread() is not threading.main_thread():
         return work()
@@ -317,17 +319,28 @@ def supervise(work, stop: StopFlag, *, echo=None, hard: bool = True, what: str =
         worker.start()
         while worker.is_alive():
             worker.join(0.05)
-            if not hard or not worker.is_alive():
-                continue
+            if not worker.is_alive():
+                break
             late = asked["at"] is not None and time.monotonic() - asked["at"] > grace
-            if asked["count"] > 1 or late:
+            if hard and (asked["count"] > 1 or late):
                 _hard_stop(stop, echo, what, second=asked["count"] > 1, grace=grace)
+            if not hard and asked["count"] > 2:
+                # in process a stuck worker cannot be ended; a third signal leaves it
+                # behind (a daemon thread) so that the caller, e.g. a test run under
+                # `timeout`, can stop
+                raise _abandoned(stop)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
     if "error" in box:
         raise box["error"]
     return box.get("result")
+
+
+def _abandoned(stop: StopFlag):
+    from .runner import Aborted
+
+    return Aborted(stop.signum or signal.SIGTERM, None)
 
 
 def _hard_stop(stop: StopFlag, echo, what: str, second: bool, grace: float):

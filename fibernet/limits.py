@@ -180,7 +180,9 @@ def estimate(config) -> Estimate:
             steps += max(1, round(config.hold.t / num.dt))
     samples = (config.relax.t_max / config.relax.sample_dt - math.log(config.compress.d_final)
                / config.compress.sample_dlnd + config.hold.t / config.hold.sample_dt + 3)
-    peak = (BASE_BYTES + strands * (BYTES_PER_STRAND + snapshots * BYTES_PER_STRAND_SNAPSHOT)
+    # in floats: a count past 1e308 (an absurd strand_density) must compare as inf,
+    # not overflow while the estimate is made
+    peak = (BASE_BYTES + float(strands) * (BYTES_PER_STRAND + snapshots * BYTES_PER_STRAND_SNAPSHOT)
             + samples * BYTES_PER_SAMPLE)
     return Estimate(fibers=fibers, slip_links=slip_links, strands=strands, snapshots=snapshots,
                     samples=samples, peak_bytes=peak, steps=steps,

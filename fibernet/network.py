@@ -4,23 +4,29 @@ Nodes (slip-links) ``i``:
     ``R[i]`` position (unwrapped; the box is ``[0, L)^3`` at build time),
     ``node_alive[i]``, ``node_fib[i] = (f, g)`` its two distinct fibers and
     ``node_slot[i]`` its slot on each. Dead ids sit on the free list
-    ``free_nodes[0:meta[0]]``; ``meta[1]`` is the high-water mark of ids ever used.
-    Ids are reused; ``node_tag[i]`` names the slip-link for the whole run (tags are
-    handed out in creation order, the next one is ``meta[2]``), which is what the
-    output calls a slip-link's id.
+    ``free_nodes[0:meta[FREE]]``; ``meta[USED]`` is the high-water mark of ids ever
+    used. Ids are reused; ``node_tag[i]`` names the slip-link for the whole run (tags
+    are handed out in creation order, the next one is ``meta[NEXT_TAG]``), which is
+    what the output calls a slip-link's id. (The names of ``meta``'s slots are
+    :mod:`fibernet.kernels.state`'s.)
 Fibers ``f``:
     ``Z[f]`` slip-links at ``fib_nodes[f, 0:Z]`` in order along the fiber;
     ``fn[f, 0:Z+1]`` fiber fractions (0 = left dangling end, 1..Z-1 strands,
     Z = right dangling end), summing to ``n_t``; ``fimg[f, j]`` the strand's integer
-    image vector: true strand vector ``R[b] - R[a] + fimg * edges``.
+    image vector: true strand vector ``R[b] - R[a] + fimg * edges``
+    (:mod:`fibernet.kernels.geometry`).
 
 Capacity grows in Python between kernel calls (amortised doubling), never inside a kernel.
+Kernels see the arrays as one record, :meth:`Network.arrays`.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+
+from .kernels.geometry import images_of, strand_vectors
+from .kernels.state import FREE, META_SIZE, NEXT_TAG, USED, NetArrays
 
 
 class InvariantError(RuntimeError):
@@ -45,7 +51,7 @@ class Network:
 
     # ---- construction -------------------------------------------------------
     @classmethod
-    def empty(cls, n_fibers: int, node_capacity: int, z_capacity: int, edges, n_t: float) -> "Network":
+    def empty(cls, n_fibers: int, node_capacity: int, z_capacity: int, edges, n_t: float) -> Network:
         nc = max(int(node_capacity), 1)
         zc = max(int(z_capacity), 2)
         fn = np.zeros((n_fibers, zc + 1))
@@ -57,7 +63,7 @@ class Network:
             node_slot=np.full((nc, 2), -1, np.int32),
             node_tag=np.full(nc, -1, np.int64),
             free_nodes=np.zeros(nc, np.int32),
-            meta=np.zeros(3, np.int64),
+            meta=np.zeros(META_SIZE, np.int64),
             fib_nodes=np.full((n_fibers, zc), -1, np.int32),
             Z=np.zeros(n_fibers, np.int32),
             fn=fn,
@@ -67,12 +73,12 @@ class Network:
         )
 
     @classmethod
-    def from_fibers(cls, fibers, R, fn, edges, n_t=None, fimg=None, spare: int = 8) -> "Network":
+    def from_fibers(cls, fibers, R, fn, edges, n_t=None, fimg=None, spare: int = 8) -> Network:
         """Network from explicit fibers (small exact cases, tests, restarts).
 
         ``fibers[f]`` lists node ids along fiber f; ``fn[f]`` its Z+1 fiber fractions
         (ends included); ``fimg[f]`` optional (Z+1, 3) image vectors (default: the
-        minimum image of each strand in the current positions).
+        minimum image of each strand in the current positions, ``images_of(0, ...)``).
         """
         R = np.asarray(R, np.float64)
         edges = np.asarray(edges, np.float64)
@@ -82,7 +88,7 @@ class Network:
         zc = max(len(f) for f in fibers) + 2
         net = cls.empty(len(fibers), n_nodes + spare, zc, edges, n_t)
         net.R[:n_nodes] = R
-        net.meta[1] = n_nodes
+        net.meta[USED] = n_nodes
         seen = np.zeros(n_nodes, np.int64)
         for f, nodes in enumerate(fibers):
             z = len(nodes)
@@ -102,14 +108,14 @@ class Network:
                 if fimg is not None:
                     net.fimg[f, j] = fimg[f][j]
                 else:
-                    d = R[nodes[j]] - R[nodes[j - 1]]
-                    net.fimg[f, j] = -np.rint(d / edges).astype(np.int32)
+                    img = images_of(0.0, R[nodes[j - 1]], R[nodes[j]], edges)
+                    net.fimg[f, j] = img.astype(np.int32)
         net.node_alive[:n_nodes] = seen == 2
         net.node_tag[:n_nodes] = np.arange(n_nodes)
-        net.meta[2] = n_nodes
+        net.meta[NEXT_TAG] = n_nodes
         dead = np.nonzero(seen[:n_nodes] == 0)[0]
         net.free_nodes[: dead.size] = dead
-        net.meta[0] = dead.size
+        net.meta[FREE] = dead.size
         return net
 
     # ---- sizes ----------------------------------------------------------------
@@ -132,7 +138,7 @@ class Network:
     @property
     def spare_nodes(self) -> int:
         """Node ids available without growth: free list plus never-used ids."""
-        return int(self.meta[0] + self.node_capacity - self.meta[1])
+        return int(self.meta[FREE] + self.node_capacity - self.meta[USED])
 
     # ---- capacity growth --------------------------------------------------------
     def reserve(self, spare_nodes: int, z_headroom: int) -> bool:
@@ -185,7 +191,12 @@ class Network:
 
     def strand_vectors(self) -> np.ndarray:
         a, b, _, _, img, _ = self.strands()
-        return self.R[b] - self.R[a] + img * self.edges
+        return strand_vectors(self.R[a], self.R[b], img, self.edges)
+
+    def arrays(self) -> NetArrays:
+        """The arrays as the kernels take them (references, not copies; build anew
+        after :meth:`reserve`, which may replace them)."""
+        return NetArrays(*(getattr(self, name) for name in NetArrays._fields))
 
     def end_n(self) -> np.ndarray:
         """Dangling-end n, shape (F, 2): left and right. A fiber with no slip-link
@@ -193,7 +204,7 @@ class Network:
         right = np.where(self.Z > 0, self.fn[np.arange(self.n_fibers), self.Z], 0.0)
         return np.stack([self.fn[:, 0], right], axis=1)
 
-    def copy(self) -> "Network":
+    def copy(self) -> Network:
         return Network(**{k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()})
 
     # ---- invariants ------------------------------------------------------------------
@@ -204,12 +215,12 @@ class Network:
         - every slot of every fiber holds a live node, each node exactly once per fiber;
         - sum(n) per fiber equals n_t (to ``rtol``) and every n >= n_min (minus round-off);
         - dead nodes are on the free list exactly once; positions and n are finite;
-        - live nodes carry distinct tags below the next tag ``meta[2]``;
+        - live nodes carry distinct tags below the next tag ``meta[NEXT_TAG]``;
         - dangling ends carry a zero image vector.
         """
         nf = self.n_fibers
         alive = np.nonzero(self.node_alive)[0]
-        if np.any(alive >= self.meta[1]):
+        if np.any(alive >= self.meta[USED]):
             raise InvariantError("live node id above the high-water mark")
         fib = self.node_fib[alive]
         slot = self.node_slot[alive]
@@ -246,10 +257,11 @@ class Network:
         if np.any(self.fimg[:, 0]) or np.any(self.fimg[np.arange(nf), self.Z]):
             raise InvariantError("dangling end with a non-zero image vector")
         tags = self.node_tag[alive]
-        if np.any(tags < 0) or np.any(tags >= self.meta[2]) or np.unique(tags).size != tags.size:
+        if (np.any(tags < 0) or np.any(tags >= self.meta[NEXT_TAG])
+                or np.unique(tags).size != tags.size):
             raise InvariantError("live slip-links without distinct tags below the next tag")
-        dead = np.setdiff1d(np.arange(self.meta[1]), alive)
-        free = self.free_nodes[: self.meta[0]]
+        dead = np.setdiff1d(np.arange(self.meta[USED]), alive)
+        free = self.free_nodes[: self.meta[FREE]]
         if free.size != np.unique(free).size or not np.array_equal(np.sort(free), dead):
             raise InvariantError("free list does not match the dead node ids")
 

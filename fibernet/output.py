@@ -5,13 +5,8 @@ One run writes one file.  Standard H5MD tools can read the time series under
 network topology at selected moments, which H5MD has no element for, is kept
 in ``/fibernet/snapshots``.  ``docs/output.md`` describes every object.
 
-Units (the model's reduced units):
-
-* length: ``r0``
-* time: ``zeta n0/k_e``
-* fiber fraction n: ``n0``
-* energy: ``k_e r0^2/n0``
-* stress: ``k_e/(n0 r0)``, i.e. energy per volume (``k_e r0^2/n0`` per ``r0^3``)
+Units are the model's reduced units; each observable's unit and description, as
+stored with it, come from the registry :mod:`fibernet.vocabulary`.
 """
 
 from __future__ import annotations
@@ -19,11 +14,13 @@ from __future__ import annotations
 import itertools
 import json
 import os
-import re
 import zlib
 
 import h5py
 import numpy as np
+
+from .errors import one_line
+from .vocabulary import DIAGNOSTICS, FRACTION, LENGTH, OBSERVABLES, TIME, observable
 
 __all__ = [
     "DIAGNOSTICS",
@@ -33,107 +30,12 @@ __all__ = [
     "WriteError",
     "Writer",
     "is_complete",
+    "observable_attrs",
     "read",
 ]
 
 FORMAT_VERSION = 1
 H5MD_VERSION = (1, 1)
-
-LENGTH_UNIT = "r0"
-TIME_UNIT = "zeta n0/k_e"
-FRACTION_UNIT = "n0"
-ENERGY_UNIT = "k_e r0^2/n0"
-STRESS_UNIT = "k_e/(n0 r0)"
-DIMENSIONLESS = "1"
-
-# Units and descriptions attached to each /observables/<name>/value.
-# Names outside this table and DIAGNOSTICS are still written, with unit "".
-OBSERVABLES: dict[str, tuple[str, str]] = {
-    "stage": (
-        DIMENSIONLESS,
-        "protocol stage: 0 relax, 1 compress, 2 hold",
-    ),
-    "d_over_d0": (
-        DIMENSIONLESS,
-        "box length along the compression axis over its value at the start of compression",
-    ),
-    "edges": (
-        LENGTH_UNIT,
-        "box edge lengths (x, y, z) of the orthorhombic periodic box",
-    ),
-    "stress": (
-        STRESS_UNIT,
-        "stress tensor sigma_ab of the network, energy per volume (k_e r0^2/n0 per r0^3)",
-    ),
-    "sigma_c": (
-        STRESS_UNIT,
-        "compressive stress along the compression axis, positive in compression "
-        "(k_e r0^2/n0 per r0^3)",
-    ),
-    "energy_stretch": (
-        ENERGY_UNIT,
-        "total stretching (spring) energy of all strands and dangling ends",
-    ),
-    "energy_bend": (
-        ENERGY_UNIT,
-        "total bending energy of all fibers",
-    ),
-    "nodes": (
-        DIMENSIONLESS,
-        "number of slip-links (nodes)",
-    ),
-    "fibers_active": (
-        DIMENSIONLESS,
-        "number of fibers carrying at least one slip-link",
-    ),
-    "Z_mean": (
-        DIMENSIONLESS,
-        "mean number of slip-links per fiber",
-    ),
-    "Z_hist": (
-        DIMENSIONLESS,
-        "Z_hist[z] = number of fibers with z slip-links; the last bin counts that many or more",
-    ),
-    "removals": (
-        DIMENSIONLESS,
-        "slip-links removed since the previous sample",
-    ),
-    "creations": (
-        DIMENSIONLESS,
-        "slip-links created since the previous sample",
-    ),
-    "rejected": (
-        DIMENSIONLESS,
-        "rejected slip-link creation/removal attempts since the previous sample",
-    ),
-    "wall_time": (
-        "s",
-        "wall-clock seconds since the start of the run",
-    ),
-    "dt": (
-        TIME_UNIT,
-        "integration time step in use at this sample",
-    ),
-}
-
-# Diagnostics of the dynamics that the engine writes with every sample. They are
-# kept apart from OBSERVABLES (the physical observables, which every caller of the
-# Writer is expected to sample) but are known, so they get a unit and a
-# description too.
-DIAGNOSTICS: dict[str, tuple[str, str]] = {
-    "unmatched": (
-        DIMENSIONLESS,
-        "slip-link creation attempts since the previous sample that found no strand within the cutoff",
-    ),
-    "sliding_fraction": (
-        DIMENSIONLESS,
-        "fraction of the 2 x nodes (slip-link, fiber) contacts whose fiber slid in the last time step",
-    ),
-    "yield_fraction": (
-        DIMENSIONLESS,
-        "fraction of the slip-links that yielded (moved non-affinely) in the last time step",
-    ),
-}
 
 # A position chunk of 1024 nodes is 24 KiB: large enough for cheap I/O on
 # big networks, small enough that padding of small networks costs little.
@@ -148,12 +50,12 @@ _RESERVED_ATTRS = {"complete", "format_version", _JSON_ATTRS}
 # name -> (dtype, trailing shape, leading-size symbol, unit, description)
 # Leading sizes: N nodes, M strands, F fibers; None = fixed shape.
 _SNAPSHOT_ARRAYS: dict[str, tuple[type, tuple[int, ...], str | None, str, str]] = {
-    "edges": (np.float64, (3,), None, LENGTH_UNIT, "box edge lengths (x, y, z)"),
+    "edges": (np.float64, (3,), None, LENGTH, "box edge lengths (x, y, z)"),
     "node_id": (np.int64, (), "N", "", "persistent id of each slip-link"),
-    "position": (np.float64, (3,), "N", LENGTH_UNIT, "slip-link positions"),
+    "position": (np.float64, (3,), "N", LENGTH, "slip-link positions"),
     "node_fibers": (np.int64, (2,), "N", "", "indices of the two fibers joined by each slip-link"),
     "strand_nodes": (np.int64, (2,), "M", "", "node ids (a, b) at the ends of each strand"),
-    "strand_n": (np.float64, (), "M", FRACTION_UNIT, "fiber fraction n of each strand"),
+    "strand_n": (np.float64, (), "M", FRACTION, "fiber fraction n of each strand"),
     "strand_fiber": (np.int64, (), "M", "", "fiber index each strand belongs to"),
     "strand_image": (
         np.int32,
@@ -162,7 +64,7 @@ _SNAPSHOT_ARRAYS: dict[str, tuple[type, tuple[int, ...], str | None, str, str]] 
         "",
         "periodic image shift: strand vector = position[b] - position[a] + image*edges",
     ),
-    "end_n": (np.float64, (2,), "F", FRACTION_UNIT, "fiber fraction n of the left and right dangling ends"),
+    "end_n": (np.float64, (2,), "F", FRACTION, "fiber fraction n of the left and right dangling ends"),
     "fiber_Z": (np.int64, (), "F", "", "number of slip-links on each fiber"),
 }
 
@@ -177,15 +79,6 @@ class WriteError(OutputError):
     After this HDF5 may hold unwritable state for the file: the caller should not
     expect a clean close, and the file is to be rebuilt from its checkpoint.
     """
-
-
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split()) or type(exc).__name__
-    # HDF5 puts the operating system's reason deep inside a long, multi-line text
-    why = re.search(r"error message = '([^']*)'", text)
-    if why:
-        return f"{text.split(' (')[0]}: {why.group(1)}"
-    return text
 
 
 # h5py objects of files whose writes failed, kept until the process ends (Writer._broke)
@@ -289,7 +182,7 @@ class Writer:
         try:
             versions_json = json.dumps(dict(versions), sort_keys=True, default=_json_default)
         except (TypeError, ValueError) as exc:
-            raise OutputError(f"{self.path}: versions must be a JSON-serialisable dict ({_one_line(exc)})") from None
+            raise OutputError(f"{self.path}: versions must be a JSON-serialisable dict ({one_line(exc)})") from None
         if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
             raise OutputError(f"{self.path}: seed must be an integer, got {seed!r}")
 
@@ -297,7 +190,7 @@ class Writer:
             # File format version 2 (HDF5 >= 1.8 superblock), as H5MD recommends.
             self._file = h5py.File(self.path, "w", libver=("v108", "latest"))
         except OSError as exc:
-            raise OutputError(f"{self.path}: cannot create file ({_one_line(exc)})") from None
+            raise OutputError(f"{self.path}: cannot create file ({one_line(exc)})") from None
         try:
             self._build_layout(
                 config_toml=str(config_toml),
@@ -316,7 +209,7 @@ class Writer:
                 os.remove(self.path)
             except OSError:
                 pass
-            raise OutputError(f"{self.path}: cannot initialise output file ({_one_line(exc)})") from None
+            raise OutputError(f"{self.path}: cannot initialise output file ({one_line(exc)})") from None
 
     # -- set-up ---------------------------------------------------------
 
@@ -358,13 +251,13 @@ class Writer:
         box.attrs["dimension"] = np.int32(3)
         # H5MD requires fixed-length strings for boundary.
         box.attrs["boundary"] = np.array([b"periodic"] * 3, dtype="S8")
-        edges = self._element(box, "edges", (3,), np.float64, np.nan, LENGTH_UNIT,
+        edges = self._element(box, "edges", (3,), np.float64, np.nan, LENGTH,
                               "box edge lengths (x, y, z)", frame_chunk=_SNAPSHOT_FRAME_CHUNK)
         # Box, positions and ids are sampled together: one step/time pair, hard-linked.
         step, time = edges.parent["step"], edges.parent["time"]
         self._frame_step, self._frame_time = step, time
         self._edges = edges
-        self._position = self._element(nodes, "position", (0, 3), np.float64, np.nan, LENGTH_UNIT,
+        self._position = self._element(nodes, "position", (0, 3), np.float64, np.nan, LENGTH,
                                        "slip-link positions; rows past the frame's node count are NaN",
                                        step=step, time=time, grow=(None, 3),
                                        chunks=(1, _NODE_CHUNK, 3))
@@ -388,7 +281,7 @@ class Writer:
                                         chunks=(frame_chunk,), fletcher32=True)
             time = group.create_dataset("time", shape=(0,), maxshape=(None,), dtype=np.float64,
                                         chunks=(frame_chunk,), fletcher32=True)
-            time.attrs["unit"] = _text(TIME_UNIT)
+            time.attrs["unit"] = _text(TIME)
         else:
             group["step"] = step
             group["time"] = time
@@ -415,7 +308,7 @@ class Writer:
 
         ``step`` is the integration step, ``time`` the simulation time in
         ``zeta n0/k_e``; ``values`` maps observable names (see
-        :data:`OBSERVABLES` for names and units) to scalars or fixed-shape
+        :data:`fibernet.vocabulary.OBSERVABLES` for names and units) to scalars or fixed-shape
         arrays.  The first call fixes the set of names and each shape.
         ``flush=False`` leaves the flush to a later call (rebuilding a file).
         """
@@ -458,7 +351,7 @@ class Writer:
             if flush:
                 f.flush()
         except (OSError, RuntimeError) as exc:
-            raise self._broke(f"cannot write sample ({_one_line(exc)})", locals()) from None
+            raise self._broke(f"cannot write sample ({one_line(exc)})", locals()) from None
         self._n_samples = k + 1
 
     def _create_observables(self, f: h5py.File, arrays: dict) -> None:
@@ -475,7 +368,8 @@ class Writer:
         for name, a in arrays.items():
             dtype = np.int64 if a.dtype.kind in "biu" else np.float64
             fill = -1 if dtype is np.int64 else np.nan
-            unit, description = OBSERVABLES.get(name) or DIAGNOSTICS.get(name, ("", ""))
+            known = observable(name)
+            unit, description = known.unit, known.description
             value = self._element(group, name, a.shape, dtype, fill, unit, description,
                                   step=self._obs_step, time=self._obs_time)
             if self._obs_step is None:
@@ -537,7 +431,7 @@ class Writer:
             if flush:
                 f.flush()
         except (OSError, RuntimeError) as exc:
-            raise self._broke(f"cannot write snapshot {final} ({_one_line(exc)})", locals()) from None
+            raise self._broke(f"cannot write snapshot {final} ({one_line(exc)})", locals()) from None
         self._n_snapshots = k + 1
 
     def _check_snapshot_arrays(self, given: dict) -> dict:
@@ -621,9 +515,9 @@ class Writer:
             if flush:
                 f.flush()
         except (OSError, RuntimeError) as exc:
-            raise self._broke(f"cannot store attribute {name!r} ({_one_line(exc)})", locals()) from None
+            raise self._broke(f"cannot store attribute {name!r} ({one_line(exc)})", locals()) from None
         except (TypeError, ValueError) as exc:
-            raise OutputError(f"{self.path}: cannot store attribute {name!r} ({_one_line(exc)})") from None
+            raise OutputError(f"{self.path}: cannot store attribute {name!r} ({one_line(exc)})") from None
 
     def flush(self) -> None:
         """Push everything written so far to the file."""
@@ -631,9 +525,9 @@ class Writer:
         try:
             f.flush()
         except (OSError, RuntimeError) as exc:
-            raise self._broke(f"cannot flush file ({_one_line(exc)})", locals()) from None
+            raise self._broke(f"cannot flush file ({one_line(exc)})", locals()) from None
 
-    def _broke(self, what: str, frame: dict) -> "WriteError":
+    def _broke(self, what: str, frame: dict) -> WriteError:
         # A failed write leaves HDF5 with dirty state it cannot flush: every h5py
         # object freed from now on fails again and prints a traceback, and closing
         # the file can crash the process. So the objects involved are kept alive,
@@ -657,14 +551,14 @@ class Writer:
             f.flush()
         except (OSError, RuntimeError) as exc:
             self._file = f
-            raise self._broke(f"cannot finalise file ({_one_line(exc)})", locals()) from None
+            raise self._broke(f"cannot finalise file ({one_line(exc)})", locals()) from None
         f.close()
 
     @property
     def closed(self) -> bool:
         return self._file is None
 
-    def __enter__(self) -> "Writer":
+    def __enter__(self) -> Writer:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> bool:
@@ -693,7 +587,7 @@ def _open(path: str) -> h5py.File:
                 raise
             return h5py.File(path, "r")
     except OSError as exc:
-        reason = _one_line(exc)
+        reason = one_line(exc)
         if "truncated" in reason.lower():
             raise OutputError(f"{path}: truncated HDF5 file") from None
         raise OutputError(f"{path}: cannot open HDF5 file ({reason})") from None
@@ -876,7 +770,7 @@ def read(path) -> dict:
     except OutputError as exc:
         problem = str(exc)
     except Exception as exc:
-        problem = f"{path}: damaged fibernet output file ({_one_line(exc)})"
+        problem = f"{path}: damaged fibernet output file ({one_line(exc)})"
     finally:
         f.close()
     # raised outside the handler, so the error carries no traceback of h5py's frames:
@@ -884,6 +778,26 @@ def read(path) -> dict:
     # the error lives, and every other thread (a run in guard.supervise's worker)
     # would wait on it for ever
     raise OutputError(problem)
+
+
+def observable_attrs(path, names) -> tuple[dict[str, str], dict[str, str]]:
+    """({name: unit}, {name: description}): the attributes stored with each
+    ``/observables/<name>/value`` of the file ``path``, ``""`` where one is missing
+    (a file that :func:`read` has read: an unreadable one raises :class:`OutputError`)."""
+    path = os.fspath(path)
+    units: dict[str, str] = {}
+    descriptions: dict[str, str] = {}
+    f = _open(path)
+    try:
+        for name in names:
+            attrs = f[f"observables/{name}/value"].attrs
+            units[name] = str(_to_python(attrs["unit"])) if "unit" in attrs else ""
+            descriptions[name] = str(_to_python(attrs["description"])) if "description" in attrs else ""
+    except (OSError, KeyError, RuntimeError) as exc:
+        raise OutputError(f"{path}: damaged fibernet output file ({one_line(exc)})") from None
+    finally:
+        f.close()
+    return units, descriptions
 
 
 def is_complete(path) -> bool:

@@ -7,18 +7,19 @@ from __future__ import annotations
 
 import glob
 import os
-import tomllib
 
 import numpy as np
 
 from . import theory
-from .config import config_from_dict
+from .config import Config
+from .errors import one_line
 from .output import read
 from .sweep import MANIFEST, SHORT_NAMES, SUMMARY_H5, SweepError, format_value, read_manifest
+from .vocabulary import UNITS, Stage
 
 # option value -> (observable, axis label, log axis)
 QUANTITIES = {
-    "sigma_c": ("sigma_c", r"compressive stress $\sigma_c$  [$k_e/(n_0 r_0)$]", True),
+    "sigma_c": ("sigma_c", rf"compressive stress $\sigma_c$  [{UNITS['stress'].latex}]", True),
     "Z": ("Z_mean", r"mean slip-links per fiber $\langle Z\rangle$", False),
     "nodes": ("nodes", "slip-links", False),
 }
@@ -73,7 +74,7 @@ def _fibernet_files(directory: str) -> list[str]:
 
 
 def _config(data: dict):
-    return config_from_dict(tomllib.loads(data["config_toml"]), "<stored config>")
+    return Config.from_toml(data["config_toml"], "<stored config>")
 
 
 def curves(paths, quantity: str = "sigma_c") -> list[tuple[str, np.ndarray, np.ndarray]]:
@@ -92,10 +93,10 @@ def curves(paths, quantity: str = "sigma_c") -> list[tuple[str, np.ndarray, np.n
         try:
             cfg = _config(data)
         except Exception as e:
-            raise PlotError(f"{f}: unreadable stored config ({' '.join(str(e).split())})") from None
+            raise PlotError(f"{f}: unreadable stored config ({one_line(e)})") from None
         obs = data["observables"]
         stage = np.asarray(obs["stage"]["value"])
-        comp = stage == 1
+        comp = stage == Stage.COMPRESS
         d = np.asarray(obs["d_over_d0"]["value"], dtype=float)[comp]
         y = np.asarray(obs[name]["value"], dtype=float)[comp]
         if d.size == 0:
@@ -104,14 +105,14 @@ def curves(paths, quantity: str = "sigma_c") -> list[tuple[str, np.ndarray, np.n
 
     swept = [k for k in SHORT_NAMES if len({r[2].get(k) for r in runs}) > 1]
     labels = []
-    for f, data, cfg, _, _ in runs:
+    for f, _data, cfg, _, _ in runs:
         if swept:
             label = ", ".join(f"{SHORT_NAMES[k]} = {format_value(k, cfg.get(k))}" for k in swept)
         else:
             label = os.path.splitext(os.path.basename(f))[0]
         labels.append(label)
     out = []
-    for (f, data, cfg, d, y), label in zip(runs, labels):
+    for (_f, data, _cfg, d, y), label in zip(runs, labels):
         if labels.count(label) > 1:
             label = f"{label} (seed {data['seed']})"
         if not data["complete"]:

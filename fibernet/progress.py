@@ -4,8 +4,6 @@ from __future__ import annotations
 import sys
 import time
 
-STAGE_NAMES = ("relax", "compress", "hold")
-
 
 def _fmt_time(s: float) -> str:
     if s != s or s == float("inf"):

@@ -18,12 +18,13 @@ import uuid
 
 import numpy as np
 
-from . import __version__
+from . import __version__, guard
 from . import checkpoint as ckpt
-from . import guard
-from .guard import LockedError, StopFlag, pause_point  # noqa: F401 (StopFlag: part of the API)
+from .config import RESULT_NEUTRAL_KEYS
 from .engine import Simulation, SimulationError
-from .output import OutputError, Writer, read
+from .errors import one_line
+from .guard import LockedError, StopFlag, pause_point  # noqa: F401 (StopFlag: part of the API)
+from .output import OutputError, Writer, is_complete, read
 
 
 def versions() -> dict:
@@ -166,7 +167,7 @@ class _Keeper:
                 try:
                     self.write(f"stop ({_signal_name(self.stop.signum or signal.SIGTERM)})",
                                self.sink)
-                except OutputError as e:
+                except (ckpt.CheckpointError, OutputError) as e:
                     return f"{e}; {self.kept()}; {again}"
                 return f"checkpoint at {self.written_at} in {self.path}; {again}"
             if not self.written_at:
@@ -176,26 +177,9 @@ class _Keeper:
             self.lock.release()
 
     def write(self, reason: str, sink) -> None:
-        (sim_meta, sim_arrays), where, stage, n_samples, n_snaps = self.good
-        arrays = {f"sim/{k}": v for k, v in sim_arrays.items()}
-        samples = sink.samples[:n_samples]
-        keys = list(samples[0][2]) if samples else []
-        arrays["out/step"] = np.array([s[0] for s in samples], np.int64)
-        arrays["out/time"] = np.array([s[1] for s in samples], np.float64)
-        for k in keys:
-            arrays[f"out/sample/{k}"] = np.stack([np.asarray(s[2][k]) for s in samples])
-        snap_attrs = []
-        for i, snap in enumerate(sink.snaps[:n_snaps]):
-            attrs = {}
-            for k, v in snap.items():
-                if isinstance(v, np.ndarray):
-                    arrays[f"out/snap/{i}/{k}"] = v
-                else:
-                    attrs[k] = v.item() if isinstance(v, np.generic) else v
-            snap_attrs.append(attrs)
-        meta = dict(self.base, reason=reason, created=ckpt.now_text(), where=where, stage=stage,
-                    sim=sim_meta, out={"samples": n_samples, "sample_keys": keys,
-                                       "snapshots": snap_attrs})
+        state, where, stage, n_samples, n_snaps = self.good
+        meta, arrays = ckpt.pack(self.base, state, sink.samples[:n_samples], sink.snaps[:n_snaps],
+                                 reason=reason, created=ckpt.now_text(), where=where, stage=stage)
         ckpt.save(self.path, meta, arrays)
         self.last = time.monotonic()
         self.written_at = where
@@ -216,7 +200,7 @@ class _Keeper:
             return f"no state to checkpoint (the last checkpoint, if any, is {self.path})"
         try:
             self.write("before fault", sink)
-        except OutputError as e:
+        except (ckpt.CheckpointError, OutputError) as e:
             return f"the last good state could not be checkpointed ({e})"
         return f"state at {self.good[1]} checkpointed in {self.path}"
 
@@ -344,7 +328,7 @@ def _same_config(stored_toml: str, config, out: str, source: str) -> None:
     if changes:
         shown = "; ".join(changes[:5]) + ("; ..." if len(changes) > 5 else "")
         raise ckpt.ResumeError(f"cannot resume {out}: the config differs from the one in {source} "
-                               f"({shown}); only {', '.join(ckpt.RESUME_NEUTRAL_KEYS)} may change")
+                               f"({shown}); only {', '.join(RESULT_NEUTRAL_KEYS)} may change")
 
 
 def is_empty_start(out: str, *, owned: bool = False) -> bool:
@@ -360,6 +344,28 @@ def is_empty_start(out: str, *, owned: bool = False) -> bool:
         return False
     steps = [len(el["step"]) for el in data["observables"].values()]
     return not data["complete"] and not any(steps) and not data["snapshots"]
+
+
+def check_new_run(out: str) -> str | None:
+    """What a run of ``out`` that neither resumes nor overwrites finds there.
+
+    Refuses, before anything is built, an ``out`` beside a checkpoint of an unfinished
+    run (:class:`checkpoint.CheckpointError`) and an ``out`` that holds anything to
+    keep (:class:`OutputError`), each in one line naming the option that does what the
+    user may have meant. Returns a note to show when ``out`` is an empty start
+    (:func:`is_empty_start`), which the run replaces; None when there is no ``out``.
+    """
+    cpath = ckpt.path_for(out)
+    if os.path.lexists(cpath) and not is_complete(out):
+        raise ckpt.CheckpointError(f"{cpath} holds a checkpoint of an unfinished run of {out}; "
+                                   f"use --resume to continue it or --overwrite to start over")
+    if not os.path.lexists(out):
+        return None
+    if not is_empty_start(out):
+        raise OutputError(f"output file {out} exists; use --overwrite to replace it or -o to "
+                          f"choose another")
+    return (f"{out} holds no sample of an earlier run that stopped before its first checkpoint; "
+            f"replacing it")
 
 
 def _check_names(out: str) -> None:
@@ -526,7 +532,7 @@ def _resume(config, out, found, *, reporter, command, stop):
         samples, snaps = found.samples(), found.snapshots()
     except (ValueError, KeyError, TypeError) as e:
         raise ckpt.ResumeError(f"{found.path}: checkpoint does not fit this fibernet "
-                               f"({' '.join(str(e).split())})") from None
+                               f"({one_line(e)})") from None
     # check_belongs made sure this is OUT or its .partial, written by this run
     write_path = os.path.join(os.path.dirname(os.path.abspath(out)), meta["data_file"])
     # The file is rebuilt from the checkpoint rather than cut back: whatever a kill

@@ -20,7 +20,6 @@ import math
 import os
 import struct
 import time
-import tomllib
 import uuid
 import zlib
 from collections import deque
@@ -28,11 +27,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import __version__
-from . import runner
-from .config import Config, ConfigError, config_from_dict
+from . import __version__, runner
 from .checkpoint import ResumeError
+from .config import Config, ConfigError
+from .errors import one_line
 from .output import is_complete, read
+from .vocabulary import OBSERVABLES, Stage
 
 PARAMETERS = {"length": "network.n_t", "rate": "compress.rate"}
 SHORT_NAMES = {"network.n_t": "n_t", "compress.rate": "rate"}
@@ -42,17 +42,14 @@ SUMMARY_CSV = "summary.csv"
 STATS_CSV = "summary_stats.csv"
 SUMMARY_H5 = "summary.h5"
 
-POINT_COLUMNS = ("parameter", "value", "seed", "d_over_d0", "sigma_c", "Z_mean", "nodes")
+# the observables of the summary, interpolated to the d/d0 grid (their units are the
+# registry's, fibernet.vocabulary)
+SUMMARY_OBSERVABLES = ("sigma_c", "Z_mean", "nodes")
+POINT_COLUMNS = ("parameter", "value", "seed", "d_over_d0", *SUMMARY_OBSERVABLES)
 STATS_COLUMNS = ("parameter", "value", "d_over_d0", "n", "sigma_c_mean", "sigma_c_std",
                  "Z_mean_mean", "nodes_mean")
 
 GRID_STEP = 0.05
-
-# Keys that change how a run is carried out but not what it computes (results are
-# bitwise identical for any thread count, docs/architecture.md), so a finished file
-# that differs from its point only in these is still that point's result.
-RESULT_NEUTRAL_KEYS = ("numerics.threads", "numerics.check_every", "output.progress_every",
-                       "output.checkpoint_every")
 
 _DASK_HINT = "install it with: pip install 'fibernet[dask]'"
 
@@ -60,10 +57,6 @@ _DASK_HINT = "install it with: pip install 'fibernet[dask]'"
 class SweepError(Exception):
     """A problem with a sweep's inputs or directory; ``str(e)`` is one line."""
 
-
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split())
-    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 # --------------------------------------------------------------------------
@@ -227,7 +220,7 @@ def read_manifest(out_dir: str) -> dict:
     except FileNotFoundError:
         raise SweepError(f"{out_dir}: not a sweep directory (no {MANIFEST})") from None
     except (OSError, ValueError) as e:
-        raise SweepError(f"{path}: cannot read ({_one_line(e)})") from None
+        raise SweepError(f"{path}: cannot read ({one_line(e, typed=True)})") from None
     if not isinstance(doc, dict) or doc.get("format") != "fibernet-sweep":
         raise SweepError(f"{path}: not a fibernet sweep manifest")
     return doc
@@ -238,26 +231,16 @@ def plan_from_directory(out_dir: str) -> list[Point]:
     doc = read_manifest(out_dir)
     path = os.path.join(out_dir, MANIFEST)
     try:
-        base = config_from_dict(tomllib.loads(doc["base_config_toml"]), path)
+        base = Config.from_toml(doc["base_config_toml"], path)
         plan = make_plan(base, doc["parameter"], doc["values"], out_dir, int(doc["replicas"]))
     except (KeyError, TypeError, ValueError, ConfigError) as e:
-        raise SweepError(f"{path}: damaged sweep manifest ({_one_line(e)})") from None
+        raise SweepError(f"{path}: damaged sweep manifest ({one_line(e, typed=True)})") from None
     return plan
 
 
 # --------------------------------------------------------------------------
 # one point
 # --------------------------------------------------------------------------
-
-
-def _flat(cfg: Config) -> dict:
-    return cfg.flat()
-
-
-def config_difference(a: Config, b: Config) -> list[str]:
-    """Keys whose values differ, leaving out those that do not change results."""
-    fa, fb = _flat(a), _flat(b)
-    return [k for k in fa if k not in RESULT_NEUTRAL_KEYS and fa[k] != fb.get(k)]
 
 
 def point_status(config: Config, path: str) -> tuple[str, str]:
@@ -272,10 +255,12 @@ def point_status(config: Config, path: str) -> tuple[str, str]:
     if not is_complete(path):
         return "incomplete", ""
     try:
-        stored = config_from_dict(tomllib.loads(read(path)["config_toml"]), path)
+        stored = Config.from_toml(read(path)["config_toml"], path)
     except Exception:
         return "incomplete", ""
-    diff = config_difference(config, stored)
+    # a file that differs from its point only in keys that do not change results
+    # (threads, cadences: Config.changes) is still that point's result
+    diff = list(config.changes(stored))
     if diff:
         return "conflict", (f"{path} was finished with a different config ({', '.join(diff[:3])}"
                             f"{', ...' if len(diff) > 3 else ''} differ); use --force to redo it "
@@ -297,7 +282,7 @@ def run_point(config_toml: str, path: str, *, force: bool = False, threads: int 
     """
     t0 = time.perf_counter()
     try:
-        config = config_from_dict(tomllib.loads(config_toml), "<sweep point>")
+        config = Config.from_toml(config_toml, "<sweep point>")
         if threads and (config.numerics.threads == 0 or config.numerics.threads > threads):
             config = config.replace(**{"numerics.threads": int(threads)})
         if os.path.isdir(path):
@@ -330,7 +315,7 @@ def run_point(config_toml: str, path: str, *, force: bool = False, threads: int 
     except (runner.Interrupted, runner.Aborted):
         raise
     except Exception as e:
-        return {"status": "failed", "path": path, "error": _one_line(e),
+        return {"status": "failed", "path": path, "error": one_line(e, typed=True),
                 "wall_time": time.perf_counter() - t0}
 
 
@@ -376,6 +361,22 @@ class _Log:
             self.info(f"{self._tag(p)}: skipped, {p.path} is complete")
         else:
             self.info(f"{self._tag(p)}: FAILED: {res['error']}")
+
+
+def choose_executor(executor: str | None, jobs: int, scheduler: str | None) -> tuple[str, str | None]:
+    """(executor, scheduler) for the sweep options ``--executor``, ``--jobs`` and
+    ``--scheduler``: a scheduler means dask, and dask without one a local cluster
+    ("local"); otherwise a process pool for more than one job, else serial.
+    :class:`SweepError` for a scheduler with another executor."""
+    if scheduler is not None and executor is None:
+        executor = "dask"
+    if executor is None:
+        executor = "process" if jobs > 1 else "serial"
+    if scheduler is not None and executor != "dask":
+        raise SweepError("--scheduler needs --executor dask")
+    if executor == "dask" and scheduler is None:
+        scheduler = "local"
+    return executor, scheduler
 
 
 def execute(points: list[Point], *, executor: str = "serial", jobs: int = 1,
@@ -499,13 +500,14 @@ def _execute_processes(todo, jobs, force, command, log, record, stop=None) -> No
                     res = {"status": "failed", "path": p.path, "wall_time": 0.0,
                            "error": "a worker process died (killed, out of memory or crashed)"}
                 except Exception as e:
-                    res = {"status": "failed", "path": p.path, "wall_time": 0.0, "error": _one_line(e)}
+                    res = {"status": "failed", "path": p.path, "wall_time": 0.0,
+                           "error": one_line(e, typed=True)}
                 res["path"] = p.path
                 record(p, res)
             if broken:
                 # A broken pool has terminated all its workers: the points still
                 # running died with it. The rest go to a fresh pool.
-                for fut, p in list(running.items()):
+                for p in list(running.values()):
                     record(p, {"status": "failed", "path": p.path, "wall_time": 0.0,
                                "error": "its worker pool broke (another worker died)"})
                 running.clear()
@@ -548,11 +550,11 @@ def _execute_dask(todo, jobs, scheduler, force, command, log, record) -> None:
         else:
             client = Client(scheduler, timeout="30s")
     except ImportError as e:
-        raise SweepError(f"the dask executor cannot start ({_one_line(e)}); {_DASK_HINT}") from None
+        raise SweepError(f"the dask executor cannot start ({one_line(e, typed=True)}); {_DASK_HINT}") from None
     except (OSError, TimeoutError, ValueError) as e:
         if cluster is not None:
             cluster.close()
-        raise SweepError(f"cannot connect to the dask scheduler {scheduler} ({_one_line(e)})") from None
+        raise SweepError(f"cannot connect to the dask scheduler {scheduler} ({one_line(e, typed=True)})") from None
     try:
         token = uuid.uuid4().hex[:8]
         futures = {}
@@ -571,7 +573,7 @@ def _execute_dask(todo, jobs, scheduler, force, command, log, record) -> None:
             try:
                 res = fut.result()
             except Exception as e:
-                res = {"status": "failed", "wall_time": 0.0, "error": _one_line(e)}
+                res = {"status": "failed", "wall_time": 0.0, "error": one_line(e, typed=True)}
             res["path"] = p.path
             record(p, res)
     finally:
@@ -605,15 +607,15 @@ def file_rows(data: dict, parameter: str) -> list[dict]:
     last row is the run's last sample as it is (``at_end``): the end of
     compression, or of the hold stage when there is one.
     """
-    cfg = config_from_dict(tomllib.loads(data["config_toml"]), "<stored config>")
+    cfg = Config.from_toml(data["config_toml"], "<stored config>")
     obs = data["observables"]
     stage = np.asarray(obs["stage"]["value"])
     d = np.asarray(obs["d_over_d0"]["value"], dtype=float)
-    q = {name: np.asarray(obs[name]["value"], dtype=float) for name in ("sigma_c", "Z_mean", "nodes")}
-    comp = np.nonzero(stage == 1)[0]
+    q = {name: np.asarray(obs[name]["value"], dtype=float) for name in SUMMARY_OBSERVABLES}
+    comp = np.nonzero(stage == Stage.COMPRESS)[0]
     if comp.size == 0:
         raise SweepError("no compression-stage samples")
-    relax = np.nonzero(stage == 0)[0]
+    relax = np.nonzero(stage == Stage.RELAX)[0]
     idx = np.concatenate([relax[-1:], comp])
     # np.interp wants increasing x; d/d0 falls during compression.
     x = d[idx][::-1]
@@ -643,7 +645,7 @@ def collect(plan: list[Point]) -> tuple[list[dict], list[tuple[Point, str]]]:
         try:
             point_rows = file_rows(read(p.path), p.parameter)
         except Exception as e:
-            problems.append((p, f"cannot summarize {p.path} ({_one_line(e)})"))
+            problems.append((p, f"cannot summarize {p.path} ({one_line(e, typed=True)})"))
             continue
         for row in point_rows:
             row["replica"] = p.replica
@@ -690,21 +692,26 @@ def _write_atomic(path: str, text: str) -> None:
     os.replace(tmp, path)
 
 
+def _unit(name: str) -> str:
+    return OBSERVABLES[name].unit
+
+
 _COLUMN_DOCS = {
     "parameter": ("", "swept config key"),
     "value": ("", "value of the swept key"),
     "seed": ("", "random seed of the run"),
     "replica": ("", "replica number of the value (0 when there is one replica)"),
-    "d_over_d0": ("1", "compression ratio d/d0: the grid value, or the last sample's where at_end"),
+    "d_over_d0": (_unit("d_over_d0"),
+                  "compression ratio d/d0: the grid value, or the last sample's where at_end"),
     "at_end": ("", "1 for the run's last sample, 0 for an interpolated grid value"),
-    "sigma_c": ("k_e/(n0 r0)", "compressive stress"),
-    "Z_mean": ("1", "mean slip-links per fiber in the network"),
-    "nodes": ("1", "number of slip-links (interpolated between samples)"),
+    "sigma_c": (_unit("sigma_c"), "compressive stress"),
+    "Z_mean": (_unit("Z_mean"), "mean slip-links per fiber in the network"),
+    "nodes": (_unit("nodes"), "number of slip-links (interpolated between samples)"),
     "n": ("", "number of replicas averaged"),
-    "sigma_c_mean": ("k_e/(n0 r0)", "compressive stress, mean over replicas"),
-    "sigma_c_std": ("k_e/(n0 r0)", "compressive stress, sample standard deviation over replicas"),
-    "Z_mean_mean": ("1", "mean slip-links per fiber, mean over replicas"),
-    "nodes_mean": ("1", "number of slip-links, mean over replicas"),
+    "sigma_c_mean": (_unit("sigma_c"), "compressive stress, mean over replicas"),
+    "sigma_c_std": (_unit("sigma_c"), "compressive stress, sample standard deviation over replicas"),
+    "Z_mean_mean": (_unit("Z_mean"), "mean slip-links per fiber, mean over replicas"),
+    "nodes_mean": (_unit("nodes"), "number of slip-links, mean over replicas"),
 }
 
 

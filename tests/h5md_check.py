@@ -133,7 +133,7 @@ class _Checker:
             if name in f and not isinstance(f[name], h5py.Group):
                 self.bad(f"/{name}", "must be a group (H5MD root level)")
         if isinstance(f.get("particles"), h5py.Group):
-            for name, g in f["particles"].items():
+            for g in f["particles"].values():
                 if isinstance(g, h5py.Group):
                     self.check_particle_group(g)
                 else:
@@ -177,7 +177,7 @@ class _Checker:
             if not isinstance(modules, h5py.Group):
                 self.bad(modules.name, "must be a group (Modules)")
                 return
-            for name, m in modules.items():
+            for m in modules.values():
                 if not isinstance(m, h5py.Group):
                     self.bad(m.name, "a module must be a group (Modules)")
                     continue
@@ -382,7 +382,7 @@ class _Checker:
     # -- /observables ----------------------------------------------------
 
     def check_observables(self, g: h5py.Group) -> None:
-        for name, obj in g.items():
+        for obj in g.values():
             if isinstance(obj, h5py.Dataset):
                 self.element(obj)
             elif any(k in obj for k in ("step", "time", "value")):
@@ -395,7 +395,7 @@ class _Checker:
     # -- /connectivity ---------------------------------------------------
 
     def check_connectivity(self, g: h5py.Group) -> None:
-        for name, obj in g.items():
+        for obj in g.values():
             if isinstance(obj, h5py.Group) and not any(k in obj for k in ("step", "value")):
                 self.check_connectivity(obj)
                 continue

@@ -1,5 +1,10 @@
-"""Helpers shared by the test modules (imported as ``from helpers import ...``; the
-tests directory is on sys.path through pytest's rootdir conftest)."""
+"""Helpers shared by the test modules: configs, direct kernel evaluation, output
+files, the command line, whole runs in other processes.
+
+Test modules import them as ``from helpers import ...`` (pytest puts ``tests/`` on
+``sys.path``, rootdir-style); fixtures live in ``conftest.py``. No test module imports
+another test module or ``conftest``.
+"""
 from __future__ import annotations
 
 import os
@@ -8,14 +13,63 @@ import sys
 import time
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pytest
 from click.testing import CliRunner
 
 from fibernet import checkpoint, cli
-from fibernet.output import read
+from fibernet.build import build_network
+from fibernet.config import config_from_dict
+from fibernet.engine import Workspace
+from fibernet.kernels import params as kparams
+from fibernet.kernels.forces import compute_forces, fiber_columns, gather_nodes
+from fibernet.network import Network
+from fibernet.output import Writer, read
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python < 3.11
+    import tomli as tomllib
+
+__all__ = [
+    "KILL_TOML", "REPO", "TINY", "all_text", "assert_one_line_error", "assert_same_run",
+    "assert_user_error", "energy", "evaluate", "fibernet_process", "invoke", "lines_of",
+    "make_writer", "params_for", "paused_process", "perturbed_network", "sample_values",
+    "small_config", "snapshot_arrays", "stderr_of", "straight_fiber", "text_lines", "tomllib",
+    "topology_pass", "write", "write_snapshot",
+]
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+# --------------------------------------------------------------------------
+# configs
+# --------------------------------------------------------------------------
+
+# A tiny CLI run: a few seconds at most.
+TINY = """\
+# tiny test run: a few seconds at most
+seed = 3
+
+[box]
+L = 6.0
+
+[network]
+n_t = 5.0
+
+[relax]
+t_max = 2.0
+t_min = 1.0
+sample_dt = 1.0
+
+[compress]
+rate = 0.2
+d_final = 0.5
+
+[numerics]
+dt = 0.02
+"""
 
 # About 1700 steps of compression with many safe points to pause at, and a
 # checkpoint every 0.05 s of wall time.
@@ -40,24 +94,207 @@ checkpoint_every = 0.05
 """
 
 
-def invoke(*args):
+def small_config(**over):
+    """A tiny but complete run config (seconds to run).
+
+    ``section__name=value`` sets one key, ``section={...}`` replaces a section."""
+    d = {
+        "seed": 3,
+        "box": {"L": 6.0},
+        "network": {"n_t": 5.0},
+        "relax": {"t_max": 4.0, "t_min": 2.0, "sample_dt": 1.0},
+        "compress": {"rate": 0.1, "d_final": 0.5, "sample_dlnd": 0.05},
+        "numerics": {"dt": 0.02},
+    }
+    for key, v in over.items():
+        sec, _, name = key.partition("__")
+        if name:
+            d.setdefault(sec, {})[name] = v
+        else:
+            d[sec] = v
+    return config_from_dict(d)
+
+
+def write(path: Path, text: str) -> Path:
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+# --------------------------------------------------------------------------
+# networks and direct kernel evaluation
+# --------------------------------------------------------------------------
+
+def params_for(config):
+    return kparams.pack(config)
+
+
+def evaluate(net, p):
+    """(U, forces (N,3), mu per entry, stress virial 3x3 / V, workspace)."""
+    ws = Workspace(net)
+    fiber_columns(net.fib_nodes, net.Z, net.node_fib, ws.fib_col)
+    compute_forces(net.arrays(), p, ws.step_scratch(by_thread=False))
+    gather_nodes(net.node_alive, ws.fnode, ws.Fn, ws.Kn)
+    U = float(ws.e_fib.sum())
+    V = float(np.prod(net.edges))
+    return U, ws.Fn.copy(), ws.mu.copy(), ws.vir_fib.sum(axis=0) / V, ws
+
+
+def energy(net, p):
+    return evaluate(net, p)[0]
+
+
+def topology_pass(net, p, changed=None, counters=None, hit_rows=4):
+    """One topology pass on ``net`` with fresh contact-search scratch of ``hit_rows``
+    hit rows per fiber; returns counters."""
+    from fibernet.kernels import topology as T
+    nf = net.n_fibers
+    if counters is None:
+        counters = np.zeros(T.N_COUNTERS, np.int64)
+    topo = Workspace(net).topo_scratch(counters)._replace(
+        hit_i=np.zeros((nf, hit_rows, 2), np.int32), hit_x=np.zeros((nf, hit_rows, 5)))
+    if changed is not None:
+        topo = topo._replace(changed=changed)
+    T.topology_pass(net.arrays(), p, topo)
+    return counters
+
+
+def perturbed_network(mode, seed=0, k_b=5.0):
+    cfg = small_config(model={"stretch": mode, "k_b": k_b})
+    net, _ = build_network(cfg)
+    rng = np.random.default_rng(seed)
+    alive = np.nonzero(net.node_alive)[0]
+    net.R[alive] += 0.15 * rng.normal(size=(alive.size, 3))
+    # move some fiber fraction between neighbours so strands are not at rest
+    for f in range(net.n_fibers):
+        z = net.Z[f]
+        for j in range(1, z):
+            x = 0.2 * rng.random() * (net.fn[f, j] - 0.05)
+            net.fn[f, j] -= x
+            net.fn[f, j - 1] += x
+    return cfg, net
+
+
+def straight_fiber(n_nodes=4, spacing=1.3, mode="paper"):
+    """One straight fiber along x crossing short perpendicular fibers at each node."""
+    L = 50.0
+    nodes_main = list(range(n_nodes))
+    R = [[5.0 + spacing * k, 5.0, 5.0] for k in range(n_nodes)]
+    fibers = [nodes_main]
+    fn = [[0.7] + [spacing] * (n_nodes - 1) + [0.7]]
+    # each crossing fiber has only one slip-link: no strand, no force of its own
+    for k in range(n_nodes):
+        fibers.append([k])
+        fn.append([0.5 * (sum(fn[0])), 0.5 * (sum(fn[0]))])
+    return Network.from_fibers(fibers, R, fn, [L, L, L]), small_config(model={"stretch": mode})
+
+
+# --------------------------------------------------------------------------
+# output files written directly
+# --------------------------------------------------------------------------
+
+def make_writer(path, **kw):
+    args = dict(
+        config_toml='[box]\nL = 10.0\n',
+        seed=1234,
+        versions={"fibernet": "0.1.0", "numpy": np.__version__, "h5py": h5py.__version__},
+        creator_version="0.1.0",
+    )
+    args.update(kw)
+    return Writer(path, **args)
+
+
+def sample_values(i, zbins=6):
+    return {
+        "stage": i % 3,
+        "d_over_d0": 1.0 - 0.01 * i,
+        "edges": np.array([10.0, 10.0, 10.0 - 0.1 * i]),
+        "stress": np.arange(9, dtype=float).reshape(3, 3) * i,
+        "sigma_c": 0.5 * i,
+        "energy_stretch": 100.0 + i,
+        "energy_bend": 3.0 * i,
+        "nodes": 50 + i,
+        "fibers_active": 20,
+        "Z_mean": 2.5,
+        "Z_hist": np.arange(zbins) + i,
+        "removals": i,
+        "creations": 2 * i,
+        "rejected": 0,
+        "wall_time": 0.1 * i,
+        "dt": 1e-3,
+    }
+
+
+def snapshot_arrays(n_nodes, rng, n_fibers=4):
+    n_strands = n_nodes + 1
+    return dict(
+        edges=np.array([10.0, 11.0, 12.0]),
+        node_id=rng.permutation(10 * n_nodes + 7)[:n_nodes].astype(np.int64),
+        position=rng.random((n_nodes, 3)) * 10,
+        node_fibers=rng.integers(0, n_fibers, (n_nodes, 2)),
+        strand_nodes=rng.integers(0, 100, (n_strands, 2)),
+        strand_n=rng.random(n_strands),
+        strand_fiber=rng.integers(0, n_fibers, n_strands),
+        strand_image=rng.integers(-1, 2, (n_strands, 3)).astype(np.int32),
+        end_n=rng.random((n_fibers, 2)),
+        fiber_Z=rng.integers(0, 5, n_fibers),
+    )
+
+
+def write_snapshot(w, k, arrays, stage=1, label=None):
+    w.write_snapshot(10 * k, 0.5 * k, d_over_d0=1.0 - 0.1 * k, stage=stage,
+                     label=label or f"d={1.0 - 0.1 * k:.2f}", **arrays)
+
+
+# --------------------------------------------------------------------------
+# the command line, in this process
+# --------------------------------------------------------------------------
+
+def invoke(*args: str):
+    """Run the CLI in-process; exceptions are caught as the real entry point would."""
     return CliRunner().invoke(cli.main, [str(a) for a in args], catch_exceptions=True)
 
 
-def text_of(result) -> str:
+def stderr_of(result) -> str:
+    # click >= 8.2 always captures stderr separately; older versions raise
+    # ValueError when it was mixed into stdout.
     try:
-        err = result.stderr or ""
+        return result.stderr or ""
     except ValueError:
-        err = ""
-    return result.stdout + err
+        return ""
+
+
+def all_text(result) -> str:
+    """stdout and stderr together, each once, whatever the click version."""
+    return result.stdout + stderr_of(result)
 
 
 def lines_of(text: str) -> list[str]:
+    """The non-blank lines of ``text``."""
     return [line for line in text.splitlines() if line.strip()]
 
 
+def text_lines(result) -> list[str]:
+    return lines_of(all_text(result))
+
+
+def assert_user_error(result, *parts: str) -> str:
+    """Exit code 2, one line ``fibernet: error: ...`` containing ``parts``, no traceback."""
+    text = all_text(result)
+    assert result.exit_code == 2, (result.exit_code, text, result.exception)
+    assert "Traceback" not in text
+    # An unexpected exception would be caught by CliRunner and reported here.
+    assert result.exception is None or isinstance(result.exception, SystemExit), result.exception
+    lines = text_lines(result)
+    assert len(lines) == 1, text
+    msg = lines[0]
+    assert msg.startswith("fibernet: error:"), msg
+    for part in parts:
+        assert part in msg, (part, msg)
+    return msg
+
+
 def assert_one_line_error(result, code: int, *parts: str) -> str:
-    text = text_of(result)
+    text = all_text(result)
     assert result.exit_code == code, (result.exit_code, text, result.exception)
     assert "Traceback" not in text
     assert result.exception is None or isinstance(result.exception, SystemExit), result.exception

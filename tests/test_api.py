@@ -9,6 +9,7 @@ import pytest
 import fibernet
 from fibernet.api import Run, Snapshot
 from fibernet.output import OutputError, Writer, read
+from helpers import tomllib
 
 
 @pytest.fixture(scope="module")
@@ -52,9 +53,9 @@ def test_observables_equal_the_stored_datasets(res, quickstart_h5):
         assert res.attrs["final_sigma_c"] == f["fibernet"].attrs["final_sigma_c"]
     assert "sigma_c" in res and "nope" not in res
     with pytest.raises(KeyError, match="no observable 'nope'"):
-        res["nope"]
+        _ = res["nope"]
     with pytest.raises(AttributeError):
-        res.nope
+        _ = res.nope
 
 
 def test_dataframe(res):
@@ -88,10 +89,6 @@ def test_dataframe_without_pandas_says_what_to_install(res, monkeypatch):
 
 def test_config(res):
     from fibernet.config import Config, config_from_dict
-    try:
-        import tomllib
-    except ModuleNotFoundError:  # Python < 3.11
-        import tomli as tomllib
     assert isinstance(res.config, Config)
     assert res.config == config_from_dict(tomllib.loads(res.config_toml))
     assert res.config.network.n_t == 10.0 and res.config.seed == res.seed == 1

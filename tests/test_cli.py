@@ -11,92 +11,27 @@ import os
 import shutil
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
 import fibernet
 from fibernet import cli
 from fibernet.config import SECTIONS, config_from_dict, load_config
 from fibernet.output import is_complete, read
-
-REPO = Path(__file__).resolve().parents[1]
-
-TINY = """\
-# tiny test run: a few seconds at most
-seed = 3
-
-[box]
-L = 6.0
-
-[network]
-n_t = 5.0
-
-[relax]
-t_max = 2.0
-t_min = 1.0
-sample_dt = 1.0
-
-[compress]
-rate = 0.2
-d_final = 0.5
-
-[numerics]
-dt = 0.02
-"""
-
-
-# --------------------------------------------------------------------------
-# helpers
-# --------------------------------------------------------------------------
-
-
-def invoke(*args: str):
-    """Run the CLI in-process; exceptions are caught as the real entry point would."""
-    return CliRunner().invoke(cli.main, [str(a) for a in args], catch_exceptions=True)
-
-
-def stderr_of(result) -> str:
-    # click >= 8.2 always captures stderr separately; older versions raise
-    # ValueError when it was mixed into stdout.
-    try:
-        return result.stderr or ""
-    except ValueError:
-        return ""
-
-
-def all_text(result) -> str:
-    """stdout and stderr together, each once, whatever the click version."""
-    return result.stdout + stderr_of(result)
-
-
-def text_lines(result) -> list[str]:
-    return [line for line in all_text(result).splitlines() if line.strip()]
-
-
-def write(path: Path, text: str) -> Path:
-    path.write_text(text, encoding="utf-8")
-    return path
-
-
-def assert_user_error(result, *parts: str) -> str:
-    """Exit code 2, one line ``fibernet: error: ...`` containing ``parts``, no traceback."""
-    text = all_text(result)
-    assert result.exit_code == 2, (result.exit_code, text, result.exception)
-    assert "Traceback" not in text
-    # An unexpected exception would be caught by CliRunner and reported here.
-    assert result.exception is None or isinstance(result.exception, SystemExit), result.exception
-    lines = text_lines(result)
-    assert len(lines) == 1, text
-    msg = lines[0]
-    assert msg.startswith("fibernet: error:"), msg
-    for part in parts:
-        assert part in msg, (part, msg)
-    return msg
+from helpers import (
+    REPO,
+    TINY,
+    all_text,
+    assert_user_error,
+    invoke,
+    stderr_of,
+    text_lines,
+    tomllib,
+    write,
+)
 
 
 @pytest.fixture(scope="module")
@@ -455,6 +390,23 @@ def test_version():
     assert result.exit_code == 0
     assert fibernet.__version__ in result.stdout
     assert "fibernet" in result.stdout
+
+
+def test_one_version_source(tiny_run):
+    """``fibernet/__init__.py`` holds the version; the package metadata (pyproject's
+    dynamic version), ``--version`` and the output file's creator all read it."""
+    from importlib.metadata import version
+
+    pyproject = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))
+    assert "version" not in pyproject["project"]
+    assert pyproject["project"]["dynamic"] == ["version"]
+    assert pyproject["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "fibernet.__version__"}
+    assert version("fibernet") == fibernet.__version__
+    assert invoke("--version").stdout.split() == ["fibernet,", "version", fibernet.__version__]
+    with h5py.File(tiny_run["out"], "r") as f:
+        creator = f["h5md/creator"].attrs["version"]
+    assert (creator.decode() if isinstance(creator, bytes) else creator) == fibernet.__version__
+    assert read(tiny_run["out"])["versions"]["fibernet"] == fibernet.__version__
 
 
 @pytest.mark.parametrize("args", [["--help"], ["-h"], ["run", "--help"], ["validate", "--help"]])

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from fibernet import config as C
 from fibernet.config import ConfigError, config_from_dict, load_config
+from helpers import tomllib
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "config.md"
 
@@ -48,6 +49,17 @@ def test_defaults_are_paper_values():
     assert c.compress.d_final == 0.3
     assert c.output.snapshots == (0.9, 0.7, 0.5)
     assert c == config_from_dict({})
+
+
+def test_section_classes_follow_the_schema():
+    """Each section's dataclass has the schema's fields of that section, in schema order;
+    the sections are the schema's, and ``seed`` is the one top-level key (checked here,
+    not by import-time asserts that ``python -O`` would drop)."""
+    for section, cls in C._SECTION_CLASSES.items():
+        names = [f.name for f in dataclasses.fields(cls)]
+        assert names == [f.name for f in C.SCHEMA if f.section == section], section
+    assert list(C.SECTIONS) == [""] + list(C._SECTION_CLASSES)
+    assert [f.key for f in C.SCHEMA if not f.section] == ["seed"]
 
 
 def test_defaults_come_from_schema():
@@ -127,8 +139,6 @@ def test_to_dict_plain_types():
 
 
 def test_toml_string_escaping_round_trips():
-    import tomllib
-
     s = 'a"b\\c\n\t\x00\x7f\u00e9\U0001f600'
     assert tomllib.loads("v = " + C._toml_string(s))["v"] == s
 
@@ -394,8 +404,6 @@ _valid_changes = st.fixed_dictionaries({}, optional={
 @settings(max_examples=100, deadline=None)
 @given(_valid_changes)
 def test_valid_configs_round_trip_through_toml(changes):
-    import tomllib
-
     c = load_config(None).replace(**changes)
     assert config_from_dict(tomllib.loads(c.to_toml())) == c
 

@@ -17,9 +17,10 @@ from pathlib import Path
 import click
 import pytest
 
-from fibernet import cli, cli_reference as R
+from fibernet import cli
+from fibernet import cli_reference as R
+from helpers import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 DOCS = REPO / "docs"
 REGENERATE = "python -m fibernet.cli_reference > docs/cli.md"
 

@@ -2,12 +2,10 @@
 import numpy as np
 import pytest
 
+from fibernet.kernels import params as P
 from fibernet.kernels.motion import move_nodes
 from fibernet.kernels.sliding import slide
-from fibernet.kernels import params as P
-
-from conftest import evaluate, params_for, small_config
-from test_forces import perturbed_network, straight_fiber
+from helpers import evaluate, params_for, perturbed_network, straight_fiber
 
 
 def slide_once(net, p, dt):
@@ -216,10 +214,8 @@ def test_fused_step_kernels_equal_the_separate_kernels_to_the_bit(rule):
     move_nodes(ref.R, ref.node_alive, ws.Fn, ws.Kn, p, dt, aff, moved_ref)
     w2 = Workspace(net)
     fiber_columns(net.fib_nodes, net.Z, net.node_fib, w2.fib_col)
-    fiber_step(net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg, p, dt, w2.fib_col,
-               w2.fnode, *w2.thread_rows[:2], w2.e_fib, w2.vir_fib, w2.thread_rows[2],
-               w2.slide_count)
-    node_step(net.R, net.node_alive, w2.fnode, p, dt, aff, w2.moved, net.meta[1])
+    fiber_step(net.arrays(), p, dt, w2.step_scratch())
+    node_step(net.arrays(), w2.step_scratch(), p, dt, aff)
     assert ws.slide_count.sum() > 0 and moved_ref.sum() > 0
     np.testing.assert_array_equal(net.fn, ref.fn)
     np.testing.assert_array_equal(net.R, ref.R)

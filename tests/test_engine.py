@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from fibernet.engine import NullSink, Simulation
-
-from conftest import small_config
+from helpers import small_config
 
 
 class Recorder(NullSink):
@@ -41,7 +40,7 @@ def test_conservation_and_invariants_through_a_run(base_run):
     # the run exercised every kind of topology event (else the checks above prove little)
     assert total["removals"] > 0 and total["creations"] > 0
     assert rec.samples[-1]["d_over_d0"] == pytest.approx(0.5, abs=1e-12)
-    labels = [l for l, _ in rec.snaps]
+    labels = [label for label, _ in rec.snaps]
     assert labels[0] == "relaxed" and labels[-1] == "final"
     # snapshots are self-consistent: every strand's n and both ends sum to n_t per fiber
     snap = rec.snaps[-1][1]
@@ -133,17 +132,19 @@ def test_defaults_are_the_literal_reading(base_run):
 
 
 def test_step_loop_equals_the_plain_kernels_to_the_bit():
-    """run_steps (compact fiber copy, per-thread mu rows, fused passes, its own topology
-    scratch) against the plain per-fiber kernels called one by one from Python, over
-    steps that include topology passes: the same network to the bit."""
+    """run_steps (per-thread mu rows, fused passes, its own topology scratch) against the
+    plain per-fiber kernels called one by one from Python, over steps that include
+    topology passes: the same network to the bit. (Written for the compact fiber copy,
+    which was reverted; the test stays as the step loop's bitwise check.)"""
     import math
 
     import numpy as np
-    from conftest import params_for, small_config, topology_pass
+
     from fibernet.engine import Simulation
     from fibernet.kernels.forces import compute_forces, fiber_columns, gather_nodes
     from fibernet.kernels.motion import move_nodes
     from fibernet.kernels.sliding import slide
+    from helpers import params_for, topology_pass
 
     cfg = small_config(seed=7)
     sim = Simulation(cfg)
@@ -168,8 +169,7 @@ def test_step_loop_equals_the_plain_kernels_to_the_bit():
             c = topology_pass(ref, p)
             created += int(c[0] + c[1])
         fiber_columns(ref.fib_nodes, ref.Z, ref.node_fib, ws.fib_col)
-        compute_forces(ref.R, ref.edges, ref.fib_nodes, ref.Z, ref.fn, ref.fimg, p, ws.fib_col,
-                       ws.fnode, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib, False)
+        compute_forces(ref.arrays(), p, ws.step_scratch(by_thread=False), False)
         gather_nodes(ref.node_alive, ws.fnode, ws.Fn, ws.Kn)
         slide(ref.Z, ref.fn, ws.mu, ws.dmu, p, dt, ws.delta, ws.slide_count)
         move_nodes(ref.R, ref.node_alive, ws.Fn, ws.Kn, p, dt, aff, ws.moved)

@@ -10,34 +10,17 @@ from __future__ import annotations
 import csv
 import hashlib
 import shutil
-import tomllib
 
 import h5py
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
-from fibernet import cli
 from fibernet.export import csv_columns, export_csv, export_xdmf, fiber_polylines
 from fibernet.output import Writer, read
+from helpers import invoke, text_lines, tomllib
 
 meshio_xdmf = pytest.importorskip("meshio.xdmf")
 pd = pytest.importorskip("pandas")
-
-
-def invoke(*args):
-    return CliRunner().invoke(cli.main, [str(a) for a in args], catch_exceptions=True)
-
-
-def stderr_of(result) -> str:
-    try:
-        return result.stderr or ""
-    except ValueError:  # click < 8.2 mixed stderr into stdout
-        return ""
-
-
-def lines_of(result) -> list[str]:
-    return [ln for ln in (result.stdout + stderr_of(result)).splitlines() if ln.strip()]
 
 
 def digest(path) -> str:
@@ -312,7 +295,7 @@ def test_missing_file_is_one_line_exit_2(fmt, tmp_path):
     missing = tmp_path / "nope.h5"
     r = invoke("export", missing, "--format", fmt)
     assert r.exit_code == 2
-    lines = lines_of(r)
+    lines = text_lines(r)
     assert len(lines) == 1 and str(missing) in lines[0] and "Traceback" not in r.output
     assert not list(tmp_path.iterdir())
 
@@ -327,7 +310,7 @@ def test_not_a_fibernet_file_exit_2(fmt, tmp_path):
     for path, why in ((text, "not an HDF5 file"), (other, "not a fibernet output file")):
         r = invoke("export", path, "--format", fmt)
         assert r.exit_code == 2
-        lines = lines_of(r)
+        lines = text_lines(r)
         assert len(lines) == 1 and str(path) in lines[0] and why in lines[0]
 
 
@@ -337,7 +320,7 @@ def test_refuses_to_overwrite_then_overwrites(exported, tmp_path):
         target.write_text("mine\n")
         r = invoke("export", src, "--format", fmt, "-o", target)
         assert r.exit_code == 2
-        lines = lines_of(r)
+        lines = text_lines(r)
         assert len(lines) == 1 and str(target) in lines[0] and "--overwrite" in lines[0]
         assert target.read_text() == "mine\n"
         r = invoke("export", src, "--format", fmt, "-o", target, "--overwrite")
@@ -346,7 +329,7 @@ def test_refuses_to_overwrite_then_overwrites(exported, tmp_path):
     # the sidecar alone existing also blocks an xdmf export
     (tmp_path / "w.xmf.h5").write_text("mine\n")
     r = invoke("export", src, "--format", "xdmf", "-o", tmp_path / "w.xmf")
-    assert r.exit_code == 2 and "w.xmf.h5" in lines_of(r)[0]
+    assert r.exit_code == 2 and "w.xmf.h5" in text_lines(r)[0]
     assert not (tmp_path / "w.xmf").exists()
     assert read_xdmf_steps(tmp_path / "v.xmf")[0] == len(exported["snaps"])
     assert digest(src) == exported["before"]
@@ -357,7 +340,7 @@ def test_never_writes_over_the_input(exported, tmp_path):
     shutil.copyfile(exported["src"], src)
     before = digest(src)
     r = invoke("export", src, "--format", "csv", "-o", src, "--overwrite")
-    assert r.exit_code == 2 and "input file" in lines_of(r)[0]
+    assert r.exit_code == 2 and "input file" in text_lines(r)[0]
     assert digest(src) == before
 
 
@@ -365,9 +348,9 @@ def test_output_directory_and_bad_suffix(exported, tmp_path):
     r = invoke("export", exported["src"], "--format", "csv", "-o", tmp_path)
     assert r.exit_code == 0 and (tmp_path / "quickstart.csv").is_file()
     r = invoke("export", exported["src"], "--format", "xdmf", "-o", tmp_path / "x.h5")
-    assert r.exit_code == 2 and ".xmf" in lines_of(r)[0]
+    assert r.exit_code == 2 and ".xmf" in text_lines(r)[0]
     r = invoke("export", exported["src"], "--format", "xdmf", "-o", tmp_path / "no" / "x.xmf")
-    assert r.exit_code == 2 and "does not exist" in lines_of(r)[0]
+    assert r.exit_code == 2 and "does not exist" in text_lines(r)[0]
     assert invoke("export", exported["src"]).exit_code == 2  # --format is required
 
 
@@ -378,7 +361,7 @@ def test_file_without_snapshots(tmp_path):
     w.close(complete=False)
     r = invoke("export", path, "--format", "xdmf")
     assert r.exit_code == 2
-    lines = lines_of(r)
+    lines = text_lines(r)
     assert len(lines) == 1 and "no network snapshots" in lines[0] and str(path) in lines[0]
     assert not (tmp_path / "early.xmf").exists() and not (tmp_path / "early.xmf.h5").exists()
     assert invoke("export", path, "--format", "csv").exit_code == 0

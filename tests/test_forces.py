@@ -2,28 +2,10 @@
 import numpy as np
 import pytest
 
-from fibernet.build import build_network
 from fibernet.network import Network
-
-from conftest import energy, evaluate, params_for, small_config
+from helpers import energy, evaluate, params_for, perturbed_network, small_config, straight_fiber
 
 MODES = ["paper", "hookean"]
-
-
-def perturbed_network(mode, seed=0, k_b=5.0):
-    cfg = small_config(model={"stretch": mode, "k_b": k_b})
-    net, _ = build_network(cfg)
-    rng = np.random.default_rng(seed)
-    alive = np.nonzero(net.node_alive)[0]
-    net.R[alive] += 0.15 * rng.normal(size=(alive.size, 3))
-    # move some fiber fraction between neighbours so strands are not at rest
-    for f in range(net.n_fibers):
-        z = net.Z[f]
-        for j in range(1, z):
-            x = 0.2 * rng.random() * (net.fn[f, j] - 0.05)
-            net.fn[f, j] -= x
-            net.fn[f, j - 1] += x
-    return cfg, net
 
 
 @pytest.mark.parametrize("mode", MODES)
@@ -107,31 +89,16 @@ def energy_of_vectors(net, p, A):
     big.R = big.R @ A.T
     # rebuild image displacement as real offsets in a box that is effectively infinite
     scale = 1e6
-    nf = big.n_fibers
     off = np.einsum("ab,fjb->fja", A, d_img)
     # store offsets exactly: edges = scale, images = offset/scale (not integers) -> use float images
-    from fibernet.kernels.forces import compute_forces, fiber_columns
     from fibernet.engine import Workspace
+    from fibernet.kernels.forces import compute_forces, fiber_columns
     ws = Workspace(big)
     fimg = off / scale
     fiber_columns(big.fib_nodes, big.Z, big.node_fib, ws.fib_col)
-    compute_forces(big.R, np.full(3, scale), big.fib_nodes, big.Z, big.fn, fimg, p,
-                   ws.fib_col, ws.fnode, ws.mu, ws.dmu, ws.e_fib, ws.vir_fib)
+    compute_forces(big.arrays()._replace(edges=np.full(3, scale), fimg=fimg), p,
+                   ws.step_scratch(by_thread=False))
     return float(ws.e_fib.sum())
-
-
-def straight_fiber(n_nodes=4, spacing=1.3, mode="paper"):
-    """One straight fiber along x crossing short perpendicular fibers at each node."""
-    L = 50.0
-    nodes_main = list(range(n_nodes))
-    R = [[5.0 + spacing * k, 5.0, 5.0] for k in range(n_nodes)]
-    fibers = [nodes_main]
-    fn = [[0.7] + [spacing] * (n_nodes - 1) + [0.7]]
-    # each crossing fiber has only one slip-link: no strand, no force of its own
-    for k in range(n_nodes):
-        fibers.append([k])
-        fn.append([0.5 * (sum(fn[0])), 0.5 * (sum(fn[0]))])
-    return Network.from_fibers(fibers, R, fn, [L, L, L]), small_config(model={"stretch": mode})
 
 
 def test_straight_fiber_has_no_bending_force():

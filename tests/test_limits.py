@@ -16,22 +16,11 @@ import math
 import os
 import subprocess
 import sys
-import tomllib
-from pathlib import Path
 
 import h5py
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_cli import (
-    TINY,
-    all_text,
-    assert_user_error,
-    invoke,
-    stderr_of,
-    text_lines,
-    write,
-)
 
 from fibernet import limits
 from fibernet import sweep as sw
@@ -39,8 +28,18 @@ from fibernet.build import build_network
 from fibernet.config import ConfigError, load_config
 from fibernet.engine import compress_plan, compress_steps, snapshot_plan
 from fibernet.output import is_complete, read
+from helpers import (
+    REPO,
+    TINY,
+    all_text,
+    assert_user_error,
+    invoke,
+    stderr_of,
+    text_lines,
+    tomllib,
+    write,
+)
 
-REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO / "configs" / "paper.toml"
 QUICKSTART = REPO / "configs" / "quickstart.toml"
 
@@ -320,6 +319,7 @@ def test_estimated_counts_are_the_built_ones(path, sets):
     assert est.strands == int((net.Z + 1).sum())
 
 
+@pytest.mark.slow  # a 328k-strand run in a subprocess, to measure its peak memory
 def test_memory_estimate_within_a_factor_2_of_the_measured_peak(tmp_path):
     """Peak RSS of a real ``fibernet run`` (L = 32: 328k strands, two snapshots kept)."""
     sets = ["box.L=32", "relax.t_max=0.2", "relax.t_min=0.1", "relax.sample_dt=0.1",

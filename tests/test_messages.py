@@ -19,10 +19,8 @@ from fibernet import checkpoint, runner
 from fibernet import sweep as sw
 from fibernet.config import load_config
 from fibernet.output import read
+from helpers import REPO, TINY, invoke, stderr_of, write
 
-from test_cli import TINY, invoke, stderr_of, write
-
-REPO = Path(__file__).resolve().parents[1]
 BOM = b"\xef\xbb\xbf"
 
 

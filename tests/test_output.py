@@ -10,68 +10,14 @@ import h5py
 import numpy as np
 import pytest
 
-from fibernet import output
-from fibernet.output import OBSERVABLES, OutputError, Writer, is_complete, read
-
-REPO = Path(__file__).resolve().parents[1]
-
-
-def make_writer(path, **kw):
-    args = dict(
-        config_toml='[box]\nL = 10.0\n',
-        seed=1234,
-        versions={"fibernet": "0.1.0", "numpy": np.__version__, "h5py": h5py.__version__},
-        creator_version="0.1.0",
-    )
-    args.update(kw)
-    return Writer(path, **args)
+from fibernet import vocabulary
+from fibernet.output import OBSERVABLES, OutputError, is_complete, read
+from helpers import REPO, make_writer, sample_values, snapshot_arrays, write_snapshot
 
 
 def text(attr) -> str:
     """A string attribute as str (the writer stores fixed-length UTF-8, read back as bytes)."""
     return attr.decode("utf-8") if isinstance(attr, bytes) else str(attr)
-
-
-def sample_values(i, zbins=6):
-    return {
-        "stage": i % 3,
-        "d_over_d0": 1.0 - 0.01 * i,
-        "edges": np.array([10.0, 10.0, 10.0 - 0.1 * i]),
-        "stress": np.arange(9, dtype=float).reshape(3, 3) * i,
-        "sigma_c": 0.5 * i,
-        "energy_stretch": 100.0 + i,
-        "energy_bend": 3.0 * i,
-        "nodes": 50 + i,
-        "fibers_active": 20,
-        "Z_mean": 2.5,
-        "Z_hist": np.arange(zbins) + i,
-        "removals": i,
-        "creations": 2 * i,
-        "rejected": 0,
-        "wall_time": 0.1 * i,
-        "dt": 1e-3,
-    }
-
-
-def snapshot_arrays(n_nodes, rng, n_fibers=4):
-    n_strands = n_nodes + 1
-    return dict(
-        edges=np.array([10.0, 11.0, 12.0]),
-        node_id=rng.permutation(10 * n_nodes + 7)[:n_nodes].astype(np.int64),
-        position=rng.random((n_nodes, 3)) * 10,
-        node_fibers=rng.integers(0, n_fibers, (n_nodes, 2)),
-        strand_nodes=rng.integers(0, 100, (n_strands, 2)),
-        strand_n=rng.random(n_strands),
-        strand_fiber=rng.integers(0, n_fibers, n_strands),
-        strand_image=rng.integers(-1, 2, (n_strands, 3)).astype(np.int32),
-        end_n=rng.random((n_fibers, 2)),
-        fiber_Z=rng.integers(0, 5, n_fibers),
-    )
-
-
-def write_snapshot(w, k, arrays, stage=1, label=None):
-    w.write_snapshot(10 * k, 0.5 * k, d_over_d0=1.0 - 0.1 * k, stage=stage,
-                     label=label or f"d={1.0 - 0.1 * k:.2f}", **arrays)
 
 
 # -- round trips -----------------------------------------------------------
@@ -105,16 +51,16 @@ def test_observable_units_and_shared_step(tmp_path):
         vals["my_extra"] = 7.0
         w.append_sample(0, 0.0, vals)
     with h5py.File(path, "r") as f:
-        for name, (unit, description) in OBSERVABLES.items():
+        for name, known in OBSERVABLES.items():
             value = f[f"observables/{name}/value"]
-            assert text(value.attrs["unit"]) == unit
-            assert text(value.attrs["description"]) == description
+            assert text(value.attrs["unit"]) == known.unit
+            assert text(value.attrs["description"]) == known.description
         assert text(f["observables/my_extra/value"].attrs["unit"]) == ""
-        assert text(f["observables/stress/value"].attrs["unit"]) == output.STRESS_UNIT
+        assert text(f["observables/stress/value"].attrs["unit"]) == vocabulary.STRESS
         # One step/time pair, hard-linked into every observable.
         steps = [f[f"observables/{n}/step"] for n in f["observables"]]
         assert all(s == steps[0] for s in steps)
-        assert text(f["observables/dt/time"].attrs["unit"]) == output.TIME_UNIT
+        assert text(f["observables/dt/time"].attrs["unit"]) == vocabulary.TIME
 
 
 def test_sample_keys_and_shapes_must_match(tmp_path):
@@ -335,7 +281,7 @@ def test_crash_without_close_leaves_readable_file(tmp_path):
         import numpy as np
         sys.path.insert(0, {str(REPO)!r})
         sys.path.insert(0, {str(Path(__file__).parent)!r})
-        from test_output import make_writer, sample_values, snapshot_arrays, write_snapshot
+        from helpers import make_writer, sample_values, snapshot_arrays, write_snapshot
         w = make_writer({str(path)!r})
         rng = np.random.default_rng(5)
         for i in range(3):
@@ -455,3 +401,13 @@ def test_h5md_required_attributes(tmp_path):
         assert "h5md" in f and "particles/nodes/box/edges/value" in f
         assert bool(f["fibernet"].attrs["complete"]) is False
     w.close()
+
+
+def test_docs_output_md_tables_are_generated():
+    """docs/output.md's units and observables tables are the registry's (vocabulary)."""
+    page = (REPO / "docs" / "output.md").read_text(encoding="utf-8")
+    for name, block in vocabulary.markdown().items():
+        assert f"do not edit by hand -->\n{block}\n<!-- end of {name} -->" in page, (
+            f"docs/output.md: table {name} is stale; regenerate with: "
+            f"python -m fibernet.vocabulary docs/output.md")
+    assert vocabulary.regenerate(page) == page

@@ -23,9 +23,15 @@ import pytest
 
 from fibernet import checkpoint, guard, kernels, runner
 from fibernet.output import OutputError, is_complete, read
-
-from helpers import (assert_one_line_error, assert_same_run, fibernet_process, invoke, lines_of,
-                     paused_process, text_of)
+from helpers import (
+    all_text,
+    assert_one_line_error,
+    assert_same_run,
+    fibernet_process,
+    invoke,
+    lines_of,
+    paused_process,
+)
 
 
 def digest(path) -> str:
@@ -92,7 +98,7 @@ def test_a_stale_lock_of_a_killed_run_is_taken_over(kill_setup, tmp_path):
     proc.wait(timeout=60)
     assert os.path.exists(guard.lock_path(out)) and guard.owner_of(out) is None
     res = invoke("resume", out, "-q")
-    assert res.exit_code == 0, text_of(res)
+    assert res.exit_code == 0, all_text(res)
     assert_same_run(kill_setup["ref"], out)
     assert not os.path.exists(guard.lock_path(out))
 
@@ -130,7 +136,7 @@ def test_a_run_whose_file_is_damaged_under_it_does_not_exit_0(kill_setup, tmp_pa
     assert "Traceback" not in err
     assert os.path.exists(checkpoint.path_for(out))
     res = invoke("resume", out, "-q")
-    assert res.exit_code == 0, text_of(res)
+    assert res.exit_code == 0, all_text(res)
     assert_same_run(kill_setup["ref"], out)
 
 
@@ -170,7 +176,7 @@ def test_a_checkpoint_beside_another_file_is_refused(command, kill_setup, tmp_pa
     # a complete file is complete, whatever lies beside it
     shutil.copy(checkpoint.path_for(a), checkpoint.path_for(b))
     res = call(b)
-    assert res.exit_code == 0, text_of(res)
+    assert res.exit_code == 0, all_text(res)
     # a checkpoint renamed beside a missing file is not another file's to write
     os.replace(checkpoint.path_for(b), checkpoint.path_for(c))
     assert_one_line_error(call(c), 2, "is the checkpoint of a.h5, not of c.h5")
@@ -272,7 +278,7 @@ def test_sigterm_stops_a_process_sweep_and_its_workers(kill_setup, tmp_path):
         assert guard.owner_of(d / name) is None, name
     marker.unlink()
     res = invoke(*args)
-    assert res.exit_code == 0, text_of(res)
+    assert res.exit_code == 0, all_text(res)
     assert all(is_complete(d / n) for n in points)
 
 
@@ -305,7 +311,7 @@ def test_twenty_kills_at_random_moments_each_resume_bit_for_bit(kill_setup, tmp_
         proc.wait(timeout=60)
         res = invoke("resume", out, "-q") if os.path.exists(out) or os.path.exists(
             checkpoint.path_for(out)) else invoke("run", kill_setup["config"], "-o", out, "-q")
-        assert res.exit_code == 0, (cycle, text_of(res))
+        assert res.exit_code == 0, (cycle, all_text(res))
         assert_same_run(kill_setup["ref"], out)
 
 

@@ -16,8 +16,7 @@ from fibernet import sweep as sw
 from fibernet.config import config_from_dict
 from fibernet.output import read
 from fibernet.theory import van_wyk
-
-from test_cli import all_text, assert_user_error, invoke
+from helpers import all_text, assert_user_error, invoke
 
 BASE = {
     "seed": 5,
@@ -127,7 +126,7 @@ def test_plot_hands_the_curves_to_matplotlib(runs, tmp_path):
     lines = ax.get_lines()
     want = fplot.curves([runs["lengths"]])
     assert len(lines) == len(want) == 2
-    for line, (label, d, y), path in zip(lines, want, runs["length_files"]):
+    for line, (label, _, _), path in zip(lines, want, runs["length_files"]):
         assert line.get_label() == label
         file_d, file_y = compression(path, "sigma_c")
         assert np.array_equal(line.get_xdata(), file_d)
@@ -151,7 +150,7 @@ def test_plot_van_wyk_and_other_quantities(runs, tmp_path):
     assert (tmp_path / "z.pdf").read_bytes()[:4] == b"%PDF"
     ax = fig.axes[0]
     assert ax.get_yscale() == "linear"
-    for line, (label, d, y) in zip(ax.get_lines(), fplot.curves([runs["rates"]], "Z")):
+    for line, (label, _, y) in zip(ax.get_lines(), fplot.curves([runs["rates"]], "Z")):
         assert np.array_equal(line.get_ydata(), y) and line.get_label() == label
 
 

@@ -16,7 +16,6 @@ import os
 import resource
 import signal
 import time
-import tomllib
 from pathlib import Path
 
 import h5py
@@ -29,11 +28,18 @@ from fibernet import checkpoint, engine, guard, runner
 from fibernet.config import ConfigError, config_from_dict, load_config
 from fibernet.network import InvariantError, Network
 from fibernet.output import OutputError, is_complete, read
-
-from conftest import small_config
-from helpers import (REPO, assert_one_line_error, assert_same_run, fibernet_process, invoke,
-                     lines_of, paused_process, text_of)
-
+from helpers import (
+    REPO,
+    all_text,
+    assert_one_line_error,
+    assert_same_run,
+    fibernet_process,
+    invoke,
+    lines_of,
+    paused_process,
+    small_config,
+    tomllib,
+)
 
 # A fast one for in-process runs; hold included so that every stage is resumed.
 QUICK = dict(relax={"t_max": 2.0, "t_min": 1.0, "sample_dt": 0.5},
@@ -76,7 +82,7 @@ def test_sigkill_mid_compression_then_resume_is_bitwise_identical(kill_setup, tm
     assert ins.exit_code == 0 and "INCOMPLETE" in ins.stdout and "fibernet resume" in ins.stdout
 
     res = invoke("resume", out, "-q")
-    assert res.exit_code == 0, text_of(res)
+    assert res.exit_code == 0, all_text(res)
     assert_same_run(kill_setup["ref"], out)
     assert not os.path.exists(checkpoint.path_for(out))
     resumes = read(out)["attrs"]["resumes"]
@@ -113,11 +119,11 @@ def test_sigterm_checkpoints_and_exits_143_then_resume(pause, kill_setup, tmp_pa
     # `run --resume` with the same config (and another checkpoint cadence) continues it
     res = invoke("run", kill_setup["config"], "-o", out, "--resume", "-q",
                  "--set", "output.checkpoint_every=30")
-    assert res.exit_code == 0, text_of(res)
+    assert res.exit_code == 0, all_text(res)
     assert_same_run(kill_setup["ref"], out)
     # a second resume of a finished file does nothing
     again = invoke("resume", out)
-    assert again.exit_code == 0 and "already complete" in text_of(again)
+    assert again.exit_code == 0 and "already complete" in all_text(again)
 
 
 def test_second_signal_stops_at_once_and_keeps_the_last_checkpoint(kill_setup, tmp_path):
@@ -190,7 +196,7 @@ def test_full_disk_keeps_the_previous_checkpoint(every, kill_setup, tmp_path):
     assert not os.path.exists(checkpoint.path_for(out) + ".tmp")
 
     res = invoke("resume", out, "-q")
-    assert res.exit_code == 0, text_of(res)
+    assert res.exit_code == 0, all_text(res)
     assert_same_run(kill_setup["ref"], out)
 
 
@@ -318,6 +324,16 @@ def test_checkpoint_round_trip_restores_every_array(quick_ref, tmp_path):
     back.net.check()
 
 
+def test_every_workspace_array_is_saved_or_stated_as_not_saved():
+    """Checkpoints save the workspace by an explicit list (checkpoint.WORKSPACE_FIELDS):
+    an array added to the workspace must join it, or be stated as not saved."""
+    ws = engine.Simulation(small_config()).ws
+    held = {k for k, v in vars(ws).items()
+            if isinstance(v, np.ndarray)
+            or (isinstance(v, tuple) and v and all(isinstance(x, np.ndarray) for x in v))}
+    assert held == set(checkpoint.WORKSPACE_FIELDS) | set(checkpoint.WORKSPACE_NOT_SAVED)
+
+
 def test_resume_refuses_another_config(kill_setup, tmp_path, monkeypatch):
     cfg = load_config(kill_setup["config"])
     out = tmp_path / "r.h5"
@@ -337,7 +353,7 @@ def test_resume_refuses_another_config(kill_setup, tmp_path, monkeypatch):
     # cadence and threads may change
     res = invoke("resume", out, "-q", "--set", "output.checkpoint_every=0",
                  "--set", "numerics.threads=1")
-    assert res.exit_code == 0, text_of(res)
+    assert res.exit_code == 0, all_text(res)
     assert_same_run(kill_setup["ref"], out)
 
 
@@ -345,7 +361,7 @@ def test_run_resume_starts_a_run_that_has_nothing_to_resume(quick_ref, tmp_path)
     cfg_path = write_toml(tmp_path / "q.toml", quick_ref["config"])
     out = tmp_path / "new.h5"
     res = invoke("run", cfg_path, "-o", out, "--resume", "-q")
-    assert res.exit_code == 0, text_of(res)
+    assert res.exit_code == 0, all_text(res)
     assert_same_run(quick_ref["ref"], out)
     assert_one_line_error(invoke("resume", tmp_path / "nothing.h5"), 2, "no such file")
 
@@ -363,7 +379,7 @@ def test_a_build_that_fails_leaves_no_file(quick_ref, tmp_path):
     assert sorted(os.listdir(tmp_path)) == []  # no output, checkpoint or lock
     cfg_path = write_toml(tmp_path.parent / f"{tmp_path.name}.toml", quick_ref["config"])
     res = invoke("run", cfg_path, "-o", out, "-q")  # the plain rerun, no --overwrite
-    assert res.exit_code == 0, text_of(res)
+    assert res.exit_code == 0, all_text(res)
     assert_same_run(quick_ref["ref"], out)
 
 
@@ -380,7 +396,7 @@ def test_an_empty_failed_start_is_replaced_by_the_rerun(quick_ref, tmp_path):
                versions={}, creator_version="0").close(complete=False)
         assert runner.is_empty_start(str(out))
         res = invoke(*command, out, "-q")
-        assert res.exit_code == 0, text_of(res)
+        assert res.exit_code == 0, all_text(res)
         assert_same_run(quick_ref["ref"], out)
     # a file with samples is a result: never replaced without --overwrite
     res = invoke("run", cfg_path, "-o", tmp_path / "empty-run.h5", "-q")
@@ -423,13 +439,19 @@ def test_sigint_exits_130_with_a_checkpoint(quick_ref, tmp_path, monkeypatch):
     signal_at_safe_point(monkeypatch, 6, [signal.SIGINT])
     res = invoke("run", cfg_path, "-o", out, "-q")
     assert signal.getsignal(signal.SIGINT) is before  # handlers are the CLI's only while it runs
-    text = text_of(res)
+    text = all_text(res)
     assert res.exit_code == 130, text
     assert "Traceback" not in text
     last = lines_of(text)[-1]
     assert last.startswith("fibernet: interrupted by SIGINT at step ")
     assert last.endswith(f"resume with: fibernet resume {out}")
-    assert checkpoint.load(checkpoint.path_for(out)).meta["reason"] == "stop (SIGINT)"
+    # the promise: a checkpoint of the safe point named in the message. The signal is
+    # sent from the run's thread and handled in the main thread a moment later, so the
+    # safe point it stops at may already have been checkpointed for its own reason
+    # (a stage end): then that checkpoint is the stop's, under its first label
+    c = checkpoint.load(checkpoint.path_for(out))
+    assert c.where in last
+    assert c.meta["reason"] in ("stop (SIGINT)", "end of relax", "end of compress", "periodic")
     monkeypatch.undo()
     assert invoke("resume", out, "-q").exit_code == 0
     assert_same_run(quick_ref["ref"], out)
@@ -675,19 +697,19 @@ def test_sweep_summary_of_damaged_point_is_clean(quick_ref, tmp_path):
     base = write_toml(tmp_path / "base.toml", quick_ref["config"])
     out = tmp_path / "sw"
     res = invoke("sweep", "length", base, "--values", "5", "--out", out, "-q")
-    assert res.exit_code == 0, text_of(res)
+    assert res.exit_code == 0, all_text(res)
     point = out / "n_t-5.h5"
     blob = point.read_bytes()
     point.write_bytes(blob[: len(blob) // 2])
     res = invoke("sweep", "summarize", out, "-q")
-    text = text_of(res)
+    text = all_text(res)
     assert res.exit_code == 1 and "Traceback" not in text
     assert all(line.startswith("fibernet: sweep: ") for line in lines_of(text)), text
 
 
 def test_inspect_describes_a_finished_file(quick_ref):
     res = invoke("inspect", quick_ref["ref"])
-    assert res.exit_code == 0, text_of(res)
+    assert res.exit_code == 0, all_text(res)
     out = res.stdout
     assert "fibernet output, complete" in out
     assert "relax done" in out and "compress done" in out and "hold done" in out
@@ -718,7 +740,7 @@ def test_sweep_resumes_a_point_from_its_checkpoint(quick_ref, tmp_path, monkeypa
     real = runner._resume
     monkeypatch.setattr(runner, "_resume", lambda *a, **k: resumed.append(a[1]) or real(*a, **k))
     res = invoke("sweep", "length", base, "--values", "4,5", "--out", cut, "-q")
-    assert res.exit_code == 0, text_of(res)
+    assert res.exit_code == 0, all_text(res)
     assert resumed == [plan[1].path]
     for name in ("n_t-4.h5", "n_t-5.h5"):
         assert_same_run(clean / name, cut / name)
@@ -865,8 +887,7 @@ _ops = st.lists(st.one_of(
 @given(ops=_ops)
 def test_random_removals_and_creations_keep_invariants(small_network, ops):
     from fibernet.kernels import topology as T
-
-    from conftest import params_for, topology_pass
+    from helpers import params_for, topology_pass
 
     net = small_network.copy()
     p = params_for(small_config())
@@ -879,8 +900,7 @@ def test_random_removals_and_creations_keep_invariants(small_network, ops):
             alive = np.nonzero(net.node_alive)[0]
             if alive.size:
                 i = int(alive[int(op[1] * (alive.size - 1))])
-                T.remove_node(i, net.fib_nodes, net.Z, net.fn, net.fimg, net.node_slot, net.node_fib,
-                              net.node_alive, net.free_nodes, net.meta)
+                T.remove_node(net.arrays(), i)
         elif op[0] == "create":
             # a new slip-link joining two entries of two different fibers, each split at tau
             _, f_frac, g_frac, tau = op
@@ -891,21 +911,13 @@ def test_random_removals_and_creations_keep_invariants(small_network, ops):
             jf, jg = int(tau * net.Z[f]), int((1 - tau) * net.Z[g])
             if min(net.fn[f, jf], net.fn[g, jg]) * min(tau, 1 - tau) < n_min:
                 continue
-            if net.meta[0] > 0:
-                net.meta[0] -= 1
-                m = int(net.free_nodes[net.meta[0]])
-            else:
-                m = int(net.meta[1])
-                net.meta[1] += 1
-            net.node_alive[m] = True
-            net.node_tag[m] = net.meta[2]
-            net.meta[2] += 1
+            m = int(T.new_node(net.arrays()))
             net.R[m] = 0.5 * net.edges
             zero = np.zeros(3, np.int32)
             for h, j, side in ((f, jf, 0), (g, jg, 1)):
                 n = net.fn[h, j]
-                T.insert_slot(h, j, m, tau * n, n - tau * n, net.fimg[h, j].copy(), zero,
-                              net.fib_nodes, net.Z, net.fn, net.fimg, net.node_slot, net.node_fib, side)
+                T.insert_slot(net.arrays(), h, j, m, tau * n, n - tau * n, net.fimg[h, j].copy(),
+                              zero, side)
         else:
             # move fiber fraction between a dangling end and its strand, then a real pass
             _, f_frac, right, dn = op

@@ -12,7 +12,6 @@ import math
 import os
 import shutil
 import sys
-import tomllib
 from pathlib import Path
 
 import h5py
@@ -22,9 +21,8 @@ import pytest
 from fibernet import sweep as sw
 from fibernet.config import config_from_dict, load_config
 from fibernet.output import is_complete, read
-
-from test_cli import TINY as CLI_TINY
-from test_cli import all_text, assert_user_error, invoke, stderr_of, write
+from helpers import TINY as CLI_TINY
+from helpers import all_text, assert_user_error, invoke, stderr_of, tomllib, write
 
 # the CLI tests' tiny run, on one thread so that parallel points do not oversubscribe
 TINY = CLI_TINY + "threads = 1\n"
@@ -157,7 +155,7 @@ def test_plan_seeds_are_reproducible_and_order_independent(base, tmp_path):
     for p in plan:
         assert p.config.network.n_t == p.value and p.config.seed == p.seed
         changed = ["seed"] + (["network.n_t"] if p.value != cfg.network.n_t else [])
-        assert sw.config_difference(cfg, p.config) == changed
+        assert list(cfg.changes(p.config)) == changed
 
 
 def test_plan_replicas(base, tmp_path):
@@ -196,7 +194,7 @@ def test_serial_sweep_writes_one_file_per_point(serial, base):
         cfg = stored_config(path)
         assert cfg.network.n_t == p.value
         assert cfg.seed == p.seed == read(path)["seed"]
-        assert sw.config_difference(p.config, cfg) == []
+        assert p.config.changes(cfg) == {}
         assert read(path)["command"].startswith("fibernet sweep length ")
     text = stderr_of(serial["result"]) or all_text(serial["result"])
     for p in plan:

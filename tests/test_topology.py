@@ -4,9 +4,10 @@ import pytest
 
 from fibernet.kernels import params as P
 from fibernet.kernels import topology as T
+from fibernet.kernels.geometry import images_of, strand_vectors
+from fibernet.kernels.state import FREE, USED
 from fibernet.network import Network
-
-from conftest import params_for, small_config, topology_pass
+from helpers import params_for, small_config, topology_pass
 
 L = 20.0
 
@@ -31,7 +32,8 @@ def run_pass(net, p):
 def true_vectors(net, f):
     z = net.Z[f]
     nodes = net.fib_nodes[f, :z]
-    return [net.R[nodes[j]] - net.R[nodes[j - 1]] + net.fimg[f, j] * net.edges for j in range(1, z)]
+    return [strand_vectors(net.R[nodes[j - 1]], net.R[nodes[j]], net.fimg[f, j], net.edges)
+            for j in range(1, z)]
 
 
 def test_removal_at_end_merges_both_fibers():
@@ -52,7 +54,7 @@ def test_removal_at_end_merges_both_fibers():
     assert net.fn[1, 1] == pytest.approx(2.0)              # two strands merged
     np.testing.assert_allclose(true_vectors(net, 1)[0], vB, atol=1e-12)
     np.testing.assert_allclose(net.fiber_n_sum(), net.n_t, atol=1e-12)
-    assert list(net.free_nodes[:net.meta[0]]) == [0]
+    assert list(net.free_nodes[:net.meta[FREE]]) == [0]
 
 
 def test_removal_at_partner_end():
@@ -125,7 +127,7 @@ def test_creation_across_periodic_boundary():
     # shift E's nodes by box vectors: the strand is the same physical object
     net.R[2] += [L, 0, -L]
     net.R[3] += [0, -L, 0]
-    net.fimg[1, 1] = -np.rint((net.R[3] - net.R[2] - np.array([0, 3.5, 0])) / L).astype(np.int32)
+    net.fimg[1, 1] = images_of(np.array([0, 3.5, 0]), net.R[2], net.R[3], L).astype(np.int32)
     net.check()
     p = params_for(small_config())
     c = run_pass(net, p)
@@ -146,12 +148,12 @@ def test_node_ids_are_reused():
     net = four_fibers()
     p = params_for(small_config())
     run_pass(net, p)
-    assert list(net.free_nodes[:net.meta[0]]) == [0]
+    assert list(net.free_nodes[:net.meta[FREE]]) == [0]
     net = crossing_for_creation(spare_ids=1)   # id 4 exists but is unused: on the free list
-    assert net.meta[0] == 1 and net.meta[1] == 5
+    assert net.meta[FREE] == 1 and net.meta[USED] == 5
     run_pass(net, p)
     net.check()
-    assert net.meta[0] == 0 and net.meta[1] == 5 and net.fib_nodes[0, 2] == 4
+    assert net.meta[FREE] == 0 and net.meta[USED] == 5 and net.fib_nodes[0, 2] == 4
 
 
 # ---- the contact search against brute force ------------------------------------------
@@ -188,6 +190,7 @@ def brute_force_candidates(net, P_, q_f, rc):
     return out
 
 
+@pytest.mark.slow  # ~17 s each: the brute-force reference is a Python loop
 @pytest.mark.parametrize("rows,press", [(1, 60), (64, 60), (8, 350)])
 def test_contact_search_finds_exactly_the_strands_within_the_cutoff(rows, press):
     # press = 350 steps leaves a z edge of 6 exp(-2 0.1 7) ~ 1.5 < 2.5 cutoffs: probes
@@ -195,31 +198,23 @@ def test_contact_search_finds_exactly_the_strands_within_the_cutoff(rows, press)
     sim = relaxed_small_network(press=press)
     net, p = sim.net, sim.p
     nf = net.n_fibers
-    changed = np.zeros(nf, np.bool_)
-    q_f = np.zeros(2 * nf, np.int32)
-    q_P = np.zeros((2 * nf, 3))
-    q_of = np.zeros((nf, 2), np.int64)
+    arrays = net.arrays()
+    topo = sim.ws.topo_scratch(np.zeros(T.N_COUNTERS, np.int64))._replace(
+        changed=np.zeros(nf, np.bool_), hit_i=np.zeros((nf, rows, 2), np.int32),
+        hit_x=np.zeros((nf, rows, 5)))
     # ask every end with a direction for a probe, so the test sees many probes
     p_all = p.copy()
     p_all[P.END_HI] = -1.0
-    nq = T.collect_probes(net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg, p_all,
-                          changed, q_f, q_P, q_of)
+    nq = T.collect_probes(arrays, p_all, topo)
     assert nq > 50
+    q_f, q_P = topo.q_f, topo.q_P
     rc = p[P.CUTOFF]
     ncell = np.empty(3, np.int64)
     cells = T.cell_grid(net.edges, T.PROBE_CELL * rc, ncell)
     cell_start = np.empty(cells + 1, np.int64)
-    q_w = np.zeros((nq, 4))
-    q_order = np.zeros(nq, np.int64)
-    T.bin_probes(q_P, q_f, nq, net.edges, ncell, q_w, cell_start, q_order)
-    hit_i = np.zeros((nf, rows, 2), np.int32)
-    hit_x = np.zeros((nf, rows, 5))
-    hit_n = np.zeros(nf, np.int64)
-    T.strand_hits(net.R, net.edges, net.fib_nodes, net.Z, net.fimg, rc, ncell, cell_start,
-                  q_order, q_w, hit_i, hit_x, hit_n)
-    start, cg, cj, cx = T.group_candidates(nq, nf, hit_i, hit_x, hit_n, net.R, net.edges,
-                                           net.fib_nodes, net.Z, net.fimg, rc, ncell,
-                                           cell_start, q_order, q_w)
+    T.bin_probes(topo, nq, net.edges, ncell, cell_start)
+    T.strand_hits(arrays, topo, rc, ncell, cell_start)
+    start, cg, cj, cx = T.group_candidates(nq, arrays, topo, rc, ncell, cell_start)
     found = {}
     for q in range(nq):
         for m in range(start[q], start[q + 1]):

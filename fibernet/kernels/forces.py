@@ -20,6 +20,7 @@ import numpy as np
 from numba import get_thread_id, njit, prange
 
 from . import params as P
+from .geometry import strand_vector
 
 
 @njit(cache=True, inline="always")
@@ -64,6 +65,13 @@ def fiber_forces(f, row, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu
     the node pass reads each node's two parts from one place. The chemical
     potentials go to ``mu[row]``/``dmu[row]``: row f of per-fiber arrays, or a
     thread's own scratch row when only this fiber's sliding reads them next.
+
+    The arrays come one by one, not as the records ``NetArrays``/``StepScratch``
+    (:mod:`~fibernet.kernels.state`): this runs inlined once per fiber in the parallel
+    loops of :func:`compute_forces` and ``step.fiber_step``, where a write through a
+    record's field is lost and each field read costs an atomic reference count (4 %
+    of the step, measured). Network arrays are read; ``fib_col`` read; ``fnode``,
+    ``mu``, ``dmu``, ``e_fib`` and, with ``virial``, ``vir_fib`` written.
     """
     k_e = p[P.K_E]
     c0 = p[P.C0]
@@ -87,9 +95,9 @@ def fiber_forces(f, row, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu
     for j in range(1, z):
         na = fib_nodes[f, j - 1]
         nb = fib_nodes[f, j]
-        b0 = R[nb, 0] - R[na, 0] + fimg[f, j, 0] * edges[0]
-        b1 = R[nb, 1] - R[na, 1] + fimg[f, j, 1] * edges[1]
-        b2 = R[nb, 2] - R[na, 2] + fimg[f, j, 2] * edges[2]
+        b0 = strand_vector(R[na, 0], R[nb, 0], fimg[f, j, 0], edges[0])
+        b1 = strand_vector(R[na, 1], R[nb, 1], fimg[f, j, 1], edges[1])
+        b2 = strand_vector(R[na, 2], R[nb, 2], fimg[f, j, 2], edges[2])
         r = np.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
         ib = 1.0 / r if r > 0.0 else 0.0
         u, dudr, m, dm, krr = stretch_terms(r, 1.0 / fn[f, j], k_e, c0, mode)
@@ -196,10 +204,11 @@ def fiber_forces(f, row, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu
 
 
 @njit(cache=True, parallel=True, nogil=True)
-def compute_forces(R, edges, fib_nodes, Z, fn, fimg, p,
-                   fib_col, fnode, mu, dmu, e_fib, vir_fib, virial=True, by_thread=False):
+def compute_forces(net, p, ws, virial=True, by_thread=False):
     """Per-fiber pass: forces and stiffness of each node from each of its fibers, mu per entry.
 
+    ``net`` (:class:`~fibernet.kernels.state.NetArrays`) is read; ``ws``
+    (:class:`~fibernet.kernels.state.StepScratch`) holds the outputs, and its
     ``fib_col`` must be current (:func:`fiber_columns`). Outputs (all preallocated):
       ``fnode[i, c, 0:3]``: force on node i from its fiber in column c (``node_fib[i, c]``),
       its strands and bends; ``fnode[i, c, 3]``: diagonal stiffness estimate of that
@@ -211,6 +220,10 @@ def compute_forces(R, edges, fib_nodes, Z, fn, fimg, p,
       (only when ``virial``; the step loop skips it, samples ask for it).
     Each fiber is handled by one thread, so results are independent of thread count.
     """
+    # every array the loop uses taken out of the records before it (kernels/state.py)
+    R, edges, fib_nodes, Z, fn, fimg = net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg
+    fib_col, fnode, mu, dmu = ws.fib_col, ws.fnode, ws.mu, ws.dmu
+    e_fib, vir_fib = ws.e_fib, ws.vir_fib
     for f in prange(Z.shape[0]):
         # (int64 both ways: numba would unify the unsigned thread id and f to float)
         row = np.int64(get_thread_id()) if by_thread else np.int64(f)

@@ -8,7 +8,7 @@ cells hold every candidate.
 import numpy as np
 from numba import njit
 
-from .geometry import cell_component, wrap_component
+from .geometry import cell_component, image_of, minimum_image, wrap_component
 
 
 @njit(cache=True, nogil=True)
@@ -102,8 +102,7 @@ def close_pairs(centers, dirs, length, edges, reach, h, out_pairs, out_geo, max_
                             continue
                         dd = 0.0
                         for a in range(3):
-                            x = pos[q2, a] - pos[q, a]
-                            x -= edges[a] * np.rint(x / edges[a])
+                            x = minimum_image(pos[q2, a] - pos[q, a], edges[a])
                             dd += x * x
                         if dd >= cut2:
                             continue
@@ -114,7 +113,7 @@ def close_pairs(centers, dirs, length, edges, reach, h, out_pairs, out_geo, max_
                             # image of rod j that brings its sample next to rod i's
                             xi = centers[i, a] + si * dirs[i, a]
                             xj = centers[j, a] + sj * dirs[j, a]
-                            img[a] = np.int64(np.rint((xi - xj) / edges[a]))
+                            img[a] = np.int64(image_of(0.0, xi, xj, edges[a]))
                             c2[a] = centers[j, a] + img[a] * edges[a]
                         d, s1, s2 = segment_closest(centers[i], dirs[i], half, c2, dirs[j], half)
                         if d >= reach:

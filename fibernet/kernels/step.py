@@ -1,18 +1,17 @@
 """The time-step loop, entirely in compiled code.
 
-One step (MODEL.md): [topology pass when due] -> forces and chemical potentials ->
+One step (docs/model.md): [topology pass when due] -> forces and chemical potentials ->
 yield-gated sliding -> yield-gated node motion plus the affine box deformation.
 The loop runs ``nsteps`` steps and returns to Python only for sampling, output
 and capacity growth.
 """
 import numpy as np
-from numba import njit
-
-from numba import get_thread_id, prange
+from numba import get_thread_id, njit, prange
 
 from .forces import fiber_columns, fiber_forces, node_force
 from .motion import move_node
 from .sliding import slide_fiber
+from .state import FREE, USED
 from .topology import topology_pass
 
 OK = 0
@@ -20,30 +19,41 @@ NEED_CAPACITY = 1
 
 
 @njit(cache=True, parallel=True, nogil=True)
-def fiber_step(R, edges, fib_nodes, Z, fn, fimg, p, dt, fib_col, fnode, mu, dmu, e_fib,
-               vir_fib, delta, slide_count):
+def fiber_step(net, p, dt, ws):
     """Forces of each fiber, then its sliding step, in one pass over the fibers.
 
     Equal, to the bit, to ``compute_forces`` (no virial) followed by ``slide``: a
     fiber's sliding reads only its own mu, and its n were read before they change.
-    So mu, dmu and the sliding scratch delta are one row per thread (rows
-    ``numba.get_thread_id()``), which stay in cache, not arrays over all fibers.
+    So ``ws.mu``, ``ws.dmu`` and the sliding scratch ``ws.delta`` are one row per
+    thread (rows ``numba.get_thread_id()``), which stay in cache, not arrays over all
+    fibers. ``net`` (NetArrays): ``fn`` written, the rest read; ``ws`` (StepScratch):
+    ``fib_col`` read, ``fnode``, the rows, ``e_fib`` and ``slide_count`` written.
     """
+    # every array the loop uses taken out of the records before it (kernels/state.py)
+    R, edges, fib_nodes, Z, fn, fimg = net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg
+    fib_col, fnode, mu, dmu = ws.fib_col, ws.fnode, ws.mu, ws.dmu
+    e_fib, vir_fib, delta, slide_count = ws.e_fib, ws.vir_fib, ws.delta, ws.slide_count
     for f in prange(Z.shape[0]):
         row = np.int64(get_thread_id())
-        fiber_forces(f, row, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu,
-                     e_fib, vir_fib, False)
+        fiber_forces(f, row, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu, e_fib,
+                     vir_fib, False)
         slide_fiber(f, row, Z, fn, mu, dmu, p, dt, delta, slide_count)
 
 
 @njit(cache=True, parallel=True, nogil=True)
-def node_step(R, node_alive, fnode, p, dt, aff, moved, n_used):
-    """Gather each node's force and move it, in one pass over the node ids below
-    ``n_used`` (the high-water mark ``meta[1]``: ids above it were never alive).
+def node_step(net, ws, p, dt, aff):
+    """Gather each node's force and move it, in one pass over the node ids below the
+    high-water mark ``net.meta[USED]`` (ids above it were never alive).
 
-    Equal, to the bit, to ``gather_nodes`` followed by ``move_nodes``.
+    ``aff`` (3,): diag(exp(kappa dt)). Writes ``net.R`` and ``ws.moved``, reads
+    ``ws.fnode``. Equal, to the bit, to ``gather_nodes`` followed by ``move_nodes``.
     """
-    for i in prange(n_used):
+    # every array the loop uses taken out of the records before it (kernels/state.py)
+    R = net.R
+    node_alive = net.node_alive
+    fnode = ws.fnode
+    moved = ws.moved
+    for i in prange(net.meta[USED]):
         if not node_alive[i]:
             moved[i] = 0
             continue
@@ -52,29 +62,31 @@ def node_step(R, node_alive, fnode, p, dt, aff, moved, n_used):
 
 
 @njit(cache=True, nogil=True)
-def run_steps(R, node_alive, node_fib, node_slot, node_tag, free_nodes, meta,
-              fib_nodes, Z, fn, fimg, edges, edges0, p,
-              dt, rate, tau0, step0, nsteps, topology_every,
-              fib_col, fnode, mu, dmu, e_fib, vir_fib, delta, slide_count, moved,
-              changed, counters,
-              q_f, q_P, q_w, q_order, q_of, hit_i, hit_x, hit_n):
+def run_steps(net, ws, topo, p, edges0, dt, rate, tau0, step0, nsteps, topology_every):
     """Advance up to ``nsteps`` steps of size dt; returns ``(steps_done, status)``.
 
-    The box edges follow ``edges0 * exp(kappa tau)``, ``kappa = rate * (1, 1, -2)``,
-    with ``tau = tau0 + steps * dt`` the time since the stage began. ``step0`` is the
-    global step count, which times the topology passes. Status NEED_CAPACITY means
-    the next topology pass might need more node ids or fiber slots than allocated:
-    grow and call again from the returned step.
+    ``net`` (:class:`~fibernet.kernels.state.NetArrays`), ``ws``
+    (:class:`~fibernet.kernels.state.StepScratch`, mu/dmu/delta one row per thread)
+    and ``topo`` (:class:`~fibernet.kernels.state.TopoScratch`) are read and written;
+    ``p`` is :mod:`~fibernet.kernels.params`' array. The box edges ``net.edges`` follow
+    ``edges0 * exp(kappa tau)``, ``kappa = rate * (1, 1, -2)``, with
+    ``tau = tau0 + steps * dt`` the time since the stage began. ``step0`` is the
+    global step count, which times the topology passes (every ``topology_every``
+    steps). Status NEED_CAPACITY means the next topology pass might need more node
+    ids or fiber slots than allocated: grow and call again from the returned step.
     """
+    Z = net.Z
+    meta = net.meta
+    edges = net.edges
     nf = Z.shape[0]
-    cap = R.shape[0]
-    zcap = fib_nodes.shape[1]
+    cap = net.R.shape[0]
+    zcap = net.fib_nodes.shape[1]
     aff = np.empty(3)
     aff[0] = np.exp(rate * dt)
     aff[1] = aff[0]
     aff[2] = np.exp(-2.0 * rate * dt)
     # the state may come from Python (build, restore, growth): columns afresh
-    fiber_columns(fib_nodes, Z, node_fib, fib_col)
+    fiber_columns(net.fib_nodes, Z, net.node_fib, ws.fib_col)
     for s in range(nsteps):
         if (step0 + s) % topology_every == 0:
             zmax = 0
@@ -82,15 +94,12 @@ def run_steps(R, node_alive, node_fib, node_slot, node_tag, free_nodes, meta,
                 if Z[f] > zmax:
                     zmax = Z[f]
             # each fiber changes at most once per pass: one more slot, at most nf new ids
-            if zmax + 1 > zcap or meta[0] + cap - meta[1] < nf:
+            if zmax + 1 > zcap or meta[FREE] + cap - meta[USED] < nf:
                 return s, NEED_CAPACITY
-            topology_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
-                          node_tag, free_nodes, meta, p, changed, counters,
-                          q_f, q_P, q_w, q_order, q_of, hit_i, hit_x, hit_n)
-            fiber_columns(fib_nodes, Z, node_fib, fib_col)
-        fiber_step(R, edges, fib_nodes, Z, fn, fimg, p, dt, fib_col, fnode, mu, dmu, e_fib,
-                   vir_fib, delta, slide_count)
-        node_step(R, node_alive, fnode, p, dt, aff, moved, meta[1])
+            topology_pass(net, p, topo)
+            fiber_columns(net.fib_nodes, Z, net.node_fib, ws.fib_col)
+        fiber_step(net, p, dt, ws)
+        node_step(net, ws, p, dt, aff)
         tau = tau0 + (s + 1) * dt
         edges[0] = edges0[0] * np.exp(rate * tau)
         edges[1] = edges0[1] * np.exp(rate * tau)

@@ -30,7 +30,8 @@ import numpy as np
 from numba import njit, prange
 
 from . import params as P
-from .geometry import cell_component, wrap_component
+from .geometry import cell_component, image_of, strand_vector, wrap_component
+from .state import FREE, NEXT_TAG, USED
 
 # counters[...] indices
 REMOVED = 0
@@ -45,8 +46,13 @@ PROBE_CELL = 3.0
 
 
 @njit(cache=True, nogil=True)
-def remove_slot(f, k, fib_nodes, Z, fn, fimg, node_slot, node_fib):
-    """Take slot k out of fiber f: entries k and k+1 merge, later slots shift left."""
+def remove_slot(net, f, k):
+    """Take slot k out of fiber f: entries k and k+1 merge, later slots shift left.
+
+    ``net`` (NetArrays): writes ``fib_nodes``, ``Z``, ``fn``, ``fimg``, ``node_slot``.
+    """
+    fib_nodes, Z, fn, fimg = net.fib_nodes, net.Z, net.fn, net.fimg
+    node_slot, node_fib = net.node_slot, net.node_fib
     z = Z[f]
     fn[f, k] += fn[f, k + 1]
     for a in range(3):
@@ -73,14 +79,17 @@ def remove_slot(f, k, fib_nodes, Z, fn, fimg, node_slot, node_fib):
 
 
 @njit(cache=True, nogil=True)
-def insert_slot(f, k, node, n_left, n_right, img_left, img_right,
-                fib_nodes, Z, fn, fimg, node_slot, node_fib, side):
+def insert_slot(net, f, k, node, n_left, n_right, img_left, img_right, side):
     """Put ``node`` at slot k of fiber f, splitting entry k into (n_left, n_right).
 
     Entry k becomes the part before the node and entry k+1 the part after it,
-    with image vectors ``img_left``/``img_right``; ``side`` (0/1) says which column
-    of ``node_fib``/``node_slot`` of the new node refers to fiber f.
+    with image vectors ``img_left``/``img_right`` ((3,) int32); ``side`` (0/1) says
+    which column of ``node_fib``/``node_slot`` of the new node refers to fiber f.
+    ``net`` (NetArrays): writes ``fib_nodes``, ``Z``, ``fn``, ``fimg``, ``node_slot``,
+    ``node_fib``.
     """
+    fib_nodes, Z, fn, fimg = net.fib_nodes, net.Z, net.fn, net.fimg
+    node_slot, node_fib = net.node_slot, net.node_fib
     z = Z[f]
     for j in range(z, k, -1):
         fn[f, j + 1] = fn[f, j]
@@ -105,23 +114,47 @@ def insert_slot(f, k, node, n_left, n_right, img_left, img_right,
 
 
 @njit(cache=True, nogil=True)
-def remove_node(i, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive, free_nodes, meta):
+def remove_node(net, i):
     """Remove slip-link i from both its fibers and put its id on the free list."""
+    node_fib = net.node_fib
+    meta = net.meta
     f1 = node_fib[i, 0]
     f2 = node_fib[i, 1]
-    remove_slot(f1, node_slot[i, 0], fib_nodes, Z, fn, fimg, node_slot, node_fib)
-    remove_slot(f2, node_slot[i, 1], fib_nodes, Z, fn, fimg, node_slot, node_fib)
-    node_alive[i] = False
+    remove_slot(net, f1, net.node_slot[i, 0])
+    remove_slot(net, f2, net.node_slot[i, 1])
+    net.node_alive[i] = False
     node_fib[i, 0] = -1
     node_fib[i, 1] = -1
-    free_nodes[meta[0]] = i
-    meta[0] += 1
+    net.free_nodes[meta[FREE]] = i
+    meta[FREE] += 1
+
+
+@njit(cache=True, inline="always")
+def new_node(net):
+    """A node id for a new slip-link, alive and tagged: the last freed id, else the
+    next never-used one (the caller has checked that one is there)."""
+    meta = net.meta
+    if meta[FREE] > 0:
+        meta[FREE] -= 1
+        m = net.free_nodes[meta[FREE]]
+    else:
+        m = meta[USED]
+        meta[USED] += 1
+    net.node_alive[m] = True
+    net.node_tag[m] = meta[NEXT_TAG]
+    meta[NEXT_TAG] += 1
+    return m
 
 
 @njit(cache=True, nogil=True)
-def removal_pass(fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
-                 free_nodes, meta, p, changed, counters):
-    """Remove end slip-links whose dangling end n fell below the window."""
+def removal_pass(net, p, topo):
+    """Remove end slip-links whose dangling end n fell below the window.
+
+    ``net`` (NetArrays) read and written; ``topo`` (TopoScratch): ``changed`` and
+    ``counters`` read and written.
+    """
+    fib_nodes, Z, fn, node_fib = net.fib_nodes, net.Z, net.fn, net.node_fib
+    changed = topo.changed
     lo = p[P.END_LO]
     for f in range(Z.shape[0]):
         if changed[f] or Z[f] == 0:
@@ -138,10 +171,10 @@ def removal_pass(fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
         g = node_fib[i, 0] if node_fib[i, 0] != f else node_fib[i, 1]
         if changed[g]:
             continue
-        remove_node(i, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive, free_nodes, meta)
+        remove_node(net, i)
         changed[f] = True
         changed[g] = True
-        counters[REMOVED] += 1
+        topo.counters[REMOVED] += 1
 
 
 @njit(cache=True, nogil=True)
@@ -153,13 +186,16 @@ def cell_grid(edges, width, ncell):
 
 
 @njit(cache=True, nogil=True)
-def collect_probes(R, edges, fib_nodes, Z, fn, fimg, p, changed, q_f, q_P, q_of):
+def collect_probes(net, p, topo):
     """Probe points of every dangling end that asks for a new slip-link; returns their count.
 
-    ``q_of[f, side]`` is the probe id of fiber f's left (0) / right (1) end, -1 when
-    that end asks for nothing and -2 for a zero-length end strand (no direction).
-    Probe q belongs to fiber ``q_f[q]`` and sits at ``q_P[q] = R_end + r0 t``.
+    Written into ``topo`` (TopoScratch; ``changed`` read): ``q_of[f, side]`` is the
+    probe id of fiber f's left (0) / right (1) end, -1 when that end asks for nothing
+    and -2 for a zero-length end strand (no direction). Probe q belongs to fiber
+    ``q_f[q]`` and sits at ``q_P[q] = R_end + r0 t``. ``net`` (NetArrays) is read.
     """
+    R, edges, fib_nodes, Z, fn, fimg = net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg
+    changed, q_f, q_P, q_of = topo.changed, topo.q_f, topo.q_P, topo.q_of
     hi = p[P.END_HI]
     r0 = p[P.R0]
     nq = 0
@@ -177,9 +213,9 @@ def collect_probes(R, edges, fib_nodes, Z, fn, fimg, p, changed, q_f, q_P, q_of)
             i = fib_nodes[f, ks]
             ia = fib_nodes[f, js - 1]
             ib = fib_nodes[f, js]
-            t0 = R[ib, 0] - R[ia, 0] + fimg[f, js, 0] * edges[0]
-            t1 = R[ib, 1] - R[ia, 1] + fimg[f, js, 1] * edges[1]
-            t2 = R[ib, 2] - R[ia, 2] + fimg[f, js, 2] * edges[2]
+            t0 = strand_vector(R[ia, 0], R[ib, 0], fimg[f, js, 0], edges[0])
+            t1 = strand_vector(R[ia, 1], R[ib, 1], fimg[f, js, 1], edges[1])
+            t2 = strand_vector(R[ia, 2], R[ib, 2], fimg[f, js, 2], edges[2])
             if side == 0:
                 # outward: away from the neighbouring slot along the end strand
                 t0 = -t0
@@ -200,11 +236,14 @@ def collect_probes(R, edges, fib_nodes, Z, fn, fimg, p, changed, q_f, q_P, q_of)
 
 
 @njit(cache=True, nogil=True)
-def bin_probes(q_P, q_f, nq, edges, ncell, q_w, cell_start, q_order):
+def bin_probes(topo, nq, edges, ncell, cell_start):
     """Probes wrapped into the box and sorted by cell: the probes of cell c are rows
-    ``cell_start[c]:cell_start[c+1]`` of ``q_w`` (wrapped position, then the fiber id
-    as a float) with ids ``q_order``, in increasing id order. Sorted rows keep the
-    strand sweep's inner loop on contiguous memory."""
+    ``cell_start[c]:cell_start[c+1]`` of ``topo.q_w`` (wrapped position, then the
+    fiber id as a float) with ids ``topo.q_order``, in increasing id order. Sorted rows
+    keep the strand sweep's inner loop on contiguous memory. Reads the first ``nq``
+    probes ``topo.q_P``/``q_f``; ``ncell`` (3,) cells per edge, ``cell_start``
+    (cells + 1,) written."""
+    q_P, q_f, q_w, q_order = topo.q_P, topo.q_f, topo.q_w, topo.q_order
     ncells = ncell[0] * ncell[1] * ncell[2]
     for c in range(ncells + 1):
         cell_start[c] = 0
@@ -246,15 +285,20 @@ def _fold(i, n, L):
 
 @njit(cache=True, nogil=True)
 def _fiber_hits(g, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order, q_w,
-                out_i, out_x, start, cap):
+                out_i, out_x):
     """Every (probe, strand of fiber g) pair closer than rc; returns how many.
 
-    The strand's bounding box, grown by rc, is walked cell by cell of the probe grid in
-    the unfolded frame, so each probe is met in the image next to the strand and no
-    minimum image is needed. Hit h (stored while ``start + h < cap``) is
-    ``out_i = (probe, strand j)``, ``out_x = (tau, distance, Q - P)`` with Q the closest
-    point of the strand, tau its parameter along it.
+    The strand's bounding box, grown by rc, is walked cell by cell of the probe grid
+    (``ncell``, ``cell_start`` and the sorted probes ``q_w``/``q_order`` of
+    :func:`bin_probes`) in the unfolded frame, so each probe is met in the image next
+    to the strand and no minimum image is needed. Hit h (stored while it fits the
+    rows of ``out_i``) is ``out_i[h] = (probe, strand j)``, ``out_x[h] = (tau,
+    distance, Q - P)`` with Q the closest point of the strand, tau its parameter
+    along it. The network arrays come one by one, not as a record: this runs once per
+    fiber inside parallel loops, where each field taken from a record would cost an
+    atomic reference count (:mod:`~fibernet.kernels.state`).
     """
+    cap = out_i.shape[0]
     w0 = edges[0] / ncell[0]
     w1 = edges[1] / ncell[1]
     w2 = edges[2] / ncell[2]
@@ -265,9 +309,9 @@ def _fiber_hits(g, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order,
         a0 = wrap_component(R[ia, 0], edges[0])
         a1 = wrap_component(R[ia, 1], edges[1])
         a2 = wrap_component(R[ia, 2], edges[2])
-        d0 = R[ib, 0] - R[ia, 0] + fimg[g, j, 0] * edges[0]
-        d1 = R[ib, 1] - R[ia, 1] + fimg[g, j, 1] * edges[1]
-        d2 = R[ib, 2] - R[ia, 2] + fimg[g, j, 2] * edges[2]
+        d0 = strand_vector(R[ia, 0], R[ib, 0], fimg[g, j, 0], edges[0])
+        d1 = strand_vector(R[ia, 1], R[ib, 1], fimg[g, j, 1], edges[1])
+        d2 = strand_vector(R[ia, 2], R[ib, 2], fimg[g, j, 2], edges[2])
         dd = d0 * d0 + d1 * d1 + d2 * d2
         idd = 1.0 / dd if dd > 0.0 else 0.0
         # a probe closer than rc to the strand is within rc + l/2 of its midpoint
@@ -317,52 +361,58 @@ def _fiber_hits(g, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order,
                         v2 = r2_ + tau * d2
                         dist = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
                         if dist < rc:
-                            k = start + h
-                            if k < cap:
-                                out_i[k, 0] = q_order[e]
-                                out_i[k, 1] = j
-                                out_x[k, 0] = tau
-                                out_x[k, 1] = dist
-                                out_x[k, 2] = v0
-                                out_x[k, 3] = v1
-                                out_x[k, 4] = v2
+                            if h < cap:
+                                out_i[h, 0] = q_order[e]
+                                out_i[h, 1] = j
+                                out_x[h, 0] = tau
+                                out_x[h, 1] = dist
+                                out_x[h, 2] = v0
+                                out_x[h, 3] = v1
+                                out_x[h, 4] = v2
                             h += 1
                     iz += run + 1
     return h
 
 
 @njit(cache=True, parallel=True, nogil=True)
-def strand_hits(R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order, q_w,
-                hit_i, hit_x, hit_n):
+def strand_hits(net, topo, rc, ncell, cell_start):
     """Probe hits of every fiber, one fiber per thread into its own rows of
-    ``hit_i[g]``/``hit_x[g]`` (``hit_n[g]`` counts them; more than the row holds are
-    counted, not stored). Independent of the thread count."""
-    cap = hit_i.shape[1]
+    ``topo.hit_i[g]``/``hit_x[g]`` (``hit_n[g]`` counts them; more than the row holds
+    are counted, not stored). Independent of the thread count."""
+    # every array the loop uses taken out of the records before it (kernels/state.py)
+    R, edges, fib_nodes, Z, fimg = net.R, net.edges, net.fib_nodes, net.Z, net.fimg
+    q_order, q_w = topo.q_order, topo.q_w
+    hit_i, hit_x, hit_n = topo.hit_i, topo.hit_x, topo.hit_n
     for g in prange(Z.shape[0]):
-        hit_n[g] = _fiber_hits(g, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start,
-                               q_order, q_w, hit_i[g], hit_x[g], 0, cap)
+        # (int64 g: numba types the loop index both signed and unsigned, and would
+        # compile the callee for each)
+        hit_n[g] = _fiber_hits(np.int64(g), R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start,
+                               q_order, q_w, hit_i[g], hit_x[g])
 
 
 @njit(cache=True, parallel=True, nogil=True)
-def _overflow_hits(over, off, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order,
-                   q_w, ov_i, ov_x):
+def _overflow_hits(over, off, net, topo, rc, ncell, cell_start, ov_i, ov_x):
     """Hits of the fibers ``over`` (those with more hits than their rows), fiber
     ``over[m]`` into rows ``off[m]:off[m+1]`` of ``ov_i``/``ov_x``."""
+    R, edges, fib_nodes, Z, fimg = net.R, net.edges, net.fib_nodes, net.Z, net.fimg
+    q_order, q_w = topo.q_order, topo.q_w
     for m in prange(over.shape[0]):
-        _fiber_hits(over[m], R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order,
-                    q_w, ov_i, ov_x, off[m], off[m + 1])
+        _fiber_hits(over[m], R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order, q_w,
+                    ov_i[off[m]:off[m + 1]], ov_x[off[m]:off[m + 1]])
 
 
 @njit(cache=True, nogil=True)
-def group_candidates(nq, nf, hit_i, hit_x, hit_n, R, edges, fib_nodes, Z, fimg, rc, ncell,
-                     cell_start, q_order, q_w):
-    """Hits grouped by probe, each group in (fiber, strand) order.
+def group_candidates(nq, net, topo, rc, ncell, cell_start):
+    """Hits of :func:`strand_hits` (in ``topo``) grouped by probe, each group in
+    (fiber, strand) order.
 
     Returns ``(start, cg, cj, cx)``: probe q's candidates are rows
     ``start[q]:start[q+1]`` with fiber ``cg``, strand ``cj`` and ``cx`` as in
     :func:`_fiber_hits`. Fibers whose hits overflowed their rows are searched again
     (in parallel) into scratch of the right size.
     """
+    nf = net.Z.shape[0]
+    hit_i, hit_x, hit_n = topo.hit_i, topo.hit_x, topo.hit_n
     cap = hit_i.shape[1]
     n_over = 0
     for g in range(nf):
@@ -381,8 +431,7 @@ def group_candidates(nq, nf, hit_i, hit_x, hit_n, R, edges, fib_nodes, Z, fimg, 
     ov_i = np.empty((off[n_over], 2), np.int32)
     ov_x = np.empty((off[n_over], 5))
     if n_over > 0:
-        _overflow_hits(over, off, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start,
-                       q_order, q_w, ov_i, ov_x)
+        _overflow_hits(over, off, net, topo, rc, ncell, cell_start, ov_i, ov_x)
     start = np.zeros(nq + 1, np.int64)
     for g in range(nf):
         if where[g] >= 0:
@@ -418,16 +467,19 @@ def group_candidates(nq, nf, hit_i, hit_x, hit_n, R, edges, fib_nodes, Z, fimg, 
 
 
 @njit(cache=True, nogil=True)
-def creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
-                  node_tag, free_nodes, meta, p, changed, counters,
-                  q_of, q_P, start, cg, cj, cx):
+def creation_pass(net, p, topo, start, cg, cj, cx):
     """Create slip-links at dangling ends whose n exceeds the window (see module doc).
 
     Fibers are taken in order; each probe takes its nearest candidate strand that is
     still valid now: on a fiber not changed in this pass (so its strand index and
     geometry are those of the search) and not beside the end link. Ties go to the
-    first candidate in (fiber, strand) order.
+    first candidate in (fiber, strand) order. Candidates ``(start, cg, cj, cx)`` as
+    :func:`group_candidates` returns them; ``net`` read and written; ``topo``:
+    probes read, ``changed`` and ``counters`` read and written.
     """
+    R, edges, fib_nodes, Z, fn, fimg = net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg
+    node_slot, node_fib = net.node_slot, net.node_fib
+    changed, counters, q_of, q_P = topo.changed, topo.counters, topo.q_of, topo.q_P
     lo = p[P.END_LO]
     hi = p[P.END_HI]
     n_min = p[P.N_MIN]
@@ -486,40 +538,27 @@ def creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_al
             if n_new < n_min or n_left < n_min or n_right < n_min or n_end < lo:
                 counters[REJECTED] += 1
                 continue
-            # allocate the node id
-            if meta[0] > 0:
-                meta[0] -= 1
-                m = free_nodes[meta[0]]
-            else:
-                m = meta[1]
-                meta[1] += 1
-            node_alive[m] = True
-            node_tag[m] = meta[2]
-            meta[2] += 1
+            m = new_node(net)
             for a in range(3):
                 R[m, a] = wrap_component(R[i, a] + t[a], edges[a])
             # split the partner strand: true vectors tau*d and (1-tau)*d
             ia = fib_nodes[g, j - 1]
             ib = fib_nodes[g, j]
             for a in range(3):
-                d = R[ib, a] - R[ia, a] + fimg[g, j, a] * edges[a]
-                s = np.rint((tau * d - (R[m, a] - R[ia, a])) / edges[a])
-                img_a[a] = np.int32(s)
+                d = strand_vector(R[ia, a], R[ib, a], fimg[g, j, a], edges[a])
+                img_a[a] = np.int32(image_of(tau * d, R[ia, a], R[m, a], edges[a]))
                 img_b[a] = fimg[g, j, a] - img_a[a]
-            insert_slot(g, j, m, n_left, n_right, img_a, img_b,
-                        fib_nodes, Z, fn, fimg, node_slot, node_fib, 1)
+            insert_slot(net, g, j, m, n_left, n_right, img_a, img_b, 1)
             # the new strand on fiber f between the new link and the old end link
             if side == 0:
                 for a in range(3):
                     # true vector m -> i is -t
-                    img_new[a] = np.int32(np.rint((-t[a] - (R[i, a] - R[m, a])) / edges[a]))
-                insert_slot(f, 0, m, n_end, n_new, img0, img_new,
-                            fib_nodes, Z, fn, fimg, node_slot, node_fib, 0)
+                    img_new[a] = np.int32(image_of(-t[a], R[m, a], R[i, a], edges[a]))
+                insert_slot(net, f, 0, m, n_end, n_new, img0, img_new, 0)
             else:
                 for a in range(3):
-                    img_new[a] = np.int32(np.rint((t[a] - (R[m, a] - R[i, a])) / edges[a]))
-                insert_slot(f, z, m, n_new, n_end, img_new, img0,
-                            fib_nodes, Z, fn, fimg, node_slot, node_fib, 0)
+                    img_new[a] = np.int32(image_of(t[a], R[i, a], R[m, a], edges[a]))
+                insert_slot(net, f, z, m, n_new, n_end, img_new, img0, 0)
             changed[f] = True
             changed[g] = True
             counters[CREATED] += 1
@@ -527,36 +566,32 @@ def creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_al
 
 
 @njit(cache=True, nogil=True)
-def topology_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
-                  node_tag, free_nodes, meta, p, changed, counters,
-                  q_f, q_P, q_w, q_order, q_of, hit_i, hit_x, hit_n):
+def topology_pass(net, p, topo):
     """One pass: removals, then creations found by one sweep of the strands past the probes.
 
-    Scratch (the caller's, reused across passes): probe arrays of 2 per fiber
-    (``q_f``, ``q_P``, ``q_w``, ``q_order``; ``q_of`` per fiber and side) and hit rows
-    per fiber (``hit_i``, ``hit_x``, ``hit_n``).
+    ``net`` (:class:`~fibernet.kernels.state.NetArrays`) is edited in place; ``topo``
+    (:class:`~fibernet.kernels.state.TopoScratch`) is the caller's scratch, reused
+    across passes: probe arrays of 2 per fiber (``q_f``, ``q_P``, ``q_w``,
+    ``q_order``; ``q_of`` per fiber and side), hit rows per fiber (``hit_i``,
+    ``hit_x``, ``hit_n``), ``changed`` per fiber, and ``counters`` (added to).
     """
-    for f in range(Z.shape[0]):
-        changed[f] = False
-    removal_pass(fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
-                 free_nodes, meta, p, changed, counters)
-    nq = collect_probes(R, edges, fib_nodes, Z, fn, fimg, p, changed, q_f, q_P, q_of)
+    nf = net.Z.shape[0]
+    for f in range(nf):
+        topo.changed[f] = False
+    removal_pass(net, p, topo)
+    nq = collect_probes(net, p, topo)
     if nq == 0:
         # nothing can be created, so every end with a zero-length strand is a rejection
-        for f in range(Z.shape[0]):
+        for f in range(nf):
             for side in range(2):
-                if q_of[f, side] == -2:
-                    counters[REJECTED] += 1
+                if topo.q_of[f, side] == -2:
+                    topo.counters[REJECTED] += 1
         return
     rc = p[P.CUTOFF]
     ncell = np.empty(3, np.int64)
-    ncells = cell_grid(edges, PROBE_CELL * rc, ncell)
+    ncells = cell_grid(net.edges, PROBE_CELL * rc, ncell)
     cell_start = np.empty(ncells + 1, np.int64)
-    bin_probes(q_P, q_f, nq, edges, ncell, q_w, cell_start, q_order)
-    strand_hits(R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order, q_w,
-                hit_i, hit_x, hit_n)
-    start, cg, cj, cx = group_candidates(nq, Z.shape[0], hit_i, hit_x, hit_n, R, edges,
-                                        fib_nodes, Z, fimg, rc, ncell, cell_start, q_order,
-                                        q_w)
-    creation_pass(R, edges, fib_nodes, Z, fn, fimg, node_slot, node_fib, node_alive,
-                  node_tag, free_nodes, meta, p, changed, counters, q_of, q_P, start, cg, cj, cx)
+    bin_probes(topo, nq, net.edges, ncell, cell_start)
+    strand_hits(net, topo, rc, ncell, cell_start)
+    start, cg, cj, cx = group_candidates(nq, net, topo, rc, ncell, cell_start)
+    creation_pass(net, p, topo, start, cg, cj, cx)
