@@ -1,7 +1,6 @@
 """Command line: parse, load, call, report. No physics here."""
 from __future__ import annotations
 
-import contextlib
 import os
 import shlex
 import sys
@@ -269,34 +268,6 @@ def _quiet_hdf5_unraisable(default):
 def _signal_name(signum: int) -> str:
     from .guard import signal_name
     return signal_name(signum)
-
-
-class _Signalled(BaseException):
-    def __init__(self, signum):
-        super().__init__(signum)
-        self.signum = signum
-
-
-@contextlib.contextmanager
-def _raise_on_signals():
-    """SIGINT/SIGTERM raise :class:`_Signalled` in the main thread: for commands that are
-    plain Python and numpy (export), whose clean-up is their ``except`` clauses."""
-    import signal
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(signum, frame):
-        raise _Signalled(signum)
-
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
 
 
 @main.command("resume")
@@ -755,19 +726,20 @@ def export_command(file, fmt, out, overwrite):
       fibernet export paper.h5 --format xdmf -o views/paper.xmf --overwrite
     """
     from . import export as ex
+    from . import guard
     from .output import OutputError
 
     if out is not None and os.path.isdir(out):
         out = os.path.join(out, os.path.basename(ex.default_output(file, fmt)))
     try:
-        with _raise_on_signals():
+        with guard.raise_on_signals():
             if fmt == "xdmf":
                 written = ex.export_xdmf(file, out, overwrite=overwrite)
             else:
                 written = (ex.export_csv(file, out, overwrite=overwrite)[0],)
     except OutputError as e:
         raise UserError(str(e)) from None
-    except _Signalled as e:
+    except guard.Signalled as e:
         # the exporter writes temporary files and removes them on any exception
         click.echo(f"fibernet: export interrupted by {_signal_name(e.signum)}; nothing was "
                    f"written", err=True)

@@ -357,6 +357,34 @@ def _hard_stop(stop: StopFlag, echo, what: str, second: bool, grace: float):
     os._exit(128 + signum)
 
 
+class Signalled(BaseException):
+    """SIGINT/SIGTERM inside :func:`raise_on_signals`."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def raise_on_signals():
+    """SIGINT/SIGTERM raise :class:`Signalled` in the main thread: for work that is plain
+    Python and numpy (export), whose clean-up is its ``except`` clauses, so no worker
+    thread or hard stop is needed."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise Signalled(signum)
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
 # --------------------------------------------------------------------------
 # pause points: tests drive the moment of a signal or a kill, not the clock
 # --------------------------------------------------------------------------

@@ -382,13 +382,12 @@ def _check_names(out: str) -> None:
         limit = os.pathconf(d, "PC_NAME_MAX")
     except (OSError, ValueError):
         limit = 255
-    longest = max(len(os.path.basename(ckpt.path_for(out)) + ".tmp"),
-                  len(os.path.basename(partial_path(out))),
-                  len(os.path.basename(guard.lock_path(out))))
-    if len(os.fsencode(os.path.basename(out))) + (longest - len(os.path.basename(out))) > limit:
+    longest = max(len(os.fsencode(os.path.basename(p))) for p in
+                  (ckpt.path_for(out) + ".tmp", partial_path(out), guard.lock_path(out)))
+    if longest > limit:
         raise OutputError(f"{out}: file name too long for its checkpoint {os.path.basename(out)}"
                           f".ckpt.tmp (at most {limit} bytes in this directory; shorten the name "
-                          f"by {len(os.fsencode(os.path.basename(out))) + longest - len(os.path.basename(out)) - limit})")
+                          f"by {longest - limit})")
 
 
 # --------------------------------------------------------------------------
@@ -617,7 +616,6 @@ def _execute(sim, sink, keeper, writer, out, write_path, reporter, t0, sim_wall=
         except OutputError as e:
             hint = f"; resume with: fibernet resume {out}" if keeper.written_at else ""
             raise type(e)(f"{e}; {keeper.kept()}{hint}") from None
-        stop.forget(abort)
         # a resumed run reports the wall time of all its pieces
         wall = time.perf_counter() - (sim.wall0 if sim_wall else t0)
         summary = _summary(sim, sink, out, wall)

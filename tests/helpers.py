@@ -71,27 +71,6 @@ d_final = 0.5
 dt = 0.02
 """
 
-# About 1700 steps of compression with many safe points to pause at, and a
-# checkpoint every 0.05 s of wall time.
-KILL_TOML = """\
-seed = 3
-[box]
-L = 6.0
-[network]
-n_t = 5.0
-[relax]
-t_max = 4.0
-t_min = 2.0
-sample_dt = 1.0
-[compress]
-rate = 0.01
-d_final = 0.5
-sample_dlnd = 0.05
-[numerics]
-dt = 0.02
-[output]
-checkpoint_every = 0.05
-"""
 
 
 def small_config(**over):
@@ -113,6 +92,11 @@ def small_config(**over):
         else:
             d[sec] = v
     return config_from_dict(d)
+
+
+# small_config's network at a slow rate: about 1700 steps of compression with many
+# safe points to pause at, and a checkpoint every 0.05 s of wall time.
+KILL_TOML = small_config(compress__rate=0.01, output__checkpoint_every=0.05).to_toml()
 
 
 def write(path: Path, text: str) -> Path:
