@@ -23,6 +23,7 @@ import numpy as np
 from fibernet.config import load_config
 from fibernet.engine import Simulation
 from fibernet.kernels import params as P
+from fibernet.kernels import search as S
 from fibernet.kernels import topology as T
 from fibernet.kernels.forces import compute_forces, fiber_columns
 from fibernet.kernels.sliding import slide
@@ -68,12 +69,12 @@ def phases(sim, steps):
             a = time.perf_counter()
             T.removal_pass(wa, p, topo)
             b = time.perf_counter()
-            nq = T.collect_probes(wa, p, topo)
-            cells = T.cell_grid(w.edges, T.PROBE_CELL * rc, ncell)
+            nq = S.collect_probes(wa, p, topo)
+            cells = S.cell_grid(w.edges, S.PROBE_CELL * rc, ncell)
             cs = np.empty(cells + 1, np.int64)
-            T.bin_probes(topo, nq, w.edges, ncell, cs)
-            T.strand_hits(wa, topo, rc, ncell, cs)
-            start, cg, cj, cx = T.group_candidates(nq, wa, topo, rc, ncell, cs)
+            S.bin_probes(topo, nq, w.edges, ncell, cs)
+            S.strand_hits(wa, topo, rc, ncell, cs)
+            start, cg, cj, cx = S.group_candidates(nq, wa, topo, rc, ncell, cs)
             c = time.perf_counter()
             T.creation_pass(wa, p, topo, start, cg, cj, cx)
             fiber_columns(w.fib_nodes, w.Z, w.node_fib, ws.fib_col)

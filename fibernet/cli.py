@@ -187,7 +187,7 @@ def run(config, out, overrides, overwrite, resume, quiet):
     if not resume and not overwrite:
         from .checkpoint import CheckpointError
         from .output import OutputError
-        from .runner import check_new_run
+        from .ownership import check_new_run
 
         try:
             note = check_new_run(out)
@@ -291,7 +291,7 @@ def resume_command(output, overrides, quiet):
     """
     from . import checkpoint
     from .output import OutputError
-    from .runner import resume_state
+    from .ownership import resume_state
 
     if os.path.isdir(output):
         raise UserError(f"{output}: is a directory")
@@ -313,31 +313,16 @@ def resume_command(output, overrides, quiet):
         cfg = checkpoint.stored_config(toml, source)
     except checkpoint.CheckpointError as e:
         raise UserError(str(e)) from None
-    cfg = _checked(_neutral_overrides(cfg, overrides))
+    try:
+        cfg = cfg.with_neutral_overrides(overrides)
+    except ConfigError as e:
+        raise UserError(str(e)) from None
+    cfg = _checked(cfg)
     if state == "checkpoint" and found.meta.get("code") != checkpoint.code_digest() and not quiet:
         click.echo(f"fibernet: warning: {found.path} was written by other fibernet code; the "
                    f"resumed samples may differ in the last bits from an uninterrupted run's",
                    err=True)
     _run(cfg, output, overwrite=False, resume=True, quiet=quiet)
-
-
-def _neutral_overrides(cfg, overrides):
-    keys = []
-    for item in overrides:
-        key = item.partition("=")[0].strip()
-        # an empty key is left to load_config, which names it as such
-        if key and key not in RESULT_NEUTRAL_KEYS:
-            raise UserError(f"--set {key}: resume can change only {', '.join(RESULT_NEUTRAL_KEYS)}; "
-                            f"other keys change the results (start a new run for them)")
-        keys.append(key)
-    if not keys:
-        return cfg
-    try:
-        given = load_config(None, list(overrides))
-        return cfg.replace(**{k: given.get(k) for k in keys})
-    except ConfigError as e:
-        # its source would read <defaults> or <replace>: the values came from here
-        raise UserError(": ".join(["resume command line", *([e.key] if e.key else []), e.message])) from None
 
 
 @main.command()
@@ -496,11 +481,7 @@ def _sweep(parameter, kind, base, values, out_dir, replicas, jobs, executor, sch
 
     points = plan if task is None else [plan[task]]
     if echo:
-        where = (f"point {task} of {len(plan)}" if task is not None
-                 else f"{len(plan)} point{'s' if len(plan) != 1 else ''}, {executor}"
-                 + (f", {jobs} jobs" if executor == "process" or scheduler == "local" else "")
-                 + (f" on {scheduler}" if executor == "dask" else ""))
-        echo(f"sweep {parameter} in {out_dir}: {where}")
+        echo(sw.start_line(parameter, out_dir, len(plan), task, executor, jobs, scheduler))
         for note in notes:
             echo(f"fibernet: warning: {note}")
     from . import guard

@@ -482,6 +482,30 @@ class Config:
         """
         return config_from_dict(tomllib.loads(text), source)
 
+    def with_neutral_overrides(self, overrides: Sequence[str],
+                               source: str = "resume command line") -> Config:
+        """This config with ``KEY=VALUE`` overrides (``--set``) applied, where every KEY
+        must be one that does not change results (``Field.neutral``): what ``resume``
+        may change. Any other key, or a bad value, raises a one-line ``ConfigError``
+        (the value's naming ``source``)."""
+        keys = []
+        for item in overrides:
+            key = item.partition("=")[0].strip()
+            # an empty key is left to load_config, which names it as such
+            if key and key not in RESULT_NEUTRAL_KEYS:
+                raise ConfigError(f"--set {key}", None,
+                                  f"resume can change only {', '.join(RESULT_NEUTRAL_KEYS)}; "
+                                  f"other keys change the results (start a new run for them)")
+            keys.append(key)
+        if not keys:
+            return self
+        try:
+            given = load_config(None, list(overrides))
+            return self.replace(**{k: given.get(k) for k in keys})
+        except ConfigError as e:
+            # its source would read <defaults> or <replace>: the values came from the caller
+            raise ConfigError(source, e.key, e.message) from None
+
     def replace(self, **changes: Any) -> Config:
         """Validated copy with dotted keys changed: ``cfg.replace(**{"network.n_t": 20.0})``.
 

@@ -398,7 +398,9 @@ def pause_point(phase: str, stop: StopFlag | None = None) -> None:
     ``FIBERNET_PAUSE_AT=PHASE[@K][:hold]`` pauses at the K-th (default 1st) pass of
     this process through a point of ``PHASE`` ("build", or the stage of a safe
     point: "relax", "compress", "hold"). While paused the file
-    ``$FIBERNET_PAUSE_DIR/fibernet-paused`` (default: the working directory) exists;
+    ``$FIBERNET_PAUSE_DIR/fibernet-paused`` (default: the working directory) exists,
+    and ``$FIBERNET_PAUSE_ARRIVALS/PID`` for each process paused there where that
+    directory is given;
     deleting it ends the pause, and so does a stop request unless ``:hold`` is given
     (which stands for a compiled kernel that cannot look at the flag). Unset, it
     costs one dictionary look-up.
@@ -414,6 +416,13 @@ def pause_point(phase: str, stop: StopFlag | None = None) -> None:
     if _PAUSE_COUNTS[phase] != (int(k) if k else 1):
         return
     marker = os.path.join(os.environ.get("FIBERNET_PAUSE_DIR", "."), "fibernet-paused")
+    # and, where asked, one arrival file per process, so that a test of several
+    # processes (the workers of a sweep) can wait until every one of them is paused
+    arrivals = os.environ.get("FIBERNET_PAUSE_ARRIVALS")
+    arrival = os.path.join(arrivals, str(os.getpid())) if arrivals else None
+    if arrival:
+        with open(arrival, "w") as fh:
+            fh.write(f"{phase}\n")
     with open(marker, "w") as fh:
         fh.write(f"{os.getpid()} {phase}\n")
     t0 = time.monotonic()
@@ -423,3 +432,6 @@ def pause_point(phase: str, stop: StopFlag | None = None) -> None:
         time.sleep(0.01)
     with contextlib.suppress(OSError):
         os.remove(marker)
+    if arrival:
+        with contextlib.suppress(OSError):
+            os.remove(arrival)

@@ -306,7 +306,7 @@ def check(config, *, available: float | None = None) -> list[str]:
     contour = _contour(config)
     if L < contour:
         # neither the build nor the topology pass links a fiber to itself (build.py,
-        # kernels/topology.py), so where a fiber crosses its own image nothing holds it
+        # kernels/search.py), so where a fiber crosses its own image nothing holds it
         notes.append(f"network.n_t: the fibers ({contour:g} r0 long) are longer than the box "
                      f"edge (box.L = {L:g}): a fiber meets its own periodic images, and no "
                      f"slip-link forms there (a fiber never links to itself)")

@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -21,9 +22,9 @@ from click.testing import CliRunner
 from fibernet import checkpoint, cli
 from fibernet.build import build_network
 from fibernet.config import config_from_dict
-from fibernet.engine import Workspace
 from fibernet.kernels import params as kparams
 from fibernet.kernels.forces import compute_forces, fiber_columns, gather_nodes
+from fibernet.kernels.workspace import Workspace
 from fibernet.network import Network
 from fibernet.output import Writer, read
 
@@ -321,15 +322,18 @@ def fibernet_process(args, cwd, env=None, **kw):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
-def paused_process(args, cwd, pause: str, env=None, timeout=240.0, **kw):
+def paused_process(args, cwd, pause: str, env=None, timeout=240.0, count=1, **kw):
     """A fibernet process stopped at pause point ``pause`` (guard.pause_point): the test,
-    not the clock, decides the moment of what it does next. Returns (process, marker);
-    deleting the marker lets the process go on."""
+    not the clock, decides the moment of what it does next. ``count``: how many processes
+    (a sweep's workers) must have arrived there. Returns (process, marker); deleting the
+    marker lets every one of them go on."""
     marker = Path(cwd) / "fibernet-paused"
+    arrivals = Path(tempfile.mkdtemp(prefix="fibernet-arrivals-"))  # not in cwd: tests list it
     proc = fibernet_process(args, cwd, env=dict(env or {}, FIBERNET_PAUSE_AT=pause,
-                                                FIBERNET_PAUSE_DIR=str(cwd)), **kw)
+                                                FIBERNET_PAUSE_DIR=str(cwd),
+                                                FIBERNET_PAUSE_ARRIVALS=str(arrivals)), **kw)
     t0 = time.monotonic()
-    while not marker.exists():
+    while not marker.exists() or len(os.listdir(arrivals)) < count:
         if proc.poll() is not None:
             out, err = proc.communicate()
             pytest.fail(f"the run ended (exit {proc.returncode}) before pausing at {pause}: {err}")

@@ -248,3 +248,19 @@ def test_doc_links_resolve():
                 continue
             broken.append(f"{page.name}: broken link {target}")
     assert not broken, broken
+
+
+# --------------------------------------------------------------------------
+# docs/architecture.md
+# --------------------------------------------------------------------------
+
+
+def test_architecture_table_names_every_module_and_no_other():
+    """A module added, moved or removed without its row in docs/architecture.md fails here."""
+    pkg = REPO / "fibernet"
+    modules = {p.relative_to(pkg).as_posix() for p in pkg.rglob("*.py")
+               if p.name not in ("__init__.py", "__main__.py")}
+    page = (DOCS / "architecture.md").read_text(encoding="utf-8")
+    rows = set(re.findall(r"^\| `([\w/]+\.py)` \|", page, re.M))
+    assert modules - rows == set(), f"modules without a row in docs/architecture.md: {sorted(modules - rows)}"
+    assert rows - modules == set(), f"rows for modules that do not exist: {sorted(rows - modules)}"

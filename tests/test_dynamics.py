@@ -201,9 +201,9 @@ def test_bingham_rule_drives_with_excess_force():
 def test_fused_step_kernels_equal_the_separate_kernels_to_the_bit(rule):
     """The step loop runs forces+sliding per fiber and gather+motion per node in one
     pass each; that must be the same arithmetic as the separate kernels."""
-    from fibernet.engine import Workspace
     from fibernet.kernels.forces import fiber_columns
     from fibernet.kernels.step import fiber_step, node_step
+    from fibernet.kernels.workspace import Workspace
     cfg, net = perturbed_network("paper", seed=4)
     p = params_for(cfg.replace(**{"model.yield_rule": rule, "model.F_y_slide": 0.02}))
     dt, aff = 0.05, np.array([1.001, 1.001, 1.0 / 1.001 ** 2])

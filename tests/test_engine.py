@@ -157,7 +157,7 @@ def test_step_loop_equals_the_plain_kernels_to_the_bit():
     tau0, step0 = sim.clock.stage_time, sim.clock.step
     sim.advance(n, dt, rate)
 
-    from fibernet.engine import Workspace
+    from fibernet.kernels.workspace import Workspace
     ws = Workspace(ref)
     aff = np.array([math.exp(rate * dt), math.exp(rate * dt), math.exp(-2.0 * rate * dt)])
     created = 0

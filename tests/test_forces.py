@@ -91,8 +91,8 @@ def energy_of_vectors(net, p, A):
     scale = 1e6
     off = np.einsum("ab,fjb->fja", A, d_img)
     # store offsets exactly: edges = scale, images = offset/scale (not integers) -> use float images
-    from fibernet.engine import Workspace
     from fibernet.kernels.forces import compute_forces, fiber_columns
+    from fibernet.kernels.workspace import Workspace
     ws = Workspace(big)
     fimg = off / scale
     fiber_columns(big.fib_nodes, big.Z, big.node_fib, ws.fib_col)

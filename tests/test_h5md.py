@@ -204,7 +204,7 @@ def test_stock_mdanalysis_reader_refuses_reduced_units(mda, quickstart_h5):
 
 @pytest.fixture(scope="module")
 def universe(mda, quickstart_h5):
-    from fibernet.api import FibernetH5MDReader
+    from fibernet.mdanalysis import FibernetH5MDReader
     u = mda.Universe.empty(_n_atoms(quickstart_h5), trajectory=False)
     u.load_new(str(quickstart_h5), format=FibernetH5MDReader)
     return u
@@ -242,7 +242,10 @@ def test_mdanalysis_reads_the_node_trajectory(universe, quickstart_h5):
 
 
 def test_mdanalysis_refuses_to_convert_reduced_units(mda, quickstart_h5):
+    # by its old name, fibernet.api's alias of fibernet.mdanalysis.FibernetH5MDReader
+    from fibernet import mdanalysis
     from fibernet.api import FibernetH5MDReader
+    assert FibernetH5MDReader is mdanalysis.FibernetH5MDReader
     u = mda.Universe.empty(_n_atoms(quickstart_h5), trajectory=False)
     with pytest.raises(ValueError, match="readable units"):
         u.load_new(str(quickstart_h5), format=FibernetH5MDReader, convert_units=True)

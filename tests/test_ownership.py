@@ -21,7 +21,7 @@ import h5py
 import numba
 import pytest
 
-from fibernet import checkpoint, guard, kernels, runner
+from fibernet import checkpoint, guard, kernels, ownership, runner
 from fibernet.output import OutputError, is_complete, read
 from helpers import (
     all_text,
@@ -204,14 +204,14 @@ def test_an_overwrite_run_resumes_into_its_partial_file(kill_setup, tmp_path, mo
     cfg = load_config(kill_setup["config"]).replace(seed=5)
     stopped_run(cfg, out, monkeypatch, k=4, overwrite=True)
     assert digest(out) == digest(kill_setup["ref"])
-    assert os.path.exists(runner.partial_path(out))
-    state, _ = runner.resume_state(out)
+    assert os.path.exists(ownership.partial_path(out))
+    state, _ = ownership.resume_state(out)
     assert state == "checkpoint"
     ref = tmp_path / "ref5.h5"
     runner.run(cfg, ref)
     runner.run(cfg, out, resume=True)
     assert_same_run(ref, out)
-    assert not os.path.exists(runner.partial_path(out))
+    assert not os.path.exists(ownership.partial_path(out))
 
 
 # --------------------------------------------------------------------------
@@ -266,7 +266,7 @@ def test_sigterm_stops_a_process_sweep_and_its_workers(kill_setup, tmp_path):
     cfg = kill_setup["config"]
     d = tmp_path / "sw"
     args = ["sweep", "rate", cfg, "--values", "0.01,0.02", "--jobs", "2", "--out", d, "-q"]
-    proc, marker = paused_process(args, tmp_path, "compress@3:hold")
+    proc, marker = paused_process(args, tmp_path, "compress@3:hold", count=2)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 143, err

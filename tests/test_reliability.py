@@ -24,7 +24,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fibernet import checkpoint, engine, guard, runner
+from fibernet import checkpoint, engine, guard, ownership, runner
 from fibernet.config import ConfigError, config_from_dict, load_config
 from fibernet.network import InvariantError, Network
 from fibernet.output import OutputError, is_complete, read
@@ -394,7 +394,7 @@ def test_an_empty_failed_start_is_replaced_by_the_rerun(quick_ref, tmp_path):
         out = tmp_path / f"empty-{command[0]}.h5"
         Writer(out, config_toml=quick_ref["config"].to_toml(), seed=quick_ref["config"].seed,
                versions={}, creator_version="0").close(complete=False)
-        assert runner.is_empty_start(str(out))
+        assert ownership.is_empty_start(str(out))
         res = invoke(*command, out, "-q")
         assert res.exit_code == 0, all_text(res)
         assert_same_run(quick_ref["ref"], out)

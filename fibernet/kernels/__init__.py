@@ -1,7 +1,8 @@
 """Pure ``@njit`` kernels over the flat arrays of :class:`fibernet.network.Network`.
 
 Every kernel takes preallocated outputs, allocates nothing on the hot path and is
-gather-style, so its result does not depend on the number of threads.
+gather-style, so its result does not depend on the number of threads. The scratch
+arrays they take are allocated by :class:`~fibernet.kernels.workspace.Workspace`.
 
 Numba's on-disk cache (``cache=True``) keys a function on its own source file
 only: a kernel that calls into another file (``step.run_steps`` calls every other
@@ -34,6 +35,6 @@ def _cache_dir() -> str:
 _user_cache_dir = _numba_config.CACHE_DIR
 _numba_config.CACHE_DIR = _cache_dir()
 try:
-    from . import forces, geometry, motion, params, rods, sliding, step, topology  # noqa: F401,E402
+    from . import forces, geometry, motion, params, rods, search, sliding, step, topology  # noqa: F401,E402
 finally:
     _numba_config.CACHE_DIR = _user_cache_dir

@@ -248,7 +248,13 @@ def node_force(i, fnode):
 
 @njit(cache=True, parallel=True, nogil=True)
 def gather_nodes(node_alive, fnode, F, K):
-    """Node force and stiffness: the sum of the two fibers' parts (gather)."""
+    """The reference the fused step in kernels/step.py is tested against; not called by the engine.
+
+    Node force and stiffness: the sum of the two fibers' parts (gather), into ``F``
+    (N, 3) and ``K`` (N,). ``step.node_step`` does this gather fused with the motion;
+    tests/test_engine.py and tests/test_dynamics.py check it, to the bit, against this
+    kernel followed by :func:`~fibernet.kernels.motion.move_nodes`.
+    """
     for i in prange(node_alive.shape[0]):
         if not node_alive[i]:
             continue

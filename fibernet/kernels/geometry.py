@@ -21,7 +21,7 @@ which is exact when ``d`` is that strand's true vector up to rounding (far below
 half a box edge). With ``d = 0`` the same formula gives the minimum image, used only
 where true vectors are not known: ``Network.from_fibers`` without images and the
 rod-pair search of the initial build. The contact search does not need it either: it
-walks the probe grid in the unfolded frame of each strand (``topology._fiber_hits``).
+walks the probe grid in the unfolded frame of each strand (``search._fiber_hits``).
 
 Every helper works on one component: scalars inside kernels
 (``@njit(inline="always")``: compiled into the caller, so each site keeps exactly the

@@ -50,9 +50,14 @@ def move_node(i, R, F0, F1, F2, K, p, dt, aff):
 
 @njit(cache=True, parallel=True, nogil=True)
 def move_nodes(R, node_alive, F, K, p, dt, aff, moved):
-    """Advance node positions in place; ``aff`` (3,) is diag(exp(kappa dt)).
+    """The reference the fused step in kernels/step.py is tested against; not called by the engine.
 
-    ``moved[i]`` is set to 1 when node i yielded (moved non-affinely).
+    Advance node positions in place from the gathered forces ``F`` and stiffness ``K``
+    (:func:`~fibernet.kernels.forces.gather_nodes`); ``aff`` (3,) is
+    diag(exp(kappa dt)). ``moved[i]`` is set to 1 when node i yielded (moved
+    non-affinely). ``step.node_step`` fuses the gather and this motion into one pass
+    over the nodes; tests/test_engine.py and tests/test_dynamics.py check it against
+    the two, to the bit.
     """
     for i in prange(R.shape[0]):
         if not node_alive[i]:

@@ -78,9 +78,13 @@ def slide_fiber(f, row, Z, fn, mu, dmu, p, dt, delta, slide_count):
 
 @njit(cache=True, parallel=True, nogil=True)
 def slide(Z, fn, mu, dmu, p, dt, delta, slide_count):
-    """Apply one sliding step to ``fn`` in place; ``delta[f, k]`` is scratch.
+    """The reference the fused step in kernels/step.py is tested against; not called by the engine.
 
-    ``slide_count[f]`` receives the number of slip-links of fiber f that slid.
+    Apply one sliding step to ``fn`` in place from ``mu``/``dmu`` one row per fiber;
+    ``delta[f, k]`` is scratch. ``slide_count[f]`` receives the number of slip-links
+    of fiber f that slid. ``step.fiber_step`` runs :func:`slide_fiber` right after each
+    fiber's forces instead; tests/test_engine.py and tests/test_dynamics.py check it
+    against ``forces.compute_forces`` followed by this kernel, to the bit.
     """
     for f in prange(Z.shape[0]):
         slide_fiber(f, f, Z, fn, mu, dmu, p, dt, delta, slide_count)

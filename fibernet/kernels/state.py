@@ -15,7 +15,7 @@ costs an atomic reference count per iteration (plain array arguments of the loop
 cost none; records there made the step 4-6 % slower). So a parallel kernel takes
 every array its loop uses out of the records before the loop (``moved =
 ws.moved``), and the per-fiber helpers called in the loop (``forces.fiber_forces``,
-``sliding.slide_fiber``, ``motion.move_node``, ``topology._fiber_hits``) take
+``sliding.slide_fiber``, ``motion.move_node``, ``search._fiber_hits``) take
 arrays one by one. Sequential kernels take the records all the way down.
 
 The classes live here, among the kernel sources, because numba's cache knows a

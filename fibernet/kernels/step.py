@@ -4,6 +4,14 @@ One step (docs/model.md): [topology pass when due] -> forces and chemical potent
 yield-gated sliding -> yield-gated node motion plus the affine box deformation.
 The loop runs ``nsteps`` steps and returns to Python only for sampling, output
 and capacity growth.
+
+Two fused passes do the work of four kernels: :func:`fiber_step` (forces, then that
+fiber's sliding) and :func:`node_step` (force gather, then motion). They are tested,
+to the bit, against the separate kernels called one by one (tests/test_engine.py,
+tests/test_dynamics.py): ``forces.compute_forces`` then ``sliding.slide``, and
+``forces.gather_nodes`` then ``motion.move_nodes``. Of these the engine calls only
+``compute_forces`` (for samples, with the virial); ``slide``, ``gather_nodes`` and
+``move_nodes`` are kept as the reference implementations.
 """
 import numpy as np
 from numba import get_thread_id, njit, prange

@@ -1,4 +1,4 @@
-r"""Slip-link removal and creation at dangling ends, and the contact search behind it.
+r"""Slip-link removal and creation at dangling ends.
 
 Per fiber f the slip-links sit in ``fib_nodes[f, 0:Z]``; the entries
 ``fn[f, 0:Z+1]`` are: 0 = left dangling end, j = 1..Z-1 the strand between slots j-1
@@ -19,18 +19,17 @@ the new strand and both halves must keep n >= n_min and the new end n >= lo; eac
 fiber changes at most once per pass, and strands of fibers changed in this pass
 are skipped (their indices and geometry are no longer those of the search).
 
-Contact search, turned around: the probes are few (the ends that ask for a link,
-a few hundred per pass on the paper system) and the strands many, so the probes go
-into a cell grid and every strand, one fiber per thread, meets the probes in the
-cells its bounding box (grown by the cutoff) overlaps. That is one parallel sweep
-over the strands per pass, with no per-pass cell list of the whole network; every
-strand closer than the cutoff to a probe is a candidate, exactly (no sampling).
+The candidate strands of the creations come from the contact search
+(:mod:`~fibernet.kernels.search`): every strand of another fiber closer than
+``cutoff`` to a probe, exactly, found by one parallel sweep of the strands past
+the probes.
 """
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from . import params as P
-from .geometry import cell_component, image_of, strand_vector, wrap_component
+from .geometry import image_of, strand_vector, wrap_component
+from .search import PROBE_CELL, bin_probes, cell_grid, collect_probes, group_candidates, strand_hits
 from .state import FREE, NEXT_TAG, USED
 
 # counters[...] indices
@@ -39,10 +38,6 @@ CREATED = 1
 REJECTED = 2
 UNMATCHED = 3  # creation attempts that found no strand within the cutoff
 N_COUNTERS = 4
-
-# probe-grid cell width, in units of the cutoff: wide enough that a strand's grown
-# bounding box meets few cells, narrow enough that a cell holds few probes
-PROBE_CELL = 3.0
 
 
 @njit(cache=True, nogil=True)
@@ -175,295 +170,6 @@ def removal_pass(net, p, topo):
         changed[f] = True
         changed[g] = True
         topo.counters[REMOVED] += 1
-
-
-@njit(cache=True, nogil=True)
-def cell_grid(edges, width, ncell):
-    """Cells per edge, each at least ``width`` wide; returns the cell count."""
-    for a in range(3):
-        ncell[a] = max(1, int(edges[a] / width))
-    return ncell[0] * ncell[1] * ncell[2]
-
-
-@njit(cache=True, nogil=True)
-def collect_probes(net, p, topo):
-    """Probe points of every dangling end that asks for a new slip-link; returns their count.
-
-    Written into ``topo`` (TopoScratch; ``changed`` read): ``q_of[f, side]`` is the
-    probe id of fiber f's left (0) / right (1) end, -1 when that end asks for nothing
-    and -2 for a zero-length end strand (no direction). Probe q belongs to fiber
-    ``q_f[q]`` and sits at ``q_P[q] = R_end + r0 t``. ``net`` (NetArrays) is read.
-    """
-    R, edges, fib_nodes, Z, fn, fimg = net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg
-    changed, q_f, q_P, q_of = topo.changed, topo.q_f, topo.q_P, topo.q_of
-    hi = p[P.END_HI]
-    r0 = p[P.R0]
-    nq = 0
-    for f in range(Z.shape[0]):
-        q_of[f, 0] = -1
-        q_of[f, 1] = -1
-        z = Z[f]
-        if changed[f] or z < 2:
-            continue
-        for side in range(2):
-            if fn[f, 0 if side == 0 else z] <= hi:
-                continue
-            ks = 0 if side == 0 else z - 1
-            js = 1 if side == 0 else z - 1
-            i = fib_nodes[f, ks]
-            ia = fib_nodes[f, js - 1]
-            ib = fib_nodes[f, js]
-            t0 = strand_vector(R[ia, 0], R[ib, 0], fimg[f, js, 0], edges[0])
-            t1 = strand_vector(R[ia, 1], R[ib, 1], fimg[f, js, 1], edges[1])
-            t2 = strand_vector(R[ia, 2], R[ib, 2], fimg[f, js, 2], edges[2])
-            if side == 0:
-                # outward: away from the neighbouring slot along the end strand
-                t0 = -t0
-                t1 = -t1
-                t2 = -t2
-            rr = t0 * t0 + t1 * t1 + t2 * t2
-            if rr == 0.0:
-                q_of[f, side] = -2
-                continue
-            r = np.sqrt(rr)
-            q_P[nq, 0] = R[i, 0] + r0 * t0 / r
-            q_P[nq, 1] = R[i, 1] + r0 * t1 / r
-            q_P[nq, 2] = R[i, 2] + r0 * t2 / r
-            q_f[nq] = f
-            q_of[f, side] = nq
-            nq += 1
-    return nq
-
-
-@njit(cache=True, nogil=True)
-def bin_probes(topo, nq, edges, ncell, cell_start):
-    """Probes wrapped into the box and sorted by cell: the probes of cell c are rows
-    ``cell_start[c]:cell_start[c+1]`` of ``topo.q_w`` (wrapped position, then the
-    fiber id as a float) with ids ``topo.q_order``, in increasing id order. Sorted rows
-    keep the strand sweep's inner loop on contiguous memory. Reads the first ``nq``
-    probes ``topo.q_P``/``q_f``; ``ncell`` (3,) cells per edge, ``cell_start``
-    (cells + 1,) written."""
-    q_P, q_f, q_w, q_order = topo.q_P, topo.q_f, topo.q_w, topo.q_order
-    ncells = ncell[0] * ncell[1] * ncell[2]
-    for c in range(ncells + 1):
-        cell_start[c] = 0
-    cid = np.empty(nq, np.int64)
-    y = np.empty((nq, 3))
-    for q in range(nq):
-        ci = 0
-        for a in range(3):
-            y[q, a] = wrap_component(q_P[q, a], edges[a])
-            ci = ci * ncell[a] + cell_component(y[q, a], edges[a], ncell[a])
-        cid[q] = ci
-        cell_start[ci + 1] += 1
-    for c in range(ncells):
-        cell_start[c + 1] += cell_start[c]
-    for q in range(nq):
-        k = cell_start[cid[q]]
-        q_order[k] = q
-        for a in range(3):
-            q_w[k, a] = y[q, a]
-        q_w[k, 3] = q_f[q]
-        cell_start[cid[q]] = k + 1
-    for c in range(ncells, 0, -1):
-        cell_start[c] = cell_start[c - 1]
-    cell_start[0] = 0
-
-
-@njit(cache=True, inline="always")
-def _fold(i, n, L):
-    """Unfolded cell index i as (cell 0..n-1, box shift of that image)."""
-    if i >= 0 and i < n:
-        return i, 0.0
-    if i < 0 and i >= -n:
-        return i + n, -L
-    if i >= n and i < 2 * n:
-        return i - n, L
-    c = i % n
-    return c, ((i - c) // n) * L
-
-
-@njit(cache=True, nogil=True)
-def _fiber_hits(g, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order, q_w,
-                out_i, out_x):
-    """Every (probe, strand of fiber g) pair closer than rc; returns how many.
-
-    The strand's bounding box, grown by rc, is walked cell by cell of the probe grid
-    (``ncell``, ``cell_start`` and the sorted probes ``q_w``/``q_order`` of
-    :func:`bin_probes`) in the unfolded frame, so each probe is met in the image next
-    to the strand and no minimum image is needed. Hit h (stored while it fits the
-    rows of ``out_i``) is ``out_i[h] = (probe, strand j)``, ``out_x[h] = (tau,
-    distance, Q - P)`` with Q the closest point of the strand, tau its parameter
-    along it. The network arrays come one by one, not as a record: this runs once per
-    fiber inside parallel loops, where each field taken from a record would cost an
-    atomic reference count (:mod:`~fibernet.kernels.state`).
-    """
-    cap = out_i.shape[0]
-    w0 = edges[0] / ncell[0]
-    w1 = edges[1] / ncell[1]
-    w2 = edges[2] / ncell[2]
-    h = 0
-    for j in range(1, Z[g]):
-        ia = fib_nodes[g, j - 1]
-        ib = fib_nodes[g, j]
-        a0 = wrap_component(R[ia, 0], edges[0])
-        a1 = wrap_component(R[ia, 1], edges[1])
-        a2 = wrap_component(R[ia, 2], edges[2])
-        d0 = strand_vector(R[ia, 0], R[ib, 0], fimg[g, j, 0], edges[0])
-        d1 = strand_vector(R[ia, 1], R[ib, 1], fimg[g, j, 1], edges[1])
-        d2 = strand_vector(R[ia, 2], R[ib, 2], fimg[g, j, 2], edges[2])
-        dd = d0 * d0 + d1 * d1 + d2 * d2
-        idd = 1.0 / dd if dd > 0.0 else 0.0
-        # a probe closer than rc to the strand is within rc + l/2 of its midpoint
-        m0 = a0 + 0.5 * d0
-        m1 = a1 + 0.5 * d1
-        m2 = a2 + 0.5 * d2
-        reach = rc + 0.5 * np.sqrt(dd)
-        reach2 = reach * reach
-        x0 = int(np.floor((min(a0, a0 + d0) - rc) / w0))
-        x1 = int(np.floor((max(a0, a0 + d0) + rc) / w0))
-        y0 = int(np.floor((min(a1, a1 + d1) - rc) / w1))
-        y1 = int(np.floor((max(a1, a1 + d1) + rc) / w1))
-        z0 = int(np.floor((min(a2, a2 + d2) - rc) / w2))
-        z1 = int(np.floor((max(a2, a2 + d2) + rc) / w2))
-        nz = ncell[2]
-        for ix in range(x0, x1 + 1):
-            cx, sx = _fold(ix, ncell[0], edges[0])
-            for iy in range(y0, y1 + 1):
-                cy, sy = _fold(iy, ncell[1], edges[1])
-                col = (cx * ncell[1] + cy) * nz
-                # the z cells of one column are consecutive in cell order: walk the
-                # strand's z range as runs that do not cross the box, one probe range each
-                iz = z0
-                while iz <= z1:
-                    cz, sz = _fold(iz, nz, edges[2])
-                    run = min(z1 - iz, nz - 1 - cz)
-                    for e in range(cell_start[col + cz], cell_start[col + cz + run + 1]):
-                        p0 = q_w[e, 0] + sx
-                        p1 = q_w[e, 1] + sy
-                        p2 = q_w[e, 2] + sz
-                        e0 = p0 - m0
-                        e1 = p1 - m1
-                        e2 = p2 - m2
-                        if e0 * e0 + e1 * e1 + e2 * e2 > reach2 or q_w[e, 3] == g:
-                            continue
-                        # strand start relative to the probe's image next to it
-                        r0_ = a0 - p0
-                        r1_ = a1 - p1
-                        r2_ = a2 - p2
-                        tau = -(r0_ * d0 + r1_ * d1 + r2_ * d2) * idd
-                        if tau < 0.0:
-                            tau = 0.0
-                        elif tau > 1.0:
-                            tau = 1.0
-                        v0 = r0_ + tau * d0
-                        v1 = r1_ + tau * d1
-                        v2 = r2_ + tau * d2
-                        dist = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
-                        if dist < rc:
-                            if h < cap:
-                                out_i[h, 0] = q_order[e]
-                                out_i[h, 1] = j
-                                out_x[h, 0] = tau
-                                out_x[h, 1] = dist
-                                out_x[h, 2] = v0
-                                out_x[h, 3] = v1
-                                out_x[h, 4] = v2
-                            h += 1
-                    iz += run + 1
-    return h
-
-
-@njit(cache=True, parallel=True, nogil=True)
-def strand_hits(net, topo, rc, ncell, cell_start):
-    """Probe hits of every fiber, one fiber per thread into its own rows of
-    ``topo.hit_i[g]``/``hit_x[g]`` (``hit_n[g]`` counts them; more than the row holds
-    are counted, not stored). Independent of the thread count."""
-    # every array the loop uses taken out of the records before it (kernels/state.py)
-    R, edges, fib_nodes, Z, fimg = net.R, net.edges, net.fib_nodes, net.Z, net.fimg
-    q_order, q_w = topo.q_order, topo.q_w
-    hit_i, hit_x, hit_n = topo.hit_i, topo.hit_x, topo.hit_n
-    for g in prange(Z.shape[0]):
-        # (int64 g: numba types the loop index both signed and unsigned, and would
-        # compile the callee for each)
-        hit_n[g] = _fiber_hits(np.int64(g), R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start,
-                               q_order, q_w, hit_i[g], hit_x[g])
-
-
-@njit(cache=True, parallel=True, nogil=True)
-def _overflow_hits(over, off, net, topo, rc, ncell, cell_start, ov_i, ov_x):
-    """Hits of the fibers ``over`` (those with more hits than their rows), fiber
-    ``over[m]`` into rows ``off[m]:off[m+1]`` of ``ov_i``/``ov_x``."""
-    R, edges, fib_nodes, Z, fimg = net.R, net.edges, net.fib_nodes, net.Z, net.fimg
-    q_order, q_w = topo.q_order, topo.q_w
-    for m in prange(over.shape[0]):
-        _fiber_hits(over[m], R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order, q_w,
-                    ov_i[off[m]:off[m + 1]], ov_x[off[m]:off[m + 1]])
-
-
-@njit(cache=True, nogil=True)
-def group_candidates(nq, net, topo, rc, ncell, cell_start):
-    """Hits of :func:`strand_hits` (in ``topo``) grouped by probe, each group in
-    (fiber, strand) order.
-
-    Returns ``(start, cg, cj, cx)``: probe q's candidates are rows
-    ``start[q]:start[q+1]`` with fiber ``cg``, strand ``cj`` and ``cx`` as in
-    :func:`_fiber_hits`. Fibers whose hits overflowed their rows are searched again
-    (in parallel) into scratch of the right size.
-    """
-    nf = net.Z.shape[0]
-    hit_i, hit_x, hit_n = topo.hit_i, topo.hit_x, topo.hit_n
-    cap = hit_i.shape[1]
-    n_over = 0
-    for g in range(nf):
-        if hit_n[g] > cap:
-            n_over += 1
-    over = np.empty(n_over, np.int64)
-    off = np.zeros(n_over + 1, np.int64)
-    where = np.full(nf, -1, np.int64)
-    m = 0
-    for g in range(nf):
-        if hit_n[g] > cap:
-            over[m] = g
-            where[g] = m
-            off[m + 1] = off[m] + hit_n[g]
-            m += 1
-    ov_i = np.empty((off[n_over], 2), np.int32)
-    ov_x = np.empty((off[n_over], 5))
-    if n_over > 0:
-        _overflow_hits(over, off, net, topo, rc, ncell, cell_start, ov_i, ov_x)
-    start = np.zeros(nq + 1, np.int64)
-    for g in range(nf):
-        if where[g] >= 0:
-            for k in range(off[where[g]], off[where[g] + 1]):
-                start[ov_i[k, 0] + 1] += 1
-        else:
-            for k in range(hit_n[g]):
-                start[hit_i[g, k, 0] + 1] += 1
-    for q in range(nq):
-        start[q + 1] += start[q]
-    total = start[nq]
-    cg = np.empty(total, np.int32)
-    cj = np.empty(total, np.int32)
-    cx = np.empty((total, 5))
-    cur = start[:nq].copy()
-    for g in range(nf):
-        w = where[g]
-        n = hit_n[g]
-        for k in range(n):
-            if w >= 0:
-                q = ov_i[off[w] + k, 0]
-                j = ov_i[off[w] + k, 1]
-            else:
-                q = hit_i[g, k, 0]
-                j = hit_i[g, k, 1]
-            r = cur[q]
-            cur[q] = r + 1
-            cg[r] = g
-            cj[r] = j
-            for a in range(5):
-                cx[r, a] = ov_x[off[w] + k, a] if w >= 0 else hit_x[g, k, a]
-    return start, cg, cj, cx
 
 
 @njit(cache=True, nogil=True)

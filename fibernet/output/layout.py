@@ -1,0 +1,106 @@
+"""The layout of a fibernet output file, shared by its writer and its reader.
+
+The format version, the chunk shapes, the names of the reserved attributes and
+datasets, the snapshot arrays with their units, the per-sample checksum and the
+attribute encodings (fixed-length UTF-8 text, JSON-valued attributes): what
+:mod:`.writer` puts in a file and :mod:`.reader` expects to find there.
+``docs/output.md`` describes every object.
+"""
+
+from __future__ import annotations
+
+import zlib
+
+import h5py
+import numpy as np
+
+from ..vocabulary import FRACTION, LENGTH
+
+FORMAT_VERSION = 1
+H5MD_VERSION = (1, 1)
+
+# A position chunk of 1024 nodes is 24 KiB: large enough for cheap I/O on
+# big networks, small enough that padding of small networks costs little.
+NODE_CHUNK = 1024
+FRAME_CHUNK = 256
+SNAPSHOT_FRAME_CHUNK = 16
+
+JSON_ATTRS = "_json_attrs"
+SAMPLE_CRC = "sample_crc"
+RESERVED_ATTRS = {"complete", "format_version", JSON_ATTRS}
+
+# name -> (dtype, trailing shape, leading-size symbol, unit, description)
+# Leading sizes: N nodes, M strands, F fibers; None = fixed shape.
+SNAPSHOT_ARRAYS: dict[str, tuple[type, tuple[int, ...], str | None, str, str]] = {
+    "edges": (np.float64, (3,), None, LENGTH, "box edge lengths (x, y, z)"),
+    "node_id": (np.int64, (), "N", "", "persistent id of each slip-link"),
+    "position": (np.float64, (3,), "N", LENGTH, "slip-link positions"),
+    "node_fibers": (np.int64, (2,), "N", "", "indices of the two fibers joined by each slip-link"),
+    "strand_nodes": (np.int64, (2,), "M", "", "node ids (a, b) at the ends of each strand"),
+    "strand_n": (np.float64, (), "M", FRACTION, "fiber fraction n of each strand"),
+    "strand_fiber": (np.int64, (), "M", "", "fiber index each strand belongs to"),
+    "strand_image": (
+        np.int32,
+        (3,),
+        "M",
+        "",
+        "periodic image shift: strand vector = position[b] - position[a] + image*edges",
+    ),
+    "end_n": (np.float64, (2,), "F", FRACTION, "fiber fraction n of the left and right dangling ends"),
+    "fiber_Z": (np.int64, (), "F", "", "number of slip-links on each fiber"),
+}
+
+
+class OutputError(Exception):
+    """A fibernet output file cannot be written or read; the message is one line naming the file."""
+
+
+class WriteError(OutputError):
+    """Writing to an open file failed (full disk, file size limit, I/O error).
+
+    After this HDF5 may hold unwritable state for the file: the caller should not
+    expect a clean close, and the file is to be rebuilt from its checkpoint.
+    """
+
+
+
+
+def sample_crc(step: int, time: float, values: dict) -> int:
+    c = zlib.crc32(np.int64(step).tobytes())
+    c = zlib.crc32(np.float64(time).tobytes(), c)
+    for name in sorted(values):
+        c = zlib.crc32(np.ascontiguousarray(values[name]).tobytes(), c)
+    return c
+
+
+def text_attr(value: str) -> np.ndarray:
+    """A string attribute value as fixed-length UTF-8.
+
+    Variable-length strings live in HDF5's global heap, which has no checksum: a
+    damaged byte there reads back as silently different text, and a damaged heap
+    length can hang the reader. Fixed-length strings sit in the attribute itself,
+    under the object header's checksum.
+    """
+    data = str(value).encode("utf-8")
+    return np.array(data, dtype=h5py.string_dtype("utf-8", max(1, len(data))))
+
+
+def json_default(obj):
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    return str(obj)
+
+
+def to_python(value):
+    """HDF5 attribute -> plain Python value (str, int, float, bool, list or ndarray)."""
+    if isinstance(value, bytes):
+        return value.decode("utf-8", errors="replace")
+    if isinstance(value, np.generic):
+        return to_python(value.item())
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind in ("S", "O", "U"):
+            return [to_python(v) for v in value.tolist()]
+        return value
+    return value

@@ -1,0 +1,344 @@
+"""Sweep executors: run a plan's points in this process, a process pool or Dask.
+
+Every executor runs a point through :func:`run_point`, which calls
+:func:`fibernet.runner.run`, the path ``fibernet run`` takes, so a point's file is
+what ``fibernet run`` would have written for that config. :func:`execute` is the
+one entry point; :func:`choose_executor` turns the command line's options into
+an executor.
+"""
+from __future__ import annotations
+
+import os
+import time
+import uuid
+from collections import deque
+
+from .. import ownership, runner
+from ..checkpoint import ResumeError
+from ..config import Config
+from ..errors import one_line
+from .plans import SHORT_NAMES, Point, SweepError, point_status
+
+_DASK_HINT = "install it with: pip install 'fibernet[dask]'"
+
+
+def run_point(config_toml: str, path: str, *, force: bool = False, threads: int = 0,
+              command: str = "", stop=None) -> dict:
+    """Run one point unless its file is already complete; never raises for a failed run.
+
+    The single entry point of every executor: it takes plain values (the resolved
+    config as TOML text, the output path) so that it travels to a process pool or
+    Dask worker unchanged. ``threads`` caps numba's threads for this run (0: as
+    the config says). Returns ``{"status": "done" | "skipped" | "failed", ...}``.
+    ``stop`` (a :class:`fibernet.guard.StopFlag`, in-process executors only) stops the
+    point at its next safe point with a checkpoint: :class:`runner.Interrupted` is
+    raised, not reported as a failure.
+    """
+    t0 = time.perf_counter()
+    try:
+        config = Config.from_toml(config_toml, "<sweep point>")
+        if threads and (config.numerics.threads == 0 or config.numerics.threads > threads):
+            config = config.replace(**{"numerics.threads": int(threads)})
+        if os.path.isdir(path):
+            return {"status": "failed", "path": path, "error": f"{path} is a directory",
+                    "wall_time": time.perf_counter() - t0}
+        state, detail = point_status(config, path)
+        if state == "complete" and not force:
+            return {"status": "skipped", "path": path, "wall_time": time.perf_counter() - t0}
+        if state == "conflict" and not force:
+            return {"status": "failed", "path": path, "error": detail,
+                    "wall_time": time.perf_counter() - t0}
+        # runner.run is looked up here, not imported by name, so that there is one
+        # run path to replace in tests and no copy of it here. An unfinished point
+        # continues from its checkpoint; one that cannot (none, damaged, another
+        # config) starts over, as before checkpoints existed.
+        summary = None
+        if not force:
+            try:
+                summary = runner.run(config, path, overwrite=True, reporter=None, command=command,
+                                     resume=True, stop=stop)
+            except ResumeError:
+                summary = None
+        if summary is None:
+            summary = runner.run(config, path, overwrite=True, reporter=None, command=command,
+                                 stop=stop)
+        import numba
+        return {"status": "done", "path": path, "final_sigma_c": summary["final_sigma_c"],
+                "final_d_over_d0": summary["final_d_over_d0"], "threads": numba.get_num_threads(),
+                "pid": os.getpid(), "wall_time": time.perf_counter() - t0}
+    except (runner.Interrupted, runner.Aborted):
+        raise
+    except Exception as e:
+        return {"status": "failed", "path": path, "error": one_line(e, typed=True),
+                "wall_time": time.perf_counter() - t0}
+
+
+def available_cores() -> int:
+    """Cores this process may use (the batch system's allocation where it sets one)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def threads_per_job(jobs: int, cores: int | None = None) -> int:
+    return max(1, (cores or available_cores()) // max(1, jobs))
+
+
+class _Log:
+    """Start and finish lines per point, for ``echo`` (None: silent)."""
+
+    def __init__(self, total: int, echo=None):
+        self.total = total
+        self.echo = echo
+
+    def _tag(self, p: Point) -> str:
+        return f"[{p.index + 1}/{self.total}] {p.label}"
+
+    def info(self, text: str) -> None:
+        if self.echo:
+            self.echo(text)
+
+    def start(self, p: Point, verb: str = "started") -> None:
+        self.info(f"{self._tag(p)} (seed {p.seed}): {verb} -> {p.path}")
+
+    def finish(self, p: Point, res: dict) -> None:
+        if res["status"] == "done":
+            self.info(f"{self._tag(p)}: done in {res['wall_time']:.1f} s, "
+                      f"sigma_c = {res['final_sigma_c']:.5g} at d/d0 = {res['final_d_over_d0']:.4g}")
+        elif res["status"] == "skipped":
+            self.info(f"{self._tag(p)}: skipped, {p.path} is complete")
+        else:
+            self.info(f"{self._tag(p)}: FAILED: {res['error']}")
+
+
+def choose_executor(executor: str | None, jobs: int, scheduler: str | None) -> tuple[str, str | None]:
+    """(executor, scheduler) for the sweep options ``--executor``, ``--jobs`` and
+    ``--scheduler``: a scheduler means dask, and dask without one a local cluster
+    ("local"); otherwise a process pool for more than one job, else serial.
+    :class:`SweepError` for a scheduler with another executor."""
+    if scheduler is not None and executor is None:
+        executor = "dask"
+    if executor is None:
+        executor = "process" if jobs > 1 else "serial"
+    if scheduler is not None and executor != "dask":
+        raise SweepError("--scheduler needs --executor dask")
+    if executor == "dask" and scheduler is None:
+        scheduler = "local"
+    return executor, scheduler
+
+
+def start_line(parameter: str, out_dir: str, n_points: int, task: int | None, executor: str,
+               jobs: int, scheduler: str | None) -> str:
+    """The line a sweep starts with: what runs where (``task``: the one point of an
+    array job, else None for the whole plan)."""
+    if task is not None:
+        where = f"point {task} of {n_points}"
+    else:
+        where = (f"{n_points} point{'s' if n_points != 1 else ''}, {executor}"
+                 + (f", {jobs} jobs" if executor == "process" or scheduler == "local" else "")
+                 + (f" on {scheduler}" if executor == "dask" else ""))
+    return f"sweep {parameter} in {out_dir}: {where}"
+
+
+def execute(points: list[Point], *, executor: str = "serial", jobs: int = 1,
+            scheduler: str | None = None, force: bool = False, command: str = "",
+            echo=None, total: int | None = None, stop=None) -> dict[int, dict]:
+    """Run ``points``; returns {point index: run_point result}. Never stops at a failure.
+
+    ``stop`` (a :class:`fibernet.guard.StopFlag`) ends the sweep with
+    :class:`runner.Interrupted`: a serial point checkpoints at its next safe point,
+    process workers are terminated (their points continue from their last
+    checkpoint when the sweep is run again).
+
+    Complete files are skipped here already, so a finished sweep starts no workers.
+    ``echo`` (a callable taking one line) gets the progress lines; ``total`` is the
+    plan's size when ``points`` is part of it (a SLURM array task).
+    """
+    log = _Log(total or len(points), echo)
+    results: dict[int, dict] = {}
+    todo: list[Point] = []
+    for p in points:
+        state, detail = point_status(p.config, p.path)
+        if force or state in ("missing", "incomplete"):
+            todo.append(p)
+            continue
+        res = ({"status": "skipped", "path": p.path, "wall_time": 0.0} if state == "complete"
+               else {"status": "failed", "path": p.path, "error": detail, "wall_time": 0.0})
+        results[p.index] = res
+        log.finish(p, res)
+    if not todo:
+        return results
+
+    def record(p: Point, res: dict) -> None:
+        results[p.index] = res
+        log.finish(p, res)
+
+    if executor == "serial":
+        for p in todo:
+            log.start(p, "resumed" if _resumes(p, force) else "started")
+            record(p, run_point(p.config.to_toml(), p.path, force=force, command=command,
+                                stop=stop))
+    elif executor == "process":
+        _execute_processes(todo, jobs, force, command, log, record, stop)
+    elif executor == "dask":
+        _execute_dask(todo, jobs, scheduler or "local", force, command, log, record)
+    else:
+        raise SweepError(f"unknown executor {executor!r}; expected serial, process or dask")
+    return results
+
+
+def _resumes(p: Point, force: bool) -> bool:
+    """Whether run_point will continue ``p`` from its checkpoint, for its start line.
+
+    The runner's own answer (resume_state), so the line says what run_point does:
+    a checkpoint it would refuse (damaged, another run's) means a fresh start.
+    """
+    if force:
+        return False
+    try:
+        return ownership.resume_state(p.path, p.config)[0] == "checkpoint"
+    except Exception:  # ResumeError, or anything run_point will report as the point's failure
+        return False
+
+
+def _workers(jobs: int, n_points: int, log: _Log) -> int:
+    cores = available_cores()
+    if jobs > cores:
+        log.info(f"--jobs {jobs} is more than the {cores} cores available: running {cores} at a time")
+    return max(1, min(jobs, n_points, cores))
+
+
+def _execute_processes(todo, jobs, force, command, log, record, stop=None) -> None:
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    workers = _workers(jobs, len(todo), log)
+    threads = threads_per_job(workers)
+    # spawn, not fork: forking a process whose numba thread pool is running can
+    # deadlock the child. Workers load the kernels from numba's on-disk cache.
+    context = multiprocessing.get_context("spawn")
+    pending = deque(todo)
+    running: dict = {}
+    pool = None
+    clean = False
+
+    def terminate(urgent=False):
+        # SIGTERM ends a worker at once (it has no handler): its point keeps its last
+        # checkpoint and continues from it when the sweep is run again
+        n = 0
+        for proc in list((getattr(pool, "_processes", None) or {}).values()):
+            proc.terminate()
+            n += 1
+        return f"{n} running point{'s' if n != 1 else ''} stopped; run the same command again " \
+               f"to continue" if n else None
+
+    abort = stop.on_abort(terminate) if stop is not None else None
+    try:
+        while pending or running:
+            if stop:
+                raise runner.Interrupted(stop.signum, None, None, "the sweep")
+            if pool is None:
+                pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
+            # At most one point per worker is handed out, so "started" is when a
+            # point really starts and an interrupted sweep leaves nothing queued.
+            while pending and len(running) < workers:
+                p = pending.popleft()
+                # asked before the submit: the worker then has the file to itself
+                verb = "resumed" if _resumes(p, force) else "started"
+                running[pool.submit(run_point, p.config.to_toml(), os.path.abspath(p.path),
+                                    force=force, threads=threads, command=command)] = p
+                log.start(p, verb)
+            # woken now and then to see a stop request
+            done, _ = wait(list(running), timeout=0.2, return_when=FIRST_COMPLETED)
+            broken = False
+            for fut in done:
+                p = running.pop(fut)
+                try:
+                    res = fut.result()
+                except BrokenProcessPool:
+                    broken = True
+                    res = {"status": "failed", "path": p.path, "wall_time": 0.0,
+                           "error": "a worker process died (killed, out of memory or crashed)"}
+                except Exception as e:
+                    res = {"status": "failed", "path": p.path, "wall_time": 0.0,
+                           "error": one_line(e, typed=True)}
+                res["path"] = p.path
+                record(p, res)
+            if broken:
+                # A broken pool has terminated all its workers: the points still
+                # running died with it. The rest go to a fresh pool.
+                for p in list(running.values()):
+                    record(p, {"status": "failed", "path": p.path, "wall_time": 0.0,
+                               "error": "its worker pool broke (another worker died)"})
+                running.clear()
+                pool.shutdown(wait=False, cancel_futures=True)
+                pool = None
+        clean = True
+    finally:
+        if pool is not None:
+            if not clean:
+                # Interrupted: without this the interpreter's exit would wait for
+                # the running points to finish. Their files stay incomplete and
+                # are redone by the next run.
+                # (_processes is private, hence the guard.)
+                terminate()
+            pool.shutdown(wait=clean, cancel_futures=True)
+        if abort is not None:
+            stop.forget(abort)
+
+
+def _execute_dask(todo, jobs, scheduler, force, command, log, record) -> None:
+    try:
+        import logging
+
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise SweepError(f"the dask executor needs dask.distributed; {_DASK_HINT}") from None
+
+    cluster = None
+    threads = 0
+    try:
+        if scheduler == "local":
+            workers = _workers(jobs, len(todo), log)
+            threads = threads_per_job(workers)
+            # One single-threaded worker process per job: the parallelism inside a
+            # run comes from numba's threads, not from dask's.
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", dashboard_address=None,
+                                   silence_logs=logging.ERROR)
+            client = Client(cluster)
+        else:
+            client = Client(scheduler, timeout="30s")
+    except ImportError as e:
+        raise SweepError(f"the dask executor cannot start ({one_line(e, typed=True)}); {_DASK_HINT}") from None
+    except (OSError, TimeoutError, ValueError) as e:
+        if cluster is not None:
+            cluster.close()
+        raise SweepError(f"cannot connect to the dask scheduler {scheduler} ({one_line(e, typed=True)})") from None
+    try:
+        token = uuid.uuid4().hex[:8]
+        futures = {}
+        for p in todo:
+            verb = "submitted to resume" if _resumes(p, force) else "submitted"
+            # Absolute paths: workers need not share the client's working directory,
+            # only its file system.
+            fut = client.submit(run_point, p.config.to_toml(), os.path.abspath(p.path), force=force,
+                                threads=threads, command=command, pure=False,
+                                key=f"fibernet-{SHORT_NAMES[p.parameter]}-{p.index}-{token}")
+            futures[fut] = p
+            # the scheduler decides when it starts
+            log.start(p, verb)
+        for fut in as_completed(list(futures)):
+            p = futures[fut]
+            try:
+                res = fut.result()
+            except Exception as e:
+                res = {"status": "failed", "wall_time": 0.0, "error": one_line(e, typed=True)}
+            res["path"] = p.path
+            record(p, res)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
