@@ -8,6 +8,7 @@ strand is the same in a box whose arrays fit in L2 as in the paper box, it is bo
 arithmetic (one square root and two divisions per strand, ~100 flops with the bend),
 not by memory; ratios are against the smallest box, measured in the same run.
 """
+
 import argparse
 import time
 
@@ -21,7 +22,9 @@ from fibernet.kernels.forces import compute_forces, fiber_columns
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--sizes", default="8,16,24")
     ap.add_argument("--repeat", type=int, default=30)
     a = ap.parse_args()
@@ -48,10 +51,14 @@ def main():
             row += [best / net.n_nodes * 1e9, best / strands * 1e9]
         rows.append(row)
     print("force pass alone, 1 thread (best of", a.repeat, "calls)")
-    print(f"{'L':>4} {'nodes':>8} {'strands':>8} {'ns/node':>8} {'ns/strand':>9} {'ratio':>6}"
-          f" {'no-bend ns/node':>15} {'ns/strand':>9}")
+    print(
+        f"{'L':>4} {'nodes':>8} {'strands':>8} {'ns/node':>8} {'ns/strand':>9} {'ratio':>6}"
+        f" {'no-bend ns/node':>15} {'ns/strand':>9}"
+    )
     for L, n, s, a1, b1, a2, b2 in rows:
-        print(f"{L:4g} {n:8d} {s:8d} {a1:8.1f} {b1:9.1f} {b1 / rows[0][4]:6.2f} {a2:15.1f} {b2:9.1f}")
+        print(
+            f"{L:4g} {n:8d} {s:8d} {a1:8.1f} {b1:9.1f} {b1 / rows[0][4]:6.2f} {a2:15.1f} {b2:9.1f}"
+        )
 
 
 if __name__ == "__main__":

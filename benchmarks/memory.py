@@ -13,6 +13,7 @@ The strand count is the build's, F + 2 N_c (= strand_density L^3).
 Output: one row per size and the least-squares line peak RSS = base + per_strand x
 strands over the sizes given, which ``fibernet/limits.py`` takes as its constants.
 """
+
 import argparse
 import os
 import subprocess
@@ -23,11 +24,20 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # A full run in what it holds, in few steps: the default compression to d/d0 = 0.3 with
 # the default snapshots (relaxed, 0.9, 0.7, 0.5, final: the run keeps every snapshot it
 # wrote until it ends, for its checkpoints), pressed fast (rate 1, dt 2e-3: 301 steps).
-SHORT = ["relax.t_max=0.2", "relax.t_min=0.1", "relax.sample_dt=0.1", "compress.rate=1",
-         "numerics.dt=0.002", "compress.sample_dlnd=0.01", "output.checkpoint_every=0"]
-BUILD_ONLY = ("import sys; from fibernet.config import load_config; "
-              "from fibernet.build import build_network; "
-              "build_network(load_config(sys.argv[1], sys.argv[2:]))")
+SHORT = [
+    "relax.t_max=0.2",
+    "relax.t_min=0.1",
+    "relax.sample_dt=0.1",
+    "compress.rate=1",
+    "numerics.dt=0.002",
+    "compress.sample_dlnd=0.01",
+    "output.checkpoint_every=0",
+]
+BUILD_ONLY = (
+    "import sys; from fibernet.config import load_config; "
+    "from fibernet.build import build_network; "
+    "build_network(load_config(sys.argv[1], sys.argv[2:]))"
+)
 
 
 def peak_rss(argv) -> int:
@@ -43,7 +53,9 @@ def peak_rss(argv) -> int:
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--sizes", default="8,16,32,48,64")
     ap.add_argument("--threads", type=int, default=0)
     a = ap.parse_args()
@@ -58,15 +70,24 @@ def main():
             sets = [f"box.L={L}", f"numerics.threads={a.threads}"] + SHORT
             strands = estimate(load_config(paper, sets)).strands
             out = os.path.join(tmp, f"L{L}.h5")
-            run = peak_rss([sys.executable, "-m", "fibernet", "run", paper, "-o", out, "-q", "--overwrite"]
-                           + [x for s in sets for x in ("--set", s)])
+            run = peak_rss(
+                [sys.executable, "-m", "fibernet", "run", paper, "-o", out, "-q", "--overwrite"]
+                + [x for s in sets for x in ("--set", s)]
+            )
             build = peak_rss([sys.executable, "-c", BUILD_ONLY, paper] + sets)
             rows.append((float(L), strands, run, build))
-            print(f"L={L}: {strands} strands, run peak {run / 2**20:.0f} MiB, build peak "
-                  f"{build / 2**20:.0f} MiB", file=sys.stderr)
-    print(f"{'L':>4} {'strands':>9} {'run MiB':>8} {'B/strand':>9} {'build MiB':>10} {'B/strand':>9}")
+            print(
+                f"L={L}: {strands} strands, run peak {run / 2**20:.0f} MiB, build peak "
+                f"{build / 2**20:.0f} MiB",
+                file=sys.stderr,
+            )
+    print(
+        f"{'L':>4} {'strands':>9} {'run MiB':>8} {'B/strand':>9} {'build MiB':>10} {'B/strand':>9}"
+    )
     for L, s, run, build in rows:
-        print(f"{L:4g} {s:9d} {run / 2**20:8.0f} {run / s:9.0f} {build / 2**20:10.0f} {build / s:9.0f}")
+        print(
+            f"{L:4g} {s:9d} {run / 2**20:8.0f} {run / s:9.0f} {build / 2**20:10.0f} {build / s:9.0f}"
+        )
     n = len(rows)
     if n >= 2:
         xs = [r[1] for r in rows]

@@ -7,6 +7,7 @@ Fig. 2: n_t = 3, 5, 10, 20 at rate 1e-2; Fig. 3: rates 1e-3 ... 1e-1 at n_t = 10
 into a fresh directory and prints each sweep's wall time and the total against
 the 5-minute target.
 """
+
 import argparse
 import os
 import subprocess
@@ -21,9 +22,13 @@ SWEEPS = [
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--out", default=None, help="directory for the sweep outputs (default: a temporary one)")
+    ap.add_argument(
+        "--out", default=None, help="directory for the sweep outputs (default: a temporary one)"
+    )
     a = ap.parse_args()
     out = a.out or tempfile.mkdtemp(prefix="fibernet-paper-")
     total = 0.0
@@ -31,14 +36,30 @@ def main():
     for name, args in SWEEPS:
         d = os.path.join(out, args[0])
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "fibernet", "sweep", *args, "--out", d, "--jobs", str(a.jobs),
-                        "--force", "-q"], check=True)
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "fibernet",
+                "sweep",
+                *args,
+                "--out",
+                d,
+                "--jobs",
+                str(a.jobs),
+                "--force",
+                "-q",
+            ],
+            check=True,
+        )
         dt = time.perf_counter() - t0
         total += dt
         rows.append((name, dt))
     for name, dt in rows:
         print(f"{name:18s} {dt:8.1f} s")
-    print(f"{'total':18s} {total:8.1f} s   ({total / 300:.2f} of the 5-minute target; --jobs {a.jobs}; output {out})")
+    print(
+        f"{'total':18s} {total:8.1f} s   ({total / 300:.2f} of the 5-minute target; --jobs {a.jobs}; output {out})"
+    )
 
 
 if __name__ == "__main__":

@@ -12,6 +12,7 @@ each with --replicas seeds; ratios are formed per replica (same seed index) and 
 as mean +- standard error. Finished points are skipped, so the script resumes.
 Writes OUT/study.csv, OUT/study.md (tables) and heat maps OUT/ratio_*.png.
 """
+
 import argparse
 import csv
 import itertools
@@ -32,21 +33,51 @@ def cell_dir(out, fy, fys):
 
 
 def run_cell(out, fy, fys, L, replicas, jobs):
-    common = ["--set", f"model.F_y={fy}", "--set", f"model.F_y_slide={fys}", "--set", f"box.L={L}",
-              "--set", "compress.d_final=0.5", "--replicas", str(replicas), "--jobs", str(jobs), "-q"]
+    common = [
+        "--set",
+        f"model.F_y={fy}",
+        "--set",
+        f"model.F_y_slide={fys}",
+        "--set",
+        f"box.L={L}",
+        "--set",
+        "compress.d_final=0.5",
+        "--replicas",
+        str(replicas),
+        "--jobs",
+        str(jobs),
+        "-q",
+    ]
     d = cell_dir(out, fy, fys)
-    for kind, base, values in (("rate", "configs/paper-fig3.toml", "1e-3,1e-1"),
-                               ("length", "configs/paper-fig2.toml", "3,20")):
-        subprocess.run([sys.executable, "-m", "fibernet", "sweep", kind, base, "--values", values,
-                        "--out", os.path.join(d, kind), *common], check=True)
+    for kind, base, values in (
+        ("rate", "configs/paper-fig3.toml", "1e-3,1e-1"),
+        ("length", "configs/paper-fig2.toml", "3,20"),
+    ):
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "fibernet",
+                "sweep",
+                kind,
+                base,
+                "--values",
+                values,
+                "--out",
+                os.path.join(d, kind),
+                *common,
+            ],
+            check=True,
+        )
 
 
 def read_summary(path):
     rows = list(csv.DictReader(open(path)))
     by = {}
     for r in rows:
-        by.setdefault(float(r["value"]), {}).setdefault(int(r["seed"]), {})[round(float(r["d_over_d0"]), 6)] = \
-            float(r["sigma_c"])
+        by.setdefault(float(r["value"]), {}).setdefault(int(r["seed"]), {})[
+            round(float(r["d_over_d0"]), 6)
+        ] = float(r["sigma_c"])
     return by
 
 
@@ -71,7 +102,9 @@ def report(out, fys_list, fy_list):
             for name, s, hi, lo in (("rate", rs, 0.1, 0.001), ("length", ls, 20.0, 3.0)):
                 r = ratios(s, hi, lo, dd)
                 row[f"{name}_{dd}"] = float(np.nanmean(r))
-                row[f"{name}_{dd}_err"] = float(np.nanstd(r, ddof=1) / math.sqrt(len(r))) if len(r) > 1 else math.nan
+                row[f"{name}_{dd}_err"] = (
+                    float(np.nanstd(r, ddof=1) / math.sqrt(len(r))) if len(r) > 1 else math.nan
+                )
             row[f"sigma_slow_{dd}"] = float(np.mean([rs[0.001][s][dd] for s in rs[0.001]]))
             row[f"sigma_fast_{dd}"] = float(np.mean([rs[0.1][s][dd] for s in rs[0.1]]))
         rows.append(row)
@@ -84,10 +117,12 @@ def report(out, fys_list, fy_list):
         w.writeheader()
         w.writerows(rows)
     lines = []
-    for key, title in (("rate_0.8", "rate ratio sigma_c(1e-1)/sigma_c(1e-3), d/d0 = 0.8"),
-                       ("rate_0.5", "rate ratio sigma_c(1e-1)/sigma_c(1e-3), d/d0 = 0.5"),
-                       ("length_0.8", "length ratio sigma_c(n_t=20)/sigma_c(n_t=3), rate 1e-2, d/d0 = 0.8"),
-                       ("length_0.5", "length ratio sigma_c(n_t=20)/sigma_c(n_t=3), rate 1e-2, d/d0 = 0.5")):
+    for key, title in (
+        ("rate_0.8", "rate ratio sigma_c(1e-1)/sigma_c(1e-3), d/d0 = 0.8"),
+        ("rate_0.5", "rate ratio sigma_c(1e-1)/sigma_c(1e-3), d/d0 = 0.5"),
+        ("length_0.8", "length ratio sigma_c(n_t=20)/sigma_c(n_t=3), rate 1e-2, d/d0 = 0.8"),
+        ("length_0.5", "length ratio sigma_c(n_t=20)/sigma_c(n_t=3), rate 1e-2, d/d0 = 0.5"),
+    ):
         lines.append(f"\n{title} (rows F_y, columns F_y_slide; mean ± s.e. over replicas)\n")
         lines.append("| F_y \\ F_y_slide | " + " | ".join(fmt(v) for v in fys_list) + " |")
         lines.append("|---" * (len(fys_list) + 1) + "|")
@@ -103,8 +138,10 @@ def report(out, fys_list, fy_list):
         from matplotlib.figure import Figure
     except ImportError:
         return
-    for key, label in (("rate_0.5", "σ_c(1e-1)/σ_c(1e-3) at d/d0 = 0.5"),
-                       ("length_0.5", "σ_c(n_t=20)/σ_c(n_t=3) at d/d0 = 0.5")):
+    for key, label in (
+        ("rate_0.5", "σ_c(1e-1)/σ_c(1e-3) at d/d0 = 0.5"),
+        ("length_0.5", "σ_c(n_t=20)/σ_c(n_t=3) at d/d0 = 0.5"),
+    ):
         m = np.full((len(fy_list), len(fys_list)), np.nan)
         for r in rows:
             m[fy_list.index(r["F_y"]), fys_list.index(r["F_y_slide"])] = r[key]
@@ -127,6 +164,7 @@ def report(out, fys_list, fy_list):
 def rate_shape(specs, out):
     """sigma_c(rate) at d/d0 = 0.8 and 0.5 from rate-sweep directories; label=dir[,dir...]."""
     from matplotlib.figure import Figure
+
     fig = Figure(figsize=(5.5, 4))
     ax = fig.add_subplot()
     table = {}
@@ -151,18 +189,25 @@ def rate_shape(specs, out):
     fig.tight_layout()
     fig.savefig(os.path.join(out, "rate_shape.png"), dpi=110)
     rates = sorted(set().union(*[set(p[0.5]) for p in table.values()]))
-    text = ["| reading, d/d0 | " + " | ".join(f"{r:g}" for r in rates) + " |",
-            "|---" * (len(rates) + 1) + "|"]
+    text = [
+        "| reading, d/d0 | " + " | ".join(f"{r:g}" for r in rates) + " |",
+        "|---" * (len(rates) + 1) + "|",
+    ]
     for label, pts in table.items():
         for dd in (0.8, 0.5):
-            text.append(f"| {label}, {dd} | " + " | ".join(
-                f"{pts[dd][r]:.3g}" if r in pts[dd] else "" for r in rates) + " |")
+            text.append(
+                f"| {label}, {dd} | "
+                + " | ".join(f"{pts[dd][r]:.3g}" if r in pts[dd] else "" for r in rates)
+                + " |"
+            )
     print("\n".join(text))
     open(os.path.join(out, "rate_shape.md"), "w").write("\n".join(text) + "\n")
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--out", default="study")
     ap.add_argument("--L", type=float, default=10.0)
     ap.add_argument("--replicas", type=int, default=2)
@@ -170,8 +215,12 @@ def main():
     ap.add_argument("--fy", default="0,1e-3,1e-2,0.1,1")
     ap.add_argument("--fys", default="0,1e-3,1e-2,0.1,1")
     ap.add_argument("--report-only", action="store_true")
-    ap.add_argument("--rate-shape", nargs="+", metavar="LABEL=DIR[,DIR]",
-                    help="only plot sigma_c(rate) from rate-sweep directories")
+    ap.add_argument(
+        "--rate-shape",
+        nargs="+",
+        metavar="LABEL=DIR[,DIR]",
+        help="only plot sigma_c(rate) from rate-sweep directories",
+    )
     a = ap.parse_args()
     if a.rate_shape:
         rate_shape(a.rate_shape, a.out)

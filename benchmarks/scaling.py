@@ -9,6 +9,7 @@ the smallest size measured in this run, bytes per strand of the run's arrays
 (network + kernel workspace + contact cell list) and the process's peak RSS per
 strand (which includes the build).
 """
+
 import argparse
 import json
 import subprocess
@@ -40,17 +41,26 @@ def one(L, steps, threads):
     arrays = sum(v.nbytes for v in vars(net).values() if isinstance(v, np.ndarray))
     for v in vars(sim.ws).values():
         # arrays kept in tuples too (per-thread rows, diagnostics allocated on demand)
-        for a in (v if isinstance(v, tuple) else (v,)):
+        for a in v if isinstance(v, tuple) else (v,):
             if isinstance(a, np.ndarray):
                 arrays += a.nbytes
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    return dict(L=L, nodes=net.n_nodes, strands=strands, build_s=t_build, ms_step=1e3 * t / steps,
-                ns_node_step=1e9 * t / steps / net.n_nodes, bytes_per_strand=arrays / strands,
-                rss_per_strand=rss / strands)
+    return dict(
+        L=L,
+        nodes=net.n_nodes,
+        strands=strands,
+        build_s=t_build,
+        ms_step=1e3 * t / steps,
+        ns_node_step=1e9 * t / steps / net.n_nodes,
+        bytes_per_strand=arrays / strands,
+        rss_per_strand=rss / strands,
+    )
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--sizes", default="16,24,32,48,64")
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--threads", type=int, default=1)
@@ -61,19 +71,36 @@ def main():
         return
     rows = []
     for L in (float(x) for x in a.sizes.split(",")):
-        out = subprocess.run([sys.executable, __file__, "--one", str(L), "--steps", str(a.steps),
-                              "--threads", str(a.threads)], capture_output=True, text=True, check=True)
+        out = subprocess.run(
+            [
+                sys.executable,
+                __file__,
+                "--one",
+                str(L),
+                "--steps",
+                str(a.steps),
+                "--threads",
+                str(a.threads),
+            ],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
         rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
         r = rows[-1]
         print(f"L={r['L']:g} done", file=sys.stderr)
     base = rows[0]["ns_node_step"]
     print(f"full model, compression at the paper's rate, {a.steps} steps, {a.threads} thread(s)")
-    print(f"{'L':>4} {'nodes':>9} {'strands':>9} {'build s':>8} {'ms/step':>9} {'ns/node-step':>13} "
-          f"{'ratio':>6} {'B/strand':>9} {'peak RSS B/strand':>18}")
+    print(
+        f"{'L':>4} {'nodes':>9} {'strands':>9} {'build s':>8} {'ms/step':>9} {'ns/node-step':>13} "
+        f"{'ratio':>6} {'B/strand':>9} {'peak RSS B/strand':>18}"
+    )
     for r in rows:
-        print(f"{r['L']:4g} {r['nodes']:9d} {r['strands']:9d} {r['build_s']:8.1f} {r['ms_step']:9.2f} "
-              f"{r['ns_node_step']:13.1f} {r['ns_node_step'] / base:6.2f} {r['bytes_per_strand']:9.0f} "
-              f"{r['rss_per_strand']:18.0f}")
+        print(
+            f"{r['L']:4g} {r['nodes']:9d} {r['strands']:9d} {r['build_s']:8.1f} {r['ms_step']:9.2f} "
+            f"{r['ns_node_step']:13.1f} {r['ns_node_step'] / base:6.2f} {r['bytes_per_strand']:9.0f} "
+            f"{r['rss_per_strand']:18.0f}"
+        )
 
 
 if __name__ == "__main__":

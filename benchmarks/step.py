@@ -12,6 +12,7 @@ into ``removal``, ``search`` (probes, probe grid, the strand sweep) and
 cost of one sample (observables with the virial) and of writing it to HDF5.
 Ratios are against the 1-thread run measured in the same invocation.
 """
+
 import argparse
 import os
 import tempfile
@@ -39,7 +40,8 @@ def phases(sim, steps):
     t = dict.fromkeys(PHASES, 0.0)
     w = net.copy()  # on a copy: the state stays that of the total run
     topo = ws.topo_scratch(np.zeros(T.N_COUNTERS, np.int64))._replace(
-        changed=np.zeros(net.n_fibers, np.bool_))
+        changed=np.zeros(net.n_fibers, np.bool_)
+    )
     every = sim.config.numerics.topology_every
     rc = p[P.CUTOFF]
     ncell = np.empty(3, np.int64)
@@ -90,10 +92,12 @@ def phases(sim, steps):
 def sample_costs(sim, reps=5):
     """Seconds per sample: observables (virial pass) and writing them to HDF5."""
     from fibernet.output import Writer
+
     ts, tw = [], []
     with tempfile.TemporaryDirectory() as d:
-        w = Writer(os.path.join(d, "b.h5"), config_toml="", seed=0, versions={},
-                   creator_version="bench")
+        w = Writer(
+            os.path.join(d, "b.h5"), config_toml="", seed=0, versions={}, creator_version="bench"
+        )
         for k in range(reps):
             t0 = time.perf_counter()
             s = sim.sample()
@@ -106,7 +110,9 @@ def sample_costs(sim, reps=5):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--config", default="configs/paper.toml")
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--threads", default="1,2")
@@ -130,18 +136,27 @@ def main():
         ph = phases(sim, a.steps)
         rows.append((th, nodes, total, ph, sample_costs(sim)))
     base = rows[0][2]
-    print(f"config {a.config} {' '.join(a.overrides)}: L = {cfg.box.L:g}, n_t = {cfg.network.n_t:g}, "
-          f"topology every {cfg.numerics.topology_every} steps, {a.steps} steps, "
-          f"load average {os.getloadavg()[0]:.2f}")
-    print(f"{'threads':>7} {'nodes':>7} {'ms/step':>8} {'ns/node-step':>13} {'speed-up':>8}   "
-          + "  ".join(f"{k:>8}" for k in PHASES) + f"  {'sample ms':>9} {'write ms':>8}")
+    print(
+        f"config {a.config} {' '.join(a.overrides)}: L = {cfg.box.L:g}, n_t = {cfg.network.n_t:g}, "
+        f"topology every {cfg.numerics.topology_every} steps, {a.steps} steps, "
+        f"load average {os.getloadavg()[0]:.2f}"
+    )
+    print(
+        f"{'threads':>7} {'nodes':>7} {'ms/step':>8} {'ns/node-step':>13} {'speed-up':>8}   "
+        + "  ".join(f"{k:>8}" for k in PHASES)
+        + f"  {'sample ms':>9} {'write ms':>8}"
+    )
     for th, nodes, total, ph, (smp, wr) in rows:
         ns = total / a.steps / nodes * 1e9
-        print(f"{th:>7} {nodes:>7} {total / a.steps * 1e3:8.3f} {ns:13.1f} {base / total:8.2f}x   "
-              + "  ".join(f"{v / a.steps / nodes * 1e9:8.1f}" for v in ph.values())
-              + f"  {smp * 1e3:9.2f} {wr * 1e3:8.2f}")
-    print("phase columns: ns per node-step (topology phases: per pass / topology_every); "
-          "fibers = forces + sliding fused, nodes = gather + motion fused")
+        print(
+            f"{th:>7} {nodes:>7} {total / a.steps * 1e3:8.3f} {ns:13.1f} {base / total:8.2f}x   "
+            + "  ".join(f"{v / a.steps / nodes * 1e9:8.1f}" for v in ph.values())
+            + f"  {smp * 1e3:9.2f} {wr * 1e3:8.2f}"
+        )
+    print(
+        "phase columns: ns per node-step (topology phases: per pass / topology_every); "
+        "fibers = forces + sliding fused, nodes = gather + motion fused"
+    )
 
 
 if __name__ == "__main__":

@@ -37,6 +37,7 @@ angle between consecutive strand vectors, which fibernet uses):
    Speed-up = OpenMM time / fibernet time (> 1: fibernet faster); the issue's
    fibernet/OpenMM time ratios are the reciprocals and are printed too.
 """
+
 import argparse
 import sys
 import time
@@ -55,8 +56,8 @@ from fibernet.engine import Simulation
 from fibernet.kernels.forces import gather_nodes
 
 FROZEN = ["model.F_y_slide=1e30", "numerics.topology_every=1000000000", "model.F_y=0"]
-TOL = 1e-10        # energies (the issue's bound)
-TOL_FORCE = 1e-8   # forces: OpenMM differentiates in theta, which loses digits at straight bends
+TOL = 1e-10  # energies (the issue's bound)
+TOL_FORCE = 1e-8  # forces: OpenMM differentiates in theta, which loses digits at straight bends
 
 
 # ---- freezing the network ---------------------------------------------------------------
@@ -81,16 +82,31 @@ def freeze(net):
     keep = ka >= 1
     fa, ka = fa[keep], ka[keep]
     angle_strands = np.stack([sid[fa, ka], sid[fa, ka + 1]], axis=1)
-    angles = np.stack([index[net.fib_nodes[fa, ka - 1]], index[net.fib_nodes[fa, ka]],
-                       index[net.fib_nodes[fa, ka + 1]]], axis=1)
+    angles = np.stack(
+        [
+            index[net.fib_nodes[fa, ka - 1]],
+            index[net.fib_nodes[fa, ka]],
+            index[net.fib_nodes[fa, ka + 1]],
+        ],
+        axis=1,
+    )
     assert np.all(angle_strands >= 0) and np.all(angles >= 0)
     bonds = np.stack([index[a], index[b]], axis=1)
     assert np.all(bonds >= 0)
     ok_bond = np.all(np.abs(vec) < 0.5 * net.edges, axis=1)
     ok_angle = ok_bond[angle_strands].all(axis=1)
-    return dict(ids=ids, pos=net.R[ids].copy(), edges=net.edges.copy(), bonds=bonds, n=n.copy(),
-                vec=vec, angles=angles, angle_strands=angle_strands,
-                ok_bond=ok_bond, ok_angle=ok_angle)
+    return dict(
+        ids=ids,
+        pos=net.R[ids].copy(),
+        edges=net.edges.copy(),
+        bonds=bonds,
+        n=n.copy(),
+        vec=vec,
+        angles=angles,
+        angle_strands=angle_strands,
+        ok_bond=ok_bond,
+        ok_angle=ok_angle,
+    )
 
 
 def numpy_energy(fz, m, bond_mask, angle_mask):
@@ -114,7 +130,9 @@ def openmm_system(fz, m, bond_mask, angle_mask):
     for _ in range(fz["pos"].shape[0]):
         system.addParticle(1.0)  # masses unused by the overdamped integrator
     L = fz["edges"]
-    system.setDefaultPeriodicBoxVectors(mm.Vec3(L[0], 0, 0), mm.Vec3(0, L[1], 0), mm.Vec3(0, 0, L[2]))
+    system.setDefaultPeriodicBoxVectors(
+        mm.Vec3(L[0], 0, 0), mm.Vec3(0, L[1], 0), mm.Vec3(0, 0, L[2])
+    )
 
     if m.stretch == "paper":
         stretch = mm.CustomBondForce("0.5*k_e*(r/n - c0)^2")
@@ -147,7 +165,9 @@ def overdamped_euler(dt, zeta):
 
 
 def openmm_context(system, fz, dt, zeta, platform, props):
-    ctx = mm.Context(system, overdamped_euler(dt, zeta), mm.Platform.getPlatformByName(platform), props)
+    ctx = mm.Context(
+        system, overdamped_euler(dt, zeta), mm.Platform.getPlatformByName(platform), props
+    )
     ctx.setPositions(fz["pos"])  # plain floats: nm, i.e. reduced units
     return ctx
 
@@ -179,12 +199,16 @@ def energy_check(sim, fz, system, cfg):
         ref, ref_name = np_sub, "numpy subset"
     print(f"energy check (OpenMM {mm.__version__} Reference platform, double precision):")
     if excluded:
-        print(f"  {excluded} of {ok_b.size} strands have a component >= half the box edge (no valid "
-              f"minimum image); they and {int((~ok_a).sum())} bends using them are left out of the "
-              f"comparison with OpenMM")
+        print(
+            f"  {excluded} of {ok_b.size} strands have a component >= half the box edge (no valid "
+            f"minimum image); they and {int((~ok_a).sum())} bends using them are left out of the "
+            f"comparison with OpenMM"
+        )
     else:
-        print(f"  every strand-vector component is below half the box edge: all {ok_b.size} strands "
-              f"and {ok_a.size} bends compared")
+        print(
+            f"  every strand-vector component is below half the box edge: all {ok_b.size} strands "
+            f"and {ok_a.size} bends compared"
+        )
     rows = [("fibernet evaluate()", es, eb), ("numpy, all strands", *np_all)]
     if excluded:
         rows.append(("numpy, subset", *np_sub))
@@ -201,8 +225,11 @@ def energy_check(sim, fz, system, cfg):
     # forces, on the particles that no left-out strand or bend touches
     gather_nodes(sim.net.node_alive, sim.ws.fnode, sim.ws.Fn, sim.ws.Kn)  # evaluate() filled fnode
     f_fib = sim.ws.Fn[fz["ids"]]
-    f_omm = np.asarray(ctx.getState(getForces=True).getForces(asNumpy=True)
-                       .value_in_unit(unit.kilojoule_per_mole / unit.nanometer))
+    f_omm = np.asarray(
+        ctx.getState(getForces=True)
+        .getForces(asNumpy=True)
+        .value_in_unit(unit.kilojoule_per_mole / unit.nanometer)
+    )
     clean = np.ones(f_fib.shape[0], bool)
     clean[fz["bonds"][~ok_b].ravel()] = False
     clean[fz["angles"][~ok_a].ravel()] = False
@@ -212,16 +239,22 @@ def energy_check(sim, fz, system, cfg):
     for name, d in checks:
         print(f"  relative difference {name}: {d:.3e}")
         worst = max(worst, d) if np.isfinite(d) else np.inf
-    print(f"  relative difference forces, max |dF| / max |F| ({int(clean.sum())} particles): {df:.3e}")
+    print(
+        f"  relative difference forces, max |dF| / max |F| ({int(clean.sum())} particles): {df:.3e}"
+    )
     passed = worst <= TOL and df <= TOL_FORCE
-    print(f"  {'PASS' if passed else 'FAIL'}: largest energy difference {worst:.3e} (bound {TOL:g}), "
-          f"forces {df:.3e} (bound {TOL_FORCE:g})")
+    print(
+        f"  {'PASS' if passed else 'FAIL'}: largest energy difference {worst:.3e} (bound {TOL:g}), "
+        f"forces {df:.3e} (bound {TOL_FORCE:g})"
+    )
     return passed
 
 
 # ---- timing -----------------------------------------------------------------------------------
 def time_openmm(system, fz, cfg, threads, steps, warmup, repeat):
-    ctx = openmm_context(system, fz, cfg.numerics.dt, cfg.model.zeta, "CPU", {"Threads": str(threads)})
+    ctx = openmm_context(
+        system, fz, cfg.numerics.dt, cfg.model.zeta, "CPU", {"Threads": str(threads)}
+    )
     integ = ctx.getIntegrator()
     integ.step(warmup)
     ctx.getState()
@@ -252,21 +285,33 @@ def time_fibernet(cfg, base, steps, warmup, repeat, rate):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--config", default="configs/paper.toml")
     ap.add_argument("--steps", type=int, default=200, help="timed steps per run (default 200)")
     ap.add_argument("--threads", default="1,2", help="comma-separated thread counts (default 1,2)")
-    ap.add_argument("--relax-steps", type=int, default=200,
-                    help="steps of relaxation (rate 0) before freezing (default 200)")
-    ap.add_argument("--warmup", type=int, default=20, help="untimed steps before each run (default 20)")
-    ap.add_argument("--repeat", type=int, default=2, help="runs per timing; the best is kept (default 2)")
+    ap.add_argument(
+        "--relax-steps",
+        type=int,
+        default=200,
+        help="steps of relaxation (rate 0) before freezing (default 200)",
+    )
+    ap.add_argument(
+        "--warmup", type=int, default=20, help="untimed steps before each run (default 20)"
+    )
+    ap.add_argument(
+        "--repeat", type=int, default=2, help="runs per timing; the best is kept (default 2)"
+    )
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     a = ap.parse_args()
     threads = [int(t) for t in a.threads.split(",") if t.strip()]
     usable = [t for t in threads if 1 <= t <= numba.config.NUMBA_NUM_THREADS]
     if len(usable) < len(threads):
-        print(f"note: skipping thread counts {sorted(set(threads) - set(usable))} "
-              f"(numba has {numba.config.NUMBA_NUM_THREADS})")
+        print(
+            f"note: skipping thread counts {sorted(set(threads) - set(usable))} "
+            f"(numba has {numba.config.NUMBA_NUM_THREADS})"
+        )
 
     cfg = load_config(a.config, a.overrides)
     cfg_frozen = load_config(a.config, a.overrides + FROZEN)
@@ -278,19 +323,29 @@ def main():
     system = openmm_system(fz, cfg.model, fz["ok_bond"], fz["ok_angle"])
     n_nodes, n_strands, n_bends = fz["pos"].shape[0], fz["bonds"].shape[0], fz["angles"].shape[0]
     print(f"config {a.config} {' '.join(a.overrides)}".rstrip())
-    print(f"network after {max(a.relax_steps, 1)} relaxation steps: {n_nodes} nodes, {n_strands} strands, "
-          f"{n_bends} bends, {base.net.n_fibers} fibers, box {' x '.join(f'{e:g}' for e in fz['edges'])}, "
-          f"stretch {cfg.model.stretch!r}, k_e = {cfg.model.k_e:g}, k_b = {cfg.model.k_b:g}, "
-          f"c0 = r0/n0 = {cfg.model.r0 / cfg.model.n0:g}")
+    print(
+        f"network after {max(a.relax_steps, 1)} relaxation steps: {n_nodes} nodes, {n_strands} strands, "
+        f"{n_bends} bends, {base.net.n_fibers} fibers, box {' x '.join(f'{e:g}' for e in fz['edges'])}, "
+        f"stretch {cfg.model.stretch!r}, k_e = {cfg.model.k_e:g}, k_b = {cfg.model.k_b:g}, "
+        f"c0 = r0/n0 = {cfg.model.r0 / cfg.model.n0:g}"
+    )
     if not energy_check(base, fz, system, cfg):
         sys.exit(1)
 
     rate = cfg.compress.rate
-    print(f"\ntiming: {a.steps} steps, dt = {dt:g}, best of {a.repeat} after {a.warmup} warm-up steps")
-    print(f"  OpenMM {mm.__version__} CPU platform: CustomBondForce + CustomAngleForce, overdamped Euler x += dt*f/zeta, fixed box")
-    print(f"  fibernet frozen: --set {' --set '.join(FROZEN)}, rate 0 (no sliding, topology or yield)")
-    print(f"  fibernet full: the config as is, rate {rate:g} (topology every "
-          f"{cfg.numerics.topology_every} steps)")
+    print(
+        f"\ntiming: {a.steps} steps, dt = {dt:g}, best of {a.repeat} after {a.warmup} warm-up steps"
+    )
+    print(
+        f"  OpenMM {mm.__version__} CPU platform: CustomBondForce + CustomAngleForce, overdamped Euler x += dt*f/zeta, fixed box"
+    )
+    print(
+        f"  fibernet frozen: --set {' --set '.join(FROZEN)}, rate 0 (no sliding, topology or yield)"
+    )
+    print(
+        f"  fibernet full: the config as is, rate {rate:g} (topology every "
+        f"{cfg.numerics.topology_every} steps)"
+    )
     rows = []
     for t in usable:
         numba.set_num_threads(t)
@@ -298,17 +353,25 @@ def main():
         t_frz = time_fibernet(cfg_frozen, base, a.steps, a.warmup, a.repeat, 0.0)
         t_full = time_fibernet(cfg, base, a.steps, a.warmup, a.repeat, rate)
         rows.append((t, t_omm, t_frz, t_full))
-    print(f"\n{'threads':>7} {'OpenMM ms/step':>14} {'frozen ms/step':>14} {'full ms/step':>12}"
-          f" {'speed-up frozen':>15} {'speed-up full':>13} {'frozen/OpenMM':>13} {'full/OpenMM':>11}")
+    print(
+        f"\n{'threads':>7} {'OpenMM ms/step':>14} {'frozen ms/step':>14} {'full ms/step':>12}"
+        f" {'speed-up frozen':>15} {'speed-up full':>13} {'frozen/OpenMM':>13} {'full/OpenMM':>11}"
+    )
     for t, t_omm, t_frz, t_full in rows:
-        print(f"{t:>7} {t_omm * 1e3:14.3f} {t_frz * 1e3:14.3f} {t_full * 1e3:12.3f}"
-              f" {t_omm / t_frz:14.2f}x {t_omm / t_full:12.2f}x {t_frz / t_omm:13.3f} {t_full / t_omm:11.3f}")
-    print("speed-up = OpenMM time / fibernet time (> 1: fibernet faster); "
-          "frozen/OpenMM and full/OpenMM are fibernet/OpenMM time ratios (< 1: fibernet faster)")
+        print(
+            f"{t:>7} {t_omm * 1e3:14.3f} {t_frz * 1e3:14.3f} {t_full * 1e3:12.3f}"
+            f" {t_omm / t_frz:14.2f}x {t_omm / t_full:12.2f}x {t_frz / t_omm:13.3f} {t_full / t_omm:11.3f}"
+        )
+    print(
+        "speed-up = OpenMM time / fibernet time (> 1: fibernet faster); "
+        "frozen/OpenMM and full/OpenMM are fibernet/OpenMM time ratios (< 1: fibernet faster)"
+    )
     for t, t_omm, t_frz, t_full in rows:
-        print(f"targets, {t} thread{'s' if t > 1 else ''}: frozen speed-up {t_omm / t_frz:.2f}x "
-              f"({'meets' if t_omm / t_frz >= 5 else 'misses'} >= 5x); full model "
-              f"{'faster' if t_full < t_omm else 'slower'} than OpenMM's frozen step")
+        print(
+            f"targets, {t} thread{'s' if t > 1 else ''}: frozen speed-up {t_omm / t_frz:.2f}x "
+            f"({'meets' if t_omm / t_frz >= 5 else 'misses'} >= 5x); full model "
+            f"{'faster' if t_full < t_omm else 'slower'} than OpenMM's frozen step"
+        )
 
 
 if __name__ == "__main__":

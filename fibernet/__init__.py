@@ -6,6 +6,7 @@ Public API::
     summary = fibernet.run(cfg, "out.h5")
     res = fibernet.load("out.h5")        # observables, snapshots, config (docs/api.md)
 """
+
 __version__ = "0.1.0"
 
 from .config import Config, ConfigError, load_config  # noqa: E402

@@ -77,7 +77,9 @@ class Run:
         self._data = data
         obs = data["observables"]
         # in the column order of ``fibernet export --format csv`` (vocabulary.ordered)
-        self.observables: dict[str, np.ndarray] = {name: obs[name]["value"] for name in ordered(obs)}
+        self.observables: dict[str, np.ndarray] = {
+            name: obs[name]["value"] for name in ordered(obs)
+        }
         if obs:
             first = obs[next(iter(self.observables))]
             self.step, self.time = first["step"], first["time"]
@@ -102,7 +104,9 @@ class Run:
         try:
             return self.observables[name]
         except KeyError:
-            raise KeyError(f"{self.path}: no observable {name!r}; it has {', '.join(self.observables)}") from None
+            raise KeyError(
+                f"{self.path}: no observable {name!r}; it has {', '.join(self.observables)}"
+            ) from None
 
     def __contains__(self, name) -> bool:
         return name in self.observables
@@ -136,8 +140,10 @@ class Run:
         try:
             import pandas as pd
         except ImportError:
-            raise ImportError("fibernet: Run.to_pandas() needs pandas; install it with "
-                              "`pip install pandas` (or `pip install 'fibernet[pandas]'`)") from None
+            raise ImportError(
+                "fibernet: Run.to_pandas() needs pandas; install it with "
+                "`pip install pandas` (or `pip install 'fibernet[pandas]'`)"
+            ) from None
         columns: dict[str, np.ndarray] = {"step": self.step, "time": self.time}
         for name, value in self.observables.items():
             value = np.asarray(value)
@@ -164,13 +170,18 @@ class Run:
         if self._config is None:
             from .config import Config, ConfigError, tomllib
             from .errors import one_line
+
             try:
                 self._config = Config.from_toml(self.config_toml, f"{self.path} (stored config)")
             except (ConfigError, ValueError) as exc:
                 raw = tomllib.loads(self.config_toml)  # text that is no TOML raises, as before
                 import warnings
-                warnings.warn(f"{self.path}: the stored config does not validate with this fibernet "
-                              f"({one_line(exc)}); returning it as a dict", stacklevel=2)
+
+                warnings.warn(
+                    f"{self.path}: the stored config does not validate with this fibernet "
+                    f"({one_line(exc)}); returning it as a dict",
+                    stacklevel=2,
+                )
                 self._config = raw
         return self._config
 
@@ -191,11 +202,14 @@ class Run:
         try:
             import MDAnalysis as mda
         except ImportError:
-            raise ImportError("fibernet: Run.universe() needs MDAnalysis; install it with "
-                              "`pip install MDAnalysis`") from None
+            raise ImportError(
+                "fibernet: Run.universe() needs MDAnalysis; install it with "
+                "`pip install MDAnalysis`"
+            ) from None
         n_atoms = int(self.trajectory["position"].shape[1])
         u = mda.Universe.empty(n_atoms, trajectory=False)
         from .mdanalysis import FibernetH5MDReader
+
         u.load_new(self.path, format=FibernetH5MDReader, **kwargs)
         return u
 
@@ -210,12 +224,19 @@ class Run:
         labels = [s.label for s in self.snapshots]
         parts.append(f"{len(labels)} snapshots" + (f" ({', '.join(labels)})" if labels else ""))
         if self.n_samples:
-            last = {k: self.observables[k][-1] for k in ("d_over_d0", "sigma_c", "nodes", "Z_mean")
-                    if k in self.observables}
+            last = {
+                k: self.observables[k][-1]
+                for k in ("d_over_d0", "sigma_c", "nodes", "Z_mean")
+                if k in self.observables
+            }
             if "d_over_d0" in last:
-                parts.append(f"d/d0 {self.observables['d_over_d0'][0]:.3g} -> {last['d_over_d0']:.3g}")
+                parts.append(
+                    f"d/d0 {self.observables['d_over_d0'][0]:.3g} -> {last['d_over_d0']:.3g}"
+                )
             if "sigma_c" in last:
-                parts.append(f"final sigma_c {last['sigma_c']:.4g} {self.units.get('sigma_c', '')}".rstrip())
+                parts.append(
+                    f"final sigma_c {last['sigma_c']:.4g} {self.units.get('sigma_c', '')}".rstrip()
+                )
             if "nodes" in last:
                 parts.append(f"{int(last['nodes'])} slip-links")
             if "Z_mean" in last:
@@ -333,7 +354,9 @@ class Snapshot:
             row[ids] = np.arange(ids.size)
             sn = np.asarray(self.strand_nodes, dtype=np.int64).reshape(-1, 2)
             if sn.size and (sn.min() < 0 or sn.max() >= row.size or np.any(row[sn] < 0)):
-                raise ValueError(f"snapshot {self.label}: a strand names a node that is not in the snapshot")
+                raise ValueError(
+                    f"snapshot {self.label}: a strand names a node that is not in the snapshot"
+                )
             self._strands = row[sn]
         return self._strands
 
@@ -341,6 +364,7 @@ class Snapshot:
         """(M, 3) true strand vectors ``positions[b] - positions[a] + image * edges`` (r0)."""
         # imported here: the kernels package imports numba, which reading a file does not need
         from .kernels.geometry import strand_vectors
+
         pos, ab = self.positions, self.strands
         return strand_vectors(pos[ab[:, 0]], pos[ab[:, 1]], self.image, self.edges)
 
@@ -380,8 +404,10 @@ class Snapshot:
         return out
 
     def __repr__(self) -> str:
-        return (f"<Snapshot {self.index} {self.label!r}: t = {self.time:.4g}, d/d0 = {self.d_over_d0:.3g}, "
-                f"{self.n_nodes} slip-links, {self.n_strands} strands, {self.n_fibers} fibers>")
+        return (
+            f"<Snapshot {self.index} {self.label!r}: t = {self.time:.4g}, d/d0 = {self.d_over_d0:.3g}, "
+            f"{self.n_nodes} slip-links, {self.n_strands} strands, {self.n_fibers} fibers>"
+        )
 
 
 # -- what a file holds (fibernet inspect) -----------------------------------
@@ -392,9 +418,11 @@ def _count(n: int, word: str) -> str:
 
 
 def _config_line(cfg) -> str:
-    return (f"seed {cfg.seed}; box.L = {cfg.box.L:g}, n_t = {cfg.network.n_t:g}, "
-            f"rate = {cfg.compress.rate:g}, d_final = {cfg.compress.d_final:g}, "
-            f"hold.t = {cfg.hold.t:g}, dt = {cfg.numerics.dt:g}")
+    return (
+        f"seed {cfg.seed}; box.L = {cfg.box.L:g}, n_t = {cfg.network.n_t:g}, "
+        f"rate = {cfg.compress.rate:g}, d_final = {cfg.compress.d_final:g}, "
+        f"hold.t = {cfg.hold.t:g}, dt = {cfg.numerics.dt:g}"
+    )
 
 
 def _stages(data: dict, cfg) -> str:
@@ -404,10 +432,15 @@ def _stages(data: dict, cfg) -> str:
     d = obs["d_over_d0"]["value"] if "d_over_d0" in obs else []
     labels = [s.get("label", "?") for s in data["snapshots"]]
     n = {st: sum(1 for s in stage if s == st) for st in Stage}
-    relax = "done" if complete or "relaxed" in labels else (
-        "in progress" if n[Stage.RELAX] else "not started")
+    relax = (
+        "done"
+        if complete or "relaxed" in labels
+        else ("in progress" if n[Stage.RELAX] else "not started")
+    )
     if "relax_time" in attrs:
-        relax += f", t = {attrs['relax_time']:.4g}" + ("" if attrs.get("relax_settled") else ", t_max")
+        relax += f", t = {attrs['relax_time']:.4g}" + (
+            "" if attrs.get("relax_settled") else ", t_max"
+        )
     comp_d = [x for x, s in zip(d, stage) if s == Stage.COMPRESS]
     if complete or (comp_d and abs(comp_d[-1] - cfg.compress.d_final) < 1e-9):
         comp = "done"
@@ -415,8 +448,10 @@ def _stages(data: dict, cfg) -> str:
         comp = f"in progress, d/d0 = {comp_d[-1]:.4g} of {cfg.compress.d_final:g}"
     else:
         comp = "not started"
-    parts = [f"relax {relax} ({_count(n[Stage.RELAX], 'sample')})",
-             f"compress {comp} ({_count(n[Stage.COMPRESS], 'sample')})"]
+    parts = [
+        f"relax {relax} ({_count(n[Stage.RELAX], 'sample')})",
+        f"compress {comp} ({_count(n[Stage.COMPRESS], 'sample')})",
+    ]
     if cfg.hold.t > 0:
         hold = "done" if complete else ("in progress" if n[Stage.HOLD] else "not started")
         parts.append(f"hold {hold} ({_count(n[Stage.HOLD], 'sample')})")
@@ -439,16 +474,20 @@ def describe(path, data: dict, cfg) -> list[str]:
     stage = obs["stage"]["value"] if "stage" in obs else []
     d = obs["d_over_d0"]["value"] if "d_over_d0" in obs else []
     labels = [s.get("label", "?") for s in data["snapshots"]]
-    lines = [f"file       : {path}: fibernet output, "
-             + ("complete" if complete else "INCOMPLETE (stopped, killed, failed or still running)"),
-             f"config     : {_config_line(cfg)}",
-             f"stages     : {_stages(data, cfg)}"]
+    lines = [
+        f"file       : {path}: fibernet output, "
+        + ("complete" if complete else "INCOMPLETE (stopped, killed, failed or still running)"),
+        f"config     : {_config_line(cfg)}",
+        f"stages     : {_stages(data, cfg)}",
+    ]
     if len(stage):
         last = len(stage) - 1
         sig = obs["sigma_c"]["value"][last] if "sigma_c" in obs else float("nan")
-        lines.append(f"samples    : {len(stage)}, the last at step {int(obs['stage']['step'][last])}, "
-                     f"t = {float(obs['stage']['time'][last]):.6g}, d/d0 = {float(d[last]):.4f}, "
-                     f"sigma_c = {float(sig):.5g}")
+        lines.append(
+            f"samples    : {len(stage)}, the last at step {int(obs['stage']['step'][last])}, "
+            f"t = {float(obs['stage']['time'][last]):.6g}, d/d0 = {float(d[last]):.4f}, "
+            f"sigma_c = {float(sig):.5g}"
+        )
     else:
         lines.append("samples    : 0")
     lines.append(f"snapshots  : {len(labels)}" + (f" ({', '.join(labels)})" if labels else ""))
@@ -463,22 +502,30 @@ def describe(path, data: dict, cfg) -> list[str]:
             if complete and c.meta.get("run_id") == attrs.get("run_id"):
                 lines.append(f"checkpoint : {cpath} is left over from the finished run")
             else:
-                lines.append(f"checkpoint : {cpath}, {c.where}, {c.meta['sim']['pos']['phase']} "
-                             f"({c.meta.get('reason', '?')}, written {c.meta.get('created', '?')})")
+                lines.append(
+                    f"checkpoint : {cpath}, {c.where}, {c.meta['sim']['pos']['phase']} "
+                    f"({c.meta.get('reason', '?')}, written {c.meta.get('created', '?')})"
+                )
                 lines.append(f"resume with: fibernet resume {shlex.quote(path)}")
     elif isinstance(note, dict):
-        lines.append(f"checkpoint : last at {note.get('where', '?')} ({note.get('reason', '?')}, "
-                     f"written {note.get('created', '?')})"
-                     + ("" if complete else f"; {note.get('file', cpath)} is gone"))
+        lines.append(
+            f"checkpoint : last at {note.get('where', '?')} ({note.get('reason', '?')}, "
+            f"written {note.get('created', '?')})"
+            + ("" if complete else f"; {note.get('file', cpath)} is gone")
+        )
     else:
         lines.append("checkpoint : none")
     if complete and "final_sigma_c" in attrs:
-        lines.append(f"result     : sigma_c = {attrs['final_sigma_c']:.6g} at d/d0 = "
-                     f"{attrs['final_d_over_d0']:.4f}, {attrs.get('steps', '?')} steps, "
-                     f"wall time {attrs.get('wall_time', float('nan')):.1f} s")
+        lines.append(
+            f"result     : sigma_c = {attrs['final_sigma_c']:.6g} at d/d0 = "
+            f"{attrs['final_d_over_d0']:.4f}, {attrs.get('steps', '?')} steps, "
+            f"wall time {attrs.get('wall_time', float('nan')):.1f} s"
+        )
     resumes = attrs.get("resumes")
     if isinstance(resumes, list) and resumes:
-        lines.append(f"resumed    : {_count(len(resumes), 'time')}, the last at {resumes[-1].get('at', '?')}")
+        lines.append(
+            f"resumed    : {_count(len(resumes), 'time')}, the last at {resumes[-1].get('at', '?')}"
+        )
     owner = guard.owner_of(path)
     if owner:
         lines.append(f"running    : being written now by {owner}")
@@ -495,12 +542,14 @@ def describe_checkpoint(found, cfg) -> list[str]:
     meta = found.meta
     out = meta["out"]
     labels = [s["label"] for s in out["snapshots"]]
-    lines = [f"file       : {found.path}: fibernet checkpoint of {meta.get('output', '?')}",
-             f"config     : {_config_line(cfg)}",
-             f"state      : {found.where}, {meta['sim']['pos']['phase']} "
-             f"({meta.get('reason', '?')}, written {meta.get('created', '?')})",
-             f"samples    : {out['samples']}",
-             f"snapshots  : {len(labels)}" + (f" ({', '.join(labels)})" if labels else "")]
+    lines = [
+        f"file       : {found.path}: fibernet checkpoint of {meta.get('output', '?')}",
+        f"config     : {_config_line(cfg)}",
+        f"state      : {found.where}, {meta['sim']['pos']['phase']} "
+        f"({meta.get('reason', '?')}, written {meta.get('created', '?')})",
+        f"samples    : {out['samples']}",
+        f"snapshots  : {len(labels)}" + (f" ({', '.join(labels)})" if labels else ""),
+    ]
     if meta.get("resumes"):
         lines.append(f"resumed    : {_count(len(meta['resumes']), 'time')} before")
     if meta.get("code") != checkpoint.code_digest():
@@ -514,5 +563,6 @@ def __getattr__(name: str) -> Any:
     # there, so that importing fibernet.api does not import MDAnalysis).
     if name == "FibernetH5MDReader":
         from .mdanalysis import FibernetH5MDReader
+
         return FibernetH5MDReader
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

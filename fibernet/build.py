@@ -13,6 +13,7 @@ are taken in order of increasing distance and each is kept unless it lies within
 exactly ``N_c`` are kept. ``D_c`` is then the distance of the last one kept, which
 is the self-consistent limit of the re-tuning.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -40,7 +41,9 @@ def fiber_count(config) -> int:
     """F = rho_s L^3 n0 / n_t rods (at least 2). Overflows for absurd boxes: ask
     :func:`fibernet.limits.check` first, which refuses them in one line."""
     L = config.box.L
-    return max(2, int(round(config.network.strand_density * L ** 3 * config.model.n0 / config.network.n_t)))
+    return max(
+        2, int(round(config.network.strand_density * L**3 * config.model.n0 / config.network.n_t))
+    )
 
 
 def contact_count(config) -> int:
@@ -80,7 +83,9 @@ def find_contacts(centers, dirs, length, edges, n_target, gap, reach):
         geo = geo[:n][first]
         order = np.argsort(geo[:, 0], kind="stable")
         max_per_rod = int(length / max(gap, 1e-9)) + 2
-        acc = K.greedy_contacts(order, pairs, geo[:, 1:], n_rods, length, gap, n_target, max_per_rod)
+        acc = K.greedy_contacts(
+            order, pairs, geo[:, 1:], n_rods, length, gap, n_target, max_per_rod
+        )
         if acc.size == n_target:
             return pairs[acc], geo[acc, 1:], float(geo[acc[-1], 0])
         if reach > 0.25 * float(np.min(edges)):
@@ -88,7 +93,8 @@ def find_contacts(centers, dirs, length, edges, n_target, gap, reach):
         reach *= 1.6
     raise BuildError(
         f"network.strand_density: only {acc.size} of {n_target} contacts could be placed "
-        f"(box too small or density too high for network.n_t)")
+        f"(box too small or density too high for network.n_t)"
+    )
 
 
 def build_network(config, rng: np.random.Generator | None = None) -> tuple[Network, BuildInfo]:
@@ -108,7 +114,7 @@ def build_network(config, rng: np.random.Generator | None = None) -> tuple[Netwo
     centers, dirs = spatial_order(centers, dirs, edges, length)
     # first guess of D_c from the excluded volume of thin rods: z = rho_F (pi/2) l^2 D
     z = 2.0 * n_target / n_rods
-    guess = z / (n_rods / L ** 3 * 0.5 * np.pi * length ** 2)
+    guess = z / (n_rods / L**3 * 0.5 * np.pi * length**2)
     pairs, arcs, D_c = find_contacts(centers, dirs, length, edges, n_target, gap, 1.5 * guess)
     net = assemble(centers, dirs, length, edges, pairs, arcs, n_t, c0)
     return net, BuildInfo(n_rods, n_target, D_c)
@@ -141,8 +147,8 @@ def assemble(centers, dirs, length, edges, pairs, arcs, n_t, c0) -> Network:
     shift = pairs[:, 2:5] * edges
     p_i = centers[i] + arcs[:, :1] * dirs[i]
     p_j = centers[j] + shift + arcs[:, 1:] * dirs[j]
-    mid_i = 0.5 * (p_i + p_j)          # contact in rod i's frame
-    mid_j = mid_i - shift              # the same point in rod j's frame
+    mid_i = 0.5 * (p_i + p_j)  # contact in rod i's frame
+    mid_j = mid_i - shift  # the same point in rod j's frame
     R = mid_i - np.floor(mid_i / edges) * edges
     # per rod: (arc, node, contact point in that rod's frame)
     rod = np.concatenate([i, j])

@@ -20,6 +20,7 @@ It is written to ``OUT.h5.ckpt.tmp``, flushed to disk, renamed over the old one
 and the directory entry synced: a crash at any moment leaves either the previous
 checkpoint or the new one, never a mixture. ``docs/reliability.md`` has the rest.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -49,8 +50,23 @@ _META = "meta.json"
 # rows ``thread_rows`` (mu, dmu, sliding scratch; rewritten before every use, and
 # their number is the thread count, which a resume may change) and the arrays made
 # on demand for diagnostics.
-WORKSPACE_FIELDS = ("fib_col", "fnode", "e_fib", "vir_fib", "slide_count", "moved", "changed",
-                    "q_f", "q_P", "q_w", "q_order", "q_of", "hit_n", "hit_i", "hit_x")
+WORKSPACE_FIELDS = (
+    "fib_col",
+    "fnode",
+    "e_fib",
+    "vir_fib",
+    "slide_count",
+    "moved",
+    "changed",
+    "q_f",
+    "q_P",
+    "q_w",
+    "q_order",
+    "q_of",
+    "hit_n",
+    "hit_i",
+    "hit_x",
+)
 WORKSPACE_NOT_SAVED = ("thread_rows",)
 # the samples a simulation keeps between safe points (``sim/<key>/<observable>``)
 SAMPLE_FIELDS = ("prev", "relaxed", "final")
@@ -85,8 +101,9 @@ def code_digest() -> str:
     to an uninterrupted one only if they have not changed in between."""
     here = pathlib.Path(__file__).parent
     h = hashlib.sha1()
-    for p in sorted(here.glob("kernels/*.py")) + [here / n for n in (
-            "engine.py", "network.py", "observables.py", "checkpoint.py")]:
+    for p in sorted(here.glob("kernels/*.py")) + [
+        here / n for n in ("engine.py", "network.py", "observables.py", "checkpoint.py")
+    ]:
         h.update(p.name.encode())
         h.update(p.read_bytes())
     return h.hexdigest()[:16]
@@ -181,7 +198,9 @@ class Checkpoint:
         for i, attrs in enumerate(self.meta["out"]["snapshots"]):
             snap = dict(attrs)
             prefix = f"out/snap/{i}/"
-            snap.update({k[len(prefix):]: v for k, v in self.arrays.items() if k.startswith(prefix)})
+            snap.update(
+                {k[len(prefix) :]: v for k, v in self.arrays.items() if k.startswith(prefix)}
+            )
             out.append(snap)
         return out
 
@@ -202,8 +221,10 @@ def load(path) -> Checkpoint:
                 raise CheckpointError(f"{path}: not a fibernet checkpoint")
             version = meta.get("format_version")
             if not isinstance(version, int) or version > FORMAT_VERSION:
-                raise CheckpointError(f"{path}: checkpoint format_version {version!r} is newer "
-                                      f"than this fibernet reads ({FORMAT_VERSION})")
+                raise CheckpointError(
+                    f"{path}: checkpoint format_version {version!r} is newer "
+                    f"than this fibernet reads ({FORMAT_VERSION})"
+                )
             # reading every member in full is what makes the zip check each CRC
             arrays = {k: z[k] for k in z.files if k != _META}
         for key in ("config_toml", "sim", "out", "where", "run_id", "data_file"):
@@ -281,11 +302,16 @@ def sim_state(sim) -> tuple[dict, dict[str, np.ndarray]]:
                 arrays[f"{key}/{name}"] = np.array(v)
     c = sim.clock
     meta.update(
-        clock={"step": int(c.step), "time": float(c.time), "stage": c.stage,
-               "stage_time": float(c.stage_time)},
+        clock={
+            "step": int(c.step),
+            "time": float(c.time),
+            "stage": c.stage,
+            "stage_time": float(c.stage_time),
+        },
         pos=dataclasses.asdict(sim.pos),
         ws_shape=list(sim.ws.shape),
-        relax_time=float(sim.relax_time), relax_settled=bool(sim.relax_settled),
+        relax_time=float(sim.relax_time),
+        relax_settled=bool(sim.relax_settled),
         build_info=dataclasses.asdict(sim.build_info),
         wall_elapsed=time.perf_counter() - sim.wall0,
     )
@@ -315,19 +341,28 @@ def restore(cls, config, meta: dict, arrays):
     sim = cls(config, net=net)
     saved = {k.partition("/")[2] for k in arrays if k.startswith("ws/")}
     if saved != set(WORKSPACE_FIELDS):
-        raise ValueError("workspace arrays differ from this version's "
-                         f"({', '.join(sorted(saved ^ set(WORKSPACE_FIELDS)))})")
+        raise ValueError(
+            "workspace arrays differ from this version's "
+            f"({', '.join(sorted(saved ^ set(WORKSPACE_FIELDS)))})"
+        )
     for name in WORKSPACE_FIELDS:
         a, v = getattr(sim.ws, name), get(f"ws/{name}")
         if v.dtype != a.dtype or v.ndim != a.ndim:
-            raise ValueError(f"workspace array {name!r} is {v.dtype} {v.shape}, "
-                             f"expected {a.dtype} with {a.ndim} dimensions")
+            raise ValueError(
+                f"workspace array {name!r} is {v.dtype} {v.shape}, "
+                f"expected {a.dtype} with {a.ndim} dimensions"
+            )
         setattr(sim.ws, name, v.copy())
     sim.ws.shape = tuple(meta["ws_shape"])
     sim.counters[:] = get("counters")
     c = meta["clock"]
-    sim.clock = Clock(step=int(c["step"]), time=float(c["time"]), stage=c["stage"],
-                      stage_time=float(c["stage_time"]), edges0=get("clock/edges0").copy())
+    sim.clock = Clock(
+        step=int(c["step"]),
+        time=float(c["time"]),
+        stage=c["stage"],
+        stage_time=float(c["stage_time"]),
+        edges0=get("clock/edges0").copy(),
+    )
     sim.pos = Position(**meta["pos"])
     if sim.pos.phase not in PHASES:
         raise ValueError(f"unknown phase {sim.pos.phase!r}")
@@ -345,8 +380,9 @@ def _plain(a: np.ndarray):
     return a.item() if a.ndim == 0 else a.copy()
 
 
-def pack(base: dict, state: tuple[dict, dict], samples: list, snapshots: list,
-         **about) -> tuple[dict, dict[str, np.ndarray]]:
+def pack(
+    base: dict, state: tuple[dict, dict], samples: list, snapshots: list, **about
+) -> tuple[dict, dict[str, np.ndarray]]:
     """(meta, arrays) of a checkpoint, for :func:`save`.
 
     ``base``: the run's provenance (run id, config, versions, files); ``state``: the
@@ -374,6 +410,10 @@ def pack(base: dict, state: tuple[dict, dict], samples: list, snapshots: list,
             else:
                 attrs[k] = v.item() if isinstance(v, np.generic) else v
         snap_attrs.append(attrs)
-    meta = dict(base, **about, sim=sim_meta,
-                out={"samples": len(samples), "sample_keys": keys, "snapshots": snap_attrs})
+    meta = dict(
+        base,
+        **about,
+        sim=sim_meta,
+        out={"samples": len(samples), "sample_keys": keys, "snapshots": snap_attrs},
+    )
     return meta, arrays

@@ -1,4 +1,5 @@
 """Command line: parse, load, call, report. No physics here."""
+
 from __future__ import annotations
 
 import os
@@ -15,6 +16,7 @@ from .errors import one_line
 
 class UserError(click.ClickException):
     """A mistake of the user's: one line on stderr, exit code 2."""
+
     exit_code = 2
 
     def show(self, file=None):
@@ -61,8 +63,13 @@ def entry():
     main()
 
 
-set_option = click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE",
-                          help="Override one config key (repeatable), e.g. --set compress.rate=0.1")
+set_option = click.option(
+    "--set",
+    "overrides",
+    multiple=True,
+    metavar="SECTION.KEY=VALUE",
+    help="Override one config key (repeatable), e.g. --set compress.rate=0.1",
+)
 
 
 def check_thread_env() -> None:
@@ -80,8 +87,10 @@ def check_thread_env() -> None:
     except ValueError:
         n = 0
     if n < 1:
-        raise UserError(f"environment variable NUMBA_NUM_THREADS={text!r}: expected a whole "
-                        f"number of threads >= 1 (unset it to use all cores)")
+        raise UserError(
+            f"environment variable NUMBA_NUM_THREADS={text!r}: expected a whole "
+            f"number of threads >= 1 (unset it to use all cores)"
+        )
 
 
 _NO_ARGS_IS_HELP = getattr(click.exceptions, "NoArgsIsHelpError", ())  # click >= 8.2
@@ -104,6 +113,7 @@ def _one_line_usage(e: click.UsageError) -> click.ClickException:
 class FibernetGroup(click.Group):
     """Keeps the arguments as given, so the output file records the real command line;
     reports every usage error (bad option value, missing argument) in one line."""
+
     args: list[str] = []
 
     def main(self, args=None, *a, **kw):
@@ -148,14 +158,22 @@ def main():
 
 @main.command()
 @click.argument("config", required=False, type=click.Path())
-@click.option("-o", "--output", "out", type=click.Path(),
-              help="Output HDF5 file (default: CONFIG's name with .h5, in the current directory).")
+@click.option(
+    "-o",
+    "--output",
+    "out",
+    type=click.Path(),
+    help="Output HDF5 file (default: CONFIG's name with .h5, in the current directory).",
+)
 @set_option
 @click.option("--overwrite", is_flag=True, help="Replace an existing output file.")
-@click.option("--resume", is_flag=True,
-              help="Continue OUT from its checkpoint (OUT.ckpt) if it has one; a finished OUT "
-                   "is left as it is; otherwise the run starts. Refused if the config differs "
-                   "in anything but threads, check_every and output cadence.")
+@click.option(
+    "--resume",
+    is_flag=True,
+    help="Continue OUT from its checkpoint (OUT.ckpt) if it has one; a finished OUT "
+    "is left as it is; otherwise the run starts. Refused if the config differs "
+    "in anything but threads, check_every and output cadence.",
+)
 @click.option("-q", "--quiet", is_flag=True, help="No progress output, no warnings and no summary.")
 def run(config, out, overrides, overwrite, resume, quiet):
     """Build, relax and compress one network; write one HDF5 file.
@@ -181,7 +199,9 @@ def run(config, out, overrides, overwrite, resume, quiet):
     if out is None:
         out = os.path.splitext(os.path.basename(path))[0] + ".h5"
     if os.path.isdir(out):
-        raise UserError(f"output path {out} is a directory; expected a file name such as {out}/run.h5")
+        raise UserError(
+            f"output path {out} is a directory; expected a file name such as {out}/run.h5"
+        )
     if resume and overwrite:
         raise UserError("--resume and --overwrite exclude each other")
     if not resume and not overwrite:
@@ -215,24 +235,50 @@ def _run(cfg, out, *, overwrite, resume, quiet):
     sys.unraisablehook = _quiet_hdf5_unraisable(hook)
     try:
         summary = guard.supervise(
-            lambda: run_config(cfg, out, overwrite=overwrite, reporter=reporter, resume=resume,
-                               command=shlex.join(["fibernet", *FibernetGroup.args]), stop=stop),
-            stop, echo=_echo_err, hard=HARD_STOP)
+            lambda: run_config(
+                cfg,
+                out,
+                overwrite=overwrite,
+                reporter=reporter,
+                resume=resume,
+                command=shlex.join(["fibernet", *FibernetGroup.args]),
+                stop=stop,
+            ),
+            stop,
+            echo=_echo_err,
+            hard=HARD_STOP,
+        )
     except Interrupted as e:
         if e.checkpoint is None:
-            click.echo(f"fibernet: interrupted by {_signal_name(e.signum)} during {e.where}; "
-                       f"nothing was written", err=True)
+            click.echo(
+                f"fibernet: interrupted by {_signal_name(e.signum)} during {e.where}; "
+                f"nothing was written",
+                err=True,
+            )
         else:
-            click.echo(f"fibernet: interrupted by {_signal_name(e.signum)} at {e.where}; checkpoint "
-                       f"in {e.checkpoint}; resume with: {again}", err=True)
+            click.echo(
+                f"fibernet: interrupted by {_signal_name(e.signum)} at {e.where}; checkpoint "
+                f"in {e.checkpoint}; resume with: {again}",
+                err=True,
+            )
         sys.exit(128 + e.signum)
     except Aborted as e:
-        click.echo(f"fibernet: stopped by a second {_signal_name(e.signum)} without a new checkpoint"
-                   + (f"; resume from the last one with: {again}" if e.checkpoint else
-                      "; no checkpoint was written"), err=True)
+        click.echo(
+            f"fibernet: stopped by a second {_signal_name(e.signum)} without a new checkpoint"
+            + (
+                f"; resume from the last one with: {again}"
+                if e.checkpoint
+                else "; no checkpoint was written"
+            ),
+            err=True,
+        )
         sys.exit(128 + e.signum)
     except checkpoint.ResumeError as e:
-        hint = "" if isinstance(e, checkpoint.ForeignCheckpoint) else " (--overwrite starts the run over)"
+        hint = (
+            ""
+            if isinstance(e, checkpoint.ForeignCheckpoint)
+            else " (--overwrite starts the run over)"
+        )
         raise UserError(f"{e}{hint}") from None
     except checkpoint.CheckpointError as e:
         raise UserError(f"{e}; the previous checkpoint is kept; resume with: {again}") from None
@@ -257,24 +303,32 @@ def _run(cfg, out, *, overwrite, resume, quiet):
 def _quiet_hdf5_unraisable(default):
     """After a failed write, h5py objects that are freed report the same failure again
     as "Exception ignored" tracebacks; the one-line error already said it."""
+
     def hook(unraisable):
         if "h5py" in repr(getattr(unraisable, "object", "")) or "file write failed" in str(
-                getattr(unraisable, "exc_value", "")):
+            getattr(unraisable, "exc_value", "")
+        ):
             return
         default(unraisable)
+
     return hook
 
 
 def _signal_name(signum: int) -> str:
     from .guard import signal_name
+
     return signal_name(signum)
 
 
 @main.command("resume")
 @click.argument("output", type=click.Path())
-@click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE",
-              help=f"Change a setting that does not change results "
-                   f"({', '.join(RESULT_NEUTRAL_KEYS)}).")
+@click.option(
+    "--set",
+    "overrides",
+    multiple=True,
+    metavar="SECTION.KEY=VALUE",
+    help=f"Change a setting that does not change results ({', '.join(RESULT_NEUTRAL_KEYS)}).",
+)
 @click.option("-q", "--quiet", is_flag=True, help="No progress output, no warnings and no summary.")
 def resume_command(output, overrides, quiet):
     """Continue the run of OUTPUT from its checkpoint OUTPUT.ckpt.
@@ -298,8 +352,11 @@ def resume_command(output, overrides, quiet):
     try:
         state, found = resume_state(output)
     except (checkpoint.CheckpointError, OutputError) as e:
-        hint = "" if isinstance(e, checkpoint.ForeignCheckpoint) else \
-            " (--overwrite with fibernet run starts the run over)"
+        hint = (
+            ""
+            if isinstance(e, checkpoint.ForeignCheckpoint)
+            else " (--overwrite with fibernet run starts the run over)"
+        )
         raise UserError(f"{e}{hint}") from None
     if state == "missing":
         raise UserError(f"{output}: no such file, and no checkpoint {checkpoint.path_for(output)}")
@@ -319,9 +376,11 @@ def resume_command(output, overrides, quiet):
         raise UserError(str(e)) from None
     cfg = _checked(cfg)
     if state == "checkpoint" and found.meta.get("code") != checkpoint.code_digest() and not quiet:
-        click.echo(f"fibernet: warning: {found.path} was written by other fibernet code; the "
-                   f"resumed samples may differ in the last bits from an uninterrupted run's",
-                   err=True)
+        click.echo(
+            f"fibernet: warning: {found.path} was written by other fibernet code; the "
+            f"resumed samples may differ in the last bits from an uninterrupted run's",
+            err=True,
+        )
     _run(cfg, output, overwrite=False, resume=True, quiet=quiet)
 
 
@@ -378,32 +437,69 @@ def sweep():
 def _sweep_options(f):
     options = [
         click.argument("base", type=click.Path()),
-        click.option("--values", required=True, metavar="V1,V2,...",
-                     help="Comma-separated values of the swept key."),
-        click.option("--out", "out_dir", type=click.Path(),
-                     help="Sweep directory (default: BASE's name and the sweep kind, e.g. paper-length)."),
-        click.option("--replicas", type=click.IntRange(min=1), default=1, show_default=True,
-                     help="Runs (seeds) per value; the summary gives their mean and spread."),
-        click.option("-j", "--jobs", type=click.IntRange(min=1), default=1, show_default=True,
-                     help="Points run at once (processes, or local Dask workers); each gets "
-                          "cores/JOBS numba threads."),
-        click.option("--executor", type=click.Choice(["serial", "process", "dask"]),
-                     help="Where points run (default: serial, or process with --jobs > 1, "
-                          "or dask with --scheduler)."),
-        click.option("--scheduler", metavar="ADDRESS|local",
-                     help="Dask scheduler address (tcp://host:8786), or 'local' for a LocalCluster "
-                          "of JOBS workers. Needs pip install 'fibernet[dask]'."),
+        click.option(
+            "--values",
+            required=True,
+            metavar="V1,V2,...",
+            help="Comma-separated values of the swept key.",
+        ),
+        click.option(
+            "--out",
+            "out_dir",
+            type=click.Path(),
+            help="Sweep directory (default: BASE's name and the sweep kind, e.g. paper-length).",
+        ),
+        click.option(
+            "--replicas",
+            type=click.IntRange(min=1),
+            default=1,
+            show_default=True,
+            help="Runs (seeds) per value; the summary gives their mean and spread.",
+        ),
+        click.option(
+            "-j",
+            "--jobs",
+            type=click.IntRange(min=1),
+            default=1,
+            show_default=True,
+            help="Points run at once (processes, or local Dask workers); each gets "
+            "cores/JOBS numba threads.",
+        ),
+        click.option(
+            "--executor",
+            type=click.Choice(["serial", "process", "dask"]),
+            help="Where points run (default: serial, or process with --jobs > 1, "
+            "or dask with --scheduler).",
+        ),
+        click.option(
+            "--scheduler",
+            metavar="ADDRESS|local",
+            help="Dask scheduler address (tcp://host:8786), or 'local' for a LocalCluster "
+            "of JOBS workers. Needs pip install 'fibernet[dask]'.",
+        ),
         click.option("--force", is_flag=True, help="Redo every point, finished or not."),
-        click.option("--list", "list_points", is_flag=True,
-                     help="Print the points (index, value, output file) and exit."),
+        click.option(
+            "--list",
+            "list_points",
+            is_flag=True,
+            help="Print the points (index, value, output file) and exit.",
+        ),
         click.option("--count", is_flag=True, help="Print the number of points and exit."),
-        click.option("--task-id", "task_id", envvar="SLURM_ARRAY_TASK_ID", metavar="K",
-                     help="Run only point K (0-based; default: $SLURM_ARRAY_TASK_ID when set; "
-                          "'all' for every point)."),
-        click.option("--summarize", is_flag=True,
-                     help="Only build the summary from the finished files."),
+        click.option(
+            "--task-id",
+            "task_id",
+            envvar="SLURM_ARRAY_TASK_ID",
+            metavar="K",
+            help="Run only point K (0-based; default: $SLURM_ARRAY_TASK_ID when set; "
+            "'all' for every point).",
+        ),
+        click.option(
+            "--summarize", is_flag=True, help="Only build the summary from the finished files."
+        ),
         set_option,
-        click.option("-q", "--quiet", is_flag=True, help="No progress lines (failures are still shown)."),
+        click.option(
+            "-q", "--quiet", is_flag=True, help="No progress lines (failures are still shown)."
+        ),
     ]
     for option in reversed(options):
         f = option(f)
@@ -416,15 +512,33 @@ def _echo_err(text):
 
 def _report_problems(problems, total):
     for p, why in problems:
-        click.echo(f"fibernet: sweep: point {p.index} ({p.label}) left out of the summary: {why}",
-                   err=True)
+        click.echo(
+            f"fibernet: sweep: point {p.index} ({p.label}) left out of the summary: {why}", err=True
+        )
     if problems:
-        click.echo(f"fibernet: sweep: summary covers {total - len(problems)} of {total} points",
-                   err=True)
+        click.echo(
+            f"fibernet: sweep: summary covers {total - len(problems)} of {total} points", err=True
+        )
 
 
-def _sweep(parameter, kind, base, values, out_dir, replicas, jobs, executor, scheduler, force,
-           list_points, count, task_id, summarize, overrides, quiet):
+def _sweep(
+    parameter,
+    kind,
+    base,
+    values,
+    out_dir,
+    replicas,
+    jobs,
+    executor,
+    scheduler,
+    force,
+    list_points,
+    count,
+    task_id,
+    summarize,
+    overrides,
+    quiet,
+):
     from . import sweep as sw
 
     try:
@@ -465,8 +579,10 @@ def _sweep(parameter, kind, base, values, out_dir, replicas, jobs, executor, sch
         except ValueError:
             raise UserError(f"--task-id: expected a point index, got {task_id!r}") from None
         if not 0 <= task < len(plan):
-            raise UserError(f"--task-id {task} is out of range: the sweep has {len(plan)} points "
-                            f"(0..{len(plan) - 1})")
+            raise UserError(
+                f"--task-id {task} is out of range: the sweep has {len(plan)} points "
+                f"(0..{len(plan) - 1})"
+            )
 
     try:
         os.makedirs(out_dir, exist_ok=True)
@@ -490,26 +606,45 @@ def _sweep(parameter, kind, base, values, out_dir, replicas, jobs, executor, sch
     stop = guard.StopFlag()
     try:
         results = guard.supervise(
-            lambda: sw.execute(points, executor="serial" if task is not None else executor,
-                               jobs=jobs, scheduler=scheduler, force=force, echo=echo,
-                               total=len(plan), command=shlex.join(["fibernet", *FibernetGroup.args]),
-                               stop=stop),
-            stop, echo=_echo_err, hard=HARD_STOP, what="the sweep")
+            lambda: sw.execute(
+                points,
+                executor="serial" if task is not None else executor,
+                jobs=jobs,
+                scheduler=scheduler,
+                force=force,
+                echo=echo,
+                total=len(plan),
+                command=shlex.join(["fibernet", *FibernetGroup.args]),
+                stop=stop,
+            ),
+            stop,
+            echo=_echo_err,
+            hard=HARD_STOP,
+            what="the sweep",
+        )
     except sw.SweepError as e:
         raise UserError(str(e)) from None
     except (Interrupted, Aborted) as e:
-        click.echo(f"fibernet: sweep interrupted by {_signal_name(e.signum)}; finished points are "
-                   f"kept and the others continue from their checkpoints when the same command "
-                   f"is run again", err=True)
+        click.echo(
+            f"fibernet: sweep interrupted by {_signal_name(e.signum)}; finished points are "
+            f"kept and the others continue from their checkpoints when the same command "
+            f"is run again",
+            err=True,
+        )
         sys.exit(128 + e.signum)
     failed = [(p, results[p.index]) for p in points if results[p.index]["status"] == "failed"]
     if task is None:
         _write_summary(sw, plan, out_dir, echo, report=not failed)
     if failed:
         for p, res in failed:
-            click.echo(f"fibernet: sweep: point {p.index} ({p.label}) failed: {res['error']}", err=True)
-        click.echo(f"fibernet: sweep: {len(failed)} of {len(points)} points failed; "
-                   f"rerun the same command to redo them", err=True)
+            click.echo(
+                f"fibernet: sweep: point {p.index} ({p.label}) failed: {res['error']}", err=True
+            )
+        click.echo(
+            f"fibernet: sweep: {len(failed)} of {len(points)} points failed; "
+            f"rerun the same command to redo them",
+            err=True,
+        )
         sys.exit(1)
 
 
@@ -618,8 +753,9 @@ def inspect_command(file):
         data = read(file)
     except OutputError as e:
         if not os.path.lexists(file) and os.path.lexists(checkpoint.path_for(file)):
-            raise UserError(f"{e}; its checkpoint is there: fibernet inspect "
-                            f"{checkpoint.path_for(file)}") from None
+            raise UserError(
+                f"{e}; its checkpoint is there: fibernet inspect {checkpoint.path_for(file)}"
+            ) from None
         raise UserError(str(e)) from None
     try:
         cfg = checkpoint.stored_config(data["config_toml"], file)
@@ -635,14 +771,27 @@ def inspect_command(file):
 
 @main.command("plot")
 @click.argument("inputs", nargs=-1, required=True, type=click.Path())
-@click.option("-o", "--output", "out", type=click.Path(),
-              help="Figure file, .png, .pdf or .svg (default: QUANTITY.png, inside the sweep "
-                   "directory when one directory is given).")
-@click.option("--quantity", type=click.Choice(["sigma_c", "Z", "nodes"]), default="sigma_c",
-              show_default=True, help="Compressive stress, mean slip-links per fiber, or slip-links.")
-@click.option("--van-wyk", is_flag=True,
-              help="Overlay van Wyk's sigma ~ phi^3 - phi0^3 (phi ~ d0/d), scaled to the first "
-                   "curve at d/d0 = 0.9.")
+@click.option(
+    "-o",
+    "--output",
+    "out",
+    type=click.Path(),
+    help="Figure file, .png, .pdf or .svg (default: QUANTITY.png, inside the sweep "
+    "directory when one directory is given).",
+)
+@click.option(
+    "--quantity",
+    type=click.Choice(["sigma_c", "Z", "nodes"]),
+    default="sigma_c",
+    show_default=True,
+    help="Compressive stress, mean slip-links per fiber, or slip-links.",
+)
+@click.option(
+    "--van-wyk",
+    is_flag=True,
+    help="Overlay van Wyk's sigma ~ phi^3 - phi0^3 (phi ~ d0/d), scaled to the first "
+    "curve at d/d0 = 0.9.",
+)
 def plot_command(inputs, out, quantity, van_wyk):
     """Plot QUANTITY against d/d0 during compression, one curve per file.
 
@@ -679,13 +828,23 @@ def plot_command(inputs, out, quantity, van_wyk):
 
 @main.command("export")
 @click.argument("file", type=click.Path())
-@click.option("--format", "fmt", type=click.Choice(["xdmf", "csv"]), required=True,
-              help="xdmf: the network snapshots as fiber polylines for ParaView (OUT.xmf and "
-                   "OUT.xmf.h5); csv: the observables time series as one table.")
-@click.option("-o", "--output", "out", type=click.Path(),
-              help="Export file OUT: .xmf/.xdmf for xdmf (its data go beside it, in OUT "
-                   "plus .h5), any name for csv (default: FILE's name with .xmf or .csv, "
-                   "beside FILE; a directory puts that name inside it).")
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(["xdmf", "csv"]),
+    required=True,
+    help="xdmf: the network snapshots as fiber polylines for ParaView (OUT.xmf and "
+    "OUT.xmf.h5); csv: the observables time series as one table.",
+)
+@click.option(
+    "-o",
+    "--output",
+    "out",
+    type=click.Path(),
+    help="Export file OUT: .xmf/.xdmf for xdmf (its data go beside it, in OUT "
+    "plus .h5), any name for csv (default: FILE's name with .xmf or .csv, "
+    "beside FILE; a directory puts that name inside it).",
+)
 @click.option("--overwrite", is_flag=True, help="Replace existing export files.")
 def export_command(file, fmt, out, overwrite):
     """Export FILE for other tools; FILE itself is only read.
@@ -722,7 +881,9 @@ def export_command(file, fmt, out, overwrite):
         raise UserError(str(e)) from None
     except guard.Signalled as e:
         # the exporter writes temporary files and removes them on any exception
-        click.echo(f"fibernet: export interrupted by {_signal_name(e.signum)}; nothing was "
-                   f"written", err=True)
+        click.echo(
+            f"fibernet: export interrupted by {_signal_name(e.signum)}; nothing was written",
+            err=True,
+        )
         sys.exit(128 + e.signum)
     click.echo(f"wrote {', '.join(written)}", err=True)

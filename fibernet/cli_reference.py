@@ -10,6 +10,7 @@ Regenerate: ``python -m fibernet.cli_reference > docs/cli.md`` (``tests/test_doc
 fails when the file is stale). The output does not depend on the terminal: contexts
 are made with a fixed width (:data:`WIDTH`) and the text is not wrapped.
 """
+
 from __future__ import annotations
 
 import inspect
@@ -37,15 +38,17 @@ except ImportError:  # pragma: no cover - older click
 @dataclass(frozen=True)
 class Entry:
     """One command of the tree, with the context it would run in."""
-    path: str              # "fibernet sweep length"
+
+    path: str  # "fibernet sweep length"
     command: click.Command
     ctx: click.Context
 
 
 def walk(root: click.Command = _main, prog: str = PROG) -> Iterator[Entry]:
     """Every visible command under ``root``, depth first, subcommands in click's order."""
-    ctx = click.Context(root, info_name=prog, terminal_width=WIDTH, max_content_width=WIDTH,
-                        **root.context_settings)
+    ctx = click.Context(
+        root, info_name=prog, terminal_width=WIDTH, max_content_width=WIDTH, **root.context_settings
+    )
     yield from _walk(root, ctx)
 
 
@@ -56,8 +59,9 @@ def _walk(command: click.Command, ctx: click.Context) -> Iterator[Entry]:
             sub = command.get_command(ctx, name)
             if sub is None or sub.hidden:
                 continue
-            yield from _walk(sub, click.Context(sub, info_name=name, parent=ctx,
-                                                **sub.context_settings))
+            yield from _walk(
+                sub, click.Context(sub, info_name=name, parent=ctx, **sub.context_settings)
+            )
 
 
 def leaves(root: click.Command = _main, prog: str = PROG) -> list[Entry]:
@@ -137,8 +141,11 @@ def help_markdown(command: click.Command, prog: str = PROG) -> list[str]:
         first = lines[0]
         indent = len(first) - len(first.lstrip())
         rest = lines[1:]
-        if (first.rstrip().endswith(":") and rest
-                and all(len(x) - len(x.lstrip()) > indent for x in rest)):
+        if (
+            first.rstrip().endswith(":")
+            and rest
+            and all(len(x) - len(x.lstrip()) > indent for x in rest)
+        ):
             out.append(_md_text(first.strip()))
             out.append("")
             body = rest
@@ -191,7 +198,7 @@ def type_text(param: click.Parameter) -> str:
         if bounds:
             text += " " + ", ".join(bounds)
     elif isinstance(t, click.Path):
-        text = ("directory" if not t.file_okay else "file" if not t.dir_okay else "path")
+        text = "directory" if not t.file_okay else "file" if not t.dir_okay else "path"
         if t.exists:
             text += " (must exist)"
     elif isinstance(t, click.File):
@@ -200,7 +207,8 @@ def type_text(param: click.Parameter) -> str:
         text = "tuple of " + ", ".join(x.name for x in t.types)
     else:
         text = {"text": "text", "integer": "integer", "float": "float", "boolean": "boolean"}.get(
-            t.name, t.name)
+            t.name, t.name
+        )
     if param.nargs == -1:
         text += ", one or more" if param.required else ", any number"
     elif param.nargs > 1 and not isinstance(t, click.Tuple):
@@ -238,8 +246,11 @@ def default_text(param: click.Parameter, ctx: click.Context) -> str:
 
 def _visible_params(entry: Entry) -> list[click.Parameter]:
     help_option = entry.command.get_help_option(entry.ctx)
-    return [p for p in entry.command.get_params(entry.ctx)
-            if p is not help_option and not getattr(p, "hidden", False)]
+    return [
+        p
+        for p in entry.command.get_params(entry.ctx)
+        if p is not help_option and not getattr(p, "hidden", False)
+    ]
 
 
 def params_markdown(entry: Entry) -> list[str]:
@@ -250,16 +261,34 @@ def params_markdown(entry: Entry) -> list[str]:
     if arguments:
         out += ["", "| argument | type | default |", "|---|---|---|"]
         for p in arguments:
-            out.append("| " + " | ".join([_cell(_code(_metavar(p, entry.ctx))), _cell(type_text(p)),
-                                          _cell(default_text(p, entry.ctx))]) + " |")
+            out.append(
+                "| "
+                + " | ".join(
+                    [
+                        _cell(_code(_metavar(p, entry.ctx))),
+                        _cell(type_text(p)),
+                        _cell(default_text(p, entry.ctx)),
+                    ]
+                )
+                + " |"
+            )
     if options:
         out += ["", "| option | type | default | description |", "|---|---|---|---|"]
         for p in options:
             record = p.get_help_record(entry.ctx)
             names = record[0] if record else ", ".join(p.opts)
-            out.append("| " + " | ".join([_cell(_code(names)), _cell(type_text(p)),
-                                          _cell(default_text(p, entry.ctx)),
-                                          _cell(" ".join((p.help or "").split()))]) + " |")
+            out.append(
+                "| "
+                + " | ".join(
+                    [
+                        _cell(_code(names)),
+                        _cell(type_text(p)),
+                        _cell(default_text(p, entry.ctx)),
+                        _cell(" ".join((p.help or "").split())),
+                    ]
+                )
+                + " |"
+            )
     return out
 
 
@@ -330,8 +359,7 @@ plain,sweep
 def reference_markdown(root: click.Command = _main, prog: str = PROG) -> str:
     """The command-line reference (``docs/cli.md``), generated from the click tree."""
     entries = list(walk(root, prog))
-    out = [_HEADER.rstrip("\n"), "", "## Commands", "",
-           "| command | what it does |", "|---|---|"]
+    out = [_HEADER.rstrip("\n"), "", "## Commands", "", "| command | what it does |", "|---|---|"]
     for e in entries:
         out.append(f"| [`{e.path}`](#{anchor(e.path)}) | {_cell(_short_help(e.command))} |")
     for e in entries:
@@ -343,7 +371,10 @@ def reference_markdown(root: click.Command = _main, prog: str = PROG) -> str:
         if e.command.deprecated:
             out += ["", "**Deprecated.**"]
         if isinstance(e.command, click.Group):
-            subs = [(name, e.command.get_command(e.ctx, name)) for name in e.command.list_commands(e.ctx)]
+            subs = [
+                (name, e.command.get_command(e.ctx, name))
+                for name in e.command.list_commands(e.ctx)
+            ]
             subs = [(n, c) for n, c in subs if c is not None and not c.hidden]
             if subs:
                 out += ["", "| subcommand | what it does |", "|---|---|"]

@@ -183,87 +183,242 @@ SECTIONS: dict[str, str] = {
 }
 
 SCHEMA: tuple[Field, ...] = (
-    Field("seed", INT, 0, "-", "Random seed; the whole run is reproducible from it.",
-          Range(0, 2**32 - 1)),
+    Field(
+        "seed",
+        INT,
+        0,
+        "-",
+        "Random seed; the whole run is reproducible from it.",
+        Range(0, 2**32 - 1),
+    ),
     # Numba's np.random.seed() takes a uint32, hence the upper bound above.
     Field("box.L", FLOAT, 16.0, LENGTH, "Edge of the initial cubic box.", _POS),
-    Field("network.n_t", FLOAT, 10.0, FRACTION,
-          "Fiber length: total strand content n summed along one fiber.",
-          Range(lo=1.0, lo_open=True)),
-    Field("network.strand_density", FLOAT, 10.0, DENSITY,
-          "Strands (dangling ends included) per unit volume before relaxation.", _POS),
-    Field("model.k_e", FLOAT, 1.0, "reference",
-          "Strand spring constant; its value sets the energy scale.", _POS),
-    Field("model.zeta", FLOAT, 1.0, "reference",
-          "Friction coefficient of a slip-link; its value sets the time scale.", _POS),
+    Field(
+        "network.n_t",
+        FLOAT,
+        10.0,
+        FRACTION,
+        "Fiber length: total strand content n summed along one fiber.",
+        Range(lo=1.0, lo_open=True),
+    ),
+    Field(
+        "network.strand_density",
+        FLOAT,
+        10.0,
+        DENSITY,
+        "Strands (dangling ends included) per unit volume before relaxation.",
+        _POS,
+    ),
+    Field(
+        "model.k_e",
+        FLOAT,
+        1.0,
+        "reference",
+        "Strand spring constant; its value sets the energy scale.",
+        _POS,
+    ),
+    Field(
+        "model.zeta",
+        FLOAT,
+        1.0,
+        "reference",
+        "Friction coefficient of a slip-link; its value sets the time scale.",
+        _POS,
+    ),
     Field("model.r0", FLOAT, 1.0, "reference", "Reference length.", _POS),
     Field("model.n0", FLOAT, 1.0, "reference", "Reference strand content.", _POS),
-    Field("model.zeta_s", FLOAT, 0.2, "zeta",
-          "Friction coefficient for fiber sliding through a slip-link.", _POS),
+    Field(
+        "model.zeta_s",
+        FLOAT,
+        0.2,
+        "zeta",
+        "Friction coefficient for fiber sliding through a slip-link.",
+        _POS,
+    ),
     Field("model.k_b", FLOAT, 5.0, _ENERGY, "Bending intensity.", _NONNEG),
-    Field("model.F_y", FLOAT, 0.1, _FORCE,
-          "Yield force: a slip-link moves only where the force on it exceeds this.", _NONNEG),
-    Field("model.F_y_slide", OPT_FLOAT, None, _FORCE,
-          "Yield force for fiber sliding through a slip-link; `model.F_y` when absent.",
-          _NONNEG, default_from="model.F_y"),
-    Field("model.F_y_end", OPT_FLOAT, None, _FORCE,
-          "Yield force for sliding through the end slip-link of a fiber (between its last "
-          "strand and its dangling end); `model.F_y_slide` when absent.",
-          _NONNEG, default_from="model.F_y_slide"),
-    Field("model.yield_rule", STR, "gate", "-",
-          'How a yield force acts: "gate" (the paper: move with the full force F when |F| > F_y, '
-          'else not at all) or "bingham" (move with F - F_y F/|F| when |F| > F_y).',
-          choices=("gate", "bingham")),
-    Field("model.stretch", STR, "paper", "-",
-          'Stretch energy of a strand: "paper" = eq. 3 as printed, 0.5 k_e (r/n - r0/n0)^2 '
-          '(stiffness k_e/n^2); "hookean" = 0.5 k_e n (r/n - r0/n0)^2 (stiffness k_e/n, an elastic '
-          'rod of length proportional to n).',
-          choices=("paper", "hookean")),
-    Field("model.end_window", FLOATS, (0.5, 1.5), FRACTION,
-          "Dangling-end content window `[lo, hi]` with `0 < lo < hi`: an end longer than `hi` "
-          "creates a slip-link, one shorter than `lo` releases its last slip-link.",
-          _POS, length=2),
-    Field("model.contact_cutoff", FLOAT, 1.0, LENGTH,
-          "Search radius for the partner of a new slip-link.", _POS),
+    Field(
+        "model.F_y",
+        FLOAT,
+        0.1,
+        _FORCE,
+        "Yield force: a slip-link moves only where the force on it exceeds this.",
+        _NONNEG,
+    ),
+    Field(
+        "model.F_y_slide",
+        OPT_FLOAT,
+        None,
+        _FORCE,
+        "Yield force for fiber sliding through a slip-link; `model.F_y` when absent.",
+        _NONNEG,
+        default_from="model.F_y",
+    ),
+    Field(
+        "model.F_y_end",
+        OPT_FLOAT,
+        None,
+        _FORCE,
+        "Yield force for sliding through the end slip-link of a fiber (between its last "
+        "strand and its dangling end); `model.F_y_slide` when absent.",
+        _NONNEG,
+        default_from="model.F_y_slide",
+    ),
+    Field(
+        "model.yield_rule",
+        STR,
+        "gate",
+        "-",
+        'How a yield force acts: "gate" (the paper: move with the full force F when |F| > F_y, '
+        'else not at all) or "bingham" (move with F - F_y F/|F| when |F| > F_y).',
+        choices=("gate", "bingham"),
+    ),
+    Field(
+        "model.stretch",
+        STR,
+        "paper",
+        "-",
+        'Stretch energy of a strand: "paper" = eq. 3 as printed, 0.5 k_e (r/n - r0/n0)^2 '
+        '(stiffness k_e/n^2); "hookean" = 0.5 k_e n (r/n - r0/n0)^2 (stiffness k_e/n, an elastic '
+        "rod of length proportional to n).",
+        choices=("paper", "hookean"),
+    ),
+    Field(
+        "model.end_window",
+        FLOATS,
+        (0.5, 1.5),
+        FRACTION,
+        "Dangling-end content window `[lo, hi]` with `0 < lo < hi`: an end longer than `hi` "
+        "creates a slip-link, one shorter than `lo` releases its last slip-link.",
+        _POS,
+        length=2,
+    ),
+    Field(
+        "model.contact_cutoff",
+        FLOAT,
+        1.0,
+        LENGTH,
+        "Search radius for the partner of a new slip-link.",
+        _POS,
+    ),
     Field("numerics.dt", FLOAT, 0.01, _TIME, "Time step.", _POS),
-    Field("numerics.n_min", FLOAT, 0.05, FRACTION,
-          "Smallest strand content any strand may reach; below `model.end_window[0]`.", _POS),
-    Field("numerics.topology_every", INT, 10, "steps",
-          "Time steps between topology passes (slip-link creation and removal). 10 changes "
-          "sigma_c by < 0.5% against 1 (docs/model.md) at a fraction of the cost.", Range(lo=1)),
-    Field("numerics.yield_cap", BOOL, True, "-",
-          "Stop each implicit node and sliding step at the linearised yield surface instead of "
-          "letting stiff links jump past it (docs/model.md: makes sigma_c converge in dt)."),
-    Field("numerics.threads", INT, 0, "-", "Numba threads; 0 uses all cores.", _NONNEG,
-          neutral=True),
-    Field("numerics.check_every", INT, 0, "steps",
-          "Time steps between invariant checks; 0 never checks.", _NONNEG, neutral=True),
+    Field(
+        "numerics.n_min",
+        FLOAT,
+        0.05,
+        FRACTION,
+        "Smallest strand content any strand may reach; below `model.end_window[0]`.",
+        _POS,
+    ),
+    Field(
+        "numerics.topology_every",
+        INT,
+        10,
+        "steps",
+        "Time steps between topology passes (slip-link creation and removal). 10 changes "
+        "sigma_c by < 0.5% against 1 (docs/model.md) at a fraction of the cost.",
+        Range(lo=1),
+    ),
+    Field(
+        "numerics.yield_cap",
+        BOOL,
+        True,
+        "-",
+        "Stop each implicit node and sliding step at the linearised yield surface instead of "
+        "letting stiff links jump past it (docs/model.md: makes sigma_c converge in dt).",
+    ),
+    Field(
+        "numerics.threads", INT, 0, "-", "Numba threads; 0 uses all cores.", _NONNEG, neutral=True
+    ),
+    Field(
+        "numerics.check_every",
+        INT,
+        0,
+        "steps",
+        "Time steps between invariant checks; 0 never checks.",
+        _NONNEG,
+        neutral=True,
+    ),
     Field("relax.t_max", FLOAT, 200.0, _TIME, "Maximum relaxation time.", _NONNEG),
-    Field("relax.t_min", FLOAT, 20.0, _TIME,
-          "Minimum relaxation time before settling is tested; at most `relax.t_max`.", _NONNEG),
-    Field("relax.tol", FLOAT, 0.02, "-",
-          "Relaxation stops once the relative changes of node count, mean coordination and "
-          "stress norm between successive checks are all below this.", _POS),
-    Field("relax.sample_dt", FLOAT, 5.0, _TIME,
-          "Time between samples (and settling checks) during relaxation.", _POS),
-    Field("compress.rate", FLOAT, 1e-2, RATE,
-          "Hencky biaxial strain rate, magnitude of d(ln d)/dt.", _POS),
-    Field("compress.d_final", FLOAT, 0.3, "-",
-          "Final compression ratio d/d0 (d: box edge along the compression axis).",
-          Range(0, 1, lo_open=True, hi_open=True)),
-    Field("compress.sample_dlnd", FLOAT, 0.01, "-",
-          "Sample spacing in the magnitude of ln(d/d0).", _POS),
-    Field("hold.t", FLOAT, 0.0, _TIME, "Hold time after compression; 0 skips the hold stage.",
-          _NONNEG),
+    Field(
+        "relax.t_min",
+        FLOAT,
+        20.0,
+        _TIME,
+        "Minimum relaxation time before settling is tested; at most `relax.t_max`.",
+        _NONNEG,
+    ),
+    Field(
+        "relax.tol",
+        FLOAT,
+        0.02,
+        "-",
+        "Relaxation stops once the relative changes of node count, mean coordination and "
+        "stress norm between successive checks are all below this.",
+        _POS,
+    ),
+    Field(
+        "relax.sample_dt",
+        FLOAT,
+        5.0,
+        _TIME,
+        "Time between samples (and settling checks) during relaxation.",
+        _POS,
+    ),
+    Field(
+        "compress.rate",
+        FLOAT,
+        1e-2,
+        RATE,
+        "Hencky biaxial strain rate, magnitude of d(ln d)/dt.",
+        _POS,
+    ),
+    Field(
+        "compress.d_final",
+        FLOAT,
+        0.3,
+        "-",
+        "Final compression ratio d/d0 (d: box edge along the compression axis).",
+        Range(0, 1, lo_open=True, hi_open=True),
+    ),
+    Field(
+        "compress.sample_dlnd",
+        FLOAT,
+        0.01,
+        "-",
+        "Sample spacing in the magnitude of ln(d/d0).",
+        _POS,
+    ),
+    Field(
+        "hold.t", FLOAT, 0.0, _TIME, "Hold time after compression; 0 skips the hold stage.", _NONNEG
+    ),
     Field("hold.sample_dt", FLOAT, 1.0, _TIME, "Time between samples during the hold.", _POS),
-    Field("output.snapshots", FLOATS, (0.9, 0.7, 0.5), "-",
-          "Values of d/d0 at which network snapshots are written; a snapshot is also always "
-          "written after relaxation and at the end.", Range(0, 1, lo_open=True)),
-    Field("output.checkpoint_every", FLOAT, 300.0, f"{WALL} (wall)",
-          "Wall-clock time between checkpoints; 0 disables periodic checkpoints.", _NONNEG,
-          neutral=True),
-    Field("output.progress_every", FLOAT, 5.0, f"{WALL} (wall)",
-          "Wall-clock time between plain progress log lines.", _POS, neutral=True),
+    Field(
+        "output.snapshots",
+        FLOATS,
+        (0.9, 0.7, 0.5),
+        "-",
+        "Values of d/d0 at which network snapshots are written; a snapshot is also always "
+        "written after relaxation and at the end.",
+        Range(0, 1, lo_open=True),
+    ),
+    Field(
+        "output.checkpoint_every",
+        FLOAT,
+        300.0,
+        f"{WALL} (wall)",
+        "Wall-clock time between checkpoints; 0 disables periodic checkpoints.",
+        _NONNEG,
+        neutral=True,
+    ),
+    Field(
+        "output.progress_every",
+        FLOAT,
+        5.0,
+        f"{WALL} (wall)",
+        "Wall-clock time between plain progress log lines.",
+        _POS,
+        neutral=True,
+    ),
 )
 
 FIELDS: dict[str, Field] = {f.key: f for f in SCHEMA}
@@ -302,7 +457,9 @@ def _check_end_window(v: Mapping[str, Any]) -> str | None:
 
 
 CROSS_CHECKS: tuple[CrossCheck, ...] = (
-    CrossCheck("model.end_window", "`model.end_window[0] < model.end_window[1]`", _check_end_window),
+    CrossCheck(
+        "model.end_window", "`model.end_window[0] < model.end_window[1]`", _check_end_window
+    ),
     CrossCheck("numerics.n_min", "`numerics.n_min < model.end_window[0]`", _check_n_min),
     CrossCheck("relax.t_min", "`relax.t_min <= relax.t_max`", _check_t_min),
 )
@@ -465,8 +622,7 @@ class Config:
         that changes results (keys marked ``neutral`` in ``SCHEMA`` are left out), in
         schema order: whether ``other`` computes the same run as this config."""
         a, b = self.flat(), other.flat()
-        return {k: (a[k], b.get(k)) for k in a
-                if not FIELDS[k].neutral and a[k] != b.get(k)}
+        return {k: (a[k], b.get(k)) for k in a if not FIELDS[k].neutral and a[k] != b.get(k)}
 
     def to_toml(self) -> str:
         """Fully resolved TOML text; loading it gives an equal ``Config``."""
@@ -482,8 +638,9 @@ class Config:
         """
         return config_from_dict(tomllib.loads(text), source)
 
-    def with_neutral_overrides(self, overrides: Sequence[str],
-                               source: str = "resume command line") -> Config:
+    def with_neutral_overrides(
+        self, overrides: Sequence[str], source: str = "resume command line"
+    ) -> Config:
         """This config with ``KEY=VALUE`` overrides (``--set``) applied, where every KEY
         must be one that does not change results (``Field.neutral``): what ``resume``
         may change. Any other key, or a bad value, raises a one-line ``ConfigError``
@@ -493,9 +650,12 @@ class Config:
             key = item.partition("=")[0].strip()
             # an empty key is left to load_config, which names it as such
             if key and key not in RESULT_NEUTRAL_KEYS:
-                raise ConfigError(f"--set {key}", None,
-                                  f"resume can change only {', '.join(RESULT_NEUTRAL_KEYS)}; "
-                                  f"other keys change the results (start a new run for them)")
+                raise ConfigError(
+                    f"--set {key}",
+                    None,
+                    f"resume can change only {', '.join(RESULT_NEUTRAL_KEYS)}; "
+                    f"other keys change the results (start a new run for them)",
+                )
             keys.append(key)
         if not keys:
             return self
@@ -652,6 +812,7 @@ def _convert(f: Field, value: Any, label: str, source: str) -> Any:
             raise fail(f"expected an array of {f.length} floats, got {_describe(value)}")
         out = []
         for i, item in enumerate(value):
+
             def item_fail(message: str, i: int = i) -> ConfigError:
                 return fail(message, f"{label}[{i}]")
 
@@ -686,13 +847,17 @@ def _build(raw: Any, source: str, label: Callable[[str], str]) -> Config:
             take(name, value)
         elif name in SECTIONS and name:
             if not isinstance(value, Mapping):
-                raise ConfigError(source, name, f"expected a table [{name}], got {_describe(value)}")
+                raise ConfigError(
+                    source, name, f"expected a table [{name}], got {_describe(value)}"
+                )
             for sub, subvalue in value.items():
                 if not isinstance(sub, str):
                     raise ConfigError(source, f"{name}.{repr(sub)[:40]}", "expected a string key")
                 key = f"{name}.{sub}"
                 if key not in FIELDS:
-                    raise ConfigError(source, label(_key_text(name, sub)), _unknown_key_message(name, sub))
+                    raise ConfigError(
+                        source, label(_key_text(name, sub)), _unknown_key_message(name, sub)
+                    )
                 take(key, subvalue)
         else:
             raise ConfigError(source, label(_key_text("", name)), _unknown_key_message("", name))
@@ -734,7 +899,9 @@ def _parse_override(item: str, source: str) -> tuple[str, Any]:
     key, _, text = item.partition("=")
     key = key.strip()
     if not key:
-        raise ConfigError(source, f"--set {item}", "the key before '=' is empty; expected section.key=value")
+        raise ConfigError(
+            source, f"--set {item}", "the key before '=' is empty; expected section.key=value"
+        )
     if key not in FIELDS:
         raise ConfigError(source, f"--set {key}", _unknown_dotted(key))
     try:
@@ -788,7 +955,9 @@ def load_config(path: str | os.PathLike | None, overrides: Sequence[str] = ()) -
             if table is None:
                 table = raw[section] = {}
             elif not isinstance(table, dict):
-                raise ConfigError(source, section, f"expected a table [{section}], got {_describe(table)}")
+                raise ConfigError(
+                    source, section, f"expected a table [{section}], got {_describe(table)}"
+                )
             table[name] = value
         else:
             raw[name] = value
@@ -918,10 +1087,14 @@ def reference_markdown() -> str:
     out.append("")
     out.append("## Keys that do not change results")
     out.append("")
-    out.append("These change how a run is carried out, not one bit of what it computes: "
-               "`fibernet resume --set`")
-    out.append("may change them, and a sweep point's finished file that differs from its "
-               "point only in them")
+    out.append(
+        "These change how a run is carried out, not one bit of what it computes: "
+        "`fibernet resume --set`"
+    )
+    out.append(
+        "may change them, and a sweep point's finished file that differs from its "
+        "point only in them"
+    )
     out.append("is still its result.")
     out.append("")
     for f in SCHEMA:

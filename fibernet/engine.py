@@ -5,6 +5,7 @@ The engine owns the network, its scratch arrays and the box clock; it calls
 progress) and hands samples to writers and reporters. No physics here beyond
 deciding when to stop.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -90,6 +91,7 @@ class SimulationError(RuntimeError):
 @dataclass
 class Clock:
     """Where the run is: global step, time, stage, and the box at the stage start."""
+
     step: int = 0
     time: float = 0.0
     stage: str = "relax"
@@ -101,6 +103,7 @@ class Clock:
 class Position:
     """Where the stage loop stands: ``phase`` (one of PHASES), whether its stage has
     begun, the steps it has taken and the sample/snapshot events it has handled."""
+
     phase: str = "relax"
     begun: bool = False
     done: int = 0
@@ -125,7 +128,7 @@ class Simulation:
         self.L0 = config.box.L
         self.wall0 = time.perf_counter()
         self.pos = Position()
-        self.prev = None            # relaxation: the sample the settling test compares with
+        self.prev = None  # relaxation: the sample the settling test compares with
         self.relaxed = None
         self.relax_time = 0.0
         self.relax_settled = False
@@ -140,7 +143,10 @@ class Simulation:
     def _ensure_capacity(self) -> None:
         net = self.net
         if net.reserve(spare_nodes=2 * net.n_fibers, z_headroom=2) or self.ws.shape != (
-                net.n_fibers, net.z_capacity, net.node_capacity):
+            net.n_fibers,
+            net.z_capacity,
+            net.node_capacity,
+        ):
             self.ws.fit(net)
 
     def advance(self, nsteps: int, dt: float, rate: float) -> None:
@@ -151,9 +157,18 @@ class Simulation:
             self._ensure_capacity()
             # records built afresh: capacity growth may have replaced arrays
             k, status = run_steps(
-                net.arrays(), ws.step_scratch(), ws.topo_scratch(self.counters), self.p,
-                c.edges0, dt, rate, c.stage_time, c.step, nsteps - done,
-                self.config.numerics.topology_every)
+                net.arrays(),
+                ws.step_scratch(),
+                ws.topo_scratch(self.counters),
+                self.p,
+                c.edges0,
+                dt,
+                rate,
+                c.stage_time,
+                c.step,
+                nsteps - done,
+                self.config.numerics.topology_every,
+            )
             done += k
             c.step += k
             c.time += k * dt
@@ -169,6 +184,7 @@ class Simulation:
 
     def check(self) -> None:
         from .network import InvariantError
+
         try:
             self.net.check(n_min=0.0)
         except InvariantError as e:
@@ -225,13 +241,22 @@ class Simulation:
         # the file names slip-links by their tags (ids are reused within a run)
         tag = net.node_tag
         return dict(
-            step=self.clock.step, time=self.clock.time, d_over_d0=self.d_over_d0,
-            stage=STAGES.index(self.clock.stage), label=label, edges=net.edges.copy(),
-            node_id=tag[alive], position=net.R[alive].copy(),
+            step=self.clock.step,
+            time=self.clock.time,
+            d_over_d0=self.d_over_d0,
+            stage=STAGES.index(self.clock.stage),
+            label=label,
+            edges=net.edges.copy(),
+            node_id=tag[alive],
+            position=net.R[alive].copy(),
             node_fibers=net.node_fib[alive].astype(np.int64),
-            strand_nodes=np.stack([tag[a], tag[b]], axis=1), strand_n=n.copy(),
-            strand_fiber=f.astype(np.int64), strand_image=img.astype(np.int32),
-            end_n=net.end_n(), fiber_Z=net.Z.astype(np.int64))
+            strand_nodes=np.stack([tag[a], tag[b]], axis=1),
+            strand_n=n.copy(),
+            strand_fiber=f.astype(np.int64),
+            strand_image=img.astype(np.int32),
+            end_n=net.end_n(),
+            fiber_Z=net.Z.astype(np.int64),
+        )
 
     # ---- state for checkpoints ------------------------------------------------------
     # What is saved, and under which names, is the checkpoint format's
@@ -241,6 +266,7 @@ class Simulation:
         """The full state as (JSON-able meta, {name: array}); arrays are copies
         (:func:`fibernet.checkpoint.sim_state`)."""
         from .checkpoint import sim_state
+
         return sim_state(self)
 
     @classmethod
@@ -253,6 +279,7 @@ class Simulation:
         (:func:`fibernet.checkpoint.restore`).
         """
         from .checkpoint import restore
+
         return restore(cls, config, meta, arrays)
 
     # ---- stages -------------------------------------------------------------------
@@ -279,8 +306,12 @@ class Simulation:
         """
         sink = sink or NullSink()
         self._safe_point(sink)
-        phases = {"relax": self.relax, "compress": self.compress, "hold": self.hold,
-                  "final": self._finish}
+        phases = {
+            "relax": self.relax,
+            "compress": self.compress,
+            "hold": self.hold,
+            "final": self._finish,
+        }
         while self.pos.phase != "done":
             phases[self.pos.phase](sink)
         return self.final
@@ -330,7 +361,9 @@ class Simulation:
             self._run_to(sink, min((pos.events + 1) * every, n_max), dt, 0.0, n_max)
             cur = self._emit(sink)
             pos.events += 1
-            settled = self.clock.stage_time >= cfg.t_min - 1e-12 and _settled(self.prev, cur, cfg.tol)
+            settled = self.clock.stage_time >= cfg.t_min - 1e-12 and _settled(
+                self.prev, cur, cfg.tol
+            )
             self.prev = cur
             if settled:
                 self.relax_settled = True
@@ -411,16 +444,21 @@ def _memory_fault(sim):
         net = sim.net
         raise SimulationError(
             f"{sim._where()}: capacity growth failed: out of memory with {net.n_nodes} slip-links "
-            f"({net.node_capacity} node ids, {net.z_capacity} slots per fiber allocated)") from None
+            f"({net.node_capacity} node ids, {net.z_capacity} slots per fiber allocated)"
+        ) from None
 
 
 def _settled(prev: dict, cur: dict, tol: float) -> bool:
     def rel(a, b, floor):
         return abs(a - b) <= tol * max(abs(a), abs(b), floor)
+
     s0 = float(np.linalg.norm(prev["stress"]))
     s1 = float(np.linalg.norm(cur["stress"]))
-    return (rel(prev["nodes"], cur["nodes"], 1.0) and rel(prev["Z_mean"], cur["Z_mean"], 1.0)
-            and rel(s0, s1, 1e-6))
+    return (
+        rel(prev["nodes"], cur["nodes"], 1.0)
+        and rel(prev["Z_mean"], cur["Z_mean"], 1.0)
+        and rel(s0, s1, 1e-6)
+    )
 
 
 class NullSink:

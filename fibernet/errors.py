@@ -5,6 +5,7 @@ so that it fits a log, a batch system's mail or a sweep's summary. The reasons i
 quotes come from elsewhere (the operating system, HDF5, numpy, a TOML parser, a
 user's value) and may span many lines; :func:`one_line` folds them.
 """
+
 from __future__ import annotations
 
 import re

@@ -55,11 +55,19 @@ from .guard import pause_point
 from .output import OutputError, read
 from .vocabulary import column_names, ordered
 
-__all__ = ["ExportError", "export_csv", "export_xdmf", "default_output", "csv_columns",
-           "fiber_polylines", "XDMF_SUFFIXES", "SIDECAR_SUFFIX"]
+__all__ = [
+    "ExportError",
+    "export_csv",
+    "export_xdmf",
+    "default_output",
+    "csv_columns",
+    "fiber_polylines",
+    "XDMF_SUFFIXES",
+    "SIDECAR_SUFFIX",
+]
 
 XDMF_SUFFIXES = (".xmf", ".xdmf")
-SIDECAR_SUFFIX = ".h5"          # OUT.xmf -> OUT.xmf.h5
+SIDECAR_SUFFIX = ".h5"  # OUT.xmf -> OUT.xmf.h5
 
 
 class ExportError(OutputError):
@@ -145,8 +153,9 @@ def fiber_polylines(snap: dict, path: str = "", label: str = "") -> dict:
     row_of = np.full(int(ids.max()) + 1 if ids.size else 1, -1, dtype=np.int64)
     row_of[ids] = np.arange(ids.size)
     if m and (sn.min() < 0 or sn.max() >= row_of.size or np.any(row_of[sn] < 0)):
-        raise ExportError(f"{path}: snapshot {label}: a strand names a node that is not in "
-                          f"the snapshot")
+        raise ExportError(
+            f"{path}: snapshot {label}: a strand names a node that is not in the snapshot"
+        )
     fiber = np.asarray(snap["strand_fiber"], dtype=np.int64)
     try:
         order = fiber_order(fiber, sn[:, 0], sn[:, 1])
@@ -156,6 +165,7 @@ def fiber_polylines(snap: dict, path: str = "", label: str = "") -> dict:
     image = np.asarray(snap["strand_image"], dtype=np.float64)[order]
     # imported here: the kernels package imports numba, which reading a file does not need
     from .kernels.geometry import strand_vectors
+
     vec = strand_vectors(pos[a], pos[b], image, edges)  # true strand vectors
     f = fiber[order]
     n = np.asarray(snap["strand_n"], dtype=np.float64)[order]
@@ -166,17 +176,24 @@ def fiber_polylines(snap: dict, path: str = "", label: str = "") -> dict:
     node_id = np.empty(m + starts.size, dtype=np.int64)
     seg = np.empty((m, 2), dtype=np.int64)
     for k, (s, e) in enumerate(zip(starts, ends)):
-        p0 = s + k                                      # first point of this fiber
+        p0 = s + k  # first point of this fiber
         points[p0] = pos[a[s]]
-        points[p0 + 1: e + k + 1] = pos[a[s]] + np.cumsum(vec[s:e], axis=0)
+        points[p0 + 1 : e + k + 1] = pos[a[s]] + np.cumsum(vec[s:e], axis=0)
         node_id[p0] = ids[a[s]]
-        node_id[p0 + 1: e + k + 1] = ids[b[s:e]]
+        node_id[p0 + 1 : e + k + 1] = ids[b[s:e]]
         seg[s:e, 0] = np.arange(p0, e + k)
         seg[s:e, 1] = seg[s:e, 0] + 1
     with np.errstate(divide="ignore", invalid="ignore"):
         stretch = np.linalg.norm(vec, axis=1) / n
-    return {"points": points, "segments": seg, "n": n, "fiber_id": f,
-            "strand": order.astype(np.int64), "stretch": stretch, "node_id": node_id}
+    return {
+        "points": points,
+        "segments": seg,
+        "n": n,
+        "fiber_id": f,
+        "strand": order.astype(np.int64),
+        "stretch": stretch,
+        "node_id": node_id,
+    }
 
 
 # -- XDMF -----------------------------------------------------------------------
@@ -191,8 +208,14 @@ def _text_attr(value: str) -> np.ndarray:
 
 def _data_item(parent, h5name: str, dataset: str, array: np.ndarray) -> None:
     kind, precision = _XDMF_TYPES[array.dtype.kind]
-    item = ET.SubElement(parent, "DataItem", DataType=kind, Precision=str(precision), Format="HDF",
-                         Dimensions=" ".join(str(d) for d in array.shape))
+    item = ET.SubElement(
+        parent,
+        "DataItem",
+        DataType=kind,
+        Precision=str(precision),
+        Format="HDF",
+        Dimensions=" ".join(str(d) for d in array.shape),
+    )
     item.text = f"{h5name}:{dataset}"
 
 
@@ -219,21 +242,26 @@ def export_xdmf(path, out=None, *, overwrite: bool = False) -> tuple[str, str]:
     data = _load(path)
     snaps = data["snapshots"]
     if not snaps:
-        raise ExportError(f"{path}: has no network snapshots to export as XDMF "
-                          f"(the run stopped before its first snapshot)")
+        raise ExportError(
+            f"{path}: has no network snapshots to export as XDMF "
+            f"(the run stopped before its first snapshot)"
+        )
 
     root = ET.Element("Xdmf", Version="3.0")
     domain = ET.SubElement(root, "Domain")
-    series = ET.SubElement(domain, "Grid", Name="fibers", GridType="Collection",
-                           CollectionType="Temporal")
+    series = ET.SubElement(
+        domain, "Grid", Name="fibers", GridType="Collection", CollectionType="Temporal"
+    )
     tmp_h5, tmp_xmf = _tmp_name(h5_out), _tmp_name(out)
     try:
         with h5py.File(tmp_h5, "w") as h5:
             h5.attrs["description"] = _text_attr(
                 "unwrapped fiber polylines of each network snapshot, for the XDMF file "
-                + os.path.basename(out))
+                + os.path.basename(out)
+            )
             h5.attrs["source"] = _text_attr(os.path.basename(path))
             from . import __version__
+
             h5.attrs["fibernet_version"] = _text_attr(__version__)
             group = h5.create_group("snapshots")
             for snap in snaps:
@@ -252,23 +280,39 @@ def export_xdmf(path, out=None, *, overwrite: bool = False) -> tuple[str, str]:
                 for key, arr in geo.items():
                     g.create_dataset(key, data=arr)
 
-                grid = ET.SubElement(series, "Grid", Name=f"snapshot {name} {label}",
-                                     GridType="Uniform")
+                grid = ET.SubElement(
+                    series, "Grid", Name=f"snapshot {name} {label}", GridType="Uniform"
+                )
                 ET.SubElement(grid, "Time", Value=repr(float(snap["time"])))
                 for key in ("label", "step", "stage", "d_over_d0"):
                     if key in snap:
                         ET.SubElement(grid, "Information", Name=key, Value=str(snap[key]))
-                ET.SubElement(grid, "Information", Name="edges",
-                              Value=" ".join(repr(float(x)) for x in snap["edges"]))
-                topo = ET.SubElement(grid, "Topology", TopologyType="Polyline", NodesPerElement="2",
-                                     NumberOfElements=str(len(geo["segments"])))
+                ET.SubElement(
+                    grid,
+                    "Information",
+                    Name="edges",
+                    Value=" ".join(repr(float(x)) for x in snap["edges"]),
+                )
+                topo = ET.SubElement(
+                    grid,
+                    "Topology",
+                    TopologyType="Polyline",
+                    NodesPerElement="2",
+                    NumberOfElements=str(len(geo["segments"])),
+                )
                 _data_item(topo, h5_name, f"/snapshots/{name}/segments", geo["segments"])
                 geom = ET.SubElement(grid, "Geometry", GeometryType="XYZ")
                 _data_item(geom, h5_name, f"/snapshots/{name}/points", geo["points"])
-                for key, center in (("n", "Cell"), ("fiber_id", "Cell"), ("strand", "Cell"),
-                                    ("stretch", "Cell"), ("node_id", "Node")):
-                    att = ET.SubElement(grid, "Attribute", Name=key, AttributeType="Scalar",
-                                        Center=center)
+                for key, center in (
+                    ("n", "Cell"),
+                    ("fiber_id", "Cell"),
+                    ("strand", "Cell"),
+                    ("stretch", "Cell"),
+                    ("node_id", "Node"),
+                ):
+                    att = ET.SubElement(
+                        grid, "Attribute", Name=key, AttributeType="Scalar", Center=center
+                    )
                     _data_item(att, h5_name, f"/snapshots/{name}/{key}", geo[key])
         ET.indent(root)
         with open(tmp_xmf, "wb") as fh:
@@ -329,13 +373,16 @@ def export_csv(path, out=None, *, overwrite: bool = False) -> tuple[str, int]:
     _check_targets(path, [out], overwrite)
     obs = _load(path)["observables"]
     if not obs:
-        raise ExportError(f"{path}: has no observables to export (the run stopped before its "
-                          f"first sample)")
+        raise ExportError(
+            f"{path}: has no observables to export (the run stopped before its first sample)"
+        )
     rows = min(len(el["step"]) for el in obs.values())
     first = obs[ordered(obs)[0]]
     step, time = first["step"][:rows], first["time"][:rows]
     for name, el in obs.items():
-        if not (np.array_equal(el["step"][:rows], step) and np.array_equal(el["time"][:rows], time)):
+        if not (
+            np.array_equal(el["step"][:rows], step) and np.array_equal(el["time"][:rows], time)
+        ):
             raise ExportError(f"{path}: observable {name} is not sampled with the others")
     cols = csv_columns(obs)
     columns = [step.tolist(), time.astype(np.float64).tolist()]

@@ -18,6 +18,7 @@
 
 ``docs/reliability.md`` lists every promise and the test that checks it.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -110,8 +111,9 @@ class OutputLock:
             try:
                 fd = os.open(self.path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
             except OSError as e:
-                raise LockedError(f"{self.out}: cannot create lock file {self.path} "
-                                  f"({e.strerror or e})") from None
+                raise LockedError(
+                    f"{self.out}: cannot create lock file {self.path} ({e.strerror or e})"
+                ) from None
             try:
                 locked = self._try_lock(fd)
             except BaseException:
@@ -120,9 +122,11 @@ class OutputLock:
             if not locked:
                 rec = _read_record(fd) or {}
                 os.close(fd)
-                raise LockedError(f"{self.out} is being written by another fibernet process, "
-                                  f"{_owner_text(rec)} (lock {self.path}); wait for it to finish "
-                                  f"or stop it first")
+                raise LockedError(
+                    f"{self.out} is being written by another fibernet process, "
+                    f"{_owner_text(rec)} (lock {self.path}); wait for it to finish "
+                    f"or stop it first"
+                )
             try:
                 same = os.path.samestat(os.fstat(fd), os.stat(self.path))
             except FileNotFoundError:
@@ -133,18 +137,27 @@ class OutputLock:
             rec = _read_record(fd)
             if rec is None:
                 os.close(fd)
-                raise LockedError(f"{self.path} exists and is not a fibernet lock file; "
-                                  f"remove it or choose another output name")
-            record = {"format": _LOCK_FORMAT, "host": socket.gethostname(), "pid": os.getpid(),
-                      "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "output": self.out,
-                      "command": self.command}
+                raise LockedError(
+                    f"{self.path} exists and is not a fibernet lock file; "
+                    f"remove it or choose another output name"
+                )
+            record = {
+                "format": _LOCK_FORMAT,
+                "host": socket.gethostname(),
+                "pid": os.getpid(),
+                "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                "output": self.out,
+                "command": self.command,
+            }
             os.ftruncate(fd, 0)
             os.lseek(fd, 0, os.SEEK_SET)
             os.write(fd, (json.dumps(record) + "\n").encode("utf-8"))
             self._fd = fd
             return self
-        raise LockedError(f"{self.out}: lock file {self.path} keeps changing; is another "
-                          f"process starting the same run?")
+        raise LockedError(
+            f"{self.out}: lock file {self.path} keeps changing; is another "
+            f"process starting the same run?"
+        )
 
     def _try_lock(self, fd: int) -> bool:
         if fcntl is None:
@@ -159,8 +172,12 @@ class OutputLock:
                 raise
         # no flock on this file system: the record's pid decides, on this host only
         rec = _read_record(fd)
-        if rec and rec.get("host") == socket.gethostname() and _pid_alive(rec.get("pid")) \
-                and rec.get("pid") != os.getpid():
+        if (
+            rec
+            and rec.get("host") == socket.gethostname()
+            and _pid_alive(rec.get("pid"))
+            and rec.get("pid") != os.getpid()
+        ):
             return False
         if rec and rec.get("host") not in (None, socket.gethostname()):
             return False  # cannot tell whether it lives: the safe answer
@@ -302,8 +319,10 @@ def supervise(work, stop: StopFlag, *, echo=None, hard: bool = True, what: str =
         if asked["count"] == 1:
             stop.request(signum)
             asked["at"] = time.monotonic()
-            echo(f"fibernet: {signal_name(signum)} received; stopping at the next safe point "
-                 f"with a checkpoint (send it again to stop at once)")
+            echo(
+                f"fibernet: {signal_name(signum)} received; stopping at the next safe point "
+                f"with a checkpoint (send it again to stop at once)"
+            )
         else:
             stop.urgent = True
 
@@ -345,8 +364,11 @@ def _abandoned(stop: StopFlag):
 
 def _hard_stop(stop: StopFlag, echo, what: str, second: bool, grace: float):
     signum = stop.signum or signal.SIGTERM
-    why = (f"a second {signal_name(signum)}" if second
-           else f"{signal_name(signum)} (no safe point within {grace:g} s)")
+    why = (
+        f"a second {signal_name(signum)}"
+        if second
+        else f"{signal_name(signum)} (no safe point within {grace:g} s)"
+    )
     notes = stop.abort(urgent=second)
     echo(f"fibernet: {what} stopped by {why}" + (": " + "; ".join(notes) if notes else ""))
     with contextlib.suppress(Exception):

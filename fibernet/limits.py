@@ -18,6 +18,7 @@ owns those judgements:
 Thresholds and where they come from are in the comments next to each constant and in
 ``docs/model.md`` ("Limits checked before a run").
 """
+
 from __future__ import annotations
 
 import itertools
@@ -110,8 +111,16 @@ REFUSED_STRAIN_PER_STEP = 1e-2
 # strand (stiffness ~ k_e/n_min^2 = 400) only when dt < zeta_s n_min^2/k_e = 5e-4; the
 # yield cap, which makes the literal reading converge, does not bind when F_y_slide ~ 0.
 SOFT_SLIDE_ERRORS = {  # (dt, % high) at rate 1e-2
-    0.5: ((0.00125, 7.0), (0.0025, 14.0), (0.005, 25.0), (0.01, 45.0), (0.03, 106.0),
-          (0.1, 253.0), (0.3, 490.0), (0.5, 634.0)),
+    0.5: (
+        (0.00125, 7.0),
+        (0.0025, 14.0),
+        (0.005, 25.0),
+        (0.01, 45.0),
+        (0.03, 106.0),
+        (0.1, 253.0),
+        (0.3, 490.0),
+        (0.5, 634.0),
+    ),
 }
 SOFT_SLIDE_ACCURATE_DT = 5e-4  # ~3 %, first order from the 7 % at 0.00125
 # Refused from dt = 0.03 on, the first measured point more than 50 % high (106 %).
@@ -152,7 +161,7 @@ class Estimate:
 
 def _cube(x: float) -> float:
     try:
-        return x ** 3
+        return x**3
     except OverflowError:  # float ** raises rather than giving inf
         return math.inf
 
@@ -178,15 +187,29 @@ def estimate(config) -> Estimate:
         steps = math.ceil(config.relax.t_max / num.dt - 1e-9) + n_compress
         if config.hold.t > 0:
             steps += max(1, round(config.hold.t / num.dt))
-    samples = (config.relax.t_max / config.relax.sample_dt - math.log(config.compress.d_final)
-               / config.compress.sample_dlnd + config.hold.t / config.hold.sample_dt + 3)
+    samples = (
+        config.relax.t_max / config.relax.sample_dt
+        - math.log(config.compress.d_final) / config.compress.sample_dlnd
+        + config.hold.t / config.hold.sample_dt
+        + 3
+    )
     # in floats: a count past 1e308 (an absurd strand_density) must compare as inf,
     # not overflow while the estimate is made
-    peak = (BASE_BYTES + float(strands) * (BYTES_PER_STRAND + snapshots * BYTES_PER_STRAND_SNAPSHOT)
-            + samples * BYTES_PER_SAMPLE)
-    return Estimate(fibers=fibers, slip_links=slip_links, strands=strands, snapshots=snapshots,
-                    samples=samples, peak_bytes=peak, steps=steps,
-                    node_steps=float(slip_links) * steps)
+    peak = (
+        BASE_BYTES
+        + float(strands) * (BYTES_PER_STRAND + snapshots * BYTES_PER_STRAND_SNAPSHOT)
+        + samples * BYTES_PER_SAMPLE
+    )
+    return Estimate(
+        fibers=fibers,
+        slip_links=slip_links,
+        strands=strands,
+        snapshots=snapshots,
+        samples=samples,
+        peak_bytes=peak,
+        steps=steps,
+        node_steps=float(slip_links) * steps,
+    )
 
 
 def available_memory() -> int | None:
@@ -270,46 +293,63 @@ def check(config, *, available: float | None = None) -> list[str]:
     m = config.model
     L = config.box.L
     if L < MIN_EDGE_R0 * m.r0:
-        raise refuse("box.L", f"a box edge of {L:g} is shorter than {MIN_EDGE_R0:g} r0 = "
-                              f"{MIN_EDGE_R0 * m.r0:g}: every strand would reach its own periodic "
-                              f"image; use box.L >= {MIN_EDGE_R0 * m.r0:g}")
+        raise refuse(
+            "box.L",
+            f"a box edge of {L:g} is shorter than {MIN_EDGE_R0:g} r0 = "
+            f"{MIN_EDGE_R0 * m.r0:g}: every strand would reach its own periodic "
+            f"image; use box.L >= {MIN_EDGE_R0 * m.r0:g}",
+        )
     est = estimate(config)
     if not math.isfinite(est.strands):
-        raise refuse("box.L, network.strand_density",
-                     f"strand_density x L^3 = {config.network.strand_density:g} x {L:g}^3 strands "
-                     f"is beyond any machine's memory")
+        raise refuse(
+            "box.L, network.strand_density",
+            f"strand_density x L^3 = {config.network.strand_density:g} x {L:g}^3 strands "
+            f"is beyond any machine's memory",
+        )
     if not est.steps <= MAX_STEPS:
-        raise refuse("numerics.dt, compress.rate",
-                     f"the run would take ~{est.steps:.3g} steps of {config.numerics.dt:g} "
-                     f"(relax.t_max + compression + hold.t over numerics.dt), more than 2^53")
+        raise refuse(
+            "numerics.dt, compress.rate",
+            f"the run would take ~{est.steps:.3g} steps of {config.numerics.dt:g} "
+            f"(relax.t_max + compression + hold.t over numerics.dt), more than 2^53",
+        )
     if est.fibers < MIN_FIBERS:
         need = (MIN_FIBERS * config.network.n_t / (config.network.strand_density * m.n0)) ** (1 / 3)
-        raise refuse("box.L, network.strand_density, network.n_t",
-                     f"the box holds only {_count(est.fibers)} fiber"
-                     f"{'' if est.fibers == 1 else 's'} (strand_density x L^3 / n_t); at "
-                     f"least {MIN_FIBERS} make a network: use box.L >= {_round_up(need)} at "
-                     f"this density and n_t")
+        raise refuse(
+            "box.L, network.strand_density, network.n_t",
+            f"the box holds only {_count(est.fibers)} fiber"
+            f"{'' if est.fibers == 1 else 's'} (strand_density x L^3 / n_t); at "
+            f"least {MIN_FIBERS} make a network: use box.L >= {_round_up(need)} at "
+            f"this density and n_t",
+        )
     dt_notes = _dt_warnings(config, refuse)  # its refusals before memory: they name the cause
     if available is not None:
         if est.peak_bytes > available:
-            raise refuse("box.L, network.strand_density",
-                         f"the run would need ~{_bytes(est.peak_bytes)} of memory "
-                         f"({_count(est.fibers)} fibers, {_count(est.strands)} strands) and "
-                         f"{_bytes(available)} is available")
+            raise refuse(
+                "box.L, network.strand_density",
+                f"the run would need ~{_bytes(est.peak_bytes)} of memory "
+                f"({_count(est.fibers)} fibers, {_count(est.strands)} strands) and "
+                f"{_bytes(available)} is available",
+            )
         if est.peak_bytes > MEMORY_MARGIN * available:
-            notes.append(f"box.L, network.strand_density: the run needs ~{_bytes(est.peak_bytes)} "
-                         f"of the {_bytes(available)} of memory available; it may not fit")
+            notes.append(
+                f"box.L, network.strand_density: the run needs ~{_bytes(est.peak_bytes)} "
+                f"of the {_bytes(available)} of memory available; it may not fit"
+            )
     notes += dt_notes
     if est.cpu_seconds > LONG_RUN_S:
-        notes.append(f"numerics.dt, box.L: the run needs up to {est.node_steps:.3g} node-steps, "
-                     f"~{_duration(est.cpu_seconds)} on one core")
+        notes.append(
+            f"numerics.dt, box.L: the run needs up to {est.node_steps:.3g} node-steps, "
+            f"~{_duration(est.cpu_seconds)} on one core"
+        )
     contour = _contour(config)
     if L < contour:
         # neither the build nor the topology pass links a fiber to itself (build.py,
         # kernels/search.py), so where a fiber crosses its own image nothing holds it
-        notes.append(f"network.n_t: the fibers ({contour:g} r0 long) are longer than the box "
-                     f"edge (box.L = {L:g}): a fiber meets its own periodic images, and no "
-                     f"slip-link forms there (a fiber never links to itself)")
+        notes.append(
+            f"network.n_t: the fibers ({contour:g} r0 long) are longer than the box "
+            f"edge (box.L = {L:g}): a fiber meets its own periodic images, and no "
+            f"slip-link forms there (a fiber never links to itself)"
+        )
     notes += _snapshot_warnings(config)
     return notes
 
@@ -325,6 +365,7 @@ def warnings(config) -> list[str]:
 
 def _contour(config) -> float:
     from .build import fiber_contour
+
     return fiber_contour(config)
 
 
@@ -335,14 +376,18 @@ def _dt_warnings(config, refuse) -> list[str]:
     dt = config.numerics.dt
     rate = config.compress.rate
     spacings = [("relax.sample_dt", config.relax.sample_dt)] if config.relax.t_max > 0 else []
-    spacings.append(("compress.sample_dlnd / (2 compress.rate)",
-                     config.compress.sample_dlnd / (2.0 * rate)))
+    spacings.append(
+        ("compress.sample_dlnd / (2 compress.rate)", config.compress.sample_dlnd / (2.0 * rate))
+    )
     if config.hold.t > 0:
         spacings.append(("hold.sample_dt", config.hold.sample_dt))
     for name, spacing in spacings:
         if dt > spacing * (1 + 1e-9):
-            raise refuse("numerics.dt", f"a step of {dt:g} is longer than the sample spacing "
-                                        f"{name} = {spacing:.4g}; use numerics.dt <= {spacing:.4g}")
+            raise refuse(
+                "numerics.dt",
+                f"a step of {dt:g} is longer than the sample spacing "
+                f"{name} = {spacing:.4g}; use numerics.dt <= {spacing:.4g}",
+            )
     strain = rate * dt
     m = config.model
     soft = m.F_y_slide < m.F_y
@@ -350,29 +395,41 @@ def _dt_warnings(config, refuse) -> list[str]:
     if soft:
         good = min(good, SOFT_SLIDE_ACCURATE_DT)
     if strain >= REFUSED_STRAIN_PER_STEP * (1 - 1e-9):
-        raise refuse("numerics.dt",
-                     f"compress.rate x numerics.dt = {strain:.3g} strain per step is at or above "
-                     f"{REFUSED_STRAIN_PER_STEP:g}, where sigma_c is measured 29 % (d/d0 = 0.5) "
-                     f"to 79 % (0.3) high (docs/model.md); use numerics.dt <= {good:g}")
+        raise refuse(
+            "numerics.dt",
+            f"compress.rate x numerics.dt = {strain:.3g} strain per step is at or above "
+            f"{REFUSED_STRAIN_PER_STEP:g}, where sigma_c is measured 29 % (d/d0 = 0.5) "
+            f"to 79 % (0.3) high (docs/model.md); use numerics.dt <= {good:g}",
+        )
     if soft and dt >= SOFT_SLIDE_REFUSED_DT * (1 - 1e-9):
-        raise refuse("numerics.dt",
-                     f"a step of {dt:g} with model.F_y_slide = {m.F_y_slide:g} below model.F_y = "
-                     f"{m.F_y:g} (soft sliding) gives sigma_c "
-                     f"{_interpolate(SOFT_SLIDE_ERRORS[0.5], dt)} high at d/d0 = 0.5 "
-                     f"(measured at compress.rate = 0.01, docs/model.md); use numerics.dt <= {good:g}")
+        raise refuse(
+            "numerics.dt",
+            f"a step of {dt:g} with model.F_y_slide = {m.F_y_slide:g} below model.F_y = "
+            f"{m.F_y:g} (soft sliding) gives sigma_c "
+            f"{_interpolate(SOFT_SLIDE_ERRORS[0.5], dt)} high at d/d0 = 0.5 "
+            f"(measured at compress.rate = 0.01, docs/model.md); use numerics.dt <= {good:g}",
+        )
     if soft and dt > SOFT_SLIDE_ACCURATE_DT * (1 + 1e-9):
-        return [(f"numerics.dt: a step of {dt:g} with model.F_y_slide = {m.F_y_slide:g} below "
-                 f"model.F_y = {m.F_y:g} (soft sliding) is not converged: expect sigma_c at "
-                 f"d/d0 = 0.5 up to {_interpolate(SOFT_SLIDE_ERRORS[0.5], dt)} high (measured at "
-                 f"compress.rate = 0.01, the worst of 1e-3, 1e-2 and 1e-1; docs/model.md); "
-                 f"numerics.dt = {good:g} is accurate")]
+        return [
+            (
+                f"numerics.dt: a step of {dt:g} with model.F_y_slide = {m.F_y_slide:g} below "
+                f"model.F_y = {m.F_y:g} (soft sliding) is not converged: expect sigma_c at "
+                f"d/d0 = 0.5 up to {_interpolate(SOFT_SLIDE_ERRORS[0.5], dt)} high (measured at "
+                f"compress.rate = 0.01, the worst of 1e-3, 1e-2 and 1e-1; docs/model.md); "
+                f"numerics.dt = {good:g} is accurate"
+            )
+        ]
     if strain > ACCURATE_STRAIN_PER_STEP * (1 + 1e-9):
-        return [(f"numerics.dt: compress.rate x numerics.dt = {strain:.3g} strain per step is "
-                 f"above {ACCURATE_STRAIN_PER_STEP:g}, the accurate range: expect sigma_c "
-                 f"{_interpolate(LITERAL_ERRORS[0.5], strain)} high at d/d0 = 0.5 and "
-                 f"{_interpolate(LITERAL_ERRORS[0.3], strain)} at 0.3"
-                 f"{' (more with soft sliding)' if soft else ''} (docs/model.md); numerics.dt = "
-                 f"{good:g} is accurate at this rate")]
+        return [
+            (
+                f"numerics.dt: compress.rate x numerics.dt = {strain:.3g} strain per step is "
+                f"above {ACCURATE_STRAIN_PER_STEP:g}, the accurate range: expect sigma_c "
+                f"{_interpolate(LITERAL_ERRORS[0.5], strain)} high at d/d0 = 0.5 and "
+                f"{_interpolate(LITERAL_ERRORS[0.3], strain)} at 0.3"
+                f"{' (more with soft sliding)' if soft else ''} (docs/model.md); numerics.dt = "
+                f"{good:g} is accurate at this rate"
+            )
+        ]
     return []
 
 
@@ -380,8 +437,8 @@ def _nice_dt(limit: float) -> float:
     """The largest 1-2-5 value at most ``limit``."""
     e = math.floor(math.log10(limit))
     for mant in (5, 2, 1):
-        if mant * 10.0 ** e <= limit * (1 + 1e-9):
-            return float(f"{mant * 10.0 ** e:.1g}")
+        if mant * 10.0**e <= limit * (1 + 1e-9):
+            return float(f"{mant * 10.0**e:.1g}")
     return float(f"{5 * 10.0 ** (e - 1):.1g}")
 
 
@@ -413,18 +470,24 @@ def _snapshot_warnings(config) -> list[str]:
             # d = d_final is the final snapshot, d = 1 the relaxed one: nothing is lost
             if math.isclose(d, d_final, rel_tol=1e-9) or math.isclose(d, 1.0, rel_tol=1e-9):
                 continue
-            out.append(f"output.snapshots: d/d0 = {d:g} is below compress.d_final = {d_final:g}; "
-                       f"the compression never reaches it, so it is not written")
+            out.append(
+                f"output.snapshots: d/d0 = {d:g} is below compress.d_final = {d_final:g}; "
+                f"the compression never reaches it, so it is not written"
+            )
         elif why == "start":
-            out.append(f"output.snapshots: d/d0 = {d:g} is less than half a compression step "
-                       f"(dt = {dt:.4g}) from d/d0 = 1, so it is not written (the relaxed "
-                       f"snapshot is the state there); a smaller numerics.dt places it")
+            out.append(
+                f"output.snapshots: d/d0 = {d:g} is less than half a compression step "
+                f"(dt = {dt:.4g}) from d/d0 = 1, so it is not written (the relaxed "
+                f"snapshot is the state there); a smaller numerics.dt places it"
+            )
         elif other == d:
             out.append(f"output.snapshots: d/d0 = {d:g} is given twice; it is written once")
         else:
-            out.append(f"output.snapshots: d/d0 = {d:g} and {other:g} fall on the same "
-                       f"compression step (dt = {dt:.4g}); only d/d0 = {other:g} is written; "
-                       f"a smaller numerics.dt separates them")
+            out.append(
+                f"output.snapshots: d/d0 = {d:g} and {other:g} fall on the same "
+                f"compression step (dt = {dt:.4g}); only d/d0 = {other:g} is written; "
+                f"a smaller numerics.dt separates them"
+            )
     return out
 
 
@@ -439,11 +502,17 @@ def report(config, available: float | None = None) -> list[str]:
     if available is None:
         available = available_memory()
     room = "" if available is None else f" of {_bytes(available)} available"
-    return [(f"estimate: {_count(est.fibers)} fibers, {_count(est.slip_links)} slip-links, "
-             f"{_count(est.strands)} strands (before relaxation)"),
-            f"estimate: ~{_bytes(est.peak_bytes)} peak memory{room}",
-            (f"estimate: <= {_count(est.steps)} steps, {est.node_steps:.3g} node-steps, "
-             f"~{_duration(est.cpu_seconds)} on one core")]
+    return [
+        (
+            f"estimate: {_count(est.fibers)} fibers, {_count(est.slip_links)} slip-links, "
+            f"{_count(est.strands)} strands (before relaxation)"
+        ),
+        f"estimate: ~{_bytes(est.peak_bytes)} peak memory{room}",
+        (
+            f"estimate: <= {_count(est.steps)} steps, {est.node_steps:.3g} node-steps, "
+            f"~{_duration(est.cpu_seconds)} on one core"
+        ),
+    ]
 
 
 def _count(x: float) -> str:
@@ -451,7 +520,13 @@ def _count(x: float) -> str:
 
 
 def _bytes(n: float) -> str:
-    for unit, size in (("EiB", 2**60), ("PiB", 2**50), ("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20)):
+    for unit, size in (
+        ("EiB", 2**60),
+        ("PiB", 2**50),
+        ("TiB", 2**40),
+        ("GiB", 2**30),
+        ("MiB", 2**20),
+    ):
         if n >= size:
             return f"{n / size:.3g} {unit}"
     return f"{n / 2**10:.3g} KiB"
@@ -474,4 +549,4 @@ def _round_up(x: float) -> str:
     if x <= 0 or not math.isfinite(x):
         return f"{x:g}"
     e = math.floor(math.log10(x)) - 1
-    return f"{math.ceil(x / 10.0 ** e - 1e-9) * 10.0 ** e:g}"
+    return f"{math.ceil(x / 10.0**e - 1e-9) * 10.0**e:g}"

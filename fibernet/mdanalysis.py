@@ -66,8 +66,10 @@ def _mda_reader():
         ``ts.data["id"]``, the slip-link id of each row.
         """
 
-        _unit_translation = {kind: _Units(table, _REDUCED_UNITS.get(kind, ()))
-                             for kind, table in H5MDReader._unit_translation.items()}
+        _unit_translation = {
+            kind: _Units(table, _REDUCED_UNITS.get(kind, ()))
+            for kind, table in H5MDReader._unit_translation.items()
+        }
 
         def __init__(self, filename, convert_units=False, **kwargs):
             super().__init__(filename, convert_units=convert_units, **kwargs)

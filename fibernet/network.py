@@ -19,6 +19,7 @@ Fibers ``f``:
 Capacity grows in Python between kernel calls (amortised doubling), never inside a kernel.
 Kernels see the arrays as one record, :meth:`Network.arrays`.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -51,7 +52,9 @@ class Network:
 
     # ---- construction -------------------------------------------------------
     @classmethod
-    def empty(cls, n_fibers: int, node_capacity: int, z_capacity: int, edges, n_t: float) -> Network:
+    def empty(
+        cls, n_fibers: int, node_capacity: int, z_capacity: int, edges, n_t: float
+    ) -> Network:
         nc = max(int(node_capacity), 1)
         zc = max(int(z_capacity), 2)
         fn = np.zeros((n_fibers, zc + 1))
@@ -205,7 +208,9 @@ class Network:
         return np.stack([self.fn[:, 0], right], axis=1)
 
     def copy(self) -> Network:
-        return Network(**{k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()})
+        return Network(
+            **{k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()}
+        )
 
     # ---- invariants ------------------------------------------------------------------
     def check(self, n_min: float = 0.0, rtol: float = 1e-9) -> None:
@@ -236,7 +241,9 @@ class Network:
                 raise InvariantError("fiber slot does not hold the node that records it")
         total_slots = int(self.Z.sum())
         if total_slots != 2 * alive.size:
-            raise InvariantError(f"{total_slots} fiber slots for {alive.size} nodes (expected 2 per node)")
+            raise InvariantError(
+                f"{total_slots} fiber slots for {alive.size} nodes (expected 2 per node)"
+            )
         zc = self.z_capacity
         used = np.arange(zc)[None, :] < self.Z[:, None]
         ids = self.fib_nodes[used]
@@ -257,8 +264,11 @@ class Network:
         if np.any(self.fimg[:, 0]) or np.any(self.fimg[np.arange(nf), self.Z]):
             raise InvariantError("dangling end with a non-zero image vector")
         tags = self.node_tag[alive]
-        if (np.any(tags < 0) or np.any(tags >= self.meta[NEXT_TAG])
-                or np.unique(tags).size != tags.size):
+        if (
+            np.any(tags < 0)
+            or np.any(tags >= self.meta[NEXT_TAG])
+            or np.unique(tags).size != tags.size
+        ):
             raise InvariantError("live slip-links without distinct tags below the next tag")
         dead = np.setdiff1d(np.arange(self.meta[USED]), alive)
         free = self.free_nodes[: self.meta[FREE]]

@@ -2,6 +2,7 @@
 
 Stress unit: energy per volume, k_e r0^2/n0 / r0^3. Tension positive.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -9,6 +9,7 @@ here decide from what lies there: resume a checkpoint that is this output's own
 (:func:`is_empty_start`), refuse names the directory cannot hold
 (:func:`check_names`). The promises they keep: ``docs/reliability.md``.
 """
+
 from __future__ import annotations
 
 import os
@@ -100,8 +101,10 @@ def check_belongs(found, out: str, data: dict | None) -> None:
     own = meta.get("output", meta["data_file"])
     allowed = (name, os.path.basename(partial_path(out)))
     if own != name or meta["data_file"] not in allowed:
-        raise ckpt.ForeignCheckpoint(f"{cpath} is the checkpoint of {own}, not of {name} (renamed or "
-                               f"copied?); move it back beside {own} or remove it")
+        raise ckpt.ForeignCheckpoint(
+            f"{cpath} is the checkpoint of {own}, not of {name} (renamed or "
+            f"copied?); move it back beside {own} or remove it"
+        )
     target = os.path.join(os.path.dirname(os.path.abspath(out)), meta["data_file"])
     if target != os.path.abspath(out):
         try:
@@ -111,10 +114,12 @@ def check_belongs(found, out: str, data: dict | None) -> None:
     if data is None:
         return
     if data["attrs"].get("run_id") != meta["run_id"] or data["config_toml"] != found.config_toml:
-        raise ckpt.ForeignCheckpoint(f"{cpath} belongs to another run than {target} (run id "
-                               f"{meta['run_id'][:8]}, the file's "
-                               f"{str(data['attrs'].get('run_id', 'none'))[:8]}); remove the "
-                               f"checkpoint or choose another output")
+        raise ckpt.ForeignCheckpoint(
+            f"{cpath} belongs to another run than {target} (run id "
+            f"{meta['run_id'][:8]}, the file's "
+            f"{str(data['attrs'].get('run_id', 'none'))[:8]}); remove the "
+            f"checkpoint or choose another output"
+        )
 
 
 def same_config(stored_toml: str, config, out: str, source: str) -> None:
@@ -124,8 +129,10 @@ def same_config(stored_toml: str, config, out: str, source: str) -> None:
     changes = ckpt.config_changes(stored, config)
     if changes:
         shown = "; ".join(changes[:5]) + ("; ..." if len(changes) > 5 else "")
-        raise ckpt.ResumeError(f"cannot resume {out}: the config differs from the one in {source} "
-                               f"({shown}); only {', '.join(RESULT_NEUTRAL_KEYS)} may change")
+        raise ckpt.ResumeError(
+            f"cannot resume {out}: the config differs from the one in {source} "
+            f"({shown}); only {', '.join(RESULT_NEUTRAL_KEYS)} may change"
+        )
 
 
 def is_empty_start(out: str, *, owned: bool = False) -> bool:
@@ -154,15 +161,20 @@ def check_new_run(out: str) -> str | None:
     """
     cpath = ckpt.path_for(out)
     if os.path.lexists(cpath) and not is_complete(out):
-        raise ckpt.CheckpointError(f"{cpath} holds a checkpoint of an unfinished run of {out}; "
-                                   f"use --resume to continue it or --overwrite to start over")
+        raise ckpt.CheckpointError(
+            f"{cpath} holds a checkpoint of an unfinished run of {out}; "
+            f"use --resume to continue it or --overwrite to start over"
+        )
     if not os.path.lexists(out):
         return None
     if not is_empty_start(out):
-        raise OutputError(f"output file {out} exists; use --overwrite to replace it or -o to "
-                          f"choose another")
-    return (f"{out} holds no sample of an earlier run that stopped before its first checkpoint; "
-            f"replacing it")
+        raise OutputError(
+            f"output file {out} exists; use --overwrite to replace it or -o to choose another"
+        )
+    return (
+        f"{out} holds no sample of an earlier run that stopped before its first checkpoint; "
+        f"replacing it"
+    )
 
 
 def check_names(out: str) -> None:
@@ -179,9 +191,13 @@ def check_names(out: str) -> None:
         limit = os.pathconf(d, "PC_NAME_MAX")
     except (OSError, ValueError):
         limit = 255
-    longest = max(len(os.fsencode(os.path.basename(p))) for p in
-                  (ckpt.path_for(out) + ".tmp", partial_path(out), guard.lock_path(out)))
+    longest = max(
+        len(os.fsencode(os.path.basename(p)))
+        for p in (ckpt.path_for(out) + ".tmp", partial_path(out), guard.lock_path(out))
+    )
     if longest > limit:
-        raise OutputError(f"{out}: file name too long for its checkpoint {os.path.basename(out)}"
-                          f".ckpt.tmp (at most {limit} bytes in this directory; shorten the name "
-                          f"by {longest - limit})")
+        raise OutputError(
+            f"{out}: file name too long for its checkpoint {os.path.basename(out)}"
+            f".ckpt.tmp (at most {limit} bytes in this directory; shorten the name "
+            f"by {longest - limit})"
+        )

@@ -3,6 +3,7 @@
 :func:`curves` extracts the data (no matplotlib needed); :func:`plot` draws and saves
 it. matplotlib is an optional extra, imported only when a figure is drawn.
 """
+
 from __future__ import annotations
 
 import glob
@@ -129,11 +130,15 @@ def van_wyk_curve(first: tuple[str, np.ndarray, np.ndarray], match: float = VAN_
     order = np.argsort(d)
     y_match = float(np.interp(match, d[order], y[order]))
     if not y_match > 0:
-        raise PlotError(f"--van-wyk: the first curve ({label}) has sigma_c = {y_match:.3g} "
-                        f"at d/d0 = {match}; cannot scale to it")
+        raise PlotError(
+            f"--van-wyk: the first curve ({label}) has sigma_c = {y_match:.3g} "
+            f"at d/d0 = {match}; cannot scale to it"
+        )
     k = y_match / float(theory.van_wyk(match))
-    text = (rf"van Wyk $\sigma \propto \phi^3-\phi_0^3$, $\phi \propto d_0/d$ "
-            rf"(scaled to {label} at $d/d_0$ = {match:g})")
+    text = (
+        rf"van Wyk $\sigma \propto \phi^3-\phi_0^3$, $\phi \propto d_0/d$ "
+        rf"(scaled to {label} at $d/d_0$ = {match:g})"
+    )
     return text, d, k * theory.van_wyk(d)
 
 
@@ -142,8 +147,9 @@ def plot(paths, out, quantity: str = "sigma_c", van_wyk: bool = False):
     out = os.fspath(out)
     ext = os.path.splitext(out)[1].lower()
     if ext not in FORMATS:
-        raise PlotError(f"{out}: unsupported figure format {ext or '(none)'}; "
-                        f"use {', '.join(FORMATS)}")
+        raise PlotError(
+            f"{out}: unsupported figure format {ext or '(none)'}; use {', '.join(FORMATS)}"
+        )
     if van_wyk and quantity != "sigma_c":
         raise PlotError("--van-wyk applies to --quantity sigma_c only")
     data = curves(paths, quantity)

@@ -1,4 +1,5 @@
 """Progress reporting: a live bar on a terminal, plain log lines in batch jobs."""
+
 from __future__ import annotations
 
 import sys
@@ -39,13 +40,17 @@ class Reporter:
             self._line(resumed, final=True)
         elif self.mode != "quiet":
             n = sim.net
-            self._line(f"built {n.n_fibers} fibers, {n.n_nodes} slip-links "
-                       f"(D_c = {sim.build_info.D_c:.4g}) in a {sim.config.box.L:g}^3 box", final=True)
+            self._line(
+                f"built {n.n_fibers} fibers, {n.n_nodes} slip-links "
+                f"(D_c = {sim.build_info.D_c:.4g}) in a {sim.config.box.L:g}^3 box",
+                final=True,
+            )
         if self.mode != "quiet":
             # what the config costs in accuracy (fibernet.limits), said where the run
             # starts: after the checks that may still refuse it, so a refused command
             # stays one line, and on every resume
             from .limits import warnings
+
             for w in warnings(sim.config):
                 self._line(f"fibernet: warning: {w}", final=True)
 
@@ -75,12 +80,17 @@ class Reporter:
             width = 24
             fill = int(width * min(max(fraction, 0.0), 1.0))
             bar = "#" * fill + "." * (width - fill)
-            self._line(f"{stage:8s} [{bar}] d/d0={sim.d_over_d0:.3f} sigma_c={self.sigma_c:.4g} "
-                       f"t={sim.clock.time:.4g} ETA {_fmt_time(eta)}")
+            self._line(
+                f"{stage:8s} [{bar}] d/d0={sim.d_over_d0:.3f} sigma_c={self.sigma_c:.4g} "
+                f"t={sim.clock.time:.4g} ETA {_fmt_time(eta)}"
+            )
         elif now - self.last_print >= self.every:
-            self._line(f"[{_fmt_time(now - self.t0)}] {stage} {100 * fraction:5.1f}% "
-                       f"d/d0={sim.d_over_d0:.4f} sigma_c={self.sigma_c:.5g} nodes={sim.net.n_nodes} "
-                       f"t={sim.clock.time:.5g} ETA {_fmt_time(eta)}", final=True)
+            self._line(
+                f"[{_fmt_time(now - self.t0)}] {stage} {100 * fraction:5.1f}% "
+                f"d/d0={sim.d_over_d0:.4f} sigma_c={self.sigma_c:.5g} nodes={sim.net.n_nodes} "
+                f"t={sim.clock.time:.5g} ETA {_fmt_time(eta)}",
+                final=True,
+            )
         self.last_print = now
 
     def finish(self, sim, summary):

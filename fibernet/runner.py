@@ -6,6 +6,7 @@ through :class:`engine.Simulation`, writes samples and snapshots with
 at the safe points the engine offers. Sweeps call the same function for each point.
 What is promised when a run is stopped or fails: ``docs/reliability.md``.
 """
+
 from __future__ import annotations
 
 import os
@@ -30,8 +31,14 @@ from .ownership import check_names, is_empty_start, partial_path, resume_state
 def versions() -> dict:
     import h5py
     import numba
-    return {"fibernet": __version__, "numpy": np.__version__, "numba": numba.__version__,
-            "h5py": h5py.__version__, "python": platform.python_version()}
+
+    return {
+        "fibernet": __version__,
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "h5py": h5py.__version__,
+        "python": platform.python_version(),
+    }
 
 
 def set_threads(n: int) -> int:
@@ -39,6 +46,7 @@ def set_threads(n: int) -> int:
     count used, which is ``n`` capped at NUMBA_NUM_THREADS (numba's thread count is
     per calling thread, so this is set in the thread that runs the kernels)."""
     import numba
+
     limit = numba.config.NUMBA_NUM_THREADS
     used = limit if n <= 0 else min(n, limit)
     numba.set_num_threads(used)
@@ -54,8 +62,10 @@ class Interrupted(Exception):
         self.path = path
         self.checkpoint = checkpoint
         self.where = where
-        super().__init__(f"{_signal_name(signum)} at {where}"
-                         + (f"; checkpoint in {checkpoint}" if checkpoint else ""))
+        super().__init__(
+            f"{_signal_name(signum)} at {where}"
+            + (f"; checkpoint in {checkpoint}" if checkpoint else "")
+        )
 
 
 class Aborted(Exception):
@@ -128,7 +138,7 @@ class _Keeper:
         self.good = None
         self.sink = None
         self.last: float | None = None
-        self.written_at = ""        # `where` of the checkpoint on disk, "" before the first
+        self.written_at = ""  # `where` of the checkpoint on disk, "" before the first
         self.written_reason = ""
         # the run's thread and a hard stop from the main thread (guard.supervise) may
         # both want to write; one at a time, and the hard stop sees a finished write
@@ -138,7 +148,13 @@ class _Keeper:
         if self.stop.urgent:
             raise Aborted(self.stop.signum, self.path if self.written_at else None)
         with self.lock:
-            self.good = (sim.state(), sim._where(), sim.clock.stage, sink.n_samples, sink.n_snapshots)
+            self.good = (
+                sim.state(),
+                sim._where(),
+                sim.clock.stage,
+                sink.n_samples,
+                sink.n_snapshots,
+            )
             self.sink = sink
             now = time.monotonic()
             reason = None
@@ -162,11 +178,15 @@ class _Keeper:
         if not self.lock.acquire(timeout=30):
             return f"{self.kept()}; {again}"
         try:
-            if self.good is not None and not urgent and not (
-                    self.written_at == self.good[1] and self.written_reason.startswith("stop")):
+            if (
+                self.good is not None
+                and not urgent
+                and not (self.written_at == self.good[1] and self.written_reason.startswith("stop"))
+            ):
                 try:
-                    self.write(f"stop ({_signal_name(self.stop.signum or signal.SIGTERM)})",
-                               self.sink)
+                    self.write(
+                        f"stop ({_signal_name(self.stop.signum or signal.SIGTERM)})", self.sink
+                    )
                 except (ckpt.CheckpointError, OutputError) as e:
                     return f"{e}; {self.kept()}; {again}"
                 return f"checkpoint at {self.written_at} in {self.path}; {again}"
@@ -178,8 +198,16 @@ class _Keeper:
 
     def write(self, reason: str, sink) -> None:
         state, where, stage, n_samples, n_snaps = self.good
-        meta, arrays = ckpt.pack(self.base, state, sink.samples[:n_samples], sink.snaps[:n_snaps],
-                                 reason=reason, created=ckpt.now_text(), where=where, stage=stage)
+        meta, arrays = ckpt.pack(
+            self.base,
+            state,
+            sink.samples[:n_samples],
+            sink.snaps[:n_snaps],
+            reason=reason,
+            created=ckpt.now_text(),
+            where=where,
+            stage=stage,
+        )
         ckpt.save(self.path, meta, arrays)
         self.last = time.monotonic()
         self.written_at = where
@@ -187,10 +215,18 @@ class _Keeper:
         try:
             # no flush of its own: the file reaches disk with the next sample, so a
             # checkpoint adds no moment at which a kill could catch the file mid-write
-            self.writer.set_attr("last_checkpoint", {"where": where, "stage": stage, "reason": reason,
-                                                     "created": meta["created"], "samples": n_samples,
-                                                     "file": os.path.basename(self.path)},
-                                 flush=False)
+            self.writer.set_attr(
+                "last_checkpoint",
+                {
+                    "where": where,
+                    "stage": stage,
+                    "reason": reason,
+                    "created": meta["created"],
+                    "samples": n_samples,
+                    "file": os.path.basename(self.path),
+                },
+                flush=False,
+            )
         except OutputError:
             pass  # a note for `inspect` only; the checkpoint itself is safe
 
@@ -222,8 +258,16 @@ def _signal_name(signum: int) -> str:
 # --------------------------------------------------------------------------
 
 
-def run(config, out_path: str | os.PathLike | None = None, *, overwrite: bool = False,
-        reporter=None, command: str = "", resume: bool = False, stop: StopFlag | None = None) -> dict:
+def run(
+    config,
+    out_path: str | os.PathLike | None = None,
+    *,
+    overwrite: bool = False,
+    reporter=None,
+    command: str = "",
+    resume: bool = False,
+    stop: StopFlag | None = None,
+) -> dict:
     """Run ``config`` (a resolved :class:`fibernet.config.Config`) and write ``out_path``.
 
     Returns a summary: counts after relaxation, the final sample, wall time, path.
@@ -244,9 +288,11 @@ def run(config, out_path: str | os.PathLike | None = None, *, overwrite: bool = 
     """
     used = set_threads(config.numerics.threads)
     if config.numerics.threads > used and reporter is not None and hasattr(reporter, "warn"):
-        reporter.warn(f"numerics.threads = {config.numerics.threads} is more than the {used} "
-                      f"threads numba may use here (NUMBA_NUM_THREADS or the cores); running on "
-                      f"{used}")
+        reporter.warn(
+            f"numerics.threads = {config.numerics.threads} is more than the {used} "
+            f"threads numba may use here (NUMBA_NUM_THREADS or the cores); running on "
+            f"{used}"
+        )
     t0 = time.perf_counter()
     stop = stop if stop is not None else StopFlag()
     if out_path is None:
@@ -270,8 +316,16 @@ def run(config, out_path: str | os.PathLike | None = None, *, overwrite: bool = 
         raise OutputError(str(e)) from None
     release = stop.on_abort(lambda urgent: lock.release())
     try:
-        return _run_owned(config, out, overwrite=overwrite, reporter=reporter, command=command,
-                          resume=resume, stop=stop, t0=t0)
+        return _run_owned(
+            config,
+            out,
+            overwrite=overwrite,
+            reporter=reporter,
+            command=command,
+            resume=resume,
+            stop=stop,
+            t0=t0,
+        )
     finally:
         stop.forget(release)
         lock.release()
@@ -312,9 +366,15 @@ def _run_owned(config, out, *, overwrite, reporter, command, resume, stop, t0) -
     sim = _build(config, stop)
 
     vers = versions()
-    writer = Writer(write_path, config_toml=config.to_toml(), seed=config.seed,
-                    versions=vers, creator_version=__version__, overwrite=True,
-                    command=command)
+    writer = Writer(
+        write_path,
+        config_toml=config.to_toml(),
+        seed=config.seed,
+        versions=vers,
+        creator_version=__version__,
+        overwrite=True,
+        command=command,
+    )
     keeper = None
 
     def remove_if_empty(urgent):
@@ -329,20 +389,39 @@ def _run_owned(config, out, *, overwrite, reporter, command, resume, stop, t0) -
         try:
             run_id = uuid.uuid4().hex
             writer.set_attr("run_id", run_id)
-            base = {"run_id": run_id, "config_toml": config.to_toml(), "seed": config.seed,
-                    "command": command, "versions": vers, "fibernet": __version__,
-                    "code": ckpt.code_digest(), "data_file": os.path.basename(write_path),
-                    "output": os.path.basename(out), "resumes": []}
-            keeper = _Keeper(ckpt.path_for(out), out, base, config.output.checkpoint_every, stop,
-                             writer)
+            base = {
+                "run_id": run_id,
+                "config_toml": config.to_toml(),
+                "seed": config.seed,
+                "command": command,
+                "versions": vers,
+                "fibernet": __version__,
+                "code": ckpt.code_digest(),
+                "data_file": os.path.basename(write_path),
+                "output": os.path.basename(out),
+                "resumes": [],
+            }
+            keeper = _Keeper(
+                ckpt.path_for(out), out, base, config.output.checkpoint_every, stop, writer
+            )
             sink = WriterSink(writer, reporter, keeper)
             if reporter:
                 reporter.start(sim)
         except BaseException:
             remove_if_empty(True)
             raise
-        return _execute(sim, sink, keeper, writer, out, write_path, reporter, t0, stop=stop,
-                        on_failure=remove_if_empty)
+        return _execute(
+            sim,
+            sink,
+            keeper,
+            writer,
+            out,
+            write_path,
+            reporter,
+            t0,
+            stop=stop,
+            on_failure=remove_if_empty,
+        )
     finally:
         stop.forget(cleanup)
 
@@ -357,51 +436,96 @@ def _resume(config, out, found, *, reporter, command, stop):
         sim = Simulation.from_state(config, meta["sim"], found.sim_arrays())
         samples, snaps = found.samples(), found.snapshots()
     except (ValueError, KeyError, TypeError) as e:
-        raise ckpt.ResumeError(f"{found.path}: checkpoint does not fit this fibernet "
-                               f"({one_line(e)})") from None
+        raise ckpt.ResumeError(
+            f"{found.path}: checkpoint does not fit this fibernet ({one_line(e)})"
+        ) from None
     # check_belongs made sure this is OUT or its .partial, written by this run
     write_path = os.path.join(os.path.dirname(os.path.abspath(out)), meta["data_file"])
     # The file is rebuilt from the checkpoint rather than cut back: whatever a kill
     # left in it (a half-flushed sample, damaged metadata) then cannot matter.
-    writer = Writer(write_path, config_toml=meta["config_toml"], seed=meta["seed"],
-                    versions=meta["versions"], creator_version=__version__, overwrite=True,
-                    command=meta["command"])
+    writer = Writer(
+        write_path,
+        config_toml=meta["config_toml"],
+        seed=meta["seed"],
+        versions=meta["versions"],
+        creator_version=__version__,
+        overwrite=True,
+        command=meta["command"],
+    )
     try:
         writer.set_attr("run_id", meta["run_id"])
         for step, t, s in samples:
             writer.append_sample(step, t, s, flush=False)
         for snap in snaps:
             writer.write_snapshot(**snap, flush=False)
-        resumes = list(meta.get("resumes", [])) + [{
-            "command": command or " ".join(sys.argv), "date": ckpt.now_text(), "at": found.where,
-            "checkpoint_reason": meta.get("reason", ""), "versions": versions(),
-            "code_changed": meta.get("code") != ckpt.code_digest()}]
+        resumes = list(meta.get("resumes", [])) + [
+            {
+                "command": command or " ".join(sys.argv),
+                "date": ckpt.now_text(),
+                "at": found.where,
+                "checkpoint_reason": meta.get("reason", ""),
+                "versions": versions(),
+                "code_changed": meta.get("code") != ckpt.code_digest(),
+            }
+        ]
         writer.set_attr("resumes", resumes)
-        base = {k: meta[k] for k in ("run_id", "config_toml", "seed", "command", "versions",
-                                     "fibernet", "code", "data_file", "output") if k in meta}
+        base = {
+            k: meta[k]
+            for k in (
+                "run_id",
+                "config_toml",
+                "seed",
+                "command",
+                "versions",
+                "fibernet",
+                "code",
+                "data_file",
+                "output",
+            )
+            if k in meta
+        }
         base.update(resumes=resumes, code=ckpt.code_digest())
-        keeper = _Keeper(ckpt.path_for(out), out, base, config.output.checkpoint_every, stop, writer)
+        keeper = _Keeper(
+            ckpt.path_for(out), out, base, config.output.checkpoint_every, stop, writer
+        )
         keeper.written_at = found.where
         sink = WriterSink(writer, reporter, keeper)
         sink.samples = list(samples)
         sink.snaps = list(snaps)
         sink.n_samples, sink.n_snapshots = len(samples), len(snaps)
         if reporter:
-            reporter.start(sim, resumed=f"resumed {out} at {found.where} ({sim.pos.phase}) "
-                                        f"from {found.path}")
+            reporter.start(
+                sim, resumed=f"resumed {out} at {found.where} ({sim.pos.phase}) from {found.path}"
+            )
             if samples:
                 reporter.sample(sim, samples[-1][2])
     except BaseException:
         _close_quietly(writer)
         raise
-    return _execute(sim, sink, keeper, writer, out, write_path, reporter, t0, sim_wall=True,
-                    stop=stop)
+    return _execute(
+        sim, sink, keeper, writer, out, write_path, reporter, t0, sim_wall=True, stop=stop
+    )
 
 
-_SUMMARY_KEYS = ("fibers", "initial_contacts", "D_c", "relaxed_nodes", "relaxed_Z_mean",
-                 "relaxed_sigma_c", "relaxed_stress", "relax_time", "relax_settled",
-                 "final_d_over_d0", "final_sigma_c", "final_nodes", "final_Z_mean", "steps",
-                 "samples", "snapshots", "wall_time")
+_SUMMARY_KEYS = (
+    "fibers",
+    "initial_contacts",
+    "D_c",
+    "relaxed_nodes",
+    "relaxed_Z_mean",
+    "relaxed_sigma_c",
+    "relaxed_stress",
+    "relax_time",
+    "relax_settled",
+    "final_d_over_d0",
+    "final_sigma_c",
+    "final_nodes",
+    "final_Z_mean",
+    "steps",
+    "samples",
+    "snapshots",
+    "wall_time",
+)
 
 
 def _summary(sim, sink, path, wall) -> dict:
@@ -428,8 +552,20 @@ def _summary(sim, sink, path, wall) -> dict:
     }
 
 
-def _execute(sim, sink, keeper, writer, out, write_path, reporter, t0, sim_wall=False, *,
-             stop: StopFlag, on_failure=None) -> dict:
+def _execute(
+    sim,
+    sink,
+    keeper,
+    writer,
+    out,
+    write_path,
+    reporter,
+    t0,
+    sim_wall=False,
+    *,
+    stop: StopFlag,
+    on_failure=None,
+) -> dict:
     abort = stop.on_abort(keeper.on_abort)
     try:
         try:
@@ -485,8 +621,10 @@ def _verify(write_path: str, out: str, keeper: _Keeper, sink: WriterSink) -> Non
     except OutputError as e:
         problem = str(e)
     if problem:
-        raise OutputError(f"{write_path} was damaged while this run wrote it ({problem}); "
-                          f"{keeper.kept()}; rebuild it with: fibernet resume {out}")
+        raise OutputError(
+            f"{write_path} was damaged while this run wrote it ({problem}); "
+            f"{keeper.kept()}; rebuild it with: fibernet resume {out}"
+        )
 
 
 def _remove_quietly(path: str) -> None:

@@ -8,6 +8,7 @@ the documentation (``docs/output.md``'s tables, regenerated with
 ``python -m fibernet.vocabulary docs/output.md``). Nothing here imports the rest of
 fibernet, so any module may import it.
 """
+
 from __future__ import annotations
 
 import enum
@@ -16,8 +17,18 @@ import sys
 from dataclasses import dataclass
 from typing import NamedTuple
 
-__all__ = ["Stage", "STAGES", "Unit", "UNITS", "Observable", "OBSERVABLES", "DIAGNOSTICS",
-           "observable", "ordered", "column_names"]
+__all__ = [
+    "Stage",
+    "STAGES",
+    "Unit",
+    "UNITS",
+    "Observable",
+    "OBSERVABLES",
+    "DIAGNOSTICS",
+    "observable",
+    "ordered",
+    "column_names",
+]
 
 
 # --------------------------------------------------------------------------
@@ -59,12 +70,14 @@ class Unit(NamedTuple):
 # reference parameters k_e, zeta, r0 and n0 of the config.
 UNITS: dict[str, Unit] = {
     "length": Unit("r0", r"$r_0$", "reference strand length"),
-    "time": Unit("zeta n0/k_e", r"$\zeta n_0/k_e$",
-                 "friction `zeta`, fiber fraction `n0`, spring `k_e`"),
+    "time": Unit(
+        "zeta n0/k_e", r"$\zeta n_0/k_e$", "friction `zeta`, fiber fraction `n0`, spring `k_e`"
+    ),
     "fraction": Unit("n0", r"$n_0$", "reference fiber fraction of a strand"),
     "energy": Unit("k_e r0^2/n0", r"$k_e r_0^2/n_0$"),
-    "stress": Unit("k_e/(n0 r0)", r"$k_e/(n_0 r_0)$",
-                   "energy per volume, `k_e r0^2/n0` per `r0^3`"),
+    "stress": Unit(
+        "k_e/(n0 r0)", r"$k_e/(n_0 r_0)$", "energy per volume, `k_e r0^2/n0` per `r0^3`"
+    ),
     "force": Unit("k_e r0/n0", r"$k_e r_0/n_0$"),
     "rate": Unit("k_e/(zeta n0)", r"$k_e/(\zeta n_0)$", "strain per unit time"),
     "density": Unit("r0^-3", r"$r_0^{-3}$", "per unit volume"),
@@ -107,23 +120,28 @@ class Observable:
 # (engine.Simulation.sample), the writer stores each with its unit and description.
 OBSERVABLES: dict[str, Observable] = {
     "stage": Observable(
-        DIMENSIONLESS,
-        "protocol stage: " + ", ".join(f"{int(s)} {s.label}" for s in Stage)),
+        DIMENSIONLESS, "protocol stage: " + ", ".join(f"{int(s)} {s.label}" for s in Stage)
+    ),
     "d_over_d0": Observable(
         DIMENSIONLESS,
-        "box length along the compression axis over its value at the start of compression"),
-    "edges": Observable(LENGTH, "box edge lengths (x, y, z) of the orthorhombic periodic box",
-                        "(3,)"),
+        "box length along the compression axis over its value at the start of compression",
+    ),
+    "edges": Observable(
+        LENGTH, "box edge lengths (x, y, z) of the orthorhombic periodic box", "(3,)"
+    ),
     "stress": Observable(
         STRESS,
         "stress tensor sigma_ab of the network, energy per volume (k_e r0^2/n0 per r0^3)",
-        "(3, 3)"),
+        "(3, 3)",
+    ),
     "sigma_c": Observable(
         STRESS,
         "compressive stress along the compression axis, positive in compression "
-        "(k_e r0^2/n0 per r0^3)"),
+        "(k_e r0^2/n0 per r0^3)",
+    ),
     "energy_stretch": Observable(
-        ENERGY, "total stretching (spring) energy of all strands and dangling ends"),
+        ENERGY, "total stretching (spring) energy of all strands and dangling ends"
+    ),
     "energy_bend": Observable(ENERGY, "total bending energy of all fibers"),
     "nodes": Observable(DIMENSIONLESS, "number of slip-links (nodes)"),
     "fibers_active": Observable(DIMENSIONLESS, "number of fibers carrying at least one slip-link"),
@@ -131,11 +149,13 @@ OBSERVABLES: dict[str, Observable] = {
     "Z_hist": Observable(
         DIMENSIONLESS,
         "Z_hist[z] = number of fibers with z slip-links; the last bin counts that many or more",
-        "(B,)"),
+        "(B,)",
+    ),
     "removals": Observable(DIMENSIONLESS, "slip-links removed since the previous sample"),
     "creations": Observable(DIMENSIONLESS, "slip-links created since the previous sample"),
     "rejected": Observable(
-        DIMENSIONLESS, "rejected slip-link creation/removal attempts since the previous sample"),
+        DIMENSIONLESS, "rejected slip-link creation/removal attempts since the previous sample"
+    ),
     "wall_time": Observable(WALL, "wall-clock seconds since the start of the run"),
     "dt": Observable(TIME, "integration time step in use at this sample"),
 }
@@ -147,14 +167,17 @@ DIAGNOSTICS: dict[str, Observable] = {
     "unmatched": Observable(
         DIMENSIONLESS,
         "slip-link creation attempts since the previous sample that found no strand within "
-        "the cutoff"),
+        "the cutoff",
+    ),
     "sliding_fraction": Observable(
         DIMENSIONLESS,
         "fraction of the 2 x nodes (slip-link, fiber) contacts whose fiber slid in the last "
-        "time step"),
+        "time step",
+    ),
     "yield_fraction": Observable(
         DIMENSIONLESS,
-        "fraction of the slip-links that yielded (moved non-affinely) in the last time step"),
+        "fraction of the slip-links that yielded (moved non-affinely) in the last time step",
+    ),
 }
 
 _UNKNOWN = Observable("", "")
@@ -206,19 +229,29 @@ def _table(head: list[str], rows: list[list[str]]) -> list[str]:
 
 def markdown() -> dict[str, str]:
     """The generated tables of ``docs/output.md``: {block name: markdown}."""
-    quantities = {"length": "length", "time": "time", "fraction": "fiber fraction n",
-                  "energy": "energy", "stress": "stress", "dimensionless": "dimensionless",
-                  "wall": "wall-clock time"}
-    units = _table(["quantity", "unit string", "meaning"],
-                   [[q, f"`{UNITS[k].text}`", UNITS[k].meaning] for k, q in quantities.items()])
+    quantities = {
+        "length": "length",
+        "time": "time",
+        "fraction": "fiber fraction n",
+        "energy": "energy",
+        "stress": "stress",
+        "dimensionless": "dimensionless",
+        "wall": "wall-clock time",
+    }
+    units = _table(
+        ["quantity", "unit string", "meaning"],
+        [[q, f"`{UNITS[k].text}`", UNITS[k].meaning] for k, q in quantities.items()],
+    )
 
     def rows(table):
         return [[f"`{name}`", o.shape, o.unit, o.description] for name, o in table.items()]
 
     head = ["name", "shape", "unit", "meaning"]
-    return {"units": "\n".join(units),
-            "observables": "\n".join(_table(head, rows(OBSERVABLES))),
-            "diagnostics": "\n".join(_table(head, rows(DIAGNOSTICS)))}
+    return {
+        "units": "\n".join(units),
+        "observables": "\n".join(_table(head, rows(OBSERVABLES))),
+        "diagnostics": "\n".join(_table(head, rows(DIAGNOSTICS))),
+    }
 
 
 def regenerate(text: str) -> str:

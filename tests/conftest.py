@@ -1,4 +1,5 @@
 """Shared fixtures (the helpers they use live in ``helpers.py``)."""
+
 import os
 
 # Before numba starts its OpenMP threads (here and in every subprocess a test starts):

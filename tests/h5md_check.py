@@ -156,10 +156,16 @@ class _Checker:
             tid, space = _attr(h5md, "version")
             v = np.asarray(h5md.attrs["version"])
             if _type_class(tid) != "integer" or _is_scalar(space) or space.shape != (2,):
-                self.bad("/h5md", f"attribute 'version' must be Integer[2], got {_type_class(tid)} "
-                                  f"of shape {() if _is_scalar(space) else space.shape}")
+                self.bad(
+                    "/h5md",
+                    f"attribute 'version' must be Integer[2], got {_type_class(tid)} "
+                    f"of shape {() if _is_scalar(space) else space.shape}",
+                )
             elif tuple(int(x) for x in v) != self.expect_version:
-                self.bad("/h5md", f"version is {tuple(int(x) for x in v)}, expected {self.expect_version}")
+                self.bad(
+                    "/h5md",
+                    f"version is {tuple(int(x) for x in v)}, expected {self.expect_version}",
+                )
         for group, names in (("author", ("name",)), ("creator", ("name", "version"))):
             g = h5md.get(group)
             if not isinstance(g, h5py.Group):
@@ -171,7 +177,10 @@ class _Checker:
                 if self.fixed_string(g, "email", required=True):
                     email = _text(g.attrs["email"])
                     if not re.fullmatch(r"[^@\s]+@[^@\s]+\.[^@\s]+", email):
-                        self.bad(g.name, f"attribute 'email' {email!r} is not of the form email@domain.tld")
+                        self.bad(
+                            g.name,
+                            f"attribute 'email' {email!r} is not of the form email@domain.tld",
+                        )
         modules = h5md.get("modules")
         if modules is not None:
             if not isinstance(modules, h5py.Group):
@@ -194,8 +203,12 @@ class _Checker:
                     self.bad(units.name, "attribute 'system' missing (units module)")
                 else:
                     tid, space = _attr(units, "system")
-                    if not (_type_class(tid) == "string" and tid.is_variable_str() and _is_scalar(space)):
-                        self.bad(units.name, "attribute 'system' must be a scalar variable-length string")
+                    if not (
+                        _type_class(tid) == "string" and tid.is_variable_str() and _is_scalar(space)
+                    ):
+                        self.bad(
+                            units.name, "attribute 'system' must be a scalar variable-length string"
+                        )
 
     def fixed_string(self, obj, name: str, required: bool) -> bool:
         if name not in obj.attrs:
@@ -207,10 +220,15 @@ class _Checker:
             self.bad(obj.name, f"attribute '{name}' must be a string, got {_type_class(tid)}")
             return False
         if tid.is_variable_str():
-            self.bad(obj.name, f"attribute '{name}' must be a fixed-length string, got variable-length")
+            self.bad(
+                obj.name, f"attribute '{name}' must be a fixed-length string, got variable-length"
+            )
             return False
         if not _is_scalar(space):
-            self.bad(obj.name, f"attribute '{name}' must have a scalar dataspace, got shape {space.shape}")
+            self.bad(
+                obj.name,
+                f"attribute '{name}' must have a scalar dataspace, got shape {space.shape}",
+            )
             return False
         return True
 
@@ -221,13 +239,18 @@ class _Checker:
         if isinstance(obj, h5py.Dataset):
             self.value_type(obj, obj.name, classes)
             if item_rank is not None and obj.ndim != item_rank:
-                self.bad(obj.name, f"time-independent element must have rank {item_rank}, got {obj.ndim}")
+                self.bad(
+                    obj.name, f"time-independent element must have rank {item_rank}, got {obj.ndim}"
+                )
             return {"td": False, "value": obj, "n": None}
         g = obj
         ok = True
         for name in ("step", "value"):
             if not isinstance(g.get(name), h5py.Dataset):
-                self.bad(g.name, f"time-dependent element lacks the '{name}' dataset (Time-dependent data)")
+                self.bad(
+                    g.name,
+                    f"time-dependent element lacks the '{name}' dataset (Time-dependent data)",
+                )
                 ok = False
         if "time" in g and not isinstance(g["time"], h5py.Dataset):
             self.bad(g.name, "'time' must be a dataset")
@@ -240,23 +263,37 @@ class _Checker:
             self.bad(value.name, "value must have a [variable] first dimension, got a scalar")
             return None
         if value.maxshape[0] is not None:
-            self.bad(value.name, "first dimension of value must be extendible ([variable]), "
-                                 f"maxshape is {value.maxshape}")
+            self.bad(
+                value.name,
+                "first dimension of value must be extendible ([variable]), "
+                f"maxshape is {value.maxshape}",
+            )
         self.value_type(value, value.name, classes)
         if item_rank is not None and value.ndim != item_rank + 1:
-            self.bad(value.name, f"must have rank {item_rank + 1} ([variable] + item), got {value.ndim}")
+            self.bad(
+                value.name, f"must have rank {item_rank + 1} ([variable] + item), got {value.ndim}"
+            )
         if _type_class(step.id.get_type()) != "integer":
-            self.bad(step.name, f"step must be of Integer type, got {_type_class(step.id.get_type())}")
+            self.bad(
+                step.name, f"step must be of Integer type, got {_type_class(step.id.get_type())}"
+            )
         if time is not None and _type_class(time.id.get_type()) not in ("float", "integer"):
-            self.bad(time.name, f"time must be Float or Integer, got {_type_class(time.id.get_type())}")
+            self.bad(
+                time.name, f"time must be Float or Integer, got {_type_class(time.id.get_type())}"
+            )
         if step.ndim == 0:  # fixed step and time storage
             if time is not None and time.ndim != 0:
-                self.bad(time.name, "with a scalar step, time must be scalar too (fixed step and time storage)")
+                self.bad(
+                    time.name,
+                    "with a scalar step, time must be scalar too (fixed step and time storage)",
+                )
             for ds in (step,) + ((time,) if time is not None else ()):
                 if "offset" in ds.attrs:
                     tid, space = _attr(ds, "offset")
                     if not _is_scalar(space) or _type_class(tid) != _type_class(ds.id.get_type()):
-                        self.bad(ds.name, "attribute 'offset' must be a scalar of the dataset's type")
+                        self.bad(
+                            ds.name, "attribute 'offset' must be a scalar of the dataset's type"
+                        )
             return {"td": True, "value": value, "n": value.shape[0]}
         if step.ndim != 1:
             self.bad(step.name, f"step must be scalar or of rank 1, got rank {step.ndim}")
@@ -278,7 +315,9 @@ class _Checker:
             return
         cls = _type_class(ds.id.get_type())
         if cls not in classes:
-            self.bad(where, f"type must be {' or '.join(c.capitalize() for c in classes)}, got {cls}")
+            self.bad(
+                where, f"type must be {' or '.join(c.capitalize() for c in classes)}, got {cls}"
+            )
 
     # -- /particles ------------------------------------------------------
 
@@ -321,7 +360,9 @@ class _Checker:
         for name in ("step", "time"):
             if name in a or name in b:
                 if not (name in a and name in b) or a[name].id != b[name].id:
-                    self.bad(f"{a.name}/{name}", f"{what} must share '{name}' with {b.name} by hard link")
+                    self.bad(
+                        f"{a.name}/{name}", f"{what} must share '{name}' with {b.name} by hard link"
+                    )
 
     def check_box(self, box: h5py.Group, elements: dict):
         dim = None
@@ -340,23 +381,34 @@ class _Checker:
             tid, space = _attr(box, "boundary")
             if _type_class(tid) != "string" or tid.is_variable_str():
                 self.bad(box.name, "attribute 'boundary' must be of fixed-length string type")
-            if _is_scalar(space) or len(space.shape) != 1 or (dim is not None and space.shape[0] != dim):
+            if (
+                _is_scalar(space)
+                or len(space.shape) != 1
+                or (dim is not None and space.shape[0] != dim)
+            ):
                 self.bad(box.name, f"attribute 'boundary' must have rank 1 and size D = {dim}")
             else:
-                boundary = [_text(b).rstrip("\0") for b in np.asarray(box.attrs["boundary"]).tolist()]
+                boundary = [
+                    _text(b).rstrip("\0") for b in np.asarray(box.attrs["boundary"]).tolist()
+                ]
                 for b in boundary:
                     if b not in ("periodic", "none"):
                         self.bad(box.name, f"boundary value {b!r} is neither 'periodic' nor 'none'")
         edges = box.get("edges")
         if edges is None:
             if boundary is None or any(b != "none" for b in boundary):
-                self.bad(f"{box.name}/edges", "required unless every boundary is 'none' (Simulation box)")
+                self.bad(
+                    f"{box.name}/edges", "required unless every boundary is 'none' (Simulation box)"
+                )
             return dim
         el = self.element(edges, None, ("float", "integer"))
         if el is not None and dim is not None:
             shape = el["value"].shape[1:] if el["td"] else el["value"].shape
             if shape not in ((dim,), (dim, dim)):
-                self.bad(el["value"].name, f"box edges must be D or D x D with D = {dim}, got item shape {shape}")
+                self.bad(
+                    el["value"].name,
+                    f"box edges must be D or D x D with D = {dim}, got item shape {shape}",
+                )
         if el is not None and el["td"] and "position" in elements and elements["position"]["td"]:
             self.same_clock(edges, box.parent["position"], "a time-dependent box")
         return dim
@@ -375,7 +427,11 @@ class _Checker:
                 ids = ids[ids != fill]
             if np.unique(ids).size != ids.size:
                 where = ds.name + (f" frame {k}" if k is not None else "")
-                extra = "" if fill is not None else " (no fill value is defined to mark absent particles)"
+                extra = (
+                    ""
+                    if fill is not None
+                    else " (no fill value is defined to mark absent particles)"
+                )
                 self.bad(where, f"particle ids are not unique{extra}")
                 return
 
@@ -410,7 +466,9 @@ class _Checker:
                 self.bad(obj.name, "attribute 'particles_group' is not an object reference")
                 continue
             if not (isinstance(target, h5py.Group) and target.name.startswith("/particles/")):
-                self.bad(obj.name, "attribute 'particles_group' must refer to a group in /particles")
+                self.bad(
+                    obj.name, "attribute 'particles_group' must refer to a group in /particles"
+                )
 
     # -- units -----------------------------------------------------------
 
@@ -421,4 +479,6 @@ class _Checker:
         if _type_class(tid) != "string" or not _is_scalar(space):
             self.bad(obj.name, "attribute 'unit' must be a scalar string")
         elif self.vl_units and (not tid.is_variable_str() or tid.get_cset() != h5py.h5t.CSET_ASCII):
-            self.bad(obj.name, "with the units module, 'unit' must be a variable-length ASCII string")
+            self.bad(
+                obj.name, "with the units module, 'unit' must be a variable-length ASCII string"
+            )

@@ -5,6 +5,7 @@ Test modules import them as ``from helpers import ...`` (pytest puts ``tests/`` 
 ``sys.path``, rootdir-style); fixtures live in ``conftest.py``. No test module imports
 another test module or ``conftest``.
 """
+
 from __future__ import annotations
 
 import os
@@ -34,11 +35,32 @@ except ModuleNotFoundError:  # Python < 3.11
     import tomli as tomllib
 
 __all__ = [
-    "KILL_TOML", "REPO", "TINY", "all_text", "assert_one_line_error", "assert_same_run",
-    "assert_user_error", "energy", "evaluate", "fibernet_process", "invoke", "lines_of",
-    "make_writer", "params_for", "paused_process", "perturbed_network", "sample_values",
-    "small_config", "snapshot_arrays", "stderr_of", "straight_fiber", "text_lines", "tomllib",
-    "topology_pass", "write", "write_snapshot",
+    "KILL_TOML",
+    "REPO",
+    "TINY",
+    "all_text",
+    "assert_one_line_error",
+    "assert_same_run",
+    "assert_user_error",
+    "energy",
+    "evaluate",
+    "fibernet_process",
+    "invoke",
+    "lines_of",
+    "make_writer",
+    "params_for",
+    "paused_process",
+    "perturbed_network",
+    "sample_values",
+    "small_config",
+    "snapshot_arrays",
+    "stderr_of",
+    "straight_fiber",
+    "text_lines",
+    "tomllib",
+    "topology_pass",
+    "write",
+    "write_snapshot",
 ]
 
 REPO = Path(__file__).resolve().parents[1]
@@ -71,7 +93,6 @@ d_final = 0.5
 [numerics]
 dt = 0.02
 """
-
 
 
 def small_config(**over):
@@ -109,6 +130,7 @@ def write(path: Path, text: str) -> Path:
 # networks and direct kernel evaluation
 # --------------------------------------------------------------------------
 
+
 def params_for(config):
     return kparams.pack(config)
 
@@ -132,11 +154,15 @@ def topology_pass(net, p, changed=None, counters=None, hit_rows=4):
     """One topology pass on ``net`` with fresh contact-search scratch of ``hit_rows``
     hit rows per fiber; returns counters."""
     from fibernet.kernels import topology as T
+
     nf = net.n_fibers
     if counters is None:
         counters = np.zeros(T.N_COUNTERS, np.int64)
-    topo = Workspace(net).topo_scratch(counters)._replace(
-        hit_i=np.zeros((nf, hit_rows, 2), np.int32), hit_x=np.zeros((nf, hit_rows, 5)))
+    topo = (
+        Workspace(net)
+        .topo_scratch(counters)
+        ._replace(hit_i=np.zeros((nf, hit_rows, 2), np.int32), hit_x=np.zeros((nf, hit_rows, 5)))
+    )
     if changed is not None:
         topo = topo._replace(changed=changed)
     T.topology_pass(net.arrays(), p, topo)
@@ -177,9 +203,10 @@ def straight_fiber(n_nodes=4, spacing=1.3, mode="paper"):
 # output files written directly
 # --------------------------------------------------------------------------
 
+
 def make_writer(path, **kw):
     args = dict(
-        config_toml='[box]\nL = 10.0\n',
+        config_toml="[box]\nL = 10.0\n",
         seed=1234,
         versions={"fibernet": "0.1.0", "numpy": np.__version__, "h5py": h5py.__version__},
         creator_version="0.1.0",
@@ -226,13 +253,20 @@ def snapshot_arrays(n_nodes, rng, n_fibers=4):
 
 
 def write_snapshot(w, k, arrays, stage=1, label=None):
-    w.write_snapshot(10 * k, 0.5 * k, d_over_d0=1.0 - 0.1 * k, stage=stage,
-                     label=label or f"d={1.0 - 0.1 * k:.2f}", **arrays)
+    w.write_snapshot(
+        10 * k,
+        0.5 * k,
+        d_over_d0=1.0 - 0.1 * k,
+        stage=stage,
+        label=label or f"d={1.0 - 0.1 * k:.2f}",
+        **arrays,
+    )
 
 
 # --------------------------------------------------------------------------
 # the command line, in this process
 # --------------------------------------------------------------------------
+
 
 def invoke(*args: str):
     """Run the CLI in-process; exceptions are caught as the real entry point would."""
@@ -308,18 +342,40 @@ def assert_same_run(ref, path) -> None:
             assert np.array_equal(x[k], y[k]), k
     for k in a["trajectory"]:
         assert np.array_equal(a["trajectory"][k], b["trajectory"][k], equal_nan=True), k
-    for k in ("final_sigma_c", "final_nodes", "relaxed_nodes", "relaxed_sigma_c", "relax_time",
-              "relax_settled", "steps", "samples", "snapshots", "initial_contacts"):
+    for k in (
+        "final_sigma_c",
+        "final_nodes",
+        "relaxed_nodes",
+        "relaxed_sigma_c",
+        "relax_time",
+        "relax_settled",
+        "steps",
+        "samples",
+        "snapshots",
+        "initial_contacts",
+    ):
         assert a["attrs"][k] == b["attrs"][k], k
     assert a["seed"] == b["seed"]
-    assert checkpoint.config_changes(checkpoint.stored_config(a["config_toml"], "a"),
-                                     checkpoint.stored_config(b["config_toml"], "b")) == []
+    assert (
+        checkpoint.config_changes(
+            checkpoint.stored_config(a["config_toml"], "a"),
+            checkpoint.stored_config(b["config_toml"], "b"),
+        )
+        == []
+    )
 
 
 def fibernet_process(args, cwd, env=None, **kw):
     env = dict(os.environ, PYTHONPATH=str(REPO), **(env or {}))
-    return subprocess.Popen([sys.executable, "-m", "fibernet", *map(str, args)], cwd=cwd, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+    return subprocess.Popen(
+        [sys.executable, "-m", "fibernet", *map(str, args)],
+        cwd=cwd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **kw,
+    )
 
 
 def paused_process(args, cwd, pause: str, env=None, timeout=240.0, count=1, **kw):
@@ -329,9 +385,17 @@ def paused_process(args, cwd, pause: str, env=None, timeout=240.0, count=1, **kw
     marker lets every one of them go on."""
     marker = Path(cwd) / "fibernet-paused"
     arrivals = Path(tempfile.mkdtemp(prefix="fibernet-arrivals-"))  # not in cwd: tests list it
-    proc = fibernet_process(args, cwd, env=dict(env or {}, FIBERNET_PAUSE_AT=pause,
-                                                FIBERNET_PAUSE_DIR=str(cwd),
-                                                FIBERNET_PAUSE_ARRIVALS=str(arrivals)), **kw)
+    proc = fibernet_process(
+        args,
+        cwd,
+        env=dict(
+            env or {},
+            FIBERNET_PAUSE_AT=pause,
+            FIBERNET_PAUSE_DIR=str(cwd),
+            FIBERNET_PAUSE_ARRIVALS=str(arrivals),
+        ),
+        **kw,
+    )
     t0 = time.monotonic()
     while not marker.exists() or len(os.listdir(arrivals)) < count:
         if proc.poll() is not None:
@@ -342,5 +406,3 @@ def paused_process(args, cwd, pause: str, env=None, timeout=240.0, count=1, **kw
             pytest.fail(f"no pause at {pause} in {timeout} s")
         time.sleep(0.01)
     return proc, marker
-
-

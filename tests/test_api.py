@@ -63,8 +63,16 @@ def test_dataframe(res):
     df = res.to_pandas()
     assert isinstance(df, pd.DataFrame) and len(df) == res.n_samples
     assert list(df.columns[:4]) == ["step", "time", "stage", "d_over_d0"]
-    assert {"edges_x", "edges_z", "stress_xy", "stress_zz", "sigma_c", "Z_hist_0",
-            f"Z_hist_{res['Z_hist'].shape[1] - 1}", "unmatched"} <= set(df.columns)
+    assert {
+        "edges_x",
+        "edges_z",
+        "stress_xy",
+        "stress_zz",
+        "sigma_c",
+        "Z_hist_0",
+        f"Z_hist_{res['Z_hist'].shape[1] - 1}",
+        "unmatched",
+    } <= set(df.columns)
     n_cols = 2 + sum(int(np.prod(v.shape[1:])) for v in res.observables.values())
     assert df.shape[1] == n_cols and df.columns.is_unique
     np.testing.assert_array_equal(df["sigma_c"], res["sigma_c"])
@@ -76,6 +84,7 @@ def test_dataframe(res):
 
 def test_dataframe_columns_match_the_csv_export(res):
     from fibernet import export
+
     pytest.importorskip("pandas")
     want = [c for c, _, _ in export.csv_columns(res._data["observables"])]
     assert list(res.to_pandas().columns[2:]) == want
@@ -89,6 +98,7 @@ def test_dataframe_without_pandas_says_what_to_install(res, monkeypatch):
 
 def test_config(res):
     from fibernet.config import Config, config_from_dict
+
     assert isinstance(res.config, Config)
     assert res.config == config_from_dict(tomllib.loads(res.config_toml))
     assert res.config.network.n_t == 10.0 and res.config.seed == res.seed == 1
@@ -120,13 +130,15 @@ def test_snapshots_agree_with_the_raw_groups(res, quickstart_h5):
             np.testing.assert_array_equal(ids[snap.strands], sn)
             # each fiber's strands and dangling ends add up to its length n_t
             per_fiber = np.bincount(snap.fiber, weights=snap.n, minlength=snap.n_fibers)
-            np.testing.assert_allclose(per_fiber + snap.end_n.sum(axis=1), res.config.network.n_t,
-                                       rtol=1e-9)
+            np.testing.assert_allclose(
+                per_fiber + snap.end_n.sum(axis=1), res.config.network.n_t, rtol=1e-9
+            )
             # fibers with Z slip-links have Z - 1 strands
-            np.testing.assert_array_equal(np.bincount(snap.fiber, minlength=snap.n_fibers),
-                                          np.maximum(snap.fiber_Z - 1, 0))
+            np.testing.assert_array_equal(
+                np.bincount(snap.fiber, minlength=snap.n_fibers), np.maximum(snap.fiber_Z - 1, 0)
+            )
             row = {i: r for r, i in enumerate(ids)}
-            vec = (pos[[row[b] for b in sn[:, 1]]] - pos[[row[a] for a in sn[:, 0]]] + img * edges)
+            vec = pos[[row[b] for b in sn[:, 1]]] - pos[[row[a] for a in sn[:, 0]]] + img * edges
             np.testing.assert_array_equal(snap.strand_vectors(), vec)
     assert [s.label for s in res.snapshots][0] == "relaxed" and res.snapshots[-1].label == "final"
 
@@ -156,6 +168,7 @@ def test_polylines_are_unwrapped_fibers(res):
 
 def test_polylines_match_the_xdmf_export(res):
     from fibernet import export
+
     snap = res.snapshots[-1]
     geo = export.fiber_polylines(snap.data)
     lines = snap.polylines()
@@ -176,6 +189,7 @@ def test_bad_paths_raise_the_cli_error(tmp_path, kind):
     from click.testing import CliRunner
 
     from fibernet import cli
+
     path = tmp_path / "x.h5"
     if kind == "directory":
         path.mkdir()
@@ -198,7 +212,9 @@ def test_bad_paths_raise_the_cli_error(tmp_path, kind):
 
 def test_a_file_without_samples_or_snapshots_loads(tmp_path):
     path = tmp_path / "early.h5"
-    w = Writer(path, config_toml="seed = 3\n", seed=3, versions={"fibernet": "0"}, creator_version="0")
+    w = Writer(
+        path, config_toml="seed = 3\n", seed=3, versions={"fibernet": "0"}, creator_version="0"
+    )
     w.close(complete=False)  # as after a crash before the first sample
     r = fibernet.load(path)
     assert r.n_samples == 0 and r.snapshots == [] and r.observables == {} and not r.complete

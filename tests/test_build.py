@@ -11,6 +11,7 @@
   the gap rule, ``D_c`` the distance of the last pair kept, closest-first order, and each
   slip-link midway between its two rods at their closest approach.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -37,6 +38,7 @@ IMAGES = np.array(list(itertools.product((-1, 0, 1), repeat=3)), np.int64)
 # --------------------------------------------------------------------------
 # independent reference computations (plain numpy, no kernel code)
 # --------------------------------------------------------------------------
+
 
 def exact_closest(c1, u1, h1, c2, u2, h2):
     """Closest approach of ``c1 + s u1`` and ``c2 + t u2`` (|s| <= h1, |t| <= h2),
@@ -73,8 +75,9 @@ def brute_pairs(centers, dirs, length, edges, reach):
     for i in range(len(centers)):
         for j in range(i + 1, len(centers)):
             for m in IMAGES:
-                dist, s, t = exact_closest(centers[i], dirs[i], half,
-                                           centers[j] + m * edges, dirs[j], half)
+                dist, s, t = exact_closest(
+                    centers[i], dirs[i], half, centers[j] + m * edges, dirs[j], half
+                )
                 if dist < reach:
                     out[(i, j, *map(int, m))] = (dist, s, t)
     return out
@@ -92,8 +95,9 @@ def reference_greedy(candidates, length, gap, n_target):
         i, j = key[0], key[1]
         if any(abs(x) > half - gap for x in (si, sj)):
             continue
-        if any(abs(a - si) < gap for a in on_rod.get(i, [])) or \
-                any(abs(a - sj) < gap for a in on_rod.get(j, [])):
+        if any(abs(a - si) < gap for a in on_rod.get(i, [])) or any(
+            abs(a - sj) < gap for a in on_rod.get(j, [])
+        ):
             continue
         on_rod.setdefault(i, []).append(si)
         on_rod.setdefault(j, []).append(sj)
@@ -107,8 +111,17 @@ def kernel_pairs(centers, dirs, length, edges, reach, h):
     max_out = 4096
     pairs = np.empty((max_out, 5), np.int64)
     geo = np.empty((max_out, 3))
-    n = K.close_pairs(np.ascontiguousarray(centers), np.ascontiguousarray(dirs), length,
-                      np.asarray(edges, float), reach, h, pairs, geo, max_out)
+    n = K.close_pairs(
+        np.ascontiguousarray(centers),
+        np.ascontiguousarray(dirs),
+        length,
+        np.asarray(edges, float),
+        reach,
+        h,
+        pairs,
+        geo,
+        max_out,
+    )
     assert n >= 0
     rows = {}
     for row, g in zip(pairs[:n], geo[:n]):
@@ -127,6 +140,7 @@ def unit(*v):
 # --------------------------------------------------------------------------
 # segment_closest
 # --------------------------------------------------------------------------
+
 
 def test_segment_closest_hand_cases():
     x, y, z = unit(1, 0, 0), unit(0, 1, 0), unit(0, 0, 1)
@@ -168,15 +182,18 @@ def test_segment_closest_equals_the_exact_minimum():
 # close_pairs
 # --------------------------------------------------------------------------
 
+
 def test_close_pairs_hand_placed_rods_across_the_boundary():
     edges = np.full(3, 10.0)
     length = 4.0
-    centers = np.array([
-        [0.5, 5.0, 5.0],   # 0: along x, sticks out of the box on the low side
-        [9.8, 5.0, 5.4],   # 1: along y; its image at x = -0.2 crosses rod 0, 0.4 above
-        [5.0, 5.0, 5.0],   # 2: along z
-        [5.0, 5.5, 6.0],   # 3: along x, passes rod 2 at z = 6, 0.5 away
-    ])
+    centers = np.array(
+        [
+            [0.5, 5.0, 5.0],  # 0: along x, sticks out of the box on the low side
+            [9.8, 5.0, 5.4],  # 1: along y; its image at x = -0.2 crosses rod 0, 0.4 above
+            [5.0, 5.0, 5.0],  # 2: along z
+            [5.0, 5.5, 6.0],  # 3: along x, passes rod 2 at z = 6, 0.5 away
+        ]
+    )
     dirs = np.array([unit(1, 0, 0), unit(0, 1, 0), unit(0, 0, 1), unit(1, 0, 0)])
     rows, _ = kernel_pairs(centers, dirs, length, edges, reach=1.0, h=0.5)
     assert rows.keys() == {(0, 1, -1, 0, 0), (2, 3, 0, 0, 0)}
@@ -217,18 +234,21 @@ def test_close_pairs_reports_a_full_buffer():
 # greedy_contacts
 # --------------------------------------------------------------------------
 
+
 def test_greedy_contacts_gap_rule_exact_case():
     """Rods of length 4 (arcs in [-2, 2]), gap 0.5; rows already closest first."""
     pairs = np.array([[0, 1], [0, 2], [1, 2], [1, 2], [0, 2], [0, 2], [1, 2]], np.int64)
-    arcs = np.array([
-        [0.0, 0.0],    # kept
-        [0.3, 1.0],    # refused: 0.3 from the contact at 0.0 on rod 0
-        [1.7, -1.0],   # refused: 0.3 from rod 1's end (2.0)
-        [0.6, 0.4],    # kept: 0.6 from rod 1's contact
-        [-1.0, 0.0],   # refused: 0.4 from the contact at 0.4 on rod 2
-        [-1.0, -0.1],  # kept: exactly the gap (0.5) from rod 2's contact is allowed
-        [-1.5, 1.5],   # kept: exactly the gap from both rods' ends
-    ])
+    arcs = np.array(
+        [
+            [0.0, 0.0],  # kept
+            [0.3, 1.0],  # refused: 0.3 from the contact at 0.0 on rod 0
+            [1.7, -1.0],  # refused: 0.3 from rod 1's end (2.0)
+            [0.6, 0.4],  # kept: 0.6 from rod 1's contact
+            [-1.0, 0.0],  # refused: 0.4 from the contact at 0.4 on rod 2
+            [-1.0, -0.1],  # kept: exactly the gap (0.5) from rod 2's contact is allowed
+            [-1.5, 1.5],  # kept: exactly the gap from both rods' ends
+        ]
+    )
     order = np.arange(len(pairs))
     acc = K.greedy_contacts(order, pairs, arcs, 3, 4.0, 0.5, 10, 10)
     assert acc.tolist() == [0, 3, 5, 6]
@@ -243,6 +263,7 @@ def test_greedy_contacts_gap_rule_exact_case():
 # --------------------------------------------------------------------------
 # find_contacts and build_network
 # --------------------------------------------------------------------------
+
 
 def test_find_contacts_keeps_the_closest_pairs_the_gap_rule_allows():
     edges = np.full(3, 6.0)
@@ -288,7 +309,7 @@ def test_build_has_exactly_n_c_contacts(built):
     cfg, net, info, _, _ = built
     n_t = cfg.network.n_t  # in units of n0
     F = fiber_count(cfg)
-    assert F == round(cfg.network.strand_density * cfg.box.L ** 3 * cfg.model.n0 / n_t)
+    assert F == round(cfg.network.strand_density * cfg.box.L**3 * cfg.model.n0 / n_t)
     assert contact_count(cfg) == round(F * (n_t - 1) / 2)
     assert info.n_fibers == net.n_fibers == F
     assert info.n_contacts == contact_count(cfg) == int(net.node_alive.sum())
@@ -321,8 +342,9 @@ def test_build_places_each_slip_link_midway_at_the_closest_approach(built):
         assert f < g  # column 0 is the rod with the lower index
         found = []
         for m in IMAGES:
-            dist, s, t = exact_closest(centers[f], dirs[f], half, centers[g] + m * edges,
-                                       dirs[g], half)
+            dist, s, t = exact_closest(
+                centers[f], dirs[f], half, centers[g] + m * edges, dirs[g], half
+            )
             mid = 0.5 * (centers[f] + s * dirs[f] + centers[g] + m * edges + t * dirs[g])
             off = (net.R[node] - mid) / edges
             if dist <= info.D_c + 1e-12 and np.allclose(off, np.rint(off), rtol=0, atol=1e-9):

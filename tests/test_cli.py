@@ -102,8 +102,10 @@ def test_run_config_matches_validate_output(tiny_run):
     validated = invoke("validate", tiny_run["config"])
     assert validated.exit_code == 0
     stored = read(tiny_run["out"])["config_toml"]
-    assert config_from_dict(tomllib.loads(stored)).to_dict() == \
-        config_from_dict(tomllib.loads(validated.stdout)).to_dict()
+    assert (
+        config_from_dict(tomllib.loads(stored)).to_dict()
+        == config_from_dict(tomllib.loads(validated.stdout)).to_dict()
+    )
 
 
 def test_run_summary_mentions_output_path(tiny_run):
@@ -158,8 +160,9 @@ def test_run_refuses_to_overwrite_then_overwrites(tiny_run, tmp_path):
     assert_user_error(result, "--overwrite")
     assert target.read_bytes() == before
 
-    result = invoke("run", tiny_run["config"], "-o", target, "--quiet", "--overwrite",
-                    "--set", "seed=4")
+    result = invoke(
+        "run", tiny_run["config"], "-o", target, "--quiet", "--overwrite", "--set", "seed=4"
+    )
     assert result.exit_code == 0, all_text(result)
     assert is_complete(target)
     with h5py.File(target, "r") as f:
@@ -191,8 +194,13 @@ def test_run_records_command_line_of_programmatic_call(tiny_run):
 def test_python_dash_m_run(tiny_config, tmp_path):
     # The real entry point: exit status, a complete file and the command line as typed.
     out = tmp_path / "sub.h5"
-    proc = subprocess.run([sys.executable, "-m", "fibernet", "run", str(tiny_config), "-o", str(out), "-q"],
-                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    proc = subprocess.run(
+        [sys.executable, "-m", "fibernet", "run", str(tiny_config), "-o", str(out), "-q"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout == "" and proc.stderr == ""
     assert is_complete(out)
@@ -201,8 +209,11 @@ def test_python_dash_m_run(tiny_config, tmp_path):
 
 def test_directory_arguments_exit_2(tiny_config, tmp_path):
     # one-line user errors, exit 2, no traceback and no file.
-    for args in (["run", tmp_path, "-o", tmp_path / "x.h5", "-q"], ["run", tiny_config, "-o", tmp_path, "-q"],
-                 ["validate", tmp_path]):
+    for args in (
+        ["run", tmp_path, "-o", tmp_path / "x.h5", "-q"],
+        ["run", tiny_config, "-o", tmp_path, "-q"],
+        ["validate", tmp_path],
+    ):
         result = invoke(*args)
         assert result.exit_code == 2, (args, all_text(result))
         assert "Traceback" not in all_text(result)
@@ -243,8 +254,9 @@ def test_run_build_error_is_a_user_error(tiny_config, tmp_path, monkeypatch):
         raise BuildError("cannot place fibers")
 
     monkeypatch.setattr(runner, "run", boom)
-    assert_user_error(invoke("run", tiny_config, "-o", tmp_path / "x.h5", "-q"),
-                      "cannot place fibers")
+    assert_user_error(
+        invoke("run", tiny_config, "-o", tmp_path / "x.h5", "-q"), "cannot place fibers"
+    )
 
 
 # --------------------------------------------------------------------------
@@ -265,7 +277,7 @@ def test_validate_prints_resolved_toml(tiny_config):
     # the resolved config, then the run's estimate as TOML comments (fibernet.limits)
     text = load_config(tiny_config).to_toml()
     assert result.stdout.startswith(text)
-    assert all(line.startswith("# estimate: ") for line in result.stdout[len(text):].splitlines())
+    assert all(line.startswith("# estimate: ") for line in result.stdout[len(text) :].splitlines())
 
 
 def test_validate_set_override(tiny_config):
@@ -276,8 +288,16 @@ def test_validate_set_override(tiny_config):
     assert parsed["model"]["F_y_slide"] == 0.2  # derived default follows F_y
     assert "F_y = 0.2" in result.stdout
 
-    result = invoke("validate", tiny_config, "--set", "model.F_y=0.2",
-                    "--set", "model.F_y_slide=0.05", "--set", "model.stretch=hookean")
+    result = invoke(
+        "validate",
+        tiny_config,
+        "--set",
+        "model.F_y=0.2",
+        "--set",
+        "model.F_y_slide=0.05",
+        "--set",
+        "model.stretch=hookean",
+    )
     assert result.exit_code == 0, all_text(result)
     parsed = tomllib.loads(result.stdout)
     assert parsed["model"]["F_y_slide"] == 0.05
@@ -432,8 +452,14 @@ def test_unknown_command_exits_2():
 def test_python_dash_m_version():
     env = dict(os.environ)
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    proc = subprocess.run([sys.executable, "-m", "fibernet", "--version"], capture_output=True,
-                          text=True, timeout=120, cwd=REPO, env=env)
+    proc = subprocess.run(
+        [sys.executable, "-m", "fibernet", "--version"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=REPO,
+        env=env,
+    )
     assert proc.returncode == 0, proc.stderr
     assert fibernet.__version__ in proc.stdout
     assert "Traceback" not in proc.stderr
@@ -441,8 +467,13 @@ def test_python_dash_m_version():
 
 def test_python_dash_m_bad_config_exit_2(tmp_path):
     cfg = write(tmp_path / "bad.toml", "[compress]\nd_final = 1.5\n")
-    proc = subprocess.run([sys.executable, "-m", "fibernet", "validate", str(cfg)],
-                          capture_output=True, text=True, timeout=120, cwd=REPO)
+    proc = subprocess.run(
+        [sys.executable, "-m", "fibernet", "validate", str(cfg)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=REPO,
+    )
     assert proc.returncode == 2
     assert proc.stdout == ""
     lines = proc.stderr.splitlines()

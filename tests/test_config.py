@@ -116,12 +116,20 @@ def test_replace_rederives_f_y_slide_only_when_defaulted():
 
 
 def test_toml_round_trip(tmp_path):
-    c = load_config(None, [
-        "seed=12345", "box.L=21.5", "model.F_y=0.123456789012345678",
-        "model.stretch=hookean", "model.end_window=[0.4, 1.7]",
-        "output.snapshots=[]", "compress.rate=3.3e-7", "numerics.threads=4",
-        "model.F_y_slide=1e-300",
-    ])
+    c = load_config(
+        None,
+        [
+            "seed=12345",
+            "box.L=21.5",
+            "model.F_y=0.123456789012345678",
+            "model.stretch=hookean",
+            "model.end_window=[0.4, 1.7]",
+            "output.snapshots=[]",
+            "compress.rate=3.3e-7",
+            "numerics.threads=4",
+            "model.F_y_slide=1e-300",
+        ],
+    )
     text = c.to_toml()
     p = write(tmp_path, text)
     again = load_config(p)
@@ -148,10 +156,17 @@ def test_toml_string_escaping_round_trips():
 
 def test_set_number_string_list(tmp_path):
     p = write(tmp_path, "[box]\nL = 30.0\n")
-    c = load_config(p, [
-        "box.L=40", "model.stretch=hookean", "model.F_y = 0.2",
-        "model.end_window=[0.6, 1.4]", "seed=7", "numerics.dt=1e-3",
-    ])
+    c = load_config(
+        p,
+        [
+            "box.L=40",
+            "model.stretch=hookean",
+            "model.F_y = 0.2",
+            "model.end_window=[0.6, 1.4]",
+            "seed=7",
+            "numerics.dt=1e-3",
+        ],
+    )
     assert c.box.L == 40.0
     assert c.model.stretch == "hookean"
     assert c.model.F_y == 0.2
@@ -165,21 +180,24 @@ def test_set_number_string_list(tmp_path):
     assert load_config(None, "box.L=20").box.L == 20.0
 
 
-@pytest.mark.parametrize("item, parts", [
-    ("box.L", ["--set box.L", "section.key=value"]),
-    ("box.Lx=3", ["--set box.Lx", "box.L"]),
-    ("nosuch=3", ["--set nosuch"]),
-    ("dt=3", ["--set dt", "numerics.dt"]),
-    ("box.L=-1", ["--set box.L", "> 0"]),
-    ("box.L=abc", ["--set box.L", "expected a number"]),
-    ("model.stretch=hooke", ["--set model.stretch", "hookean"]),
-    ("model.end_window=[1]", ["--set model.end_window", "2 floats"]),
-    ("model.end_window=[0.5, nan]", ["--set model.end_window[1]", "finite"]),
-    ("numerics.n_min=0.6", ["--set numerics.n_min", "end_window"]),
-    ("numerics.threads=2.0", ["--set numerics.threads", "integer"]),
-    ("box.L=-2", ["--set box.L", "> 0"]),
-    ("box.L=1\nseed = 3", ["--set box.L"]),
-])
+@pytest.mark.parametrize(
+    "item, parts",
+    [
+        ("box.L", ["--set box.L", "section.key=value"]),
+        ("box.Lx=3", ["--set box.Lx", "box.L"]),
+        ("nosuch=3", ["--set nosuch"]),
+        ("dt=3", ["--set dt", "numerics.dt"]),
+        ("box.L=-1", ["--set box.L", "> 0"]),
+        ("box.L=abc", ["--set box.L", "expected a number"]),
+        ("model.stretch=hooke", ["--set model.stretch", "hookean"]),
+        ("model.end_window=[1]", ["--set model.end_window", "2 floats"]),
+        ("model.end_window=[0.5, nan]", ["--set model.end_window[1]", "finite"]),
+        ("numerics.n_min=0.6", ["--set numerics.n_min", "end_window"]),
+        ("numerics.threads=2.0", ["--set numerics.threads", "integer"]),
+        ("box.L=-2", ["--set box.L", "> 0"]),
+        ("box.L=1\nseed = 3", ["--set box.L"]),
+    ],
+)
 def test_set_errors(tmp_path, item, parts):
     p = write(tmp_path, "seed = 1\n")
     with pytest.raises(ConfigError) as ei:
@@ -252,41 +270,44 @@ def test_invalid_toml(tmp_path):
     assert_one_line_error(ei.value, str(p), "invalid TOML")
 
 
-@pytest.mark.parametrize("text, parts", [
-    ("[modle]\nF_y = 1.0\n", ["modle", "did you mean model"]),
-    ("[model]\nFy = 1.0\n", ["model.Fy", "model.F_y"]),
-    ("[model]\ndt = 1.0\n", ["model.dt", "numerics.dt"]),
-    ("dt = 1.0\n", ["dt", "numerics.dt"]),
-    ('[model]\n"a\\nb" = 1\n', ["model."]),
-    ("[model.sub]\nx = 1\n", ["model.sub"]),
-    ("model = 1\n", ["model", "expected a table"]),
-    ("[box]\nL = true\n", ["box.L", "expected a number", "boolean"]),
-    ('[box]\nL = "16"\n', ["box.L", "expected a number", "string"]),
-    ("[box]\nL = 1979-05-27\n", ["box.L", "expected a number"]),
-    ("[box]\nL = nan\n", ["box.L", "finite"]),
-    ("[box]\nL = inf\n", ["box.L", "finite"]),
-    ("[box]\nL = 0.0\n", ["box.L", "> 0"]),
-    ("seed = -1\n", ["seed", "expected a value in [0"]),
-    ("seed = 1.0\n", ["seed", "expected an integer"]),
-    ("seed = true\n", ["seed", "expected an integer"]),
-    ("[numerics]\ntopology_every = 0\n", ["numerics.topology_every", ">= 1"]),
-    ("[numerics]\nthreads = 9223372036854775807\ndt = 0.0\n", ["numerics.dt"]),
-    ("[model]\nstretch = 3\n", ["model.stretch", "expected a string"]),
-    ("[model]\nstretch = 'Paper'\n", ["model.stretch", '"paper"']),
-    ("[model]\nend_window = 0.5\n", ["model.end_window", "array"]),
-    ("[model]\nend_window = [0.5, 1.0, 1.5]\n", ["model.end_window", "2 floats"]),
-    ("[model]\nend_window = [1.5, 0.5]\n", ["model.end_window", "lo < hi"]),
-    ("[model]\nend_window = [0.0, 0.5]\n", ["model.end_window[0]", "> 0"]),
-    ("[model]\nend_window = [0.5, 'x']\n", ["model.end_window[1]", "number"]),
-    ("[numerics]\nn_min = 0.5\n", ["numerics.n_min", "model.end_window[0]"]),
-    ("[relax]\nt_min = 300.0\n", ["relax.t_min", "relax.t_max"]),
-    ("[compress]\nd_final = 1.0\n", ["compress.d_final", "(0, 1)"]),
-    ("[compress]\nd_final = 0.0\n", ["compress.d_final", "(0, 1)"]),
-    ("[output]\nsnapshots = [0.9, 1.5]\n", ["output.snapshots[1]", "(0, 1]"]),
-    ("[output]\nsnapshots = [0.0]\n", ["output.snapshots[0]", "(0, 1]"]),
-    ("[output]\nprogress_every = 0\n", ["output.progress_every", "> 0"]),
-    ("[hold]\nt = -1.0\n", ["hold.t", ">= 0"]),
-])
+@pytest.mark.parametrize(
+    "text, parts",
+    [
+        ("[modle]\nF_y = 1.0\n", ["modle", "did you mean model"]),
+        ("[model]\nFy = 1.0\n", ["model.Fy", "model.F_y"]),
+        ("[model]\ndt = 1.0\n", ["model.dt", "numerics.dt"]),
+        ("dt = 1.0\n", ["dt", "numerics.dt"]),
+        ('[model]\n"a\\nb" = 1\n', ["model."]),
+        ("[model.sub]\nx = 1\n", ["model.sub"]),
+        ("model = 1\n", ["model", "expected a table"]),
+        ("[box]\nL = true\n", ["box.L", "expected a number", "boolean"]),
+        ('[box]\nL = "16"\n', ["box.L", "expected a number", "string"]),
+        ("[box]\nL = 1979-05-27\n", ["box.L", "expected a number"]),
+        ("[box]\nL = nan\n", ["box.L", "finite"]),
+        ("[box]\nL = inf\n", ["box.L", "finite"]),
+        ("[box]\nL = 0.0\n", ["box.L", "> 0"]),
+        ("seed = -1\n", ["seed", "expected a value in [0"]),
+        ("seed = 1.0\n", ["seed", "expected an integer"]),
+        ("seed = true\n", ["seed", "expected an integer"]),
+        ("[numerics]\ntopology_every = 0\n", ["numerics.topology_every", ">= 1"]),
+        ("[numerics]\nthreads = 9223372036854775807\ndt = 0.0\n", ["numerics.dt"]),
+        ("[model]\nstretch = 3\n", ["model.stretch", "expected a string"]),
+        ("[model]\nstretch = 'Paper'\n", ["model.stretch", '"paper"']),
+        ("[model]\nend_window = 0.5\n", ["model.end_window", "array"]),
+        ("[model]\nend_window = [0.5, 1.0, 1.5]\n", ["model.end_window", "2 floats"]),
+        ("[model]\nend_window = [1.5, 0.5]\n", ["model.end_window", "lo < hi"]),
+        ("[model]\nend_window = [0.0, 0.5]\n", ["model.end_window[0]", "> 0"]),
+        ("[model]\nend_window = [0.5, 'x']\n", ["model.end_window[1]", "number"]),
+        ("[numerics]\nn_min = 0.5\n", ["numerics.n_min", "model.end_window[0]"]),
+        ("[relax]\nt_min = 300.0\n", ["relax.t_min", "relax.t_max"]),
+        ("[compress]\nd_final = 1.0\n", ["compress.d_final", "(0, 1)"]),
+        ("[compress]\nd_final = 0.0\n", ["compress.d_final", "(0, 1)"]),
+        ("[output]\nsnapshots = [0.9, 1.5]\n", ["output.snapshots[1]", "(0, 1]"]),
+        ("[output]\nsnapshots = [0.0]\n", ["output.snapshots[0]", "(0, 1]"]),
+        ("[output]\nprogress_every = 0\n", ["output.progress_every", "> 0"]),
+        ("[hold]\nt = -1.0\n", ["hold.t", ">= 0"]),
+    ],
+)
 def test_value_errors(tmp_path, text, parts):
     p = write(tmp_path, text)
     with pytest.raises(ConfigError) as ei:
@@ -296,14 +317,16 @@ def test_value_errors(tmp_path, text, parts):
 
 
 def test_accepted_edge_values():
-    c = config_from_dict({
-        "seed": 2**32 - 1,
-        "compress": {"d_final": 0.99},
-        "output": {"snapshots": [1.0], "checkpoint_every": 0},
-        "relax": {"t_min": 0.0, "t_max": 0.0},
-        "model": {"k_b": 0, "F_y": 0},
-        "box": {"L": 10.000001},
-    })
+    c = config_from_dict(
+        {
+            "seed": 2**32 - 1,
+            "compress": {"d_final": 0.99},
+            "output": {"snapshots": [1.0], "checkpoint_every": 0},
+            "relax": {"t_min": 0.0, "t_max": 0.0},
+            "model": {"k_b": 0, "F_y": 0},
+            "box": {"L": 10.000001},
+        }
+    )
     assert c.output.snapshots == (1.0,)
     assert c.model.F_y_slide == 0.0
 
@@ -342,11 +365,15 @@ _scalars = st.one_of(
 )
 _values = st.recursive(
     _scalars,
-    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=3),
+    lambda inner: (
+        st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=3)
+    ),
     max_leaves=8,
 )
 _plausible = st.one_of(
-    st.floats(0.01, 40.0), st.integers(0, 40), st.sampled_from([0.3, 0.5, 1.5, 2.0, 200.0]),
+    st.floats(0.01, 40.0),
+    st.integers(0, 40),
+    st.sampled_from([0.3, 0.5, 1.5, 2.0, 200.0]),
     st.lists(st.floats(0.01, 2.0), min_size=0, max_size=3),
 )
 _junk_key = st.text(max_size=6)
@@ -367,12 +394,17 @@ def _section_strategy(section):
 _structured = st.fixed_dictionaries(
     {},
     optional={
-        **{s: st.one_of(_section_strategy(s), _section_strategy(s), _values)
-           for s in C.SECTIONS if s},
+        **{
+            s: st.one_of(_section_strategy(s), _section_strategy(s), _values)
+            for s in C.SECTIONS
+            if s
+        },
         "seed": st.one_of(_plausible, _values),
     },
 )
-_top = st.one_of(_structured, _structured, _structured, st.dictionaries(_junk_key, _values, max_size=3))
+_top = st.one_of(
+    _structured, _structured, _structured, st.dictionaries(_junk_key, _values, max_size=3)
+)
 
 
 @settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -387,18 +419,21 @@ def test_random_dicts_give_config_or_config_error(d):
         assert config_from_dict(c.to_dict()) == c
 
 
-_valid_changes = st.fixed_dictionaries({}, optional={
-    "seed": st.integers(0, 2**32 - 1),
-    "box.L": st.floats(20.0, 1e6),
-    "network.n_t": st.floats(1.0001, 1e4),
-    "model.F_y": st.floats(0.0, 1e3),
-    "model.F_y_slide": st.floats(0.0, 1e3) | st.none(),
-    "model.k_b": st.floats(0.0, 1e3),
-    "model.stretch": st.sampled_from(["paper", "hookean"]),
-    "numerics.dt": st.floats(1e-12, 1.0),
-    "compress.d_final": st.floats(0.5, 0.999),
-    "output.snapshots": st.lists(st.floats(0.01, 1.0), max_size=5),
-})
+_valid_changes = st.fixed_dictionaries(
+    {},
+    optional={
+        "seed": st.integers(0, 2**32 - 1),
+        "box.L": st.floats(20.0, 1e6),
+        "network.n_t": st.floats(1.0001, 1e4),
+        "model.F_y": st.floats(0.0, 1e3),
+        "model.F_y_slide": st.floats(0.0, 1e3) | st.none(),
+        "model.k_b": st.floats(0.0, 1e3),
+        "model.stretch": st.sampled_from(["paper", "hookean"]),
+        "numerics.dt": st.floats(1e-12, 1.0),
+        "compress.d_final": st.floats(0.5, 0.999),
+        "output.snapshots": st.lists(st.floats(0.01, 1.0), max_size=5),
+    },
+)
 
 
 @settings(max_examples=100, deadline=None)

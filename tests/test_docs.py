@@ -32,7 +32,8 @@ REGENERATE = "python -m fibernet.cli_reference > docs/cli.md"
 
 def test_docs_cli_md_is_generated():
     assert (DOCS / "cli.md").read_text(encoding="utf-8") == R.reference_markdown(), (
-        f"docs/cli.md is stale (the command line changed); regenerate with: {REGENERATE}")
+        f"docs/cli.md is stale (the command line changed); regenerate with: {REGENERATE}"
+    )
 
 
 def test_reference_covers_every_command_and_option():
@@ -65,8 +66,11 @@ def test_reference_does_not_depend_on_the_terminal(monkeypatch):
     pages = [R.help_page(e) for e in R.walk()]
     for columns in (40, 250):
         monkeypatch.setenv("COLUMNS", str(columns))
-        monkeypatch.setattr(shutil, "get_terminal_size",
-                            lambda fallback=(80, 24), c=columns: os.terminal_size((c, 24)))
+        monkeypatch.setattr(
+            shutil,
+            "get_terminal_size",
+            lambda fallback=(80, 24), c=columns: os.terminal_size((c, 24)),
+        )
         assert R.reference_markdown() == expected
         assert [R.help_page(e) for e in R.walk()] == pages
 
@@ -82,8 +86,13 @@ def test_reference_sees_a_new_command():
 
     @tools.command("frob")
     @click.argument("things", nargs=-1, required=True)
-    @click.option("--level", type=click.IntRange(0, 3), default=2, show_default=True,
-                  help="How much | how hard.")
+    @click.option(
+        "--level",
+        type=click.IntRange(0, 3),
+        default=2,
+        show_default=True,
+        help="How much | how hard.",
+    )
     @click.option("--mode", type=click.Choice(["a", "b"]), envvar="FROB_MODE", help="Mode.")
     def frob(things, level, mode):
         """Frobnicate THINGS.
@@ -109,9 +118,9 @@ def test_reference_sees_a_new_command():
 @pytest.mark.parametrize("entry", R.leaves(), ids=lambda e: e.path)
 def test_every_command_help_has_an_example(entry):
     text = R.help_page(entry)
-    assert "Example" in text or any(line.strip().startswith("fibernet ")
-                                    for line in text.splitlines()), (
-        f"`{entry.path} --help` shows no example; add an 'Example:' block to its docstring")
+    assert "Example" in text or any(
+        line.strip().startswith("fibernet ") for line in text.splitlines()
+    ), f"`{entry.path} --help` shows no example; add an 'Example:' block to its docstring"
 
 
 def test_help_pages_match_the_cli():
@@ -136,14 +145,18 @@ def _entry_point() -> list[str]:
     script = Path(sys.executable).with_name("fibernet")
     if script.is_file() and os.access(script, os.X_OK):
         return [str(script)]
-    return [sys.executable, "-c", "import sys; from fibernet.cli import main; "
-            "sys.exit(main(prog_name='fibernet'))"]
+    return [
+        sys.executable,
+        "-c",
+        "import sys; from fibernet.cli import main; sys.exit(main(prog_name='fibernet'))",
+    ]
 
 
 def _completion(env_extra: dict[str, str]) -> subprocess.CompletedProcess:
     env = {**os.environ, **env_extra}
-    return subprocess.run(_entry_point(), env=env, capture_output=True, text=True, timeout=60,
-                          cwd=REPO)
+    return subprocess.run(
+        _entry_point(), env=env, capture_output=True, text=True, timeout=60, cwd=REPO
+    )
 
 
 @pytest.mark.parametrize("shell", ["bash", "zsh", "fish"])
@@ -157,13 +170,18 @@ def test_completion_script_is_produced(shell):
 
 
 def test_completion_completes_commands_and_choices():
-    proc = _completion({"_FIBERNET_COMPLETE": "bash_complete",
-                        "COMP_WORDS": "fibernet sw", "COMP_CWORD": "1"})
+    proc = _completion(
+        {"_FIBERNET_COMPLETE": "bash_complete", "COMP_WORDS": "fibernet sw", "COMP_CWORD": "1"}
+    )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split() == ["plain,sweep"]
-    proc = _completion({"_FIBERNET_COMPLETE": "bash_complete",
-                        "COMP_WORDS": "fibernet sweep length base.toml --executor ",
-                        "COMP_CWORD": "5"})
+    proc = _completion(
+        {
+            "_FIBERNET_COMPLETE": "bash_complete",
+            "COMP_WORDS": "fibernet sweep length base.toml --executor ",
+            "COMP_CWORD": "5",
+        }
+    )
     assert proc.stdout.split() == ["plain,serial", "plain,process", "plain,dask"]
 
 
@@ -188,8 +206,10 @@ def test_readme_links_every_doc_page():
 def test_readme_starts_with_the_two_commands():
     text = (REPO / "README.md").read_text(encoding="utf-8")
     first = text.split("```bash\n", 1)[1].split("```", 1)[0]
-    assert ("pip install . && fibernet run" in first
-            and "pip install '.[test]' && python -m pytest -q" in first)
+    assert (
+        "pip install . && fibernet run" in first
+        and "pip install '.[test]' && python -m pytest -q" in first
+    )
 
 
 def _tutorial_commands() -> list[list[str]]:
@@ -222,20 +242,27 @@ def test_tutorial_commands_exist():
     commands = _tutorial_commands()
     assert len(commands) > 10
     for args in commands:
-        command, ctx = cli.main, click.Context(cli.main, info_name="fibernet",
-                                               **cli.main.context_settings)
+        command, ctx = (
+            cli.main,
+            click.Context(cli.main, info_name="fibernet", **cli.main.context_settings),
+        )
         rest = list(args)
         while isinstance(command, click.Group) and rest and not rest[0].startswith("-"):
             sub = command.get_command(ctx, rest[0])
             assert sub is not None, f"tutorial: fibernet {' '.join(args)}: no command {rest[0]!r}"
             command, ctx = sub, click.Context(sub, info_name=rest.pop(0), parent=ctx)
-        known = {o for p in command.get_params(ctx) if isinstance(p, click.Option)
-                 for o in (*p.opts, *p.secondary_opts)}
+        known = {
+            o
+            for p in command.get_params(ctx)
+            if isinstance(p, click.Option)
+            for o in (*p.opts, *p.secondary_opts)
+        }
         for token in rest:
             if token.startswith("-") and token != "-":
                 assert token.split("=", 1)[0] in known, (
                     f"tutorial: fibernet {' '.join(args)}: {token} is not an option of "
-                    f"{ctx.command_path}")
+                    f"{ctx.command_path}"
+                )
 
 
 def test_doc_links_resolve():
@@ -258,9 +285,14 @@ def test_doc_links_resolve():
 def test_architecture_table_names_every_module_and_no_other():
     """A module added, moved or removed without its row in docs/architecture.md fails here."""
     pkg = REPO / "fibernet"
-    modules = {p.relative_to(pkg).as_posix() for p in pkg.rglob("*.py")
-               if p.name not in ("__init__.py", "__main__.py")}
+    modules = {
+        p.relative_to(pkg).as_posix()
+        for p in pkg.rglob("*.py")
+        if p.name not in ("__init__.py", "__main__.py")
+    }
     page = (DOCS / "architecture.md").read_text(encoding="utf-8")
     rows = set(re.findall(r"^\| `([\w/]+\.py)` \|", page, re.M))
-    assert modules - rows == set(), f"modules without a row in docs/architecture.md: {sorted(modules - rows)}"
+    assert modules - rows == set(), (
+        f"modules without a row in docs/architecture.md: {sorted(modules - rows)}"
+    )
     assert rows - modules == set(), f"rows for modules that do not exist: {sorted(rows - modules)}"

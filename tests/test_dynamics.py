@@ -1,4 +1,5 @@
 """Sliding and node motion: conservation, yield gating, floor, the Euler limit."""
+
 import numpy as np
 import pytest
 
@@ -145,8 +146,9 @@ def test_yield_cap_does_not_bind_for_small_dt():
     a, b = net.copy(), net.copy()
     for t, p in ((a, p_on), (b, p_off)):
         _, _, _, _, ws = evaluate(t, p)
-        move_nodes(t.R, t.node_alive, ws.Fn, ws.Kn, p, 1e-7, np.ones(3),
-                   np.zeros(t.node_capacity, np.int8))
+        move_nodes(
+            t.R, t.node_alive, ws.Fn, ws.Kn, p, 1e-7, np.ones(3), np.zeros(t.node_capacity, np.int8)
+        )
         slide(t.Z, t.fn, ws.mu, ws.dmu, p, 1e-7, ws.delta, ws.slide_count)
     # almost nowhere: only links whose force is within ~1e-7 K of the threshold
     assert np.mean(a.R != b.R) < 1e-3 and np.mean(a.fn != b.fn) < 1e-3
@@ -155,8 +157,8 @@ def test_yield_cap_does_not_bind_for_small_dt():
 def test_end_threshold_gates_only_end_slip_links():
     cfg, net = perturbed_network("paper", seed=17)
     p = params_for(cfg)
-    p[P.F_Y_SLIDE] = 1e9   # interior slip-links pinned
-    p[P.F_Y_END] = 0.0     # end slip-links free
+    p[P.F_Y_SLIDE] = 1e9  # interior slip-links pinned
+    p[P.F_Y_END] = 0.0  # end slip-links free
     _, ws = slide_once(net, p, 0.01)
     for f in range(net.n_fibers):
         z = net.Z[f]
@@ -175,11 +177,14 @@ def test_bingham_rule_drives_with_excess_force():
     _, F, mu, _, ws = evaluate(net, p)
     dt = 0.01
     R0 = net.R.copy()
-    move_nodes(net.R, net.node_alive, ws.Fn, ws.Kn, p, dt, np.ones(3),
-               np.zeros(net.node_capacity, np.int8))
+    move_nodes(
+        net.R, net.node_alive, ws.Fn, ws.Kn, p, dt, np.ones(3), np.zeros(net.node_capacity, np.int8)
+    )
     fm = np.linalg.norm(F, axis=1)
     sel = net.node_alive & (fm > p[P.F_Y])
-    expect = R0[sel] + (dt / (p[P.ZETA] + dt * ws.Kn[sel]) * (1 - p[P.F_Y] / fm[sel]))[:, None] * F[sel]
+    expect = (
+        R0[sel] + (dt / (p[P.ZETA] + dt * ws.Kn[sel]) * (1 - p[P.F_Y] / fm[sel]))[:, None] * F[sel]
+    )
     np.testing.assert_allclose(net.R[sel], expect, rtol=1e-13, atol=1e-13)
     assert np.array_equal(net.R[net.node_alive & ~sel], R0[net.node_alive & ~sel])
     # sliding: drive f_t - F_y sign(f_t), conserved
@@ -204,11 +209,12 @@ def test_fused_step_kernels_equal_the_separate_kernels_to_the_bit(rule):
     from fibernet.kernels.forces import fiber_columns
     from fibernet.kernels.step import fiber_step, node_step
     from fibernet.kernels.workspace import Workspace
+
     cfg, net = perturbed_network("paper", seed=4)
     p = params_for(cfg.replace(**{"model.yield_rule": rule, "model.F_y_slide": 0.02}))
-    dt, aff = 0.05, np.array([1.001, 1.001, 1.0 / 1.001 ** 2])
+    dt, aff = 0.05, np.array([1.001, 1.001, 1.0 / 1.001**2])
     ref = net.copy()
-    _, _, _, _, ws = evaluate(ref, p)          # compute_forces + gather_nodes
+    _, _, _, _, ws = evaluate(ref, p)  # compute_forces + gather_nodes
     slide(ref.Z, ref.fn, ws.mu, ws.dmu, p, dt, ws.delta, ws.slide_count)
     moved_ref = np.zeros(ref.node_capacity, np.int8)
     move_nodes(ref.R, ref.node_alive, ws.Fn, ws.Kn, p, dt, aff, moved_ref)

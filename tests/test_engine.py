@@ -1,4 +1,5 @@
 """Whole runs on small boxes: conservation, invariants, reproducibility, convergence."""
+
 import numba
 import numpy as np
 import pytest
@@ -44,8 +45,9 @@ def test_conservation_and_invariants_through_a_run(base_run):
     assert labels[0] == "relaxed" and labels[-1] == "final"
     # snapshots are self-consistent: every strand's n and both ends sum to n_t per fiber
     snap = rec.snaps[-1][1]
-    per_fiber = np.bincount(snap["strand_fiber"], weights=snap["strand_n"],
-                            minlength=snap["fiber_Z"].size) + snap["end_n"].sum(axis=1)
+    per_fiber = np.bincount(
+        snap["strand_fiber"], weights=snap["strand_n"], minlength=snap["fiber_Z"].size
+    ) + snap["end_n"].sum(axis=1)
     np.testing.assert_allclose(per_fiber, sim.net.n_t, atol=1e-10)
 
 
@@ -54,7 +56,7 @@ def test_compression_is_volume_preserving_and_exact(base_run):
     L0 = sim.config.box.L
     for s in rec.samples:
         e = s["edges"]
-        assert np.prod(e) == pytest.approx(L0 ** 3, rel=1e-12)
+        assert np.prod(e) == pytest.approx(L0**3, rel=1e-12)
         assert e[2] / L0 == pytest.approx(s["d_over_d0"], rel=1e-14)
         assert e[0] == pytest.approx(e[1], rel=1e-14)
 
@@ -98,8 +100,11 @@ def sigma_at(rec, d):
 
 def test_dt_convergence():
     """sigma_c with dt and dt/2 agree within a few per cent (same initial network)."""
-    base = dict(box={"L": 7.0}, network={"n_t": 10.0}, compress={"rate": 0.05, "d_final": 0.5,
-                                                                  "sample_dlnd": 0.05})
+    base = dict(
+        box={"L": 7.0},
+        network={"n_t": 10.0},
+        compress={"rate": 0.05, "d_final": 0.5, "sample_dlnd": 0.05},
+    )
     out = {}
     for dt in (0.02, 0.01):
         cfg = small_config(**base, numerics={"dt": dt})
@@ -113,8 +118,11 @@ def test_dt_convergence():
 def test_longer_fibers_give_higher_stress():
     res = {}
     for n_t in (3.0, 10.0):
-        cfg = small_config(box={"L": 7.0}, network={"n_t": n_t},
-                           compress={"rate": 0.05, "d_final": 0.5, "sample_dlnd": 0.05})
+        cfg = small_config(
+            box={"L": 7.0},
+            network={"n_t": n_t},
+            compress={"rate": 0.05, "d_final": 0.5, "sample_dlnd": 0.05},
+        )
         _, res[n_t] = run(cfg)
     for d in (0.8, 0.6):
         assert sigma_at(res[10.0], d) > 2 * sigma_at(res[3.0], d)
@@ -123,8 +131,9 @@ def test_longer_fibers_give_higher_stress():
 def test_defaults_are_the_literal_reading(base_run):
     """Spelling out the literal reading's options changes nothing, bit for bit."""
     _, rec = base_run
-    cfg = small_config(model={"F_y_slide": 0.1, "F_y_end": 0.1, "yield_rule": "gate",
-                              "stretch": "paper"})
+    cfg = small_config(
+        model={"F_y_slide": 0.1, "F_y_end": 0.1, "yield_rule": "gate", "stretch": "paper"}
+    )
     _, rec2 = run(cfg)
     assert [s["sigma_c"] for s in rec2.samples] == [s["sigma_c"] for s in rec.samples]
     _, rec3 = run(small_config(model={"F_y_end": 0.01}))
@@ -149,7 +158,7 @@ def test_step_loop_equals_the_plain_kernels_to_the_bit():
     cfg = small_config(seed=7)
     sim = Simulation(cfg)
     dt, rate, every = cfg.numerics.dt, cfg.compress.rate, cfg.numerics.topology_every
-    sim.advance(3 * every, dt, 0.0)                  # relaxed a little, off step 0
+    sim.advance(3 * every, dt, 0.0)  # relaxed a little, off step 0
     ref = sim.net.copy()
     p = params_for(cfg)
     n = 4 * every + 3
@@ -158,6 +167,7 @@ def test_step_loop_equals_the_plain_kernels_to_the_bit():
     sim.advance(n, dt, rate)
 
     from fibernet.kernels.workspace import Workspace
+
     ws = Workspace(ref)
     aff = np.array([math.exp(rate * dt), math.exp(rate * dt), math.exp(-2.0 * rate * dt)])
     created = 0
@@ -175,13 +185,18 @@ def test_step_loop_equals_the_plain_kernels_to_the_bit():
         move_nodes(ref.R, ref.node_alive, ws.Fn, ws.Kn, p, dt, aff, ws.moved)
         # math.exp, as the compiled loop (libm); numpy's vector exp may differ by an ulp
         tau = tau0 + (s + 1) * dt
-        ref.edges[:] = [edges0[0] * math.exp(rate * tau), edges0[1] * math.exp(rate * tau),
-                        edges0[2] * math.exp(-2.0 * rate * tau)]
-    assert created > 0                               # the passes did change the network
+        ref.edges[:] = [
+            edges0[0] * math.exp(rate * tau),
+            edges0[1] * math.exp(rate * tau),
+            edges0[2] * math.exp(-2.0 * rate * tau),
+        ]
+    assert created > 0  # the passes did change the network
     net = sim.net
     zc = min(net.z_capacity, ref.z_capacity)
     np.testing.assert_array_equal(net.Z, ref.Z)
-    np.testing.assert_array_equal(net.node_alive[: ref.node_capacity], ref.node_alive[: net.node_capacity])
+    np.testing.assert_array_equal(
+        net.node_alive[: ref.node_capacity], ref.node_alive[: net.node_capacity]
+    )
     np.testing.assert_array_equal(net.fib_nodes[:, :zc], ref.fib_nodes[:, :zc])
     np.testing.assert_array_equal(net.fn[:, : zc + 1], ref.fn[:, : zc + 1])
     alive = np.nonzero(net.node_alive)[0]

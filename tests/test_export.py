@@ -50,8 +50,14 @@ def exported(quickstart_h5, tmp_path_factory):
     r2 = invoke("export", src, "--format", "csv")
     assert r1.exit_code == 0, r1.output
     assert r2.exit_code == 0, r2.output
-    return {"src": src, "xmf": d / "quickstart.xmf", "h5": d / "quickstart.xmf.h5",
-            "csv": d / "quickstart.csv", "before": before, "snaps": raw_snapshots(src)}
+    return {
+        "src": src,
+        "xmf": d / "quickstart.xmf",
+        "h5": d / "quickstart.xmf.h5",
+        "csv": d / "quickstart.csv",
+        "before": before,
+        "snaps": raw_snapshots(src),
+    }
 
 
 def read_xdmf_steps(xmf):
@@ -66,8 +72,15 @@ def read_xdmf_steps(xmf):
             reader.mesh_grid = reader.collection[k]
             points, cells = reader.read_points_cells()
             t, point_data, cell_data = reader.read_data(k)
-            steps.append({"t": t, "points": points, "cells": cells,
-                          "point_data": point_data, "cell_data": cell_data})
+            steps.append(
+                {
+                    "t": t,
+                    "points": points,
+                    "cells": cells,
+                    "point_data": point_data,
+                    "cell_data": cell_data,
+                }
+            )
         return reader.num_steps, steps
 
 
@@ -107,8 +120,12 @@ def test_xdmf_meshio_reads_every_snapshot(exported):
         np.testing.assert_array_equal(st["cell_data"]["strand"][0], np.arange(m))
         np.testing.assert_array_equal(st["cell_data"]["n"][0], s["strand_n"])
         np.testing.assert_array_equal(st["cell_data"]["fiber_id"][0], s["strand_fiber"])
-        np.testing.assert_array_equal(st["point_data"]["node_id"][seg[:, 0]], s["strand_nodes"][:, 0])
-        np.testing.assert_array_equal(st["point_data"]["node_id"][seg[:, 1]], s["strand_nodes"][:, 1])
+        np.testing.assert_array_equal(
+            st["point_data"]["node_id"][seg[:, 0]], s["strand_nodes"][:, 0]
+        )
+        np.testing.assert_array_equal(
+            st["point_data"]["node_id"][seg[:, 1]], s["strand_nodes"][:, 1]
+        )
 
 
 def test_xdmf_fibers_are_unwrapped_polylines(exported):
@@ -121,8 +138,9 @@ def test_xdmf_fibers_are_unwrapped_polylines(exported):
         drawn = pts[seg[:, 1]] - pts[seg[:, 0]]
         # every segment is the true strand vector (image vectors applied) ...
         np.testing.assert_allclose(drawn, vec, rtol=0, atol=1e-9)
-        np.testing.assert_allclose(np.linalg.norm(drawn, axis=1), np.linalg.norm(vec, axis=1),
-                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            np.linalg.norm(drawn, axis=1), np.linalg.norm(vec, axis=1), rtol=1e-12, atol=1e-12
+        )
         # ... so strands that cross the periodic box are not drawn across it
         img = np.any(s["strand_image"] != 0, axis=1)
         crossing += int(img.sum())
@@ -149,7 +167,9 @@ def test_xdmf_n_along_each_fiber_sums_to_fiber_length(exported):
         total = np.bincount(fib, weights=n, minlength=len(s["fiber_Z"])) + s["end_n"].sum(axis=1)
         np.testing.assert_allclose(total, n_t, rtol=1e-9)
         stretch = st["cell_data"]["stretch"][0]
-        np.testing.assert_allclose(stretch, np.linalg.norm(true_vectors(s)[0], axis=1) / n, rtol=1e-12)
+        np.testing.assert_allclose(
+            stretch, np.linalg.norm(true_vectors(s)[0], axis=1) / n, rtol=1e-12
+        )
 
 
 def test_xdmf_sidecar_is_found_relative_to_the_xmf(exported, tmp_path):
@@ -186,24 +206,36 @@ def test_xdmf_vtk_reader_as_in_paraview(exported):
 
 
 def _snap(edges, pos, ids, strands, n, fiber, image):
-    return {"edges": np.array(edges, float), "position": np.array(pos, float),
-            "node_id": np.array(ids), "strand_nodes": np.array(strands).reshape(-1, 2),
-            "strand_n": np.array(n, float), "strand_fiber": np.array(fiber),
-            "strand_image": np.array(image).reshape(-1, 3)}
+    return {
+        "edges": np.array(edges, float),
+        "position": np.array(pos, float),
+        "node_id": np.array(ids),
+        "strand_nodes": np.array(strands).reshape(-1, 2),
+        "strand_n": np.array(n, float),
+        "strand_fiber": np.array(fiber),
+        "strand_image": np.array(image).reshape(-1, 3),
+    }
 
 
 def test_fiber_polylines_unwrap_and_rechain_by_hand():
     # fiber 0: nodes 7 -> 3 -> 5, crossing x = 10 between 7 and 3; fiber 1: 5 -> 9 stored
     # after fiber 0's strands were stored in reverse order
-    s = _snap([10, 10, 10], [[0.5, 5, 5], [9.5, 5, 5], [1.5, 5, 5], [2, 2, 2]], [3, 7, 5, 9],
-              [[3, 5], [5, 9], [7, 3]], [1.0, 2.0, 1.5], [0, 1, 0],
-              [[0, 0, 0], [0, 0, 0], [1, 0, 0]])
+    s = _snap(
+        [10, 10, 10],
+        [[0.5, 5, 5], [9.5, 5, 5], [1.5, 5, 5], [2, 2, 2]],
+        [3, 7, 5, 9],
+        [[3, 5], [5, 9], [7, 3]],
+        [1.0, 2.0, 1.5],
+        [0, 1, 0],
+        [[0, 0, 0], [0, 0, 0], [1, 0, 0]],
+    )
     g = fiber_polylines(s)
     np.testing.assert_array_equal(g["strand"], [2, 0, 1])
     np.testing.assert_array_equal(g["fiber_id"], [0, 0, 1])
     np.testing.assert_array_equal(g["segments"], [[0, 1], [1, 2], [3, 4]])
-    np.testing.assert_allclose(g["points"], [[9.5, 5, 5], [10.5, 5, 5], [11.5, 5, 5],
-                                             [1.5, 5, 5], [2, 2, 2]])
+    np.testing.assert_allclose(
+        g["points"], [[9.5, 5, 5], [10.5, 5, 5], [11.5, 5, 5], [1.5, 5, 5], [2, 2, 2]]
+    )
     np.testing.assert_array_equal(g["node_id"], [7, 3, 5, 5, 9])
     np.testing.assert_allclose(g["n"], [1.5, 1.0, 2.0])
     np.testing.assert_allclose(g["stretch"], [1 / 1.5, 1.0, np.sqrt(0.25 + 9 + 9) / 2.0])
@@ -212,8 +244,15 @@ def test_fiber_polylines_unwrap_and_rechain_by_hand():
 def test_fiber_polylines_refuse_a_broken_fiber():
     from fibernet.export import ExportError
 
-    s = _snap([10, 10, 10], [[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]], [0, 1, 2, 3],
-              [[0, 1], [2, 3]], [1.0, 1.0], [0, 0], [[0, 0, 0], [0, 0, 0]])
+    s = _snap(
+        [10, 10, 10],
+        [[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]],
+        [0, 1, 2, 3],
+        [[0, 1], [2, 3]],
+        [1.0, 1.0],
+        [0, 0],
+        [[0, 0, 0], [0, 0, 0]],
+    )
     with pytest.raises(ExportError, match="fiber 0"):
         fiber_polylines(s, "x.h5", "000")
 
@@ -244,8 +283,11 @@ def test_csv_matches_the_observables(exported):
             elif name == "edges":
                 cols = {f"edges_{c}": v[:, i] for i, c in enumerate("xyz")}
             elif name == "stress":
-                cols = {f"stress_{a}{b}": v[:, i, j] for i, a in enumerate("xyz")
-                        for j, b in enumerate("xyz")}
+                cols = {
+                    f"stress_{a}{b}": v[:, i, j]
+                    for i, a in enumerate("xyz")
+                    for j, b in enumerate("xyz")
+                }
             else:
                 cols = {f"{name}_{i}": v[:, i] for i in range(v.shape[1])}
             for col, want in cols.items():
@@ -263,9 +305,13 @@ def test_csv_matches_the_observables(exported):
 
 
 def test_csv_columns_names():
-    obs = {"stress": {"value": np.zeros((2, 3, 3))}, "Z_hist": {"value": np.zeros((2, 3), int)},
-           "edges": {"value": np.zeros((2, 3))}, "other": {"value": np.zeros((2, 2, 2))},
-           "stage": {"value": np.zeros(2, int)}}
+    obs = {
+        "stress": {"value": np.zeros((2, 3, 3))},
+        "Z_hist": {"value": np.zeros((2, 3), int)},
+        "edges": {"value": np.zeros((2, 3))},
+        "other": {"value": np.zeros((2, 2, 2))},
+        "stage": {"value": np.zeros(2, int)},
+    }
     names = [c for c, _, _ in csv_columns(obs)]
     assert names[:4] == ["stage", "edges_x", "edges_y", "edges_z"]
     assert names[4:13] == ["stress_" + a + b for a in "xyz" for b in "xyz"]

@@ -1,4 +1,5 @@
 """Forces, chemical potentials and stress against finite differences and exact cases."""
+
 import numpy as np
 import pytest
 
@@ -58,9 +59,13 @@ def test_virial_is_dU_deps_over_V(mode, which):
     p = params_for(cfg)
     _, _, _, sigma, _ = evaluate(net, p)
     V = np.prod(net.edges)
-    E = {"xx": [[1, 0, 0], [0, 0, 0], [0, 0, 0]], "zz": [[0, 0, 0], [0, 0, 0], [0, 0, 1]],
-         "xy": [[0, 1, 0], [0, 0, 0], [0, 0, 0]], "yz": [[0, 0, 0], [0, 0, 1], [0, 0, 0]],
-         "biaxial": [[1, 0, 0], [0, 1, 0], [0, 0, -2]]}[which]
+    E = {
+        "xx": [[1, 0, 0], [0, 0, 0], [0, 0, 0]],
+        "zz": [[0, 0, 0], [0, 0, 0], [0, 0, 1]],
+        "xy": [[0, 1, 0], [0, 0, 0], [0, 0, 0]],
+        "yz": [[0, 0, 0], [0, 0, 1], [0, 0, 0]],
+        "biaxial": [[1, 0, 0], [0, 1, 0], [0, 0, -2]],
+    }[which]
     E = np.array(E, float)
 
     def U_of(eps):
@@ -93,11 +98,15 @@ def energy_of_vectors(net, p, A):
     # store offsets exactly: edges = scale, images = offset/scale (not integers) -> use float images
     from fibernet.kernels.forces import compute_forces, fiber_columns
     from fibernet.kernels.workspace import Workspace
+
     ws = Workspace(big)
     fimg = off / scale
     fiber_columns(big.fib_nodes, big.Z, big.node_fib, ws.fib_col)
-    compute_forces(big.arrays()._replace(edges=np.full(3, scale), fimg=fimg), p,
-                   ws.step_scratch(by_thread=False))
+    compute_forces(
+        big.arrays()._replace(edges=np.full(3, scale), fimg=fimg),
+        p,
+        ws.step_scratch(by_thread=False),
+    )
     return float(ws.e_fib.sum())
 
 
@@ -148,7 +157,7 @@ def test_translation_and_image_invariance():
     for c in range(2):
         f, k = t.node_fib[i, c], t.node_slot[i, c]
         if k >= 1:
-            t.fimg[f, k] -= shift      # strand ending at i
+            t.fimg[f, k] -= shift  # strand ending at i
         if k + 1 <= t.Z[f] - 1:
             t.fimg[f, k + 1] += shift  # strand starting at i
     U2, F2, _, s2, _ = evaluate(t, p)
@@ -169,8 +178,9 @@ def test_hand_computed_single_strand():
     fibers = [[0, 1], [0], [1]]
     fn = [[1.0, 1.5, 1.0], [2.0, 2.0], [2.0, 2.0]]
     for mode, u_exact, mu_exact in [
-            ("paper", 0.5 * (2 / 1.5 - 1) ** 2, -(2 / 1.5 - 1) * 2 / 1.5 ** 2),
-            ("hookean", 0.5 * 1.5 * (2 / 1.5 - 1) ** 2, -0.5 * ((2 / 1.5) ** 2 - 1))]:
+        ("paper", 0.5 * (2 / 1.5 - 1) ** 2, -(2 / 1.5 - 1) * 2 / 1.5**2),
+        ("hookean", 0.5 * 1.5 * (2 / 1.5 - 1) ** 2, -0.5 * ((2 / 1.5) ** 2 - 1)),
+    ]:
         net = Network.from_fibers(fibers, R, fn, [10, 10, 10], n_t=3.5)
         cfg = small_config(model={"stretch": mode, "k_b": 0.0})
         U, F, mu, sigma, _ = evaluate(net, params_for(cfg))

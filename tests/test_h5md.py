@@ -32,9 +32,11 @@ def test_checker_reads_the_metadata_it_checks(quickstart_h5):
 def test_a_file_with_nothing_written_yet_conforms(tmp_path):
     # what a run killed before its first sample leaves
     from fibernet.output import Writer
+
     path = tmp_path / "early.h5"
-    Writer(path, config_toml="seed = 3\n", seed=3, versions={"fibernet": "0"},
-           creator_version="0").close(complete=False)
+    Writer(
+        path, config_toml="seed = 3\n", seed=3, versions={"fibernet": "0"}, creator_version="0"
+    ).close(complete=False)
     assert check(path) == []
 
 
@@ -129,7 +131,10 @@ BREAKAGES = [
     (_value_longer_than_step, "/observables/sigma_c/value: first dimension"),
     (_float_step, "/observables/Z_mean/step: step must be of Integer type"),
     (_time_decreasing, "time values are not in increasing order"),
-    (_box_not_hard_linked, "/particles/nodes/box/edges/step: a time-dependent box must share 'step'"),
+    (
+        _box_not_hard_linked,
+        "/particles/nodes/box/edges/step: a time-dependent box must share 'step'",
+    ),
     (_no_box, "/particles/nodes/box: required group missing"),
     (_bad_boundary, "boundary value 'open'"),
     (_dimension_2, "/particles/nodes/box: attribute 'boundary' must have rank 1 and size D = 2"),
@@ -150,10 +155,13 @@ def broken_copy(quickstart_h5, tmp_path_factory):
         with h5py.File(path, "r+") as f:
             breakage(f)
         return path
+
     return make
 
 
-@pytest.mark.parametrize("breakage, expected", BREAKAGES, ids=[b.__name__.strip("_") for b, _ in BREAKAGES])
+@pytest.mark.parametrize(
+    "breakage, expected", BREAKAGES, ids=[b.__name__.strip("_") for b, _ in BREAKAGES]
+)
 def test_checker_catches_a_broken_copy(broken_copy, breakage, expected):
     violations = check(broken_copy(breakage))
     assert any(expected in v for v in violations), violations
@@ -166,6 +174,7 @@ def test_checker_takes_an_open_file_and_a_units_module(broken_copy):
         m = f.create_group("h5md/modules/units")
         m.attrs["version"] = np.array([1, 0], np.int32)
         m.attrs["system"] = "SI"
+
     with h5py.File(broken_copy(_declare_units), "r") as f:
         violations = check(f)
     assert violations and all("variable-length ASCII" in v for v in violations)
@@ -175,6 +184,7 @@ def test_a_node_id_names_one_slip_link_for_the_whole_run(quickstart_h5):
     # A slip-link joins the same two fibers all its life, so an id whose fiber pair
     # changes between snapshots has been given to another slip-link.
     from fibernet.output import read
+
     snaps = read(quickstart_h5)["snapshots"]
     pairs = {}
     for s in snaps:
@@ -183,6 +193,7 @@ def test_a_node_id_names_one_slip_link_for_the_whole_run(quickstart_h5):
 
 
 # -- MDAnalysis --------------------------------------------------------------------
+
 
 def _n_atoms(path) -> int:
     with h5py.File(path, "r") as f:
@@ -205,6 +216,7 @@ def test_stock_mdanalysis_reader_refuses_reduced_units(mda, quickstart_h5):
 @pytest.fixture(scope="module")
 def universe(mda, quickstart_h5):
     from fibernet.mdanalysis import FibernetH5MDReader
+
     u = mda.Universe.empty(_n_atoms(quickstart_h5), trajectory=False)
     u.load_new(str(quickstart_h5), format=FibernetH5MDReader)
     return u
@@ -220,7 +232,12 @@ def test_mdanalysis_reads_the_node_trajectory(universe, quickstart_h5):
         assert universe.trajectory.n_frames == len(step) == pos.shape[0]
         assert universe.atoms.n_atoms == pos.shape[1]
         # reduced units: nothing converted, and MDAnalysis says it has no units
-        assert universe.trajectory.units == {"time": None, "length": None, "velocity": None, "force": None}
+        assert universe.trajectory.units == {
+            "time": None,
+            "length": None,
+            "velocity": None,
+            "force": None,
+        }
         for ts in universe.trajectory:
             k = ts.frame
             present = ids[k] != -1
@@ -228,7 +245,9 @@ def test_mdanalysis_reads_the_node_trajectory(universe, quickstart_h5):
             # MDAnalysis keeps positions as float32; absent nodes stay NaN
             np.testing.assert_array_equal(ts.positions[present], want[present].astype(np.float32))
             assert np.isnan(ts.positions[~present]).all() and np.isnan(want[~present]).all()
-            np.testing.assert_array_equal(ts.dimensions, np.r_[edges[k], 90, 90, 90].astype(np.float32))
+            np.testing.assert_array_equal(
+                ts.dimensions, np.r_[edges[k], 90, 90, 90].astype(np.float32)
+            )
             assert ts.time == time[k]
             assert ts.data["step"] == step[k]
             np.testing.assert_array_equal(ts.data["id"], ids[k])
@@ -245,8 +264,8 @@ def test_mdanalysis_refuses_to_convert_reduced_units(mda, quickstart_h5):
     # by its old name, fibernet.api's alias of fibernet.mdanalysis.FibernetH5MDReader
     from fibernet import mdanalysis
     from fibernet.api import FibernetH5MDReader
+
     assert FibernetH5MDReader is mdanalysis.FibernetH5MDReader
     u = mda.Universe.empty(_n_atoms(quickstart_h5), trajectory=False)
     with pytest.raises(ValueError, match="readable units"):
         u.load_new(str(quickstart_h5), format=FibernetH5MDReader, convert_units=True)
-

@@ -10,6 +10,7 @@ d/d0 = 0.5 and 79 % at 0.3; a requested snapshot whose nearest compression step 
 (``test_skipped_snapshots_are_reported_and_really_skipped`` ran on that code and wrote
 the same four snapshots, silently).
 """
+
 from __future__ import annotations
 
 import math
@@ -55,22 +56,46 @@ def warnings_of(result) -> list[str]:
 REFUSED = [
     # id, --set overrides on configs/paper.toml, key named, parts of the message
     ("box-too-big", ["box.L=1000"], "box.L", ["TiB of memory", "available"]),
-    ("density-too-big", ["network.strand_density=1e12"], "network.strand_density",
-     ["EiB of memory", "available"]),
+    (
+        "density-too-big",
+        ["network.strand_density=1e12"],
+        "network.strand_density",
+        ["EiB of memory", "available"],
+    ),
     ("box-overflows", ["box.L=1e200"], "box.L", ["beyond any machine's memory"]),
     ("edge-under-2-r0", ["box.L=1", "network.n_t=20"], "box.L", ["shorter than 2 r0"]),
-    ("under-10-fibers", ["box.L=2.5", "network.n_t=20"], "network.n_t",
-     ["only 8 fibers", "at least 10"]),
+    (
+        "under-10-fibers",
+        ["box.L=2.5", "network.n_t=20"],
+        "network.n_t",
+        ["only 8 fibers", "at least 10"],
+    ),
     # issue 11 item 4's endless build: 2 fibers of 10^6 n0 each
     ("fibers-longer-than-everything", ["network.n_t=1e6"], "network.n_t", ["only 2 fibers"]),
-    ("dt-over-compression-spacing", ["numerics.dt=1"], "numerics.dt",
-     ["compress.sample_dlnd / (2 compress.rate) = 0.5"]),
-    ("dt-over-relax-spacing", ["numerics.dt=0.3", "relax.sample_dt=0.2"], "numerics.dt",
-     ["relax.sample_dt = 0.2"]),
-    ("dt-over-hold-spacing", ["hold.t=5", "hold.sample_dt=0.05", "numerics.dt=0.1"], "numerics.dt",
-     ["hold.sample_dt = 0.05"]),
-    ("strain-per-step", ["compress.rate=0.1", "numerics.dt=0.1", "compress.sample_dlnd=0.05"],
-     "numerics.dt", ["strain per step", "0.01", "numerics.dt <= 0.001"]),
+    (
+        "dt-over-compression-spacing",
+        ["numerics.dt=1"],
+        "numerics.dt",
+        ["compress.sample_dlnd / (2 compress.rate) = 0.5"],
+    ),
+    (
+        "dt-over-relax-spacing",
+        ["numerics.dt=0.3", "relax.sample_dt=0.2"],
+        "numerics.dt",
+        ["relax.sample_dt = 0.2"],
+    ),
+    (
+        "dt-over-hold-spacing",
+        ["hold.t=5", "hold.sample_dt=0.05", "numerics.dt=0.1"],
+        "numerics.dt",
+        ["hold.sample_dt = 0.05"],
+    ),
+    (
+        "strain-per-step",
+        ["compress.rate=0.1", "numerics.dt=0.1", "compress.sample_dlnd=0.05"],
+        "numerics.dt",
+        ["strain per step", "0.01", "numerics.dt <= 0.001"],
+    ),
 ]
 
 
@@ -88,9 +113,24 @@ def test_refused_in_one_line_before_anything_is_written(command, sets, key, part
 
 def test_the_issue_command_is_one_line_exit_2(tmp_path):
     # the real entry point, as the issue ran it (a 42-line traceback, exit 1, before)
-    proc = subprocess.run([sys.executable, "-m", "fibernet", "run", str(QUICKSTART), "--set",
-                           "box.L=1000", "-o", str(tmp_path / "big.h5")],
-                          capture_output=True, text=True, timeout=120, cwd=tmp_path, check=False)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fibernet",
+            "run",
+            str(QUICKSTART),
+            "--set",
+            "box.L=1000",
+            "-o",
+            str(tmp_path / "big.h5"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+        check=False,
+    )
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.splitlines()
     assert len(lines) == 1 and lines[0].startswith("fibernet: error: "), proc.stderr
@@ -119,9 +159,12 @@ def test_sweep_checks_every_point_before_writing(tmp_path):
     base = write(tmp_path / "base.toml", TINY)
     out = tmp_path / "sw"
     for extra in ([], ["--count"], ["--list"]):
-        msg = assert_user_error(invoke("sweep", "length", base, "--values", "5,1e6", "--out", out,
-                                       *extra),
-                                "point 1 (n_t = 1000000)", "network.n_t", "only 2 fibers")
+        msg = assert_user_error(
+            invoke("sweep", "length", base, "--values", "5,1e6", "--out", out, *extra),
+            "point 1 (n_t = 1000000)",
+            "network.n_t",
+            "only 2 fibers",
+        )
         assert "Traceback" not in msg
         assert not out.exists()
 
@@ -153,8 +196,11 @@ def test_memory_test_against_the_given_memory():
 
 
 def dt_notes(path, *sets):
-    return [w for w in limits.check(load_config(path, list(sets)), available=math.inf)
-            if w.startswith("numerics.dt")]
+    return [
+        w
+        for w in limits.check(load_config(path, list(sets)), available=math.inf)
+        if w.startswith("numerics.dt")
+    ]
 
 
 def test_dt_thresholds_literal_reading():
@@ -202,7 +248,7 @@ def test_validate_warns_and_ends_with_the_estimate_as_comments():
         assert w.startswith("fibernet: warning: numerics.dt: ") and "about 3.7 % high" in w
     cfg = load_config(QUICKSTART)
     assert tomllib.loads(result.stdout) == tomllib.loads(cfg.to_toml())
-    tail = result.stdout[len(cfg.to_toml()):].splitlines()
+    tail = result.stdout[len(cfg.to_toml()) :].splitlines()
     assert tail and all(line.startswith("# estimate: ") for line in tail), tail
     assert "1000 fibers, 4500 slip-links, 10000 strands" in tail[0]
     assert "peak memory" in tail[1] and "available" in tail[1]
@@ -210,8 +256,11 @@ def test_validate_warns_and_ends_with_the_estimate_as_comments():
 
 def test_fibers_longer_than_the_box_warn(tmp_path):
     def contour_notes(*sets):
-        return [w for w in limits.check(load_config(PAPER, list(sets)), available=math.inf)
-                if w.startswith("network.n_t")]
+        return [
+            w
+            for w in limits.check(load_config(PAPER, list(sets)), available=math.inf)
+            if w.startswith("network.n_t")
+        ]
 
     assert contour_notes() == []  # 10 r0 fibers in the paper's 16 r0 box
     assert contour_notes("box.L=10") == []  # the quickstart's box: as long as the fibers
@@ -238,14 +287,19 @@ def test_run_warns_after_the_build_and_quiet_hides_it(tmp_path):
 def test_sweep_warns_once_per_warning():
     paper = load_config(PAPER)
     assert sw.check_plan(sw.make_plan(paper, "network.n_t", [3, 5, 10, 20], "x")) == [
-        ("n_t = 20: network.n_t: the fibers (20 r0 long) are longer than the box edge "
-         "(box.L = 16): a fiber meets its own periodic images, and no slip-link forms there "
-         "(a fiber never links to itself)")]
+        (
+            "n_t = 20: network.n_t: the fibers (20 r0 long) are longer than the box edge "
+            "(box.L = 16): a fiber meets its own periodic images, and no slip-link forms there "
+            "(a fiber never links to itself)"
+        )
+    ]
     coarse = paper.replace(**{"numerics.dt": 0.05})
     (note,) = sw.check_plan(sw.make_plan(coarse, "network.n_t", [5, 10], "x", replicas=3))
     assert note.startswith("every point: numerics.dt: compress.rate x numerics.dt = 0.0005"), note
     fig3 = load_config(REPO / "configs" / "paper-fig3.toml")
-    (note,) = sw.check_plan(sw.make_plan(fig3, "compress.rate", [1e-3, 3e-3, 1e-2, 3e-2, 1e-1], "x"))
+    (note,) = sw.check_plan(
+        sw.make_plan(fig3, "compress.rate", [1e-3, 3e-3, 1e-2, 3e-2, 1e-1], "x")
+    )
     assert note.startswith("every point: numerics.dt: a step of 0.01 with model.F_y_slide"), note
     literal = load_config(REPO / "configs" / "paper-fig3-literal.toml")
     notes = sw.check_plan(sw.make_plan(literal, "compress.rate", [1e-3, 1e-2, 3e-2, 1e-1], "x"))
@@ -269,7 +323,10 @@ def test_skipped_snapshots_are_reported_and_really_skipped(tmp_path):
     # TINY: rate 0.2, d_final 0.5, dt' = 0.01992. 0.999 is a tenth of a step from the
     # start; 0.9 and 0.901 share step 13; 0.6 is given twice; 0.3 is never reached;
     # 0.5 = d_final is the final snapshot itself, so it is not a loss
-    cfg = write(tmp_path / "s.toml", TINY + "\n[output]\nsnapshots = [0.999, 0.9, 0.901, 0.6, 0.6, 0.5, 0.3]\n")
+    cfg = write(
+        tmp_path / "s.toml",
+        TINY + "\n[output]\nsnapshots = [0.999, 0.9, 0.901, 0.6, 0.6, 0.5, 0.3]\n",
+    )
     out = tmp_path / "s.h5"
     result = invoke("run", cfg, "-o", out)
     assert result.exit_code == 0, all_text(result)
@@ -284,11 +341,20 @@ def test_skipped_snapshots_are_reported_and_really_skipped(tmp_path):
     assert labels == ["relaxed", "d=0.901", "d=0.6", "final"], labels
 
 
-@pytest.mark.parametrize("sets", [
-    [], ["numerics.dt=0.3"], ["numerics.dt=0.5", "output.snapshots=[0.995, 0.99, 0.9899, 0.95]"],
-    ["compress.rate=0.2", "numerics.dt=0.02", "compress.sample_dlnd=0.02",
-     "output.snapshots=[0.999, 0.998, 0.9, 0.8999, 0.2, 1.0, 0.3]"],
-])
+@pytest.mark.parametrize(
+    "sets",
+    [
+        [],
+        ["numerics.dt=0.3"],
+        ["numerics.dt=0.5", "output.snapshots=[0.995, 0.99, 0.9899, 0.95]"],
+        [
+            "compress.rate=0.2",
+            "numerics.dt=0.02",
+            "compress.sample_dlnd=0.02",
+            "output.snapshots=[0.999, 0.998, 0.9, 0.8999, 0.2, 1.0, 0.3]",
+        ],
+    ],
+)
 def test_plan_and_warnings_account_for_every_snapshot(sets):
     """Each requested value is in the compression plan, or covered by the relaxed or
     final snapshot, or named in a warning."""
@@ -308,25 +374,42 @@ def test_plan_and_warnings_account_for_every_snapshot(sets):
 # --------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("path,sets", [(QUICKSTART, []), (PAPER, ["box.L=8"]),
-                                       (PAPER, ["box.L=6", "network.n_t=5"]),
-                                       (PAPER, ["box.L=7", "network.n_t=3.5", "seed=5"])])
+@pytest.mark.parametrize(
+    "path,sets",
+    [
+        (QUICKSTART, []),
+        (PAPER, ["box.L=8"]),
+        (PAPER, ["box.L=6", "network.n_t=5"]),
+        (PAPER, ["box.L=7", "network.n_t=3.5", "seed=5"]),
+    ],
+)
 def test_estimated_counts_are_the_built_ones(path, sets):
     cfg = load_config(path, sets)
     est = limits.estimate(cfg)
     net, info = build_network(cfg)
-    assert (est.fibers, est.slip_links) == (info.n_fibers, info.n_contacts) == (net.n_fibers, net.n_nodes)
+    assert (
+        (est.fibers, est.slip_links)
+        == (info.n_fibers, info.n_contacts)
+        == (net.n_fibers, net.n_nodes)
+    )
     assert est.strands == int((net.Z + 1).sum())
 
 
 @pytest.mark.slow  # a 328k-strand run in a subprocess, to measure its peak memory
 def test_memory_estimate_within_a_factor_2_of_the_measured_peak(tmp_path):
     """Peak RSS of a real ``fibernet run`` (L = 32: 328k strands, two snapshots kept)."""
-    sets = ["box.L=32", "relax.t_max=0.2", "relax.t_min=0.1", "relax.sample_dt=0.1",
-            "compress.d_final=0.98", "output.checkpoint_every=0"]
+    sets = [
+        "box.L=32",
+        "relax.t_max=0.2",
+        "relax.t_min=0.1",
+        "relax.sample_dt=0.1",
+        "compress.d_final=0.98",
+        "output.checkpoint_every=0",
+    ]
     argv = [sys.executable, "-m", "fibernet", "run", str(PAPER), "-o", str(tmp_path / "m.h5"), "-q"]
-    proc = subprocess.Popen(argv + [x for s in sets for x in ("--set", s)], cwd=tmp_path,
-                            stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        argv + [x for s in sets for x in ("--set", s)], cwd=tmp_path, stderr=subprocess.PIPE
+    )
     _, status, usage = os.wait4(proc.pid, 0)
     err = proc.stderr.read().decode()
     proc.stderr.close()
@@ -341,8 +424,11 @@ def test_memory_estimate_within_a_factor_2_of_the_measured_peak(tmp_path):
 # --------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("path", sorted((REPO / "configs").glob("*.toml"))
-                         + [REPO / "fibernet" / "quickstart.toml"], ids=lambda p: p.name)
+@pytest.mark.parametrize(
+    "path",
+    sorted((REPO / "configs").glob("*.toml")) + [REPO / "fibernet" / "quickstart.toml"],
+    ids=lambda p: p.name,
+)
 def test_shipped_configs_are_not_refused(path):
     cfg = load_config(path)
     notes = limits.check(cfg)
@@ -361,17 +447,25 @@ def test_shipped_configs_are_not_refused(path):
 # --------------------------------------------------------------------------
 
 _positive = st.floats(min_value=5e-324, max_value=1e300, allow_nan=False, allow_infinity=False)
-_config = st.fixed_dictionaries({
-    "box": st.fixed_dictionaries({"L": _positive}),
-    "network": st.fixed_dictionaries({"n_t": st.floats(1.0000001, 1e300), "strand_density": _positive}),
-    "numerics": st.fixed_dictionaries({"dt": _positive}),
-    "compress": st.fixed_dictionaries({"rate": _positive, "sample_dlnd": _positive,
-                                       "d_final": st.floats(1e-300, 0.999999)}),
-    "relax": st.fixed_dictionaries({"t_max": st.floats(0, 1e300), "t_min": st.just(0.0),
-                                    "sample_dt": _positive}),
-    "hold": st.fixed_dictionaries({"t": st.floats(0, 1e300), "sample_dt": _positive}),
-    "output": st.fixed_dictionaries({"snapshots": st.lists(st.floats(1e-300, 1.0), max_size=6)}),
-})
+_config = st.fixed_dictionaries(
+    {
+        "box": st.fixed_dictionaries({"L": _positive}),
+        "network": st.fixed_dictionaries(
+            {"n_t": st.floats(1.0000001, 1e300), "strand_density": _positive}
+        ),
+        "numerics": st.fixed_dictionaries({"dt": _positive}),
+        "compress": st.fixed_dictionaries(
+            {"rate": _positive, "sample_dlnd": _positive, "d_final": st.floats(1e-300, 0.999999)}
+        ),
+        "relax": st.fixed_dictionaries(
+            {"t_max": st.floats(0, 1e300), "t_min": st.just(0.0), "sample_dt": _positive}
+        ),
+        "hold": st.fixed_dictionaries({"t": st.floats(0, 1e300), "sample_dt": _positive}),
+        "output": st.fixed_dictionaries(
+            {"snapshots": st.lists(st.floats(1e-300, 1.0), max_size=6)}
+        ),
+    }
+)
 
 
 @settings(max_examples=300, deadline=2000, suppress_health_check=[HealthCheck.too_slow])

@@ -5,6 +5,7 @@ stdout, exit code 2, and no traceback or click usage block. Each case was reprod
 on the code before its fix (a traceback, click's 4-line usage block, a wrong or
 misleading message); the tests keep it from coming back.
 """
+
 from __future__ import annotations
 
 import os
@@ -31,7 +32,9 @@ def assert_one_line_error(result, *parts: str) -> str:
     else:
         code, out, err = result.exit_code, result.stdout, stderr_of(result)
         # an exception click did not handle would otherwise pass as exit code 1
-        assert result.exception is None or isinstance(result.exception, SystemExit), result.exception
+        assert result.exception is None or isinstance(result.exception, SystemExit), (
+            result.exception
+        )
     text = out + err
     assert code == 2, (code, text)
     assert "Traceback" not in text and "Usage:" not in text, text
@@ -49,9 +52,15 @@ def fibernet_process(*args, cwd, **env):
     full = dict(os.environ)
     full["PYTHONPATH"] = str(REPO) + os.pathsep + full.get("PYTHONPATH", "")
     full.update(env)
-    return subprocess.run([sys.executable, "-m", "fibernet", *map(str, args)], check=False,
-                          capture_output=True,
-                          text=True, timeout=120, cwd=cwd, env=full)
+    return subprocess.run(
+        [sys.executable, "-m", "fibernet", *map(str, args)],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=cwd,
+        env=full,
+    )
 
 
 @pytest.fixture
@@ -108,10 +117,19 @@ def test_good_numba_num_threads_is_accepted(tiny, tmp_path):
 
 def test_the_command_line_module_does_not_import_numba(tmp_path):
     # what makes the one-line refusal possible: numba is imported after the check
-    code = "import sys, fibernet.cli; print(sorted(m for m in sys.modules if m.startswith('numba')))"
+    code = (
+        "import sys, fibernet.cli; print(sorted(m for m in sys.modules if m.startswith('numba')))"
+    )
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    proc = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True,
-                          timeout=120, cwd=tmp_path, env=env)
+    proc = subprocess.run(
+        [sys.executable, "-c", code],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+        env=env,
+    )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "[]"
 
@@ -158,27 +176,36 @@ def test_byte_order_mark_does_not_hide_a_bad_key(tmp_path):
 def test_sweep_jobs_and_replicas_zero_are_one_line(kind, option, tiny, tmp_path):
     # before: click's "Usage: ... / Try ... / (blank) / Error: ..." on 4 lines
     out = tmp_path / "sweep"
-    msg = assert_one_line_error(invoke("sweep", kind, tiny, "--values", "5", "--out", out, option, "0"),
-                                "'--jobs'" if option == "-j" else f"'{option}'", "x>=1",
-                                f"fibernet sweep {kind} --help")
+    msg = assert_one_line_error(
+        invoke("sweep", kind, tiny, "--values", "5", "--out", out, option, "0"),
+        "'--jobs'" if option == "-j" else f"'{option}'",
+        "x>=1",
+        f"fibernet sweep {kind} --help",
+    )
     assert "0 is not in the range" in msg
     assert not out.exists()
 
 
-@pytest.mark.parametrize("args, parts", [
-    (["export", "{h5}", "--format", "vtk"], ["'--format'", "'vtk'", "fibernet export --help"]),
-    (["export", "{h5}"], ["missing option '--format'", "xdmf, csv"]),
-    (["plot", "{h5}", "--quantity", "foo"], ["'--quantity'", "'foo'"]),
-    (["plot"], ["missing argument 'INPUTS...'", "fibernet plot --help"]),
-    (["inspect"], ["missing argument 'FILE'"]),
-    (["resume"], ["missing argument 'OUTPUT'"]),
-    (["run", "--badflag"], ["no such option '--badflag'", "fibernet run --help"]),
-    (["run", "a.toml", "b.toml"], ["unexpected extra argument (b.toml)"]),
-    (["sweep", "length", "{cfg}", "--values", "5", "--executor", "foo"], ["'--executor'", "'foo'"]),
-    (["sweep", "rate", "{cfg}"], ["missing option '--values'", "fibernet sweep rate --help"]),
-    (["frobnicate"], ["no such command 'frobnicate'", "fibernet --help"]),
-    (["--badflag"], ["no such option '--badflag'", "fibernet --help"]),
-])
+@pytest.mark.parametrize(
+    "args, parts",
+    [
+        (["export", "{h5}", "--format", "vtk"], ["'--format'", "'vtk'", "fibernet export --help"]),
+        (["export", "{h5}"], ["missing option '--format'", "xdmf, csv"]),
+        (["plot", "{h5}", "--quantity", "foo"], ["'--quantity'", "'foo'"]),
+        (["plot"], ["missing argument 'INPUTS...'", "fibernet plot --help"]),
+        (["inspect"], ["missing argument 'FILE'"]),
+        (["resume"], ["missing argument 'OUTPUT'"]),
+        (["run", "--badflag"], ["no such option '--badflag'", "fibernet run --help"]),
+        (["run", "a.toml", "b.toml"], ["unexpected extra argument (b.toml)"]),
+        (
+            ["sweep", "length", "{cfg}", "--values", "5", "--executor", "foo"],
+            ["'--executor'", "'foo'"],
+        ),
+        (["sweep", "rate", "{cfg}"], ["missing option '--values'", "fibernet sweep rate --help"]),
+        (["frobnicate"], ["no such command 'frobnicate'", "fibernet --help"]),
+        (["--badflag"], ["no such option '--badflag'", "fibernet --help"]),
+    ],
+)
 def test_usage_errors_are_one_line(args, parts, tiny, tmp_path):
     h5 = tmp_path / "x.h5"
     h5.write_bytes(b"")
@@ -203,7 +230,9 @@ def test_sweep_summarize_a_file_says_it_is_a_file(tmp_path):
     # before: "x.h5: no such directory" for a file that is there
     f = tmp_path / "x.h5"
     f.write_bytes(b"")
-    assert_one_line_error(invoke("sweep", "summarize", f), f"{f} is a file", "not a sweep directory")
+    assert_one_line_error(
+        invoke("sweep", "summarize", f), f"{f} is a file", "not a sweep directory"
+    )
     assert_one_line_error(invoke("sweep", "summarize", tmp_path / "nothere"), "no such directory")
 
 
@@ -217,8 +246,9 @@ def test_sweep_summarize_a_file_says_it_is_a_file(tmp_path):
 def test_set_with_an_empty_key_says_so(item, command, tiny, tmp_path):
     # before: "--set: unknown key"
     extra = ["-o", tmp_path / "out.h5"] if command == "run" else []
-    assert_one_line_error(invoke(command, tiny, *extra, "--set", item),
-                          f"--set {item}:", "key before '=' is empty")
+    assert_one_line_error(
+        invoke(command, tiny, *extra, "--set", item), f"--set {item}:", "key before '=' is empty"
+    )
     assert not (tmp_path / "out.h5").exists()
 
 
@@ -235,17 +265,21 @@ def unfinished(tmp_path_factory):
     return out
 
 
-@pytest.mark.parametrize("item, parts", [
-    ("numerics.threads=abc", ["--set numerics.threads:", "expected an integer"]),
-    ("numerics.threads=-1", ["--set numerics.threads:", ">= 0"]),
-    ("output.checkpoint_every=x", ["--set output.checkpoint_every:", "expected a number"]),
-    ("numerics.threads", ["--set numerics.threads:", "section.key=value"]),
-    ("=3", ["--set =3:", "key before '=' is empty"]),
-])
+@pytest.mark.parametrize(
+    "item, parts",
+    [
+        ("numerics.threads=abc", ["--set numerics.threads:", "expected an integer"]),
+        ("numerics.threads=-1", ["--set numerics.threads:", ">= 0"]),
+        ("output.checkpoint_every=x", ["--set output.checkpoint_every:", "expected a number"]),
+        ("numerics.threads", ["--set numerics.threads:", "section.key=value"]),
+        ("=3", ["--set =3:", "key before '=' is empty"]),
+    ],
+)
 def test_resume_set_errors_name_the_resume_command_line(item, parts, unfinished):
     # before: "<defaults>: --set numerics.threads: ...", as if from a config file
-    msg = assert_one_line_error(invoke("resume", unfinished, "-q", "--set", item),
-                                "resume command line", *parts)
+    msg = assert_one_line_error(
+        invoke("resume", unfinished, "-q", "--set", item), "resume command line", *parts
+    )
     assert "<defaults>" not in msg and "<replace>" not in msg
     assert os.path.exists(checkpoint.path_for(unfinished))  # nothing was resumed
 

@@ -39,7 +39,7 @@ def test_samples_round_trip(tmp_path):
         np.testing.assert_array_equal(obs["value"], expected)
     assert data["observables"]["nodes"]["value"].dtype == np.int64
     assert data["observables"]["stress"]["value"].dtype == np.float64
-    assert data["config_toml"] == '[box]\nL = 10.0\n'
+    assert data["config_toml"] == "[box]\nL = 10.0\n"
     assert data["seed"] == 1234
     assert data["versions"]["fibernet"] == "0.1.0"
 
@@ -256,8 +256,9 @@ def test_other_process_reads_running_file(tmp_path):
     with make_writer(path) as w:
         w.append_sample(0, 0.0, sample_values(0))
         w.append_sample(1, 0.1, sample_values(1))
-        out = subprocess.run([sys.executable, "-c", script], check=True, capture_output=True,
-                             text=True, timeout=120).stdout
+        out = subprocess.run(
+            [sys.executable, "-c", script], check=True, capture_output=True, text=True, timeout=120
+        ).stdout
     assert out.split() == ["False", "False", "[50,", "51]"]
 
 
@@ -353,7 +354,9 @@ def test_truncated_files(tmp_path):
         write_snapshot(w, 0, snapshot_arrays(30, rng))
     blob = full.read_bytes()
     assert read(full)["complete"]
-    for cut in sorted({4, 8, 64, 512, 2048, len(blob) // 3, len(blob) // 2, len(blob) - 100, len(blob) - 1}):
+    for cut in sorted(
+        {4, 8, 64, 512, 2048, len(blob) // 3, len(blob) // 2, len(blob) - 100, len(blob) - 1}
+    ):
         path = tmp_path / f"cut_{cut}.h5"
         path.write_bytes(blob[:cut])
         assert_rejected(path)
@@ -382,8 +385,12 @@ def test_h5md_required_attributes(tmp_path):
         # Fixed-length strings, as H5MD requires for boundary.
         tid = box.attrs.get_id("boundary").get_type()
         assert isinstance(tid, h5py.h5t.TypeStringID) and not tid.is_variable_str()
-        for elem in ("particles/nodes/position", "particles/nodes/id", "particles/nodes/box/edges",
-                     "observables/stress"):
+        for elem in (
+            "particles/nodes/position",
+            "particles/nodes/id",
+            "particles/nodes/box/edges",
+            "observables/stress",
+        ):
             g = f[elem]
             assert g["step"].dtype == np.int64
             assert g["time"].dtype == np.float64
@@ -409,5 +416,6 @@ def test_docs_output_md_tables_are_generated():
     for name, block in vocabulary.markdown().items():
         assert f"do not edit by hand -->\n{block}\n<!-- end of {name} -->" in page, (
             f"docs/output.md: table {name} is stale; regenerate with: "
-            f"python -m fibernet.vocabulary docs/output.md")
+            f"python -m fibernet.vocabulary docs/output.md"
+        )
     assert vocabulary.regenerate(page) == page

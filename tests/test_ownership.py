@@ -7,6 +7,7 @@ beside another file wrote into the file named inside it and renamed it over the
 other. The moments are driven by pause points (``FIBERNET_PAUSE_AT``), never by
 the clock.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -64,15 +65,19 @@ def stopped_run(config, out, monkeypatch, k=5, **run_kw):
 
 def test_a_second_process_is_refused_and_the_first_finishes_a_correct_file(kill_setup, tmp_path):
     out = tmp_path / "live.h5"
-    proc, marker = paused_process(["run", kill_setup["config"], "-o", out, "-q"], tmp_path,
-                                  "compress@3:hold")
+    proc, marker = paused_process(
+        ["run", kill_setup["config"], "-o", out, "-q"], tmp_path, "compress@3:hold"
+    )
     lock = guard.lock_path(out)
     record = open(lock).read()
     assert f'"pid": {proc.pid}' in record
     before = digest(out), digest(checkpoint.path_for(out))
     # what a requeued batch job, a second terminal or a careless script would do
-    for args in (["resume", out], ["run", kill_setup["config"], "-o", out, "--resume"],
-                 ["run", kill_setup["config"], "-o", out, "--overwrite"]):
+    for args in (
+        ["resume", out],
+        ["run", kill_setup["config"], "-o", out, "--resume"],
+        ["run", kill_setup["config"], "-o", out, "--overwrite"],
+    ):
         line = assert_one_line_error(invoke(*args), 2, str(out), f"pid {proc.pid}")
         assert "being written by another fibernet process" in line
     # the same from another process, as the issue ran it
@@ -92,8 +97,9 @@ def test_a_second_process_is_refused_and_the_first_finishes_a_correct_file(kill_
 
 def test_a_stale_lock_of_a_killed_run_is_taken_over(kill_setup, tmp_path):
     out = tmp_path / "stale.h5"
-    proc, _ = paused_process(["run", kill_setup["config"], "-o", out, "-q"], tmp_path,
-                             "compress@2:hold")
+    proc, _ = paused_process(
+        ["run", kill_setup["config"], "-o", out, "-q"], tmp_path, "compress@2:hold"
+    )
     proc.kill()
     proc.wait(timeout=60)
     assert os.path.exists(guard.lock_path(out)) and guard.owner_of(out) is None
@@ -108,8 +114,9 @@ def test_a_lock_file_fibernet_did_not_write_is_never_overwritten(kill_setup, tmp
     lock = guard.lock_path(out)
     with open(lock, "w") as fh:
         fh.write("my notes\n")
-    assert_one_line_error(invoke("run", kill_setup["config"], "-o", out, "-q"), 2,
-                          "not a fibernet lock file")
+    assert_one_line_error(
+        invoke("run", kill_setup["config"], "-o", out, "-q"), 2, "not a fibernet lock file"
+    )
     assert open(lock).read() == "my notes\n" and not os.path.exists(out)
 
 
@@ -126,8 +133,9 @@ def test_a_run_whose_file_is_damaged_under_it_does_not_exit_0(kill_setup, tmp_pa
     """A process that ignores the lock (an older fibernet, a script) truncates the file
     of a live run: the run must not report success; the checkpoint rebuilds it."""
     out = tmp_path / "hit.h5"
-    proc, marker = paused_process(["run", kill_setup["config"], "-o", out, "-q"], tmp_path,
-                                  "compress@3:hold")
+    proc, marker = paused_process(
+        ["run", kill_setup["config"], "-o", out, "-q"], tmp_path, "compress@3:hold"
+    )
     with open(out, "r+b") as fh:
         fh.truncate(0)  # what h5py.File(out, "w") did before it met HDF5's own lock
     marker.unlink()
@@ -142,8 +150,9 @@ def test_a_run_whose_file_is_damaged_under_it_does_not_exit_0(kill_setup, tmp_pa
 
 def test_a_file_replaced_under_the_run_is_reported(kill_setup, tmp_path):
     out = tmp_path / "swapped.h5"
-    proc, marker = paused_process(["run", kill_setup["config"], "-o", out, "-q"], tmp_path,
-                                  "compress@3:hold")
+    proc, marker = paused_process(
+        ["run", kill_setup["config"], "-o", out, "-q"], tmp_path, "compress@3:hold"
+    )
     os.replace(shutil.copy(kill_setup["ref"], tmp_path / "other.h5"), out)
     marker.unlink()
     _, err = proc.communicate(timeout=240)
@@ -169,8 +178,11 @@ def test_a_checkpoint_beside_another_file_is_refused(command, kill_setup, tmp_pa
     kept = {p: digest(p) for p in (a, b, checkpoint.path_for(a))}
 
     def call(out):
-        args = ["resume", out] if command == "resume" else \
-            ["run", kill_setup["config"], "-o", out, "--resume"]
+        args = (
+            ["resume", out]
+            if command == "resume"
+            else ["run", kill_setup["config"], "-o", out, "--resume"]
+        )
         return invoke(*args, "-q")
 
     # a complete file is complete, whatever lies beside it
@@ -245,7 +257,7 @@ def test_a_failed_read_leaves_h5py_usable_from_other_threads(tmp_path, kill_setu
     blob = open(kill_setup["ref"], "rb").read()
     at = [i for i in range(len(blob)) if blob.startswith(b"OHDR", i)]
     bad = bytearray(blob)
-    bad[at[len(at) // 2] + 12:at[len(at) // 2] + 20] = b"\xa5" * 8
+    bad[at[len(at) // 2] + 12 : at[len(at) // 2] + 20] = b"\xa5" * 8
     path = tmp_path / "bad.h5"
     path.write_bytes(bytes(bad))
     try:
@@ -297,8 +309,9 @@ def test_twenty_kills_at_random_moments_each_resume_bit_for_bit(kill_setup, tmp_
         out = d / "s.h5"
         if cycle % 2:
             # at a safe point chosen at random (stage end, mid-stage, just after start)
-            proc, marker = paused_process(["run", kill_setup["config"], "-o", out, "-q"], d,
-                                          rng.choice(phases) + ":hold")
+            proc, marker = paused_process(
+                ["run", kill_setup["config"], "-o", out, "-q"], d, rng.choice(phases) + ":hold"
+            )
             if cycle == 7:
                 second = fibernet_process(["resume", out], d)
                 _, err = second.communicate(timeout=240)
@@ -309,8 +322,11 @@ def test_twenty_kills_at_random_moments_each_resume_bit_for_bit(kill_setup, tmp_
             time.sleep(rng.uniform(0.0, 4.0))
         proc.kill()
         proc.wait(timeout=60)
-        res = invoke("resume", out, "-q") if os.path.exists(out) or os.path.exists(
-            checkpoint.path_for(out)) else invoke("run", kill_setup["config"], "-o", out, "-q")
+        res = (
+            invoke("resume", out, "-q")
+            if os.path.exists(out) or os.path.exists(checkpoint.path_for(out))
+            else invoke("run", kill_setup["config"], "-o", out, "-q")
+        )
         assert res.exit_code == 0, (cycle, all_text(res))
         assert_same_run(kill_setup["ref"], out)
 
@@ -325,6 +341,7 @@ def test_sigterm_during_an_export_leaves_no_file(fmt, kill_setup, tmp_path):
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 143, err
     assert "export interrupted by SIGTERM; nothing was written" in lines_of(err)[-1]
-    assert sorted(os.listdir(tmp_path)) == ["fibernet-paused", "src.h5"] or \
-        sorted(os.listdir(tmp_path)) == ["src.h5"]
+    assert sorted(os.listdir(tmp_path)) == ["fibernet-paused", "src.h5"] or sorted(
+        os.listdir(tmp_path)
+    ) == ["src.h5"]
     assert digest(src) == before

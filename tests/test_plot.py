@@ -2,6 +2,7 @@
 come from the files, labels name the swept value, the van Wyk overlay is scaled as
 documented, and bad input or a missing matplotlib are one-line errors.
 """
+
 from __future__ import annotations
 
 import os
@@ -45,8 +46,12 @@ def runs(tmp_path_factory):
     # values deliberately not in ascending order: a directory plots in sweep order
     lengths, length_plan = sweep_dir(root, "network.n_t", [5, 3])
     rates, _ = sweep_dir(root, "compress.rate", [0.2, 0.4])
-    return {"lengths": lengths, "length_files": [p.path for p in length_plan], "rates": rates,
-            "root": root}
+    return {
+        "lengths": lengths,
+        "length_files": [p.path for p in length_plan],
+        "rates": rates,
+        "root": root,
+    }
 
 
 def compression(path, name):
@@ -60,7 +65,9 @@ def compression(path, name):
 # --------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("quantity,name", [("sigma_c", "sigma_c"), ("Z", "Z_mean"), ("nodes", "nodes")])
+@pytest.mark.parametrize(
+    "quantity,name", [("sigma_c", "sigma_c"), ("Z", "Z_mean"), ("nodes", "nodes")]
+)
 def test_curves_are_the_files_compression_stage(runs, quantity, name):
     got = fplot.curves([runs["lengths"]], quantity)
     assert [label for label, _, _ in got] == ["n_t = 5", "n_t = 3"]
@@ -88,8 +95,11 @@ def test_curve_labels(runs, tmp_path):
     # runs that share a value (replicas) are told apart by their seed
     seeds = [read(f)["seed"] for f in (a, b)]
     shared = fplot.curves([a, runs["length_files"][1], b])
-    assert [label for label, _, _ in shared] == [f"n_t = 5 (seed {seeds[0]})", "n_t = 3",
-                                                 f"n_t = 5 (seed {seeds[1]})"]
+    assert [label for label, _, _ in shared] == [
+        f"n_t = 5 (seed {seeds[0]})",
+        "n_t = 3",
+        f"n_t = 5 (seed {seeds[1]})",
+    ]
 
 
 def test_directory_without_manifest_is_ordered_by_value(runs, tmp_path):
@@ -161,7 +171,9 @@ def test_cli_plot_directory(runs, tmp_path):
     result = invoke("plot", d, "--van-wyk")
     assert result.exit_code == 0, all_text(result)
     assert (d / "sigma_c.png").stat().st_size > 1000  # default: inside the sweep directory
-    result = invoke("plot", *runs["length_files"], "-o", tmp_path / "nodes.png", "--quantity", "nodes")
+    result = invoke(
+        "plot", *runs["length_files"], "-o", tmp_path / "nodes.png", "--quantity", "nodes"
+    )
     assert result.exit_code == 0, all_text(result)
     assert (tmp_path / "nodes.png").read_bytes()[:4] == b"\x89PNG"
 
@@ -171,15 +183,20 @@ def test_cli_plot_errors(runs, tmp_path):
     text.write_text("hello")
     summary = tmp_path / "summary-not-a-run.h5"
     import h5py
+
     with h5py.File(summary, "w") as f:
         f["x"] = 1
     out = tmp_path / "x.png"
     assert_user_error(invoke("plot", text, "-o", out), "not an HDF5 file")
     assert_user_error(invoke("plot", summary, "-o", out), "not a fibernet output file")
     assert_user_error(invoke("plot", tmp_path / "nope.h5", "-o", out), "no such file")
-    assert_user_error(invoke("plot", runs["lengths"], "-o", tmp_path / "x.jpg"), "unsupported figure format")
-    assert_user_error(invoke("plot", runs["lengths"], "-o", out, "--quantity", "Z", "--van-wyk"),
-                      "--van-wyk applies to --quantity sigma_c only")
+    assert_user_error(
+        invoke("plot", runs["lengths"], "-o", tmp_path / "x.jpg"), "unsupported figure format"
+    )
+    assert_user_error(
+        invoke("plot", runs["lengths"], "-o", out, "--quantity", "Z", "--van-wyk"),
+        "--van-wyk applies to --quantity sigma_c only",
+    )
     assert_user_error(invoke("plot", tmp_path / "empty_dir_missing"), "no such file")
     (tmp_path / "empty").mkdir()
     assert_user_error(invoke("plot", tmp_path / "empty", "-o", out), "no run files")

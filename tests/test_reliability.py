@@ -42,9 +42,12 @@ from helpers import (
 )
 
 # A fast one for in-process runs; hold included so that every stage is resumed.
-QUICK = dict(relax={"t_max": 2.0, "t_min": 1.0, "sample_dt": 0.5},
-             compress={"rate": 0.2, "d_final": 0.6, "sample_dlnd": 0.1},
-             hold={"t": 0.3, "sample_dt": 0.1}, output={"snapshots": [0.8]})
+QUICK = dict(
+    relax={"t_max": 2.0, "t_min": 1.0, "sample_dt": 0.5},
+    compress={"rate": 0.2, "d_final": 0.6, "sample_dlnd": 0.1},
+    hold={"t": 0.3, "sample_dt": 0.1},
+    output={"snapshots": [0.8]},
+)
 
 
 @pytest.fixture(scope="module")
@@ -68,8 +71,9 @@ def write_toml(path: Path, cfg) -> Path:
 
 def test_sigkill_mid_compression_then_resume_is_bitwise_identical(kill_setup, tmp_path):
     out = tmp_path / "killed.h5"
-    proc, _ = paused_process(["run", kill_setup["config"], "-o", out, "-q"], tmp_path,
-                             "compress@4:hold")
+    proc, _ = paused_process(
+        ["run", kill_setup["config"], "-o", out, "-q"], tmp_path, "compress@4:hold"
+    )
     proc.kill()
     proc.wait(timeout=60)
     assert proc.returncode == -signal.SIGKILL
@@ -117,8 +121,16 @@ def test_sigterm_checkpoints_and_exits_143_then_resume(pause, kill_setup, tmp_pa
     assert not os.path.exists(guard.lock_path(out))
 
     # `run --resume` with the same config (and another checkpoint cadence) continues it
-    res = invoke("run", kill_setup["config"], "-o", out, "--resume", "-q",
-                 "--set", "output.checkpoint_every=30")
+    res = invoke(
+        "run",
+        kill_setup["config"],
+        "-o",
+        out,
+        "--resume",
+        "-q",
+        "--set",
+        "output.checkpoint_every=30",
+    )
     assert res.exit_code == 0, all_text(res)
     assert_same_run(kill_setup["ref"], out)
     # a second resume of a finished file does nothing
@@ -130,8 +142,12 @@ def test_second_signal_stops_at_once_and_keeps_the_last_checkpoint(kill_setup, t
     """A run that cannot reach a safe point (paused with ``:hold``) gets SIGTERM, then a
     second one: it ends at once, without a new checkpoint; the earlier one resumes."""
     out = tmp_path / "twice.h5"
-    proc, _ = paused_process(["run", kill_setup["config"], "-o", out], tmp_path,
-                             "compress@3:hold", env={"FIBERNET_STOP_GRACE": "600"})
+    proc, _ = paused_process(
+        ["run", kill_setup["config"], "-o", out],
+        tmp_path,
+        "compress@3:hold",
+        env={"FIBERNET_STOP_GRACE": "600"},
+    )
     before = checkpoint.load(checkpoint.path_for(out))
     proc.send_signal(signal.SIGTERM)
     for line in proc.stderr:  # the first one has been handled when it says so
@@ -178,9 +194,12 @@ def test_full_disk_keeps_the_previous_checkpoint(every, kill_setup, tmp_path):
     def no_sigxfsz():
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # write() fails with EFBIG instead
 
-    proc, marker = paused_process(["run", kill_setup["config"], "-o", out, "-q",
-                                   "--set", f"output.checkpoint_every={every}"], tmp_path,
-                                  "compress@4:hold", preexec_fn=no_sigxfsz)
+    proc, marker = paused_process(
+        ["run", kill_setup["config"], "-o", out, "-q", "--set", f"output.checkpoint_every={every}"],
+        tmp_path,
+        "compress@4:hold",
+        preexec_fn=no_sigxfsz,
+    )
     c = checkpoint.load(checkpoint.path_for(out))
     limit = os.path.getsize(out) + 1024
     resource.prlimit(proc.pid, resource.RLIMIT_FSIZE, (limit, limit))
@@ -250,9 +269,12 @@ def test_resume_from_every_safe_point_is_bitwise_identical(tmp_path, monkeypatch
     """The state at each safe point, through a checkpoint file and back, runs on to
     exactly the samples, snapshots and final state of the run that never stopped."""
     monkeypatch.setattr(engine, "MAX_CHUNK", 4)  # many safe points between samples
-    cfg = small_config(relax={"t_max": 0.6, "t_min": 0.3, "sample_dt": 0.2},
-                       compress={"rate": 0.4, "d_final": 0.7, "sample_dlnd": 0.1},
-                       hold={"t": 0.1, "sample_dt": 0.06}, output={"snapshots": [0.8]})
+    cfg = small_config(
+        relax={"t_max": 0.6, "t_min": 0.3, "sample_dt": 0.2},
+        compress={"rate": 0.4, "d_final": 0.7, "sample_dlnd": 0.1},
+        hold={"t": 0.1, "sample_dt": 0.06},
+        output={"snapshots": [0.8]},
+    )
     sim = engine.Simulation(cfg)
     ref = Capture()
     final = sim.run(ref)
@@ -260,9 +282,18 @@ def test_resume_from_every_safe_point_is_bitwise_identical(tmp_path, monkeypatch
     phases = set()
     path = tmp_path / "s.ckpt"
     for (meta, arrays), n_samples, n_snaps in ref.states:
-        checkpoint.save(path, {"config_toml": cfg.to_toml(), "sim": meta, "out": {}, "where": "",
-                               "run_id": "x", "data_file": "x.h5"},
-                        {f"sim/{k}": v for k, v in arrays.items()})
+        checkpoint.save(
+            path,
+            {
+                "config_toml": cfg.to_toml(),
+                "sim": meta,
+                "out": {},
+                "where": "",
+                "run_id": "x",
+                "data_file": "x.h5",
+            },
+            {f"sim/{k}": v for k, v in arrays.items()},
+        )
         c = checkpoint.load(path)
         back = engine.Simulation.from_state(cfg, c.meta["sim"], c.sim_arrays())
         rest = Capture()
@@ -274,13 +305,21 @@ def test_resume_from_every_safe_point_is_bitwise_identical(tmp_path, monkeypatch
         assert_same_samples([(0, 0, final)], [(0, 0, back.final)])
         for name in ("R", "fn", "fib_nodes", "Z", "fimg", "free_nodes", "meta", "edges"):
             assert np.array_equal(getattr(sim.net, name), getattr(back.net, name)), name
-        assert (back.relaxed["nodes"], back.relax_time, back.relax_settled) == \
-            (sim.relaxed["nodes"], sim.relax_time, sim.relax_settled)
+        assert (back.relaxed["nodes"], back.relax_time, back.relax_settled) == (
+            sim.relaxed["nodes"],
+            sim.relax_time,
+            sim.relax_settled,
+        )
         pos = meta["pos"]
         phases.add((pos["phase"], pos["done"] > 0))
     # stops at stage starts and inside every stage were among them
-    assert {("relax", True), ("compress", True), ("hold", True), ("compress", False),
-            ("final", False)} <= phases
+    assert {
+        ("relax", True),
+        ("compress", True),
+        ("hold", True),
+        ("compress", False),
+        ("final", False),
+    } <= phases
 
 
 def test_interrupted_runs_resume_to_the_same_file(quick_ref, tmp_path, monkeypatch):
@@ -310,9 +349,18 @@ def test_checkpoint_round_trip_restores_every_array(quick_ref, tmp_path):
     sim.advance(7, cfg.numerics.dt, 0.0)
     meta, arrays = sim.state()
     path = tmp_path / "s.ckpt"
-    checkpoint.save(path, {"config_toml": cfg.to_toml(), "sim": meta, "out": {}, "where": "",
-                           "run_id": "x", "data_file": "x.h5"},
-                    {f"sim/{k}": v for k, v in arrays.items()})
+    checkpoint.save(
+        path,
+        {
+            "config_toml": cfg.to_toml(),
+            "sim": meta,
+            "out": {},
+            "where": "",
+            "run_id": "x",
+            "data_file": "x.h5",
+        },
+        {f"sim/{k}": v for k, v in arrays.items()},
+    )
     c = checkpoint.load(path)
     back = engine.Simulation.from_state(cfg, c.meta["sim"], c.sim_arrays())
     meta2, arrays2 = back.state()
@@ -328,9 +376,12 @@ def test_every_workspace_array_is_saved_or_stated_as_not_saved():
     """Checkpoints save the workspace by an explicit list (checkpoint.WORKSPACE_FIELDS):
     an array added to the workspace must join it, or be stated as not saved."""
     ws = engine.Simulation(small_config()).ws
-    held = {k for k, v in vars(ws).items()
-            if isinstance(v, np.ndarray)
-            or (isinstance(v, tuple) and v and all(isinstance(x, np.ndarray) for x in v))}
+    held = {
+        k
+        for k, v in vars(ws).items()
+        if isinstance(v, np.ndarray)
+        or (isinstance(v, tuple) and v and all(isinstance(x, np.ndarray) for x in v))
+    }
     assert held == set(checkpoint.WORKSPACE_FIELDS) | set(checkpoint.WORKSPACE_NOT_SAVED)
 
 
@@ -344,15 +395,20 @@ def test_resume_refuses_another_config(kill_setup, tmp_path, monkeypatch):
     monkeypatch.undo()
     msg = assert_one_line_error(
         invoke("run", kill_setup["config"], "-o", out, "--resume", "--set", "compress.rate=0.03"),
-        2, "compress.rate: 0.01 -> 0.03", str(out))
+        2,
+        "compress.rate: 0.01 -> 0.03",
+        str(out),
+    )
     assert "only numerics.threads" in msg
     assert_one_line_error(invoke("resume", out, "--set", "model.F_y=0.2"), 2, "--set model.F_y")
     assert_one_line_error(invoke("run", kill_setup["config"], "-o", out), 2, "--resume")
-    assert_one_line_error(invoke("run", kill_setup["config"], "-o", out, "--resume", "--overwrite"),
-                          2, "exclude")
+    assert_one_line_error(
+        invoke("run", kill_setup["config"], "-o", out, "--resume", "--overwrite"), 2, "exclude"
+    )
     # cadence and threads may change
-    res = invoke("resume", out, "-q", "--set", "output.checkpoint_every=0",
-                 "--set", "numerics.threads=1")
+    res = invoke(
+        "resume", out, "-q", "--set", "output.checkpoint_every=0", "--set", "numerics.threads=1"
+    )
     assert res.exit_code == 0, all_text(res)
     assert_same_run(kill_setup["ref"], out)
 
@@ -372,8 +428,10 @@ def test_a_build_that_fails_leaves_no_file(quick_ref, tmp_path):
     out = tmp_path / "early.h5"
     with pytest.raises(RuntimeError):
         with pytest.MonkeyPatch.context() as mp:
+
             def boom(*a, **k):
                 raise RuntimeError("killed while building")
+
             mp.setattr(runner, "Simulation", boom)
             runner.run(quick_ref["config"], out)
     assert sorted(os.listdir(tmp_path)) == []  # no output, checkpoint or lock
@@ -392,8 +450,13 @@ def test_an_empty_failed_start_is_replaced_by_the_rerun(quick_ref, tmp_path):
     cfg_path = write_toml(tmp_path / "q.toml", quick_ref["config"])
     for command in (["run", cfg_path, "-o"], ["resume"]):
         out = tmp_path / f"empty-{command[0]}.h5"
-        Writer(out, config_toml=quick_ref["config"].to_toml(), seed=quick_ref["config"].seed,
-               versions={}, creator_version="0").close(complete=False)
+        Writer(
+            out,
+            config_toml=quick_ref["config"].to_toml(),
+            seed=quick_ref["config"].seed,
+            versions={},
+            creator_version="0",
+        ).close(complete=False)
         assert ownership.is_empty_start(str(out))
         res = invoke(*command, out, "-q")
         assert res.exit_code == 0, all_text(res)
@@ -502,8 +565,9 @@ def _invariant(monkeypatch):
     return "broken invariant: free list does not match"
 
 
-@pytest.mark.parametrize("fault", [_nonfinite, _memory, _invariant],
-                         ids=["non-finite", "capacity", "invariant"])
+@pytest.mark.parametrize(
+    "fault", [_nonfinite, _memory, _invariant], ids=["non-finite", "capacity", "invariant"]
+)
 def test_fault_stops_with_one_line_and_a_checkpoint_just_before(fault, tmp_path, monkeypatch):
     cfg = small_config(**QUICK, numerics={"dt": 0.02, "check_every": 10})
     cfg_path = write_toml(tmp_path / "f.toml", cfg)
@@ -547,9 +611,13 @@ def test_write_failure_keeps_the_previous_checkpoint(quick_ref, tmp_path, monkey
         return real(fh, **members)
 
     monkeypatch.setattr(checkpoint.np, "savez", savez)
-    line = assert_one_line_error(invoke("run", cfg_path, "-o", out, "-q"), 2,
-                                 "cannot write checkpoint (No space left on device)",
-                                 "the previous checkpoint is kept", "fibernet resume")
+    line = assert_one_line_error(
+        invoke("run", cfg_path, "-o", out, "-q"),
+        2,
+        "cannot write checkpoint (No space left on device)",
+        "the previous checkpoint is kept",
+        "fibernet resume",
+    )
     assert str(checkpoint.path_for(out)) in line
     assert not os.path.exists(checkpoint.path_for(out) + ".tmp")
     c = checkpoint.load(checkpoint.path_for(out))  # the second one, whole
@@ -577,11 +645,13 @@ def _chunk_ranges(path) -> np.ndarray:
     """Mask of the bytes that are chunk data (the rest is metadata)."""
     raw = np.zeros(os.path.getsize(path), bool)
     with h5py.File(path, "r") as f:
+
         def visit(name, obj):
             if isinstance(obj, h5py.Dataset) and obj.chunks:
                 for i in range(obj.id.get_num_chunks()):
                     ci = obj.id.get_chunk_info(i)
-                    raw[ci.byte_offset:ci.byte_offset + ci.size] = True
+                    raw[ci.byte_offset : ci.byte_offset + ci.size] = True
+
         f.visititems(visit)
     return raw
 
@@ -592,8 +662,14 @@ def _same(a, b) -> bool:
     if isinstance(a, list):
         return isinstance(b, list) and len(a) == len(b) and all(map(_same, a, b))
     if isinstance(a, np.ndarray):
-        return isinstance(b, np.ndarray) and a.dtype == b.dtype and np.array_equal(a, b, equal_nan=True)
-    return type(a) is type(b) and (a == b or (isinstance(a, float) and math.isnan(a) and math.isnan(b)))
+        return (
+            isinstance(b, np.ndarray)
+            and a.dtype == b.dtype
+            and np.array_equal(a, b, equal_nan=True)
+        )
+    return type(a) is type(b) and (
+        a == b or (isinstance(a, float) and math.isnan(a) and math.isnan(b))
+    )
 
 
 def test_damaged_output_reads_exactly_or_fails_cleanly(quick_ref, tmp_path):
@@ -607,9 +683,13 @@ def test_damaged_output_reads_exactly_or_fails_cleanly(quick_ref, tmp_path):
     meta_offsets = np.nonzero(~raw)[0]
     data_offsets = np.nonzero(raw)[0]
     rng = np.random.default_rng(7)
-    offsets = sorted(set(rng.choice(meta_offsets, 150, replace=False).tolist()
-                         + rng.choice(data_offsets, 30, replace=False).tolist()
-                         + list(range(0, 48, 3))))
+    offsets = sorted(
+        set(
+            rng.choice(meta_offsets, 150, replace=False).tolist()
+            + rng.choice(data_offsets, 30, replace=False).tolist()
+            + list(range(0, 48, 3))
+        )
+    )
     errors = 0
     for off in offsets:
         bad = bytearray(blob)
@@ -631,14 +711,23 @@ def bad_files(quick_ref, tmp_path_factory):
     d = tmp_path_factory.mktemp("bad")
     blob = quick_ref["ref"].read_bytes()
     raw = _chunk_ranges(quick_ref["ref"])
-    contents = {"cut0": b"", "cut8": blob[:8], "cut600": blob[:600], "cut-half": blob[:len(blob) // 2],
-                "cut-end": blob[:-5], "random": np.random.default_rng(1).bytes(5000)}
+    contents = {
+        "cut0": b"",
+        "cut8": blob[:8],
+        "cut600": blob[:600],
+        "cut-half": blob[: len(blob) // 2],
+        "cut-end": blob[:-5],
+        "random": np.random.default_rng(1).bytes(5000),
+    }
     # inside an object header (after its "OHDR" signature) and inside a data chunk
     ohdr = [i for i in range(len(blob)) if blob.startswith(b"OHDR", i)]
-    for name, off in (("superblock", 20), ("metadata", ohdr[len(ohdr) // 2] + 12),
-                      ("data", int(np.nonzero(raw)[0][100]))):
+    for name, off in (
+        ("superblock", 20),
+        ("metadata", ohdr[len(ohdr) // 2] + 12),
+        ("data", int(np.nonzero(raw)[0][100])),
+    ):
         bad = bytearray(blob)
-        bad[off:off + 8] = b"\xa5" * 8
+        bad[off : off + 8] = b"\xa5" * 8
         contents[f"corrupt-{name}"] = bytes(bad)
     files = {"missing": d / "missing.h5"}
     for name, data in contents.items():
@@ -650,9 +739,22 @@ def bad_files(quick_ref, tmp_path_factory):
     return files
 
 
-@pytest.mark.parametrize("kind", ["missing", "cut0", "cut8", "cut600", "cut-half", "cut-end",
-                                  "corrupt-superblock", "corrupt-metadata", "corrupt-data",
-                                  "random", "foreign"])
+@pytest.mark.parametrize(
+    "kind",
+    [
+        "missing",
+        "cut0",
+        "cut8",
+        "cut600",
+        "cut-half",
+        "cut-end",
+        "corrupt-superblock",
+        "corrupt-metadata",
+        "corrupt-data",
+        "random",
+        "foreign",
+    ],
+)
 def test_bad_file_gives_one_line_exit_2(kind, bad_files, tmp_path):
     path = bad_files[kind]
     assert_one_line_error(invoke("inspect", path), 2, str(path))
@@ -752,15 +854,44 @@ def test_sweep_resumes_a_point_from_its_checkpoint(quick_ref, tmp_path, monkeypa
 # --------------------------------------------------------------------------
 
 
-_KEYS = ["seed", "box", "network", "model", "numerics", "relax", "compress", "hold", "output",
-         "L", "n_t", "rate", "d_final", "dt", "F_y", "end_window", "snapshots", "threads",
-         "check_every", "stretch", "yield_cap", "t_max", "t_min", "sample_dt", "x", "é", "1"]
+_KEYS = [
+    "seed",
+    "box",
+    "network",
+    "model",
+    "numerics",
+    "relax",
+    "compress",
+    "hold",
+    "output",
+    "L",
+    "n_t",
+    "rate",
+    "d_final",
+    "dt",
+    "F_y",
+    "end_window",
+    "snapshots",
+    "threads",
+    "check_every",
+    "stretch",
+    "yield_cap",
+    "t_max",
+    "t_min",
+    "sample_dt",
+    "x",
+    "é",
+    "1",
+]
 _SECTION_KEYS = {
-    "box": ["L"], "network": ["n_t", "strand_density"],
+    "box": ["L"],
+    "network": ["n_t", "strand_density"],
     "model": ["k_e", "zeta", "F_y", "F_y_slide", "stretch", "end_window", "contact_cutoff", "k_b"],
     "numerics": ["dt", "n_min", "topology_every", "yield_cap", "threads", "check_every"],
-    "relax": ["t_max", "t_min", "tol", "sample_dt"], "compress": ["rate", "d_final", "sample_dlnd"],
-    "hold": ["t", "sample_dt"], "output": ["snapshots", "checkpoint_every", "progress_every"],
+    "relax": ["t_max", "t_min", "tol", "sample_dt"],
+    "compress": ["rate", "d_final", "sample_dlnd"],
+    "hold": ["t", "sample_dt"],
+    "output": ["snapshots", "checkpoint_every", "progress_every"],
 }
 _numbers = st.one_of(
     st.integers(min_value=-(2**70), max_value=2**70),
@@ -768,20 +899,32 @@ _numbers = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
     st.sampled_from([0.0, -0.0, 1e-320, 5e-324, 1e308, -1e308, math.inf, -math.inf, math.nan, 0.5]),
 )
-_scalars = st.one_of(_numbers, st.booleans(), st.text(max_size=20),
-                     st.sampled_from(["paper", "hookean", "nan", "inf", ""]))
+_scalars = st.one_of(
+    _numbers,
+    st.booleans(),
+    st.text(max_size=20),
+    st.sampled_from(["paper", "hookean", "nan", "inf", ""]),
+)
 _values = st.recursive(
     _scalars,
-    lambda inner: st.one_of(st.lists(inner, max_size=6),
-                            st.dictionaries(st.sampled_from(_KEYS), inner, max_size=4)),
-    max_leaves=20)
+    lambda inner: st.one_of(
+        st.lists(inner, max_size=6), st.dictionaries(st.sampled_from(_KEYS), inner, max_size=4)
+    ),
+    max_leaves=20,
+)
 _section = st.sampled_from(sorted(_SECTION_KEYS)).flatmap(
-    lambda s: st.tuples(st.just(s), st.dictionaries(
-        st.one_of(st.sampled_from(_SECTION_KEYS[s]), st.sampled_from(_KEYS)), _values, max_size=5)))
+    lambda s: st.tuples(
+        st.just(s),
+        st.dictionaries(
+            st.one_of(st.sampled_from(_SECTION_KEYS[s]), st.sampled_from(_KEYS)),
+            _values,
+            max_size=5,
+        ),
+    )
+)
 _documents = st.dictionaries(
-    st.one_of(st.sampled_from(sorted(_SECTION_KEYS)), st.sampled_from(_KEYS)),
-    _values, max_size=6).flatmap(
-    lambda top: st.lists(_section, max_size=4).map(lambda secs: {**top, **dict(secs)}))
+    st.one_of(st.sampled_from(sorted(_SECTION_KEYS)), st.sampled_from(_KEYS)), _values, max_size=6
+).flatmap(lambda top: st.lists(_section, max_size=4).map(lambda secs: {**top, **dict(secs)}))
 
 
 def _toml_key(k: str) -> str:
@@ -800,8 +943,11 @@ def _toml_value(v) -> str:
             return "inf" if v > 0 else "-inf"
         return repr(v)
     if isinstance(v, str):
-        return '"' + "".join(c if c.isprintable() and c not in '"\\' else f"\\u{ord(c):04x}"
-                             for c in v) + '"'
+        return (
+            '"'
+            + "".join(c if c.isprintable() and c not in '"\\' else f"\\u{ord(c):04x}" for c in v)
+            + '"'
+        )
     if isinstance(v, list):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
@@ -809,7 +955,9 @@ def _toml_value(v) -> str:
 
 def _toml_document(doc: dict) -> str:
     """TOML text of ``doc``: tables as [headers] (so deep ones nest), the rest inline."""
-    lines = [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in doc.items() if not isinstance(v, dict)]
+    lines = [
+        f"{_toml_key(k)} = {_toml_value(v)}" for k, v in doc.items() if not isinstance(v, dict)
+    ]
     for k, v in doc.items():
         if isinstance(v, dict):
             lines.append(f"[{_toml_key(k)}]")
@@ -828,7 +976,9 @@ def _load_or_config_error(path):
     return cfg
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(doc=_documents)
 def test_generated_toml_gives_config_or_config_error(doc, tmp_path):
     path = tmp_path / "gen.toml"
@@ -836,9 +986,15 @@ def test_generated_toml_gives_config_or_config_error(doc, tmp_path):
     _load_or_config_error(path)
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(text=st.one_of(st.text(max_size=200), st.binary(max_size=200).map(lambda b: b.decode("latin-1"))),
-       valid=st.booleans())
+@settings(
+    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    text=st.one_of(
+        st.text(max_size=200), st.binary(max_size=200).map(lambda b: b.decode("latin-1"))
+    ),
+    valid=st.booleans(),
+)
 def test_arbitrary_text_gives_config_or_config_error(text, valid, tmp_path):
     base = small_config().to_toml() if valid else ""
     path = tmp_path / "gen.toml"
@@ -846,16 +1002,22 @@ def test_arbitrary_text_gives_config_or_config_error(text, valid, tmp_path):
     _load_or_config_error(path)
 
 
-@pytest.mark.parametrize("text", [
-    "[output]\nsnapshots = [" + ", ".join(["0.5"] * 200000) + "]\n",      # huge array
-    "[box]\nL = [" + ", ".join(["1.0"] * 200000) + "]\n",
-    "[" + ".".join(["t"] * 500) + "]\nx = 1\n",                            # deep tables
-    "x = " + "[" * 300 + "1" + "]" * 300 + "\n",                           # deep arrays
-    "seed = " + "9" * 5000 + "\n",                                         # huge integer
-    "[box]\nL = 1e400\n", "[compress]\nrate = -inf\n", "[numerics]\ndt = nan\n",
-    "[model]\nend_window = [nan, 1.5]\n", "[numerics]\nthreads = 1e3\n",
-    "[relax]\nt_max = 1.7976931348623157e308\nt_min = 5e-324\n",
-])
+@pytest.mark.parametrize(
+    "text",
+    [
+        "[output]\nsnapshots = [" + ", ".join(["0.5"] * 200000) + "]\n",  # huge array
+        "[box]\nL = [" + ", ".join(["1.0"] * 200000) + "]\n",
+        "[" + ".".join(["t"] * 500) + "]\nx = 1\n",  # deep tables
+        "x = " + "[" * 300 + "1" + "]" * 300 + "\n",  # deep arrays
+        "seed = " + "9" * 5000 + "\n",  # huge integer
+        "[box]\nL = 1e400\n",
+        "[compress]\nrate = -inf\n",
+        "[numerics]\ndt = nan\n",
+        "[model]\nend_window = [nan, 1.5]\n",
+        "[numerics]\nthreads = 1e3\n",
+        "[relax]\nt_max = 1.7976931348623157e308\nt_min = 5e-324\n",
+    ],
+)
 def test_extreme_documents(text, tmp_path):
     path = tmp_path / "x.toml"
     path.write_text(text)
@@ -870,17 +1032,23 @@ def test_extreme_documents(text, tmp_path):
 @pytest.fixture(scope="module")
 def small_network():
     from fibernet.build import build_network
-    net, _ = build_network(small_config(box={"L": 5.0}, network={"n_t": 4.0},
-                                        compress={"d_final": 0.6}))
+
+    net, _ = build_network(
+        small_config(box={"L": 5.0}, network={"n_t": 4.0}, compress={"d_final": 0.6})
+    )
     net.reserve(spare_nodes=2 * net.n_fibers, z_headroom=8)
     return net
 
 
-_ops = st.lists(st.one_of(
-    st.tuples(st.just("remove"), st.floats(0, 1)),
-    st.tuples(st.just("create"), st.floats(0, 1), st.floats(0, 1), st.floats(0.05, 0.95)),
-    st.tuples(st.just("pass"), st.floats(0, 1), st.booleans(), st.floats(-1.5, 1.5)),
-), min_size=1, max_size=40)
+_ops = st.lists(
+    st.one_of(
+        st.tuples(st.just("remove"), st.floats(0, 1)),
+        st.tuples(st.just("create"), st.floats(0, 1), st.floats(0, 1), st.floats(0.05, 0.95)),
+        st.tuples(st.just("pass"), st.floats(0, 1), st.booleans(), st.floats(-1.5, 1.5)),
+    ),
+    min_size=1,
+    max_size=40,
+)
 
 
 @settings(max_examples=60, deadline=None)
@@ -916,8 +1084,9 @@ def test_random_removals_and_creations_keep_invariants(small_network, ops):
             zero = np.zeros(3, np.int32)
             for h, j, side in ((f, jf, 0), (g, jg, 1)):
                 n = net.fn[h, j]
-                T.insert_slot(net.arrays(), h, j, m, tau * n, n - tau * n, net.fimg[h, j].copy(),
-                              zero, side)
+                T.insert_slot(
+                    net.arrays(), h, j, m, tau * n, n - tau * n, net.fimg[h, j].copy(), zero, side
+                )
         else:
             # move fiber fraction between a dangling end and its strand, then a real pass
             _, f_frac, right, dn = op
@@ -943,9 +1112,15 @@ def test_random_removals_and_creations_keep_invariants(small_network, ops):
 
 @pytest.mark.slow
 def test_soak_paper_system_relax_and_compression_with_checks(tmp_path):
-    cfg = load_config(REPO / "configs" / "paper.toml",
-                      ["compress.d_final=0.7", "compress.rate=0.1", "numerics.check_every=50",
-                       "output.checkpoint_every=30"])
+    cfg = load_config(
+        REPO / "configs" / "paper.toml",
+        [
+            "compress.d_final=0.7",
+            "compress.rate=0.1",
+            "numerics.check_every=50",
+            "output.checkpoint_every=30",
+        ],
+    )
     checks = {"n": 0}
     real = Network.check
 

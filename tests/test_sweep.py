@@ -5,6 +5,7 @@ through every path: in-process, --jobs 2, --task-id, resume, a Dask LocalCluster
 Runs are bitwise reproducible from their seed for any thread count
 (docs/architecture.md), so results of different paths are compared exactly.
 """
+
 from __future__ import annotations
 
 import csv
@@ -112,8 +113,14 @@ def serial_copy(serial, tmp_path):
 def test_parse_values():
     assert sw.parse_values("3,5,10,20") == [3.0, 5.0, 10.0, 20.0]
     assert sw.parse_values(" 1e-3, 3e-3 ,1e-2") == [1e-3, 3e-3, 1e-2]
-    for bad, part in [("3,abc", "'abc' is not a number"), ("", "nothing"), ("3,,5", "empty"),
-                      ("3,nan", "finite"), ("3,5,3", "given twice"), ("1e-2,0.01", "given twice")]:
+    for bad, part in [
+        ("3,abc", "'abc' is not a number"),
+        ("", "nothing"),
+        ("3,,5", "empty"),
+        ("3,nan", "finite"),
+        ("3,5,3", "given twice"),
+        ("1e-2,0.01", "given twice"),
+    ]:
         with pytest.raises(sw.SweepError, match=part):
             sw.parse_values(bad)
 
@@ -140,13 +147,21 @@ def test_plan_seeds_are_reproducible_and_order_independent(base, tmp_path):
     cfg = load_config(base)
     plan = sw.make_plan(cfg, "network.n_t", [3, 5, 10, 20], str(tmp_path))
     assert [p.index for p in plan] == [0, 1, 2, 3]
-    assert [os.path.basename(p.path) for p in plan] == ["n_t-3.h5", "n_t-5.h5", "n_t-10.h5", "n_t-20.h5"]
+    assert [os.path.basename(p.path) for p in plan] == [
+        "n_t-3.h5",
+        "n_t-5.h5",
+        "n_t-10.h5",
+        "n_t-20.h5",
+    ]
     seeds = {p.value: p.seed for p in plan}
     assert len(set(seeds.values())) == 4
     assert all(0 <= s <= 2**32 - 1 for s in seeds.values())
     # reordered, or with other values, each point keeps its seed
     again = sw.make_plan(cfg, "network.n_t", [20, 3, 7], str(tmp_path))
-    assert {p.value: p.seed for p in again if p.value in seeds} == {20.0: seeds[20.0], 3.0: seeds[3.0]}
+    assert {p.value: p.seed for p in again if p.value in seeds} == {
+        20.0: seeds[20.0],
+        3.0: seeds[3.0],
+    }
     # ... but another base seed or parameter gives other seeds
     other = sw.make_plan(cfg.replace(seed=4), "network.n_t", [3], str(tmp_path))
     assert other[0].seed != seeds[3.0]
@@ -163,7 +178,10 @@ def test_plan_replicas(base, tmp_path):
     plan = sw.make_plan(cfg, "compress.rate", [0.1, 0.2], str(tmp_path), replicas=3)
     assert len(plan) == 6
     assert [os.path.basename(p.path) for p in plan[:3]] == [
-        "rate-1e-01_r0.h5", "rate-1e-01_r1.h5", "rate-1e-01_r2.h5"]
+        "rate-1e-01_r0.h5",
+        "rate-1e-01_r1.h5",
+        "rate-1e-01_r2.h5",
+    ]
     assert [(p.value, p.replica) for p in plan] == [(v, r) for v in (0.1, 0.2) for r in range(3)]
     assert len({p.seed for p in plan}) == 6
 
@@ -214,7 +232,7 @@ def test_summary_values_equal_interpolations_of_the_point_files(serial):
         obs = data["observables"]
         comp = obs["stage"]["value"] == 1
         d = obs["d_over_d0"]["value"][comp]
-        block = rows[k * (len(grid) + 1):(k + 1) * (len(grid) + 1)]
+        block = rows[k * (len(grid) + 1) : (k + 1) * (len(grid) + 1)]
         for row in block:
             assert row[0] == "network.n_t"
             assert float(row[1]) == stored_config(out / name).network.n_t
@@ -223,7 +241,11 @@ def test_summary_values_equal_interpolations_of_the_point_files(serial):
             assert float(row[3]) == g
             for col, q in ((4, "sigma_c"), (5, "Z_mean"), (6, "nodes")):
                 want = interpolate(d, obs[q]["value"][comp].astype(float), g)
-                assert math.isclose(float(row[col]), want, rel_tol=1e-12, abs_tol=1e-15), (name, g, q)
+                assert math.isclose(float(row[col]), want, rel_tol=1e-12, abs_tol=1e-15), (
+                    name,
+                    g,
+                    q,
+                )
         end = block[-1]  # the run's last sample, as it is
         assert float(end[3]) == obs["d_over_d0"]["value"][-1]
         assert float(end[4]) == obs["sigma_c"]["value"][-1]
@@ -236,8 +258,9 @@ def test_summary_h5_and_stats_hold_the_same_tables(serial):
     header, rows = read_csv(out / "summary.csv")
     with h5py.File(out / "summary.h5", "r") as f:
         pts = f["points"]
-        assert [x.decode() if isinstance(x, bytes) else x for x in pts["parameter"][()]] == \
-            [r[0] for r in rows]
+        assert [x.decode() if isinstance(x, bytes) else x for x in pts["parameter"][()]] == [
+            r[0] for r in rows
+        ]
         for i, col in enumerate(header[1:], start=1):
             assert np.array_equal(pts[col][()].astype(float), [float(r[i]) for r in rows]), col
             assert "description" in pts[col].attrs
@@ -250,9 +273,19 @@ def test_summary_h5_and_stats_hold_the_same_tables(serial):
         assert np.array_equal(st["sigma_c_mean"][()], pts["sigma_c"][()])
         assert np.all(st["n"][()] == 1)
     sheader, srows = read_csv(out / "summary_stats.csv")
-    assert sheader == ["parameter", "value", "d_over_d0", "n", "sigma_c_mean", "sigma_c_std",
-                       "Z_mean_mean", "nodes_mean"]
-    assert [(r[1], r[2], r[4], r[6], r[7]) for r in srows] == [(r[1], r[3], r[4], r[5], r[6]) for r in rows]
+    assert sheader == [
+        "parameter",
+        "value",
+        "d_over_d0",
+        "n",
+        "sigma_c_mean",
+        "sigma_c_std",
+        "Z_mean_mean",
+        "nodes_mean",
+    ]
+    assert [(r[1], r[2], r[4], r[6], r[7]) for r in srows] == [
+        (r[1], r[3], r[4], r[5], r[6]) for r in rows
+    ]
     assert all(r[3] == "1" and r[5] == "nan" for r in srows)
 
 
@@ -323,7 +356,9 @@ def test_resume_redoes_a_file_marked_incomplete(serial_copy, base):
 
 def test_force_redoes_every_point(serial_copy, base):
     before = mtimes(serial_copy, FILES)
-    result = invoke("sweep", "length", base, "--values", LENGTHS, "--out", serial_copy, "-q", "--force")
+    result = invoke(
+        "sweep", "length", base, "--values", LENGTHS, "--out", serial_copy, "-q", "--force"
+    )
     assert result.exit_code == 0, all_text(result)
     after = mtimes(serial_copy, FILES)
     assert all(after[n] != before[n] for n in FILES)
@@ -332,8 +367,18 @@ def test_force_redoes_every_point(serial_copy, base):
 
 def test_finished_file_of_another_config_is_not_passed_off(serial_copy, base):
     before = mtimes(serial_copy, FILES)
-    args = ["sweep", "length", base, "--values", LENGTHS, "--out", serial_copy, "-q",
-            "--set", "compress.d_final=0.6"]
+    args = [
+        "sweep",
+        "length",
+        base,
+        "--values",
+        LENGTHS,
+        "--out",
+        serial_copy,
+        "-q",
+        "--set",
+        "compress.d_final=0.6",
+    ]
     result = invoke(*args)
     assert result.exit_code == 1, all_text(result)
     assert "different config" in all_text(result) and "compress.d_final" in all_text(result)
@@ -354,8 +399,19 @@ def test_finished_file_of_another_config_is_not_passed_off(serial_copy, base):
 def test_jobs_2_matches_serial_and_caps_threads(serial, base, tmp_path):
     out = tmp_path / "jobs"
     # threads = 0 would let each worker use every core; --jobs 2 must split them
-    result = invoke("sweep", "length", base, "--values", LENGTHS, "--out", out, "--jobs", "2",
-                    "--set", "numerics.threads=0")
+    result = invoke(
+        "sweep",
+        "length",
+        base,
+        "--values",
+        LENGTHS,
+        "--out",
+        out,
+        "--jobs",
+        "2",
+        "--set",
+        "numerics.threads=0",
+    )
     assert result.exit_code == 0, all_text(result)
     assert "process, 2 jobs" in all_text(result)
     for name in FILES:
@@ -434,6 +490,7 @@ def invoke_env(env, *args):
     from click.testing import CliRunner
 
     from fibernet import cli
+
     return CliRunner().invoke(cli.main, [str(a) for a in args], env=env, catch_exceptions=True)
 
 
@@ -459,13 +516,29 @@ def test_task_id_errors(base, tmp_path):
 def test_dask_local_cluster(serial, base, tmp_path):
     distributed = pytest.importorskip("distributed")
     out = tmp_path / "dask"
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  host="127.0.0.1", dashboard_address=None,
-                                  silence_logs=40) as cluster:
+    with distributed.LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+        silence_logs=40,
+    ) as cluster:
         address = cluster.scheduler_address
         assert address.startswith("tcp://127.0.0.1:")
-        result = invoke("sweep", "length", base, "--values", LENGTHS, "--out", out,
-                        "--executor", "dask", "--scheduler", address)
+        result = invoke(
+            "sweep",
+            "length",
+            base,
+            "--values",
+            LENGTHS,
+            "--out",
+            out,
+            "--executor",
+            "dask",
+            "--scheduler",
+            address,
+        )
         assert result.exit_code == 0, all_text(result)
         # the points really went through this cluster's scheduler
         assert "fibernet" in cluster.scheduler.task_prefixes
@@ -476,8 +549,21 @@ def test_dask_local_cluster(serial, base, tmp_path):
 
 def test_dask_missing_says_how_to_install(base, tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "distributed", None)
-    assert_user_error(invoke("sweep", "rate", base, "--values", "0.2", "--out", tmp_path / "d",
-                             "--executor", "dask", "-q"), "pip install 'fibernet[dask]'")
+    assert_user_error(
+        invoke(
+            "sweep",
+            "rate",
+            base,
+            "--values",
+            "0.2",
+            "--out",
+            tmp_path / "d",
+            "--executor",
+            "dask",
+            "-q",
+        ),
+        "pip install 'fibernet[dask]'",
+    )
 
 
 # --------------------------------------------------------------------------
@@ -485,19 +571,47 @@ def test_dask_missing_says_how_to_install(base, tmp_path, monkeypatch):
 # --------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("args,parts", [
-    (["sweep", "length", "{missing}", "--values", "3,5"], ["cannot read"]),
-    (["sweep", "length", "{base}", "--values", "3,abc"], ["'abc' is not a number"]),
-    (["sweep", "length", "{base}", "--values", "3,0.5"], ["network.n_t = 0.5"]),
-    (["sweep", "rate", "{base}", "--values", "-1"], ["compress.rate = -1e+00"]),
-    (["sweep", "rate", "{base}", "--values", "0.1", "--executor", "process", "--scheduler", "local"],
-     ["--scheduler needs --executor dask"]),
-    (["sweep", "rate", "{base}", "--values", "0.1", "--list", "--count"], ["exclude each other"]),
-    (["sweep", "rate", "{base}", "--values", "0.1", "--out", "{base}"], ["not a directory"]),
-    (["sweep", "summarize", "{missing}"], ["no such directory"]),
-    (["sweep", "summarize", "{tmp}"], ["not a sweep directory"]),
-], ids=["missing-base", "bad-value", "invalid-n_t", "invalid-rate", "scheduler-without-dask",
-        "list-and-count", "out-is-a-file", "summarize-missing-dir", "summarize-not-a-sweep"])
+@pytest.mark.parametrize(
+    "args,parts",
+    [
+        (["sweep", "length", "{missing}", "--values", "3,5"], ["cannot read"]),
+        (["sweep", "length", "{base}", "--values", "3,abc"], ["'abc' is not a number"]),
+        (["sweep", "length", "{base}", "--values", "3,0.5"], ["network.n_t = 0.5"]),
+        (["sweep", "rate", "{base}", "--values", "-1"], ["compress.rate = -1e+00"]),
+        (
+            [
+                "sweep",
+                "rate",
+                "{base}",
+                "--values",
+                "0.1",
+                "--executor",
+                "process",
+                "--scheduler",
+                "local",
+            ],
+            ["--scheduler needs --executor dask"],
+        ),
+        (
+            ["sweep", "rate", "{base}", "--values", "0.1", "--list", "--count"],
+            ["exclude each other"],
+        ),
+        (["sweep", "rate", "{base}", "--values", "0.1", "--out", "{base}"], ["not a directory"]),
+        (["sweep", "summarize", "{missing}"], ["no such directory"]),
+        (["sweep", "summarize", "{tmp}"], ["not a sweep directory"]),
+    ],
+    ids=[
+        "missing-base",
+        "bad-value",
+        "invalid-n_t",
+        "invalid-rate",
+        "scheduler-without-dask",
+        "list-and-count",
+        "out-is-a-file",
+        "summarize-missing-dir",
+        "summarize-not-a-sweep",
+    ],
+)
 def test_bad_input_is_a_user_error(args, parts, base, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     before = sorted(os.listdir(tmp_path))
@@ -506,8 +620,15 @@ def test_bad_input_is_a_user_error(args, parts, base, tmp_path, monkeypatch):
     assert sorted(os.listdir(tmp_path)) == before
 
 
-@pytest.mark.parametrize("args", [["sweep", "--help"], ["sweep", "length", "--help"],
-                                  ["sweep", "rate", "--help"], ["sweep", "summarize", "--help"]])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["sweep", "--help"],
+        ["sweep", "length", "--help"],
+        ["sweep", "rate", "--help"],
+        ["sweep", "summarize", "--help"],
+    ],
+)
 def test_help(args):
     result = invoke(*args)
     assert result.exit_code == 0, all_text(result)

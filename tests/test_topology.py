@@ -1,4 +1,5 @@
 """Slip-link removal and creation: exact small cases, guards, invariants, conservation."""
+
 import numpy as np
 import pytest
 
@@ -15,14 +16,17 @@ L = 20.0
 
 def four_fibers(a_left=0.3):
     """A: [0,1,2]  B: [3,0,4]  C: [1,3]  D: [2,4]; node 0 sits at A's left end."""
-    R = np.array([[5.0, 5.0, 5.0], [6.0, 5.0, 5.0], [7.0, 5.0, 5.0],
-                  [5.0, 4.0, 5.0], [5.0, 6.0, 5.0]])
+    R = np.array(
+        [[5.0, 5.0, 5.0], [6.0, 5.0, 5.0], [7.0, 5.0, 5.0], [5.0, 4.0, 5.0], [5.0, 6.0, 5.0]]
+    )
     fibers = [[0, 1, 2], [3, 0, 4], [1, 3], [2, 4]]
     n_t = 4.0
-    fn = [[a_left, 1.0, 1.0, n_t - 2.0 - a_left],
-          [1.0, 1.0, 1.0, 1.0],
-          [1.0, 1.414, n_t - 2.414],
-          [1.0, 1.414, n_t - 2.414]]
+    fn = [
+        [a_left, 1.0, 1.0, n_t - 2.0 - a_left],
+        [1.0, 1.0, 1.0, 1.0],
+        [1.0, 1.414, n_t - 2.414],
+        [1.0, 1.414, n_t - 2.414],
+    ]
     return Network.from_fibers(fibers, R, fn, [L, L, L], n_t=n_t)
 
 
@@ -33,8 +37,10 @@ def run_pass(net, p):
 def true_vectors(net, f):
     z = net.Z[f]
     nodes = net.fib_nodes[f, :z]
-    return [strand_vectors(net.R[nodes[j - 1]], net.R[nodes[j]], net.fimg[f, j], net.edges)
-            for j in range(1, z)]
+    return [
+        strand_vectors(net.R[nodes[j - 1]], net.R[nodes[j]], net.fimg[f, j], net.edges)
+        for j in range(1, z)
+    ]
 
 
 def test_removal_at_end_merges_both_fibers():
@@ -49,13 +55,13 @@ def test_removal_at_end_merges_both_fibers():
     assert c[T.REMOVED] == 1
     net.check()
     assert not net.node_alive[0]
-    assert list(net.fib_nodes[0, :net.Z[0]]) == [1, 2]
-    assert net.fn[0, 0] == pytest.approx(1.3)              # end + end strand
-    assert list(net.fib_nodes[1, :net.Z[1]]) == [3, 4]
-    assert net.fn[1, 1] == pytest.approx(2.0)              # two strands merged
+    assert list(net.fib_nodes[0, : net.Z[0]]) == [1, 2]
+    assert net.fn[0, 0] == pytest.approx(1.3)  # end + end strand
+    assert list(net.fib_nodes[1, : net.Z[1]]) == [3, 4]
+    assert net.fn[1, 1] == pytest.approx(2.0)  # two strands merged
     np.testing.assert_allclose(true_vectors(net, 1)[0], vB, atol=1e-12)
     np.testing.assert_allclose(net.fiber_n_sum(), net.n_t, atol=1e-12)
-    assert list(net.free_nodes[:net.meta[FREE]]) == [0]
+    assert list(net.free_nodes[: net.meta[FREE]]) == [0]
 
 
 def test_removal_at_partner_end():
@@ -68,9 +74,9 @@ def test_removal_at_partner_end():
     c = run_pass(net, p)
     assert c[T.REMOVED] == 1 and not net.node_alive[3]
     net.check()
-    assert list(net.fib_nodes[1, :net.Z[1]]) == [0, 4]
-    assert net.fn[1, 0] == pytest.approx(2.0)   # B's left end swallowed its first strand
-    assert list(net.fib_nodes[2, :net.Z[2]]) == [1]
+    assert list(net.fib_nodes[1, : net.Z[1]]) == [0, 4]
+    assert net.fn[1, 0] == pytest.approx(2.0)  # B's left end swallowed its first strand
+    assert list(net.fib_nodes[2, : net.Z[2]]) == [1]
     np.testing.assert_allclose(net.fiber_n_sum(), net.n_t, atol=1e-12)
 
 
@@ -79,10 +85,16 @@ def crossing_for_creation(end_n=2.5, gap=0.3, spare_ids=0):
     along y at x = 7 + gap, so A's probe (7, 5, 5) lands next to E's strand.
     Every other end sits inside the window; partner fibers have a single link."""
     n_t = 3.0 + end_n
-    e_s = n_t - 2.0   # E: ends 1.0, strand e_s centred on y = 5
-    R = np.array([[4.0, 5.0, 5.0], [6.0, 5.0, 5.0],
-                  [7.0 + gap, 5.0 - e_s / 2, 5.0], [7.0 + gap, 5.0 + e_s / 2, 5.0]]
-                 + [[0.0, 0.0, 0.0]] * spare_ids)
+    e_s = n_t - 2.0  # E: ends 1.0, strand e_s centred on y = 5
+    R = np.array(
+        [
+            [4.0, 5.0, 5.0],
+            [6.0, 5.0, 5.0],
+            [7.0 + gap, 5.0 - e_s / 2, 5.0],
+            [7.0 + gap, 5.0 + e_s / 2, 5.0],
+        ]
+        + [[0.0, 0.0, 0.0]] * spare_ids
+    )
     fibers = [[0, 1], [2, 3], [0], [1], [2], [3]]
     fn = [[1.0, 2.0, end_n], [1.0, e_s, 1.0]] + [[n_t / 2, n_t / 2]] * 4
     return Network.from_fibers(fibers, R, fn, [L, L, L], n_t=n_t)
@@ -109,7 +121,7 @@ def test_creation_places_link_on_nearest_strand():
 
 
 def test_creation_rejected_when_new_end_too_short():
-    net = crossing_for_creation(end_n=1.6)   # 1.6 - 1.3 = 0.3 < 0.5: would flip-flop
+    net = crossing_for_creation(end_n=1.6)  # 1.6 - 1.3 = 0.3 < 0.5: would flip-flop
     p = params_for(small_config())
     c = run_pass(net, p)
     assert c[T.CREATED] == 0 and c[T.REJECTED] == 1
@@ -149,8 +161,8 @@ def test_node_ids_are_reused():
     net = four_fibers()
     p = params_for(small_config())
     run_pass(net, p)
-    assert list(net.free_nodes[:net.meta[FREE]]) == [0]
-    net = crossing_for_creation(spare_ids=1)   # id 4 exists but is unused: on the free list
+    assert list(net.free_nodes[: net.meta[FREE]]) == [0]
+    net = crossing_for_creation(spare_ids=1)  # id 4 exists but is unused: on the free list
     assert net.meta[FREE] == 1 and net.meta[USED] == 5
     run_pass(net, p)
     net.check()
@@ -159,10 +171,13 @@ def test_node_ids_are_reused():
 
 # ---- the contact search against brute force ------------------------------------------
 
+
 def relaxed_small_network(seed=3, L_box=6.0, steps=60, press=60):
     from fibernet.engine import Simulation
-    cfg = small_config(seed=seed, box={"L": L_box},
-                       compress={"rate": 0.1, "d_final": 0.2, "sample_dlnd": 0.05})
+
+    cfg = small_config(
+        seed=seed, box={"L": L_box}, compress={"rate": 0.1, "d_final": 0.2, "sample_dlnd": 0.05}
+    )
     sim = Simulation(cfg)
     sim.advance(steps, cfg.numerics.dt, 0.0)
     sim.advance(press, cfg.numerics.dt, cfg.compress.rate)  # a deformed box too
@@ -174,8 +189,12 @@ def brute_force_candidates(net, P_, q_f, rc):
     every periodic image in -2..2, straight from the definition."""
     out = {}
     E = net.edges
-    shifts = np.array([(i, j, k) for i in range(-2, 3) for j in range(-2, 3) for k in range(-2, 3)],
-                      float) * E
+    shifts = (
+        np.array(
+            [(i, j, k) for i in range(-2, 3) for j in range(-2, 3) for k in range(-2, 3)], float
+        )
+        * E
+    )
     for g in range(net.n_fibers):
         for j in range(1, net.Z[g]):
             a = net.R[net.fib_nodes[g, j - 1]]
@@ -183,7 +202,7 @@ def brute_force_candidates(net, P_, q_f, rc):
             for q in range(len(P_)):
                 if q_f[q] == g:
                     continue
-                rel = P_[q] + shifts - a                      # probe images relative to A
+                rel = P_[q] + shifts - a  # probe images relative to A
                 tau = np.clip(rel @ d / (d @ d), 0.0, 1.0)
                 dist = np.linalg.norm(rel - tau[:, None] * d, axis=1).min()
                 if dist < rc:
@@ -201,8 +220,10 @@ def test_contact_search_finds_exactly_the_strands_within_the_cutoff(rows, press)
     nf = net.n_fibers
     arrays = net.arrays()
     topo = sim.ws.topo_scratch(np.zeros(T.N_COUNTERS, np.int64))._replace(
-        changed=np.zeros(nf, np.bool_), hit_i=np.zeros((nf, rows, 2), np.int32),
-        hit_x=np.zeros((nf, rows, 5)))
+        changed=np.zeros(nf, np.bool_),
+        hit_i=np.zeros((nf, rows, 2), np.int32),
+        hit_x=np.zeros((nf, rows, 5)),
+    )
     # ask every end with a direction for a probe, so the test sees many probes
     p_all = p.copy()
     p_all[P.END_HI] = -1.0

@@ -11,6 +11,7 @@ kernels are compiled into a cache directory named after a hash of all kernel
 sources, below
 ``$NUMBA_CACHE_DIR`` if set, else ``~/.cache/fibernet/numba``.
 """
+
 import hashlib
 import os
 import pathlib
@@ -26,7 +27,9 @@ def _cache_dir() -> str:
         digest.update(p.read_bytes())
     base = _numba_config.CACHE_DIR or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
-        "fibernet", "numba")
+        "fibernet",
+        "numba",
+    )
     return os.path.join(base, "kernels-" + digest.hexdigest()[:16])
 
 

@@ -16,6 +16,7 @@ strand :math:`\mu_j = \partial U/\partial n_j` (0 for a dangling end); virial st
 ``d`` of every interaction (tension positive), equal to :math:`V^{-1}\,\partial U/\partial\varepsilon`
 of an affine deformation.
 """
+
 import numpy as np
 from numba import get_thread_id, njit, prange
 
@@ -53,8 +54,9 @@ def _store(fnode, i, c, fx, fy, fz, k):
 
 
 @njit(cache=True, inline="always")
-def fiber_forces(f, row, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu, e_fib,
-                 vir_fib, virial):
+def fiber_forces(
+    f, row, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu, e_fib, vir_fib, virial
+):
     """Forces, stiffness and chemical potentials of fiber f (see :func:`compute_forces`).
 
     One walk along the fiber. Strand j's vector stays in registers for the bend at the
@@ -227,8 +229,24 @@ def compute_forces(net, p, ws, virial=True, by_thread=False):
     for f in prange(Z.shape[0]):
         # (int64 both ways: numba would unify the unsigned thread id and f to float)
         row = np.int64(get_thread_id()) if by_thread else np.int64(f)
-        fiber_forces(f, row, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu, e_fib,
-                     vir_fib, virial)
+        fiber_forces(
+            f,
+            row,
+            R,
+            edges,
+            fib_nodes,
+            Z,
+            fn,
+            fimg,
+            p,
+            fib_col,
+            fnode,
+            mu,
+            dmu,
+            e_fib,
+            vir_fib,
+            virial,
+        )
 
 
 @njit(cache=True, parallel=True, nogil=True)
@@ -242,8 +260,12 @@ def fiber_columns(fib_nodes, Z, node_fib, fib_col):
 @njit(cache=True, inline="always")
 def node_force(i, fnode):
     """Force (3 components) and stiffness of node i: the sum of its two fibers' parts."""
-    return (fnode[i, 0, 0] + fnode[i, 1, 0], fnode[i, 0, 1] + fnode[i, 1, 1],
-            fnode[i, 0, 2] + fnode[i, 1, 2], fnode[i, 0, 3] + fnode[i, 1, 3])
+    return (
+        fnode[i, 0, 0] + fnode[i, 1, 0],
+        fnode[i, 0, 1] + fnode[i, 1, 1],
+        fnode[i, 0, 2] + fnode[i, 1, 2],
+        fnode[i, 0, 3] + fnode[i, 1, 3],
+    )
 
 
 @njit(cache=True, parallel=True, nogil=True)

@@ -30,6 +30,7 @@ from Python through ``.py_func``, exported as :func:`strand_vectors` and
 :func:`images_of` (rows of shape (M, 3) broadcast against ``edges``). One definition
 for both, so Python readers and kernels cannot drift apart to the bit.
 """
+
 import numpy as np
 from numba import njit
 

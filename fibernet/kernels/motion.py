@@ -13,6 +13,7 @@ pinned region; the cap never binds as dt -> 0. The affine part
 is applied to the stored (unwrapped) positions together with the box edges, so
 strand image vectors stay valid.
 """
+
 import numpy as np
 from numba import njit, prange
 

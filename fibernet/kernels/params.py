@@ -3,25 +3,26 @@
 Numba kernels take many constants; one array with named indices keeps their
 signatures short and lets the engine hand the same array to every kernel.
 """
+
 import numpy as np
 
-K_E = 0        # spring constant k_e
-C0 = 1         # rest extension r0/n0
-K_B = 2        # bending intensity k_b
-ZETA = 3       # node friction zeta
-ZETA_S = 4     # sliding friction zeta_s
-F_Y = 5        # yield force on node motion
+K_E = 0  # spring constant k_e
+C0 = 1  # rest extension r0/n0
+K_B = 2  # bending intensity k_b
+ZETA = 3  # node friction zeta
+ZETA_S = 4  # sliding friction zeta_s
+F_Y = 5  # yield force on node motion
 F_Y_SLIDE = 6  # yield force on fiber sliding
-N_MIN = 7      # floor on n
-END_LO = 8     # removal bound on dangling-end n
-END_HI = 9     # creation bound on dangling-end n
-R0 = 10        # probe length r0
-CUTOFF = 11    # contact search radius
-STRETCH = 12   # 0 = eq. 3 as printed ("paper"), 1 = Hookean
+N_MIN = 7  # floor on n
+END_LO = 8  # removal bound on dangling-end n
+END_HI = 9  # creation bound on dangling-end n
+R0 = 10  # probe length r0
+CUTOFF = 11  # contact search radius
+STRETCH = 12  # 0 = eq. 3 as printed ("paper"), 1 = Hookean
 N0 = 13
 YIELD_CAP = 14  # 1: implicit steps stop at the yield surface (numerics.yield_cap)
-F_Y_END = 15    # yield force on sliding through a fiber's end slip-link
-BINGHAM = 16    # 1: drive reduced by the yield force (model.yield_rule = "bingham")
+F_Y_END = 15  # yield force on sliding through a fiber's end slip-link
+BINGHAM = 16  # 1: drive reduced by the yield force (model.yield_rule = "bingham")
 SIZE = 17
 
 STRETCH_MODES = {"paper": 0, "hookean": 1}

@@ -5,6 +5,7 @@ list of sample points spaced ``h`` along each rod: two rods closer than D have
 samples closer than ``D + h``, so with cell widths >= D + h the 27 neighbouring
 cells hold every candidate.
 """
+
 import numpy as np
 from numba import njit
 
@@ -93,8 +94,9 @@ def close_pairs(centers, dirs, length, edges, reach, h, out_pairs, out_geo, max_
         for ox in range(-1, 2):
             for oy in range(-1, 2):
                 for oz in range(-1, 2):
-                    cn = (((cx + ox) % ncell[0]) * ncell[1] + (cy + oy) % ncell[1]) * ncell[2] \
-                        + (cz + oz) % ncell[2]
+                    cn = (((cx + ox) % ncell[0]) * ncell[1] + (cy + oy) % ncell[1]) * ncell[2] + (
+                        cz + oz
+                    ) % ncell[2]
                     for pp in range(start[cn], start[cn + 1]):
                         q2 = order[pp]
                         j = q2 // (m + 1)
@@ -119,8 +121,10 @@ def close_pairs(centers, dirs, length, edges, reach, h, out_pairs, out_geo, max_
                         if d >= reach:
                             continue
                         # record only from the samples nearest the closest points
-                        if int(np.rint((s1 + half) / spacing)) != ki or \
-                                int(np.rint((s2 + half) / spacing)) != kj:
+                        if (
+                            int(np.rint((s1 + half) / spacing)) != ki
+                            or int(np.rint((s2 + half) / spacing)) != kj
+                        ):
                             continue
                         if nout >= max_out:
                             return -1

@@ -26,6 +26,7 @@ and the box shift of that image), so each probe is met in the image next to the
 strand. A hit stores ``Q - P`` in that frame, so the creation places Q from the
 unwrapped probe without an image either.
 """
+
 import numpy as np
 from numba import njit, prange
 
@@ -144,8 +145,7 @@ def _fold(i, n, L):
 
 
 @njit(cache=True, nogil=True)
-def _fiber_hits(g, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order, q_w,
-                out_i, out_x):
+def _fiber_hits(g, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order, q_w, out_i, out_x):
     """Every (probe, strand of fiber g) pair closer than rc; returns how many.
 
     The strand's bounding box, grown by rc, is walked cell by cell of the probe grid
@@ -246,8 +246,21 @@ def strand_hits(net, topo, rc, ncell, cell_start):
     for g in prange(Z.shape[0]):
         # (int64 g: numba types the loop index both signed and unsigned, and would
         # compile the callee for each)
-        hit_n[g] = _fiber_hits(np.int64(g), R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start,
-                               q_order, q_w, hit_i[g], hit_x[g])
+        hit_n[g] = _fiber_hits(
+            np.int64(g),
+            R,
+            edges,
+            fib_nodes,
+            Z,
+            fimg,
+            rc,
+            ncell,
+            cell_start,
+            q_order,
+            q_w,
+            hit_i[g],
+            hit_x[g],
+        )
 
 
 @njit(cache=True, parallel=True, nogil=True)
@@ -257,8 +270,21 @@ def _overflow_hits(over, off, net, topo, rc, ncell, cell_start, ov_i, ov_x):
     R, edges, fib_nodes, Z, fimg = net.R, net.edges, net.fib_nodes, net.Z, net.fimg
     q_order, q_w = topo.q_order, topo.q_w
     for m in prange(over.shape[0]):
-        _fiber_hits(over[m], R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order, q_w,
-                    ov_i[off[m]:off[m + 1]], ov_x[off[m]:off[m + 1]])
+        _fiber_hits(
+            over[m],
+            R,
+            edges,
+            fib_nodes,
+            Z,
+            fimg,
+            rc,
+            ncell,
+            cell_start,
+            q_order,
+            q_w,
+            ov_i[off[m] : off[m + 1]],
+            ov_x[off[m] : off[m + 1]],
+        )
 
 
 @njit(cache=True, nogil=True)

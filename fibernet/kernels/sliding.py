@@ -13,6 +13,7 @@ tends to explicit Euler as dt -> 0. Transfers are then scaled down per donor ent
 so that no n falls below ``n_min``; every transfer removes from one entry exactly
 what it adds to the other, so sum(n) per fiber is conserved to round-off.
 """
+
 from numba import njit, prange
 
 from . import params as P

@@ -29,54 +29,67 @@ the node-id bookkeeping: ``free_nodes[0:meta[FREE]]`` are dead ids ready for reu
 ids at or above ``meta[USED]`` (the high-water mark) were never alive, and
 ``meta[NEXT_TAG]`` is the tag the next new slip-link gets.
 """
+
 from collections import namedtuple
 
-FREE = 0       # number of ids on the free list
-USED = 1       # high-water mark: ids >= meta[USED] were never alive
-NEXT_TAG = 2   # tag of the next slip-link created
+FREE = 0  # number of ids on the free list
+USED = 1  # high-water mark: ids >= meta[USED] were never alive
+NEXT_TAG = 2  # tag of the next slip-link created
 META_SIZE = 3
 
-NetArrays = namedtuple("NetArrays", [
-    "R",           # (N, 3) float64, node positions, unwrapped (r0)
-    "node_alive",  # (N,) bool
-    "node_fib",    # (N, 2) int32, the node's two fibers (-1: dead)
-    "node_slot",   # (N, 2) int32, its slot on each
-    "node_tag",    # (N,) int64, the slip-link's name for the whole run
-    "free_nodes",  # (N,) int32, free list: rows 0:meta[FREE]
-    "meta",        # (META_SIZE,) int64, see the module doc
-    "fib_nodes",   # (F, zc) int32, slip-links along each fiber
-    "Z",           # (F,) int32, slip-links per fiber
-    "fn",          # (F, zc + 1) float64, fiber fractions (ends, strands) (n0)
-    "fimg",        # (F, zc + 1, 3) int32, strand image vectors (kernels/geometry.py)
-    "edges",       # (3,) float64, box edges (r0)
-])
+NetArrays = namedtuple(
+    "NetArrays",
+    [
+        "R",  # (N, 3) float64, node positions, unwrapped (r0)
+        "node_alive",  # (N,) bool
+        "node_fib",  # (N, 2) int32, the node's two fibers (-1: dead)
+        "node_slot",  # (N, 2) int32, its slot on each
+        "node_tag",  # (N,) int64, the slip-link's name for the whole run
+        "free_nodes",  # (N,) int32, free list: rows 0:meta[FREE]
+        "meta",  # (META_SIZE,) int64, see the module doc
+        "fib_nodes",  # (F, zc) int32, slip-links along each fiber
+        "Z",  # (F,) int32, slip-links per fiber
+        "fn",  # (F, zc + 1) float64, fiber fractions (ends, strands) (n0)
+        "fimg",  # (F, zc + 1, 3) int32, strand image vectors (kernels/geometry.py)
+        "edges",  # (3,) float64, box edges (r0)
+    ],
+)
 NetArrays.__doc__ = "The arrays of a Network (``Network.arrays()``), as the kernels see them."
 
-StepScratch = namedtuple("StepScratch", [
-    "fib_col",      # (F, zc) int8, column of node_fib that is fiber f at slot k
-    "fnode",        # (N, 2, 4) float64, force (3) and stiffness of each node from each fiber
-    "mu",           # (rows, zc + 1) float64, chemical potentials: per fiber, or per thread
-    "dmu",          # (rows, zc + 1) float64, their n-derivatives, rows as mu
-    "delta",        # (rows, zc) float64, sliding transfers, rows as mu
-    "e_fib",        # (F, 2) float64, stretch and bend energy per fiber
-    "vir_fib",      # (F, 3, 3) float64, virial per fiber
-    "slide_count",  # (F,) int64, slip-links of the fiber that slid this step
-    "moved",        # (N,) int8, 1 where the node yielded this step
-])
-StepScratch.__doc__ = ("Scratch of forces, sliding and motion (``Workspace.step_scratch``); "
-                       "mu, dmu and delta have one row per fiber or one per thread.")
+StepScratch = namedtuple(
+    "StepScratch",
+    [
+        "fib_col",  # (F, zc) int8, column of node_fib that is fiber f at slot k
+        "fnode",  # (N, 2, 4) float64, force (3) and stiffness of each node from each fiber
+        "mu",  # (rows, zc + 1) float64, chemical potentials: per fiber, or per thread
+        "dmu",  # (rows, zc + 1) float64, their n-derivatives, rows as mu
+        "delta",  # (rows, zc) float64, sliding transfers, rows as mu
+        "e_fib",  # (F, 2) float64, stretch and bend energy per fiber
+        "vir_fib",  # (F, 3, 3) float64, virial per fiber
+        "slide_count",  # (F,) int64, slip-links of the fiber that slid this step
+        "moved",  # (N,) int8, 1 where the node yielded this step
+    ],
+)
+StepScratch.__doc__ = (
+    "Scratch of forces, sliding and motion (``Workspace.step_scratch``); "
+    "mu, dmu and delta have one row per fiber or one per thread."
+)
 
-TopoScratch = namedtuple("TopoScratch", [
-    "changed",   # (F,) bool, fiber changed in this pass
-    "counters",  # (topology.N_COUNTERS,) int64, events since the last sample
-    "q_f",       # (2F,) int32, probe -> fiber
-    "q_P",       # (2F, 3) float64, probe positions (unwrapped)
-    "q_w",       # (2F, 4) float64, probes wrapped and sorted by cell: position, fiber
-    "q_order",   # (2F,) int64, probe id of each sorted row
-    "q_of",      # (F, 2) int64, probe of each fiber end (-1: none, -2: no direction)
-    "hit_i",     # (F, rows, 2) int32, hits per fiber: (probe, strand)
-    "hit_x",     # (F, rows, 5) float64, hits per fiber: (tau, distance, Q - P)
-    "hit_n",     # (F,) int64, hits per fiber (more than rows: counted, not stored)
-])
-TopoScratch.__doc__ = ("Scratch and event counters of the topology pass "
-                       "(``Workspace.topo_scratch``).")
+TopoScratch = namedtuple(
+    "TopoScratch",
+    [
+        "changed",  # (F,) bool, fiber changed in this pass
+        "counters",  # (topology.N_COUNTERS,) int64, events since the last sample
+        "q_f",  # (2F,) int32, probe -> fiber
+        "q_P",  # (2F, 3) float64, probe positions (unwrapped)
+        "q_w",  # (2F, 4) float64, probes wrapped and sorted by cell: position, fiber
+        "q_order",  # (2F,) int64, probe id of each sorted row
+        "q_of",  # (F, 2) int64, probe of each fiber end (-1: none, -2: no direction)
+        "hit_i",  # (F, rows, 2) int32, hits per fiber: (probe, strand)
+        "hit_x",  # (F, rows, 5) float64, hits per fiber: (tau, distance, Q - P)
+        "hit_n",  # (F,) int64, hits per fiber (more than rows: counted, not stored)
+    ],
+)
+TopoScratch.__doc__ = (
+    "Scratch and event counters of the topology pass (``Workspace.topo_scratch``)."
+)

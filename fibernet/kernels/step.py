@@ -13,6 +13,7 @@ tests/test_dynamics.py): ``forces.compute_forces`` then ``sliding.slide``, and
 ``compute_forces`` (for samples, with the virial); ``slide``, ``gather_nodes`` and
 ``move_nodes`` are kept as the reference implementations.
 """
+
 import numpy as np
 from numba import get_thread_id, njit, prange
 
@@ -43,8 +44,24 @@ def fiber_step(net, p, dt, ws):
     e_fib, vir_fib, delta, slide_count = ws.e_fib, ws.vir_fib, ws.delta, ws.slide_count
     for f in prange(Z.shape[0]):
         row = np.int64(get_thread_id())
-        fiber_forces(f, row, R, edges, fib_nodes, Z, fn, fimg, p, fib_col, fnode, mu, dmu, e_fib,
-                     vir_fib, False)
+        fiber_forces(
+            f,
+            row,
+            R,
+            edges,
+            fib_nodes,
+            Z,
+            fn,
+            fimg,
+            p,
+            fib_col,
+            fnode,
+            mu,
+            dmu,
+            e_fib,
+            vir_fib,
+            False,
+        )
         slide_fiber(f, row, Z, fn, mu, dmu, p, dt, delta, slide_count)
 
 

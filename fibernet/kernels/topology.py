@@ -24,6 +24,7 @@ The candidate strands of the creations come from the contact search
 ``cutoff`` to a probe, exactly, found by one parallel sweep of the strands past
 the probes.
 """
+
 import numpy as np
 from numba import njit
 

@@ -5,6 +5,7 @@ its arrays as the records of :mod:`~fibernet.kernels.state` that
 :meth:`Workspace.step_scratch` and :meth:`Workspace.topo_scratch` build. Checkpoints
 save its arrays by name, those listed in :data:`fibernet.checkpoint.WORKSPACE_FIELDS`.
 """
+
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
@@ -86,12 +87,29 @@ class Workspace:
         sliding scratch one row per thread (the step loop, ``compute_forces(...,
         by_thread=True)``), or one row per fiber, kept (``by_thread=False``)."""
         rows = self.thread_rows if by_thread else (self.mu, self.dmu, self.delta)
-        return StepScratch(fib_col=self.fib_col, fnode=self.fnode, mu=rows[0], dmu=rows[1],
-                           delta=rows[2], e_fib=self.e_fib, vir_fib=self.vir_fib,
-                           slide_count=self.slide_count, moved=self.moved)
+        return StepScratch(
+            fib_col=self.fib_col,
+            fnode=self.fnode,
+            mu=rows[0],
+            dmu=rows[1],
+            delta=rows[2],
+            e_fib=self.e_fib,
+            vir_fib=self.vir_fib,
+            slide_count=self.slide_count,
+            moved=self.moved,
+        )
 
     def topo_scratch(self, counters: np.ndarray) -> TopoScratch:
         """The topology pass's scratch, adding its events to ``counters``."""
-        return TopoScratch(changed=self.changed, counters=counters, q_f=self.q_f,
-                           q_P=self.q_P, q_w=self.q_w, q_order=self.q_order, q_of=self.q_of,
-                           hit_i=self.hit_i, hit_x=self.hit_x, hit_n=self.hit_n)
+        return TopoScratch(
+            changed=self.changed,
+            counters=counters,
+            q_f=self.q_f,
+            q_P=self.q_P,
+            q_w=self.q_w,
+            q_order=self.q_order,
+            q_of=self.q_of,
+            hit_i=self.hit_i,
+            hit_x=self.hit_x,
+            hit_n=self.hit_n,
+        )

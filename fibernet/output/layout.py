@@ -46,7 +46,13 @@ SNAPSHOT_ARRAYS: dict[str, tuple[type, tuple[int, ...], str | None, str, str]] =
         "",
         "periodic image shift: strand vector = position[b] - position[a] + image*edges",
     ),
-    "end_n": (np.float64, (2,), "F", FRACTION, "fiber fraction n of the left and right dangling ends"),
+    "end_n": (
+        np.float64,
+        (2,),
+        "F",
+        FRACTION,
+        "fiber fraction n of the left and right dangling ends",
+    ),
     "fiber_Z": (np.int64, (), "F", "", "number of slip-links on each fiber"),
 }
 
@@ -61,8 +67,6 @@ class WriteError(OutputError):
     After this HDF5 may hold unwritable state for the file: the caller should not
     expect a clean close, and the file is to be rebuilt from its checkpoint.
     """
-
-
 
 
 def sample_crc(step: int, time: float, values: dict) -> int:

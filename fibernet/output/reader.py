@@ -59,7 +59,9 @@ def _check_fibernet(f: h5py.File, path: str) -> h5py.Group:
         raise OutputError(f"{path}: not a fibernet output file")
     version = int(fib.attrs["format_version"])
     if version > FORMAT_VERSION:
-        raise OutputError(f"{path}: format_version {version} is newer than this fibernet reads ({FORMAT_VERSION})")
+        raise OutputError(
+            f"{path}: format_version {version} is newer than this fibernet reads ({FORMAT_VERSION})"
+        )
     return fib
 
 
@@ -105,12 +107,21 @@ def _check_chunks(ds: h5py.Dataset, path: str, need=None) -> None:
     size = int(np.prod(ds.chunks)) * ds.dtype.itemsize + (4 if ds.fletcher32 else 0)
     index = _chunk_index(ds)
     have = {tuple(c.chunk_offset) for c in index}
-    ok = (len(have) == len(index) and all(o in have for o in need)
-          and all(c.filter_mask == 0 and c.size == size
-                  and all(x < n for x, n in zip(c.chunk_offset, ds.shape)) for c in index))
+    ok = (
+        len(have) == len(index)
+        and all(o in have for o in need)
+        and all(
+            c.filter_mask == 0
+            and c.size == size
+            and all(x < n for x, n in zip(c.chunk_offset, ds.shape))
+            for c in index
+        )
+    )
     if not ok:
-        raise OutputError(f"{path}: damaged fibernet output file (chunk index of {ds.name} "
-                          f"does not match its data)")
+        raise OutputError(
+            f"{path}: damaged fibernet output file (chunk index of {ds.name} "
+            f"does not match its data)"
+        )
 
 
 def _check_samples(fib: h5py.Group, observables: dict, path: str) -> None:
@@ -124,26 +135,37 @@ def _check_samples(fib: h5py.Group, observables: dict, path: str) -> None:
     for k in range(min(n, len(crc))):
         values = {name: el["value"][k] for name, el in observables.items()}
         if sample_crc(int(first["step"][k]), float(first["time"][k]), values) != int(crc[k]):
-            raise OutputError(f"{path}: damaged fibernet output file (sample {k} does not match "
-                              f"its checksum)")
+            raise OutputError(
+                f"{path}: damaged fibernet output file (sample {k} does not match its checksum)"
+            )
 
 
 def _check_trajectory(nodes: h5py.Group, traj: dict, snapshots: list, path: str) -> None:
     """Frame k of the node trajectory is snapshot k's nodes, padded: the two must agree."""
     for ds in (nodes["position/value"], nodes["id/value"]):
         width = ds.chunks[1] if ds.chunks else 1
-        need = [(k, j) + (0,) * (ds.ndim - 2) for k in range(min(ds.shape[0], len(snapshots)))
-                for j in range(0, len(snapshots[k]["node_id"]), width)]
+        need = [
+            (k, j) + (0,) * (ds.ndim - 2)
+            for k in range(min(ds.shape[0], len(snapshots)))
+            for j in range(0, len(snapshots[k]["node_id"]), width)
+        ]
         _check_chunks(ds, path, need)
     for k in range(min(len(traj["step"]), len(snapshots))):
         snap, n = snapshots[k], len(snapshots[k]["node_id"])
         ids, pos = traj["id"][k], traj["position"][k]
-        if not (int(traj["step"][k]) == snap.get("step") and float(traj["time"][k]) == snap.get("time")
-                and np.array_equal(traj["edges"][k], snap["edges"])
-                and np.array_equal(ids[:n], snap["node_id"]) and np.all(ids[n:] == -1)
-                and np.array_equal(pos[:n], snap["position"]) and np.all(np.isnan(pos[n:]))):
-            raise OutputError(f"{path}: damaged fibernet output file (trajectory frame {k} "
-                              f"does not match snapshot {k})")
+        if not (
+            int(traj["step"][k]) == snap.get("step")
+            and float(traj["time"][k]) == snap.get("time")
+            and np.array_equal(traj["edges"][k], snap["edges"])
+            and np.array_equal(ids[:n], snap["node_id"])
+            and np.all(ids[n:] == -1)
+            and np.array_equal(pos[:n], snap["position"])
+            and np.all(np.isnan(pos[n:]))
+        ):
+            raise OutputError(
+                f"{path}: damaged fibernet output file (trajectory frame {k} "
+                f"does not match snapshot {k})"
+            )
 
 
 def _read_file(f: h5py.File, path: str) -> dict:
@@ -180,14 +202,19 @@ def _read_file(f: h5py.File, path: str) -> dict:
             _check_chunks(ds, path)
             snap[key] = ds[()]
             if "crc32" in ds.attrs and int(ds.attrs["crc32"]) != zlib.crc32(
-                    np.ascontiguousarray(snap[key]).tobytes()):
-                raise OutputError(f"{path}: damaged fibernet output file (snapshot {name} "
-                                  f"{key} does not match its checksum)")
+                np.ascontiguousarray(snap[key]).tobytes()
+            ):
+                raise OutputError(
+                    f"{path}: damaged fibernet output file (snapshot {name} "
+                    f"{key} does not match its checksum)"
+                )
         snapshots.append(snap)
     _check_samples(fib, observables, path)
     _check_trajectory(nodes, trajectory, snapshots, path)
 
-    json_names = set(json.loads(to_python(fib.attrs[JSON_ATTRS]))) if JSON_ATTRS in fib.attrs else set()
+    json_names = (
+        set(json.loads(to_python(fib.attrs[JSON_ATTRS]))) if JSON_ATTRS in fib.attrs else set()
+    )
     attrs = {}
     for key, v in list(fib.attrs.items()):
         if key == JSON_ATTRS:
@@ -252,7 +279,9 @@ def observable_attrs(path, names) -> tuple[dict[str, str], dict[str, str]]:
         for name in names:
             attrs = f[f"observables/{name}/value"].attrs
             units[name] = str(to_python(attrs["unit"])) if "unit" in attrs else ""
-            descriptions[name] = str(to_python(attrs["description"])) if "description" in attrs else ""
+            descriptions[name] = (
+                str(to_python(attrs["description"])) if "description" in attrs else ""
+            )
     except (OSError, KeyError, RuntimeError) as exc:
         raise OutputError(f"{path}: damaged fibernet output file ({one_line(exc)})") from None
     finally:

@@ -93,7 +93,9 @@ class Writer:
         try:
             versions_json = json.dumps(dict(versions), sort_keys=True, default=json_default)
         except (TypeError, ValueError) as exc:
-            raise OutputError(f"{self.path}: versions must be a JSON-serialisable dict ({one_line(exc)})") from None
+            raise OutputError(
+                f"{self.path}: versions must be a JSON-serialisable dict ({one_line(exc)})"
+            ) from None
         if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
             raise OutputError(f"{self.path}: seed must be an integer, got {seed!r}")
 
@@ -120,7 +122,9 @@ class Writer:
                 os.remove(self.path)
             except OSError:
                 pass
-            raise OutputError(f"{self.path}: cannot initialise output file ({one_line(exc)})") from None
+            raise OutputError(
+                f"{self.path}: cannot initialise output file ({one_line(exc)})"
+            ) from None
 
     # -- set-up ---------------------------------------------------------
 
@@ -137,7 +141,9 @@ class Writer:
         if os.path.lexists(self.path) and not os.access(self.path, os.W_OK):
             raise OutputError(f"{self.path}: existing file is not writable")
 
-    def _build_layout(self, *, config_toml, seed, versions_json, creator_version, author, command) -> None:
+    def _build_layout(
+        self, *, config_toml, seed, versions_json, creator_version, author, command
+    ) -> None:
         f = self._file
         h5md = f.create_group("h5md")
         h5md.attrs["version"] = np.array(H5MD_VERSION, dtype=np.int32)
@@ -162,19 +168,46 @@ class Writer:
         box.attrs["dimension"] = np.int32(3)
         # H5MD requires fixed-length strings for boundary.
         box.attrs["boundary"] = np.array([b"periodic"] * 3, dtype="S8")
-        edges = self._element(box, "edges", (3,), np.float64, np.nan, LENGTH,
-                              "box edge lengths (x, y, z)", frame_chunk=SNAPSHOT_FRAME_CHUNK)
+        edges = self._element(
+            box,
+            "edges",
+            (3,),
+            np.float64,
+            np.nan,
+            LENGTH,
+            "box edge lengths (x, y, z)",
+            frame_chunk=SNAPSHOT_FRAME_CHUNK,
+        )
         # Box, positions and ids are sampled together: one step/time pair, hard-linked.
         step, time = edges.parent["step"], edges.parent["time"]
         self._frame_step, self._frame_time = step, time
         self._edges = edges
-        self._position = self._element(nodes, "position", (0, 3), np.float64, np.nan, LENGTH,
-                                       "slip-link positions; rows past the frame's node count are NaN",
-                                       step=step, time=time, grow=(None, 3),
-                                       chunks=(1, NODE_CHUNK, 3))
-        self._id = self._element(nodes, "id", (0,), np.int64, -1, "",
-                                 "slip-link ids; -1 marks padding past the frame's node count",
-                                 step=step, time=time, grow=(None,), chunks=(1, NODE_CHUNK))
+        self._position = self._element(
+            nodes,
+            "position",
+            (0, 3),
+            np.float64,
+            np.nan,
+            LENGTH,
+            "slip-link positions; rows past the frame's node count are NaN",
+            step=step,
+            time=time,
+            grow=(None, 3),
+            chunks=(1, NODE_CHUNK, 3),
+        )
+        self._id = self._element(
+            nodes,
+            "id",
+            (0,),
+            np.int64,
+            -1,
+            "",
+            "slip-link ids; -1 marks padding past the frame's node count",
+            step=step,
+            time=time,
+            grow=(None,),
+            chunks=(1, NODE_CHUNK),
+        )
 
         f.create_group("observables")
         fib = f.create_group("fibernet")
@@ -183,15 +216,40 @@ class Writer:
         fib.create_group("snapshots")
 
     @staticmethod
-    def _element(parent, name, shape, dtype, fill, unit, description, *, step=None, time=None,
-                 grow=None, chunks=None, frame_chunk=FRAME_CHUNK) -> h5py.Dataset:
+    def _element(
+        parent,
+        name,
+        shape,
+        dtype,
+        fill,
+        unit,
+        description,
+        *,
+        step=None,
+        time=None,
+        grow=None,
+        chunks=None,
+        frame_chunk=FRAME_CHUNK,
+    ) -> h5py.Dataset:
         """Create an H5MD time-dependent element; return its ``value`` dataset."""
         group = parent.create_group(name)
         if step is None:
-            step = group.create_dataset("step", shape=(0,), maxshape=(None,), dtype=np.int64,
-                                        chunks=(frame_chunk,), fletcher32=True)
-            time = group.create_dataset("time", shape=(0,), maxshape=(None,), dtype=np.float64,
-                                        chunks=(frame_chunk,), fletcher32=True)
+            step = group.create_dataset(
+                "step",
+                shape=(0,),
+                maxshape=(None,),
+                dtype=np.int64,
+                chunks=(frame_chunk,),
+                fletcher32=True,
+            )
+            time = group.create_dataset(
+                "time",
+                shape=(0,),
+                maxshape=(None,),
+                dtype=np.float64,
+                chunks=(frame_chunk,),
+                fletcher32=True,
+            )
             time.attrs["unit"] = text_attr(TIME)
         else:
             group["step"] = step
@@ -199,8 +257,15 @@ class Writer:
         tail = tuple(shape) if grow is None else tuple(grow)
         if chunks is None:
             chunks = (frame_chunk,) + tuple(shape)
-        value = group.create_dataset("value", shape=(0,) + tuple(shape), maxshape=(None,) + tail,
-                                     dtype=dtype, chunks=chunks, fillvalue=fill, fletcher32=True)
+        value = group.create_dataset(
+            "value",
+            shape=(0,) + tuple(shape),
+            maxshape=(None,) + tail,
+            dtype=dtype,
+            chunks=chunks,
+            fillvalue=fill,
+            fletcher32=True,
+        )
         value.attrs["unit"] = text_attr(unit)
         value.attrs["description"] = text_attr(description)
         return value
@@ -240,11 +305,15 @@ class Writer:
                     parts.append("missing " + ", ".join(sorted(known - given)))
                 if given - known:
                     parts.append("unexpected " + ", ".join(sorted(given - known)))
-                raise OutputError(f"{self.path}: sample keys differ from the first sample ({'; '.join(parts)})")
+                raise OutputError(
+                    f"{self.path}: sample keys differ from the first sample ({'; '.join(parts)})"
+                )
             for name, a in arrays.items():
                 if a.shape != self._obs[name].shape[1:]:
-                    raise OutputError(f"{self.path}: observable {name!r} has shape {a.shape}, "
-                                      f"expected {self._obs[name].shape[1:]}")
+                    raise OutputError(
+                        f"{self.path}: observable {name!r} has shape {a.shape}, "
+                        f"expected {self._obs[name].shape[1:]}"
+                    )
         k = self._n_samples
         stored = {name: np.asarray(a, self._obs[name].dtype) for name, a in arrays.items()}
         try:
@@ -281,22 +350,54 @@ class Writer:
             fill = -1 if dtype is np.int64 else np.nan
             known = observable(name)
             unit, description = known.unit, known.description
-            value = self._element(group, name, a.shape, dtype, fill, unit, description,
-                                  step=self._obs_step, time=self._obs_time)
+            value = self._element(
+                group,
+                name,
+                a.shape,
+                dtype,
+                fill,
+                unit,
+                description,
+                step=self._obs_step,
+                time=self._obs_time,
+            )
             if self._obs_step is None:
                 # The first observable owns step/time; the rest hard-link them.
                 self._obs_step = value.parent["step"]
                 self._obs_time = value.parent["time"]
             self._obs[name] = value
         self._crc = f["fibernet"].create_dataset(
-            SAMPLE_CRC, shape=(0,), maxshape=(None,), dtype=np.uint32, chunks=(FRAME_CHUNK,),
-            fletcher32=True)
+            SAMPLE_CRC,
+            shape=(0,),
+            maxshape=(None,),
+            dtype=np.uint32,
+            chunks=(FRAME_CHUNK,),
+            fletcher32=True,
+        )
         self._crc.attrs["description"] = text_attr(
-            "CRC-32 of each sample: step, time and every observable's value, in name order")
+            "CRC-32 of each sample: step, time and every observable's value, in name order"
+        )
 
-    def write_snapshot(self, step, time, *, d_over_d0, stage, label, edges, node_id, position,
-                       node_fibers, strand_nodes, strand_n, strand_fiber, strand_image, end_n,
-                       fiber_Z, flush: bool = True) -> None:
+    def write_snapshot(
+        self,
+        step,
+        time,
+        *,
+        d_over_d0,
+        stage,
+        label,
+        edges,
+        node_id,
+        position,
+        node_fibers,
+        strand_nodes,
+        strand_n,
+        strand_fiber,
+        strand_image,
+        end_n,
+        fiber_Z,
+        flush: bool = True,
+    ) -> None:
         """Store the full network state and append a frame to the node trajectory.
 
         Shapes: ``edges`` (3,) in r0; ``node_id`` (N,); ``position`` (N, 3) in
@@ -307,9 +408,18 @@ class Writer:
         ``stage`` as for the ``stage`` observable, ``label`` free text.
         """
         f = self._check_open()
-        given = dict(edges=edges, node_id=node_id, position=position, node_fibers=node_fibers,
-                     strand_nodes=strand_nodes, strand_n=strand_n, strand_fiber=strand_fiber,
-                     strand_image=strand_image, end_n=end_n, fiber_Z=fiber_Z)
+        given = dict(
+            edges=edges,
+            node_id=node_id,
+            position=position,
+            node_fibers=node_fibers,
+            strand_nodes=strand_nodes,
+            strand_n=strand_n,
+            strand_fiber=strand_fiber,
+            strand_image=strand_image,
+            end_n=end_n,
+            fiber_Z=fiber_Z,
+        )
         arrays = self._check_snapshot_arrays(given)
         k = self._n_snapshots
         snaps = f["fibernet/snapshots"]
@@ -338,11 +448,15 @@ class Writer:
                     ds.attrs["unit"] = text_attr(unit)
                 ds.attrs["description"] = text_attr(description)
             snaps.move(tmp, final)
-            self._append_frame(int(step), float(time), arrays["edges"], arrays["node_id"], arrays["position"])
+            self._append_frame(
+                int(step), float(time), arrays["edges"], arrays["node_id"], arrays["position"]
+            )
             if flush:
                 f.flush()
         except (OSError, RuntimeError) as exc:
-            raise self._broke(f"cannot write snapshot {final} ({one_line(exc)})", locals()) from None
+            raise self._broke(
+                f"cannot write snapshot {final} ({one_line(exc)})", locals()
+            ) from None
         self._n_snapshots = k + 1
 
     def _check_snapshot_arrays(self, given: dict) -> dict:
@@ -351,20 +465,26 @@ class Writer:
         for name, (dtype, tail, sym, _unit, _desc) in SNAPSHOT_ARRAYS.items():
             a = np.asarray(given[name])
             if np.dtype(dtype).kind == "i" and a.size and a.dtype.kind not in "biu":
-                raise OutputError(f"{self.path}: snapshot array {name!r} must be integer, got {a.dtype}")
+                raise OutputError(
+                    f"{self.path}: snapshot array {name!r} must be integer, got {a.dtype}"
+                )
             if a.size == 0 and sym is not None:
                 a = a.reshape((0,) + tail)
             want_ndim = len(tail) + (0 if sym is None else 1)
-            if a.ndim != want_ndim or a.shape[a.ndim - len(tail):] != tail:
+            if a.ndim != want_ndim or a.shape[a.ndim - len(tail) :] != tail:
                 lead = "" if sym is None else f"{sym}, "
-                raise OutputError(f"{self.path}: snapshot array {name!r} has shape {a.shape}, "
-                                  f"expected ({lead}{', '.join(map(str, tail))})")
+                raise OutputError(
+                    f"{self.path}: snapshot array {name!r} has shape {a.shape}, "
+                    f"expected ({lead}{', '.join(map(str, tail))})"
+                )
             if sym is not None:
                 n = a.shape[0]
                 if sym in sizes and sizes[sym][0] != n:
                     other_n, other = sizes[sym]
-                    raise OutputError(f"{self.path}: snapshot arrays {other!r} and {name!r} disagree "
-                                      f"on {sym} ({other_n} vs {n})")
+                    raise OutputError(
+                        f"{self.path}: snapshot arrays {other!r} and {name!r} disagree "
+                        f"on {sym} ({other_n} vs {n})"
+                    )
                 sizes.setdefault(sym, (n, name))
             out[name] = a.astype(dtype, copy=False)
         return out
@@ -426,9 +546,13 @@ class Writer:
             if flush:
                 f.flush()
         except (OSError, RuntimeError) as exc:
-            raise self._broke(f"cannot store attribute {name!r} ({one_line(exc)})", locals()) from None
+            raise self._broke(
+                f"cannot store attribute {name!r} ({one_line(exc)})", locals()
+            ) from None
         except (TypeError, ValueError) as exc:
-            raise OutputError(f"{self.path}: cannot store attribute {name!r} ({one_line(exc)})") from None
+            raise OutputError(
+                f"{self.path}: cannot store attribute {name!r} ({one_line(exc)})"
+            ) from None
 
     def flush(self) -> None:
         """Push everything written so far to the file."""

@@ -22,6 +22,7 @@ The package has three parts, each name below re-exported here (``sweep.make_plan
 * :mod:`.summaries`: the finished points on one d/d0 grid (:func:`summarize`,
   :func:`collect`, :func:`stats`) and the summary files.
 """
+
 from __future__ import annotations
 
 from .executors import (
@@ -67,13 +68,40 @@ from .summaries import (
 
 __all__ = [
     # plans
-    "PARAMETERS", "SHORT_NAMES", "MANIFEST", "SweepError", "Point", "parse_values",
-    "format_value", "point_filename", "derive_seed", "make_plan", "check_plan",
-    "write_manifest", "read_manifest", "plan_from_directory", "point_status",
+    "PARAMETERS",
+    "SHORT_NAMES",
+    "MANIFEST",
+    "SweepError",
+    "Point",
+    "parse_values",
+    "format_value",
+    "point_filename",
+    "derive_seed",
+    "make_plan",
+    "check_plan",
+    "write_manifest",
+    "read_manifest",
+    "plan_from_directory",
+    "point_status",
     # executors
-    "run_point", "available_cores", "threads_per_job", "choose_executor", "execute", "start_line",
+    "run_point",
+    "available_cores",
+    "threads_per_job",
+    "choose_executor",
+    "execute",
+    "start_line",
     # summaries
-    "SUMMARY_CSV", "STATS_CSV", "SUMMARY_H5", "SUMMARY_OBSERVABLES", "POINT_COLUMNS",
-    "STATS_COLUMNS", "GRID_STEP", "grid", "file_rows", "collect", "stats",
-    "write_summary", "summarize",
+    "SUMMARY_CSV",
+    "STATS_CSV",
+    "SUMMARY_H5",
+    "SUMMARY_OBSERVABLES",
+    "POINT_COLUMNS",
+    "STATS_COLUMNS",
+    "GRID_STEP",
+    "grid",
+    "file_rows",
+    "collect",
+    "stats",
+    "write_summary",
+    "summarize",
 ]

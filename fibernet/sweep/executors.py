@@ -6,6 +6,7 @@ what ``fibernet run`` would have written for that config. :func:`execute` is the
 one entry point; :func:`choose_executor` turns the command line's options into
 an executor.
 """
+
 from __future__ import annotations
 
 import os
@@ -22,8 +23,15 @@ from .plans import SHORT_NAMES, Point, SweepError, point_status
 _DASK_HINT = "install it with: pip install 'fibernet[dask]'"
 
 
-def run_point(config_toml: str, path: str, *, force: bool = False, threads: int = 0,
-              command: str = "", stop=None) -> dict:
+def run_point(
+    config_toml: str,
+    path: str,
+    *,
+    force: bool = False,
+    threads: int = 0,
+    command: str = "",
+    stop=None,
+) -> dict:
     """Run one point unless its file is already complete; never raises for a failed run.
 
     The single entry point of every executor: it takes plain values (the resolved
@@ -40,14 +48,22 @@ def run_point(config_toml: str, path: str, *, force: bool = False, threads: int 
         if threads and (config.numerics.threads == 0 or config.numerics.threads > threads):
             config = config.replace(**{"numerics.threads": int(threads)})
         if os.path.isdir(path):
-            return {"status": "failed", "path": path, "error": f"{path} is a directory",
-                    "wall_time": time.perf_counter() - t0}
+            return {
+                "status": "failed",
+                "path": path,
+                "error": f"{path} is a directory",
+                "wall_time": time.perf_counter() - t0,
+            }
         state, detail = point_status(config, path)
         if state == "complete" and not force:
             return {"status": "skipped", "path": path, "wall_time": time.perf_counter() - t0}
         if state == "conflict" and not force:
-            return {"status": "failed", "path": path, "error": detail,
-                    "wall_time": time.perf_counter() - t0}
+            return {
+                "status": "failed",
+                "path": path,
+                "error": detail,
+                "wall_time": time.perf_counter() - t0,
+            }
         # runner.run is looked up here, not imported by name, so that there is one
         # run path to replace in tests and no copy of it here. An unfinished point
         # continues from its checkpoint; one that cannot (none, damaged, another
@@ -55,22 +71,41 @@ def run_point(config_toml: str, path: str, *, force: bool = False, threads: int 
         summary = None
         if not force:
             try:
-                summary = runner.run(config, path, overwrite=True, reporter=None, command=command,
-                                     resume=True, stop=stop)
+                summary = runner.run(
+                    config,
+                    path,
+                    overwrite=True,
+                    reporter=None,
+                    command=command,
+                    resume=True,
+                    stop=stop,
+                )
             except ResumeError:
                 summary = None
         if summary is None:
-            summary = runner.run(config, path, overwrite=True, reporter=None, command=command,
-                                 stop=stop)
+            summary = runner.run(
+                config, path, overwrite=True, reporter=None, command=command, stop=stop
+            )
         import numba
-        return {"status": "done", "path": path, "final_sigma_c": summary["final_sigma_c"],
-                "final_d_over_d0": summary["final_d_over_d0"], "threads": numba.get_num_threads(),
-                "pid": os.getpid(), "wall_time": time.perf_counter() - t0}
+
+        return {
+            "status": "done",
+            "path": path,
+            "final_sigma_c": summary["final_sigma_c"],
+            "final_d_over_d0": summary["final_d_over_d0"],
+            "threads": numba.get_num_threads(),
+            "pid": os.getpid(),
+            "wall_time": time.perf_counter() - t0,
+        }
     except (runner.Interrupted, runner.Aborted):
         raise
     except Exception as e:
-        return {"status": "failed", "path": path, "error": one_line(e, typed=True),
-                "wall_time": time.perf_counter() - t0}
+        return {
+            "status": "failed",
+            "path": path,
+            "error": one_line(e, typed=True),
+            "wall_time": time.perf_counter() - t0,
+        }
 
 
 def available_cores() -> int:
@@ -104,15 +139,19 @@ class _Log:
 
     def finish(self, p: Point, res: dict) -> None:
         if res["status"] == "done":
-            self.info(f"{self._tag(p)}: done in {res['wall_time']:.1f} s, "
-                      f"sigma_c = {res['final_sigma_c']:.5g} at d/d0 = {res['final_d_over_d0']:.4g}")
+            self.info(
+                f"{self._tag(p)}: done in {res['wall_time']:.1f} s, "
+                f"sigma_c = {res['final_sigma_c']:.5g} at d/d0 = {res['final_d_over_d0']:.4g}"
+            )
         elif res["status"] == "skipped":
             self.info(f"{self._tag(p)}: skipped, {p.path} is complete")
         else:
             self.info(f"{self._tag(p)}: FAILED: {res['error']}")
 
 
-def choose_executor(executor: str | None, jobs: int, scheduler: str | None) -> tuple[str, str | None]:
+def choose_executor(
+    executor: str | None, jobs: int, scheduler: str | None
+) -> tuple[str, str | None]:
     """(executor, scheduler) for the sweep options ``--executor``, ``--jobs`` and
     ``--scheduler``: a scheduler means dask, and dask without one a local cluster
     ("local"); otherwise a process pool for more than one job, else serial.
@@ -128,22 +167,40 @@ def choose_executor(executor: str | None, jobs: int, scheduler: str | None) -> t
     return executor, scheduler
 
 
-def start_line(parameter: str, out_dir: str, n_points: int, task: int | None, executor: str,
-               jobs: int, scheduler: str | None) -> str:
+def start_line(
+    parameter: str,
+    out_dir: str,
+    n_points: int,
+    task: int | None,
+    executor: str,
+    jobs: int,
+    scheduler: str | None,
+) -> str:
     """The line a sweep starts with: what runs where (``task``: the one point of an
     array job, else None for the whole plan)."""
     if task is not None:
         where = f"point {task} of {n_points}"
     else:
-        where = (f"{n_points} point{'s' if n_points != 1 else ''}, {executor}"
-                 + (f", {jobs} jobs" if executor == "process" or scheduler == "local" else "")
-                 + (f" on {scheduler}" if executor == "dask" else ""))
+        where = (
+            f"{n_points} point{'s' if n_points != 1 else ''}, {executor}"
+            + (f", {jobs} jobs" if executor == "process" or scheduler == "local" else "")
+            + (f" on {scheduler}" if executor == "dask" else "")
+        )
     return f"sweep {parameter} in {out_dir}: {where}"
 
 
-def execute(points: list[Point], *, executor: str = "serial", jobs: int = 1,
-            scheduler: str | None = None, force: bool = False, command: str = "",
-            echo=None, total: int | None = None, stop=None) -> dict[int, dict]:
+def execute(
+    points: list[Point],
+    *,
+    executor: str = "serial",
+    jobs: int = 1,
+    scheduler: str | None = None,
+    force: bool = False,
+    command: str = "",
+    echo=None,
+    total: int | None = None,
+    stop=None,
+) -> dict[int, dict]:
     """Run ``points``; returns {point index: run_point result}. Never stops at a failure.
 
     ``stop`` (a :class:`fibernet.guard.StopFlag`) ends the sweep with
@@ -163,8 +220,11 @@ def execute(points: list[Point], *, executor: str = "serial", jobs: int = 1,
         if force or state in ("missing", "incomplete"):
             todo.append(p)
             continue
-        res = ({"status": "skipped", "path": p.path, "wall_time": 0.0} if state == "complete"
-               else {"status": "failed", "path": p.path, "error": detail, "wall_time": 0.0})
+        res = (
+            {"status": "skipped", "path": p.path, "wall_time": 0.0}
+            if state == "complete"
+            else {"status": "failed", "path": p.path, "error": detail, "wall_time": 0.0}
+        )
         results[p.index] = res
         log.finish(p, res)
     if not todo:
@@ -177,8 +237,9 @@ def execute(points: list[Point], *, executor: str = "serial", jobs: int = 1,
     if executor == "serial":
         for p in todo:
             log.start(p, "resumed" if _resumes(p, force) else "started")
-            record(p, run_point(p.config.to_toml(), p.path, force=force, command=command,
-                                stop=stop))
+            record(
+                p, run_point(p.config.to_toml(), p.path, force=force, command=command, stop=stop)
+            )
     elif executor == "process":
         _execute_processes(todo, jobs, force, command, log, record, stop)
     elif executor == "dask":
@@ -205,7 +266,9 @@ def _resumes(p: Point, force: bool) -> bool:
 def _workers(jobs: int, n_points: int, log: _Log) -> int:
     cores = available_cores()
     if jobs > cores:
-        log.info(f"--jobs {jobs} is more than the {cores} cores available: running {cores} at a time")
+        log.info(
+            f"--jobs {jobs} is more than the {cores} cores available: running {cores} at a time"
+        )
     return max(1, min(jobs, n_points, cores))
 
 
@@ -231,8 +294,12 @@ def _execute_processes(todo, jobs, force, command, log, record, stop=None) -> No
         for proc in list((getattr(pool, "_processes", None) or {}).values()):
             proc.terminate()
             n += 1
-        return f"{n} running point{'s' if n != 1 else ''} stopped; run the same command again " \
-               f"to continue" if n else None
+        return (
+            f"{n} running point{'s' if n != 1 else ''} stopped; run the same command again "
+            f"to continue"
+            if n
+            else None
+        )
 
     abort = stop.on_abort(terminate) if stop is not None else None
     try:
@@ -247,8 +314,16 @@ def _execute_processes(todo, jobs, force, command, log, record, stop=None) -> No
                 p = pending.popleft()
                 # asked before the submit: the worker then has the file to itself
                 verb = "resumed" if _resumes(p, force) else "started"
-                running[pool.submit(run_point, p.config.to_toml(), os.path.abspath(p.path),
-                                    force=force, threads=threads, command=command)] = p
+                running[
+                    pool.submit(
+                        run_point,
+                        p.config.to_toml(),
+                        os.path.abspath(p.path),
+                        force=force,
+                        threads=threads,
+                        command=command,
+                    )
+                ] = p
                 log.start(p, verb)
             # woken now and then to see a stop request
             done, _ = wait(list(running), timeout=0.2, return_when=FIRST_COMPLETED)
@@ -259,19 +334,34 @@ def _execute_processes(todo, jobs, force, command, log, record, stop=None) -> No
                     res = fut.result()
                 except BrokenProcessPool:
                     broken = True
-                    res = {"status": "failed", "path": p.path, "wall_time": 0.0,
-                           "error": "a worker process died (killed, out of memory or crashed)"}
+                    res = {
+                        "status": "failed",
+                        "path": p.path,
+                        "wall_time": 0.0,
+                        "error": "a worker process died (killed, out of memory or crashed)",
+                    }
                 except Exception as e:
-                    res = {"status": "failed", "path": p.path, "wall_time": 0.0,
-                           "error": one_line(e, typed=True)}
+                    res = {
+                        "status": "failed",
+                        "path": p.path,
+                        "wall_time": 0.0,
+                        "error": one_line(e, typed=True),
+                    }
                 res["path"] = p.path
                 record(p, res)
             if broken:
                 # A broken pool has terminated all its workers: the points still
                 # running died with it. The rest go to a fresh pool.
                 for p in list(running.values()):
-                    record(p, {"status": "failed", "path": p.path, "wall_time": 0.0,
-                               "error": "its worker pool broke (another worker died)"})
+                    record(
+                        p,
+                        {
+                            "status": "failed",
+                            "path": p.path,
+                            "wall_time": 0.0,
+                            "error": "its worker pool broke (another worker died)",
+                        },
+                    )
                 running.clear()
                 pool.shutdown(wait=False, cancel_futures=True)
                 pool = None
@@ -305,18 +395,27 @@ def _execute_dask(todo, jobs, scheduler, force, command, log, record) -> None:
             threads = threads_per_job(workers)
             # One single-threaded worker process per job: the parallelism inside a
             # run comes from numba's threads, not from dask's.
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   host="127.0.0.1", dashboard_address=None,
-                                   silence_logs=logging.ERROR)
+            cluster = LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+            )
             client = Client(cluster)
         else:
             client = Client(scheduler, timeout="30s")
     except ImportError as e:
-        raise SweepError(f"the dask executor cannot start ({one_line(e, typed=True)}); {_DASK_HINT}") from None
+        raise SweepError(
+            f"the dask executor cannot start ({one_line(e, typed=True)}); {_DASK_HINT}"
+        ) from None
     except (OSError, TimeoutError, ValueError) as e:
         if cluster is not None:
             cluster.close()
-        raise SweepError(f"cannot connect to the dask scheduler {scheduler} ({one_line(e, typed=True)})") from None
+        raise SweepError(
+            f"cannot connect to the dask scheduler {scheduler} ({one_line(e, typed=True)})"
+        ) from None
     try:
         token = uuid.uuid4().hex[:8]
         futures = {}
@@ -324,9 +423,16 @@ def _execute_dask(todo, jobs, scheduler, force, command, log, record) -> None:
             verb = "submitted to resume" if _resumes(p, force) else "submitted"
             # Absolute paths: workers need not share the client's working directory,
             # only its file system.
-            fut = client.submit(run_point, p.config.to_toml(), os.path.abspath(p.path), force=force,
-                                threads=threads, command=command, pure=False,
-                                key=f"fibernet-{SHORT_NAMES[p.parameter]}-{p.index}-{token}")
+            fut = client.submit(
+                run_point,
+                p.config.to_toml(),
+                os.path.abspath(p.path),
+                force=force,
+                threads=threads,
+                command=command,
+                pure=False,
+                key=f"fibernet-{SHORT_NAMES[p.parameter]}-{p.index}-{token}",
+            )
             futures[fut] = p
             # the scheduler decides when it starts
             log.start(p, verb)

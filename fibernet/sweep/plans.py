@@ -6,6 +6,7 @@ the directory's ``sweep.json`` (:func:`write_manifest`) so that it can be rebuil
 from the directory alone (:func:`plan_from_directory`); :func:`point_status` says
 whether a point's file is missing, unfinished, finished, or another config's.
 """
+
 from __future__ import annotations
 
 import json
@@ -102,8 +103,14 @@ def derive_seed(base_seed: int, parameter: str, value: float, replica: int) -> i
     seed when values are added, removed or reordered, and a rerun redoes the same run.
     """
     bits = struct.unpack("<Q", struct.pack("<d", float(value)))[0]
-    entropy = [int(base_seed) & 0xFFFFFFFF, int(base_seed) >> 32, zlib.crc32(parameter.encode()),
-               bits & 0xFFFFFFFF, bits >> 32, int(replica)]
+    entropy = [
+        int(base_seed) & 0xFFFFFFFF,
+        int(base_seed) >> 32,
+        zlib.crc32(parameter.encode()),
+        bits & 0xFFFFFFFF,
+        bits >> 32,
+        int(replica),
+    ]
     return int(np.random.SeedSequence(entropy).generate_state(1, np.uint32)[0])
 
 
@@ -123,7 +130,9 @@ def make_plan(base: Config, parameter: str, values, out_dir: str, replicas: int 
             try:
                 cfg = base.replace(**{parameter: v, "seed": seed})
             except ConfigError as e:
-                raise SweepError(f"{parameter} = {format_value(parameter, v)}: {e.message}") from None
+                raise SweepError(
+                    f"{parameter} = {format_value(parameter, v)}: {e.message}"
+                ) from None
             path = os.path.join(out_dir, point_filename(parameter, v, r, replicas))
             points.append(Point(len(points), parameter, v, r, seed, cfg, path))
     return points
@@ -153,8 +162,10 @@ def check_plan(plan: list[Point]) -> list[str]:
             where = found.setdefault(note, [])
             if value not in where:
                 where.append(value)
-    return [f"{'every point' if len(where) == len(values) > 1 else ', '.join(where)}: {note}"
-            for note, where in found.items()]
+    return [
+        f"{'every point' if len(where) == len(values) > 1 else ', '.join(where)}: {note}"
+        for note, where in found.items()
+    ]
 
 
 def write_manifest(plan: list[Point], out_dir: str, base: Config, replicas: int) -> str:
@@ -169,8 +180,16 @@ def write_manifest(plan: list[Point], out_dir: str, base: Config, replicas: int)
         "replicas": replicas,
         "base_seed": base.seed,
         "base_config_toml": base.to_toml(),
-        "points": [{"index": p.index, "value": p.value, "replica": p.replica, "seed": p.seed,
-                    "file": os.path.basename(p.path)} for p in plan],
+        "points": [
+            {
+                "index": p.index,
+                "value": p.value,
+                "replica": p.replica,
+                "seed": p.seed,
+                "file": os.path.basename(p.path),
+            }
+            for p in plan
+        ],
     }
     path = os.path.join(out_dir, MANIFEST)
     _write_atomic(path, json.dumps(doc, indent=1) + "\n")
@@ -226,9 +245,11 @@ def point_status(config: Config, path: str) -> tuple[str, str]:
     # (threads, cadences: Config.changes) is still that point's result
     diff = list(config.changes(stored))
     if diff:
-        return "conflict", (f"{path} was finished with a different config ({', '.join(diff[:3])}"
-                            f"{', ...' if len(diff) > 3 else ''} differ); use --force to redo it "
-                            f"or --out to choose another directory")
+        return "conflict", (
+            f"{path} was finished with a different config ({', '.join(diff[:3])}"
+            f"{', ...' if len(diff) > 3 else ''} differ); use --force to redo it "
+            f"or --out to choose another directory"
+        )
     return "complete", ""
 
 

@@ -6,6 +6,7 @@
 tables, each column with its unit and description). The formats are described
 in ``docs/batch.md``.
 """
+
 from __future__ import annotations
 
 import csv
@@ -30,8 +31,16 @@ SUMMARY_H5 = "summary.h5"
 # registry's, fibernet.vocabulary)
 SUMMARY_OBSERVABLES = ("sigma_c", "Z_mean", "nodes")
 POINT_COLUMNS = ("parameter", "value", "seed", "d_over_d0", *SUMMARY_OBSERVABLES)
-STATS_COLUMNS = ("parameter", "value", "d_over_d0", "n", "sigma_c_mean", "sigma_c_std",
-                 "Z_mean_mean", "nodes_mean")
+STATS_COLUMNS = (
+    "parameter",
+    "value",
+    "d_over_d0",
+    "n",
+    "sigma_c_mean",
+    "sigma_c_std",
+    "Z_mean_mean",
+    "nodes_mean",
+)
 
 GRID_STEP = 0.05
 
@@ -111,17 +120,20 @@ def stats(rows: list[dict]) -> list[dict]:
     out = []
     for (parameter, value, at_end, _), members in groups.items():
         sig = np.array([m["sigma_c"] for m in members])
-        out.append({
-            "parameter": parameter, "value": value,
-            "d_over_d0": float(np.mean([m["d_over_d0"] for m in members])),
-            "n": len(members),
-            "sigma_c_mean": float(sig.mean()),
-            # sample standard deviation; undefined (NaN) for a single replica
-            "sigma_c_std": float(sig.std(ddof=1)) if len(members) > 1 else float("nan"),
-            "Z_mean_mean": float(np.mean([m["Z_mean"] for m in members])),
-            "nodes_mean": float(np.mean([m["nodes"] for m in members])),
-            "at_end": at_end,
-        })
+        out.append(
+            {
+                "parameter": parameter,
+                "value": value,
+                "d_over_d0": float(np.mean([m["d_over_d0"] for m in members])),
+                "n": len(members),
+                "sigma_c_mean": float(sig.mean()),
+                # sample standard deviation; undefined (NaN) for a single replica
+                "sigma_c_std": float(sig.std(ddof=1)) if len(members) > 1 else float("nan"),
+                "Z_mean_mean": float(np.mean([m["Z_mean"] for m in members])),
+                "nodes_mean": float(np.mean([m["nodes"] for m in members])),
+                "at_end": at_end,
+            }
+        )
     return out
 
 
@@ -143,15 +155,20 @@ _COLUMN_DOCS = {
     "value": ("", "value of the swept key"),
     "seed": ("", "random seed of the run"),
     "replica": ("", "replica number of the value (0 when there is one replica)"),
-    "d_over_d0": (_unit("d_over_d0"),
-                  "compression ratio d/d0: the grid value, or the last sample's where at_end"),
+    "d_over_d0": (
+        _unit("d_over_d0"),
+        "compression ratio d/d0: the grid value, or the last sample's where at_end",
+    ),
     "at_end": ("", "1 for the run's last sample, 0 for an interpolated grid value"),
     "sigma_c": (_unit("sigma_c"), "compressive stress"),
     "Z_mean": (_unit("Z_mean"), "mean slip-links per fiber in the network"),
     "nodes": (_unit("nodes"), "number of slip-links (interpolated between samples)"),
     "n": ("", "number of replicas averaged"),
     "sigma_c_mean": (_unit("sigma_c"), "compressive stress, mean over replicas"),
-    "sigma_c_std": (_unit("sigma_c"), "compressive stress, sample standard deviation over replicas"),
+    "sigma_c_std": (
+        _unit("sigma_c"),
+        "compressive stress, sample standard deviation over replicas",
+    ),
     "Z_mean_mean": (_unit("Z_mean"), "mean slip-links per fiber, mean over replicas"),
     "nodes_mean": (_unit("nodes"), "number of slip-links, mean over replicas"),
 }
@@ -159,15 +176,24 @@ _COLUMN_DOCS = {
 
 def _h5_table(group, rows: list[dict], columns) -> None:
     import h5py
+
     for c in columns:
         values = [r[c] for r in rows]
         if c == "parameter":
-            ds = group.create_dataset(c, data=np.array(values, dtype=object),
-                                      dtype=h5py.string_dtype(), shape=(len(values),))
+            ds = group.create_dataset(
+                c,
+                data=np.array(values, dtype=object),
+                dtype=h5py.string_dtype(),
+                shape=(len(values),),
+            )
         elif c in ("seed", "n", "replica", "at_end"):
-            ds = group.create_dataset(c, data=np.array(values, dtype=np.int64), shape=(len(values),))
+            ds = group.create_dataset(
+                c, data=np.array(values, dtype=np.int64), shape=(len(values),)
+            )
         else:
-            ds = group.create_dataset(c, data=np.array(values, dtype=np.float64), shape=(len(values),))
+            ds = group.create_dataset(
+                c, data=np.array(values, dtype=np.float64), shape=(len(values),)
+            )
         unit, description = _COLUMN_DOCS[c]
         ds.attrs["unit"] = unit
         ds.attrs["description"] = description
@@ -176,6 +202,7 @@ def _h5_table(group, rows: list[dict], columns) -> None:
 def write_summary(out_dir: str, plan: list[Point], rows: list[dict]) -> list[str]:
     """Write summary.csv, summary_stats.csv and summary.h5; returns their paths."""
     import h5py
+
     st = stats(rows)
     csv_path = os.path.join(out_dir, SUMMARY_CSV)
     stats_path = os.path.join(out_dir, STATS_CSV)
@@ -192,8 +219,10 @@ def write_summary(out_dir: str, plan: list[Point], rows: list[dict]) -> list[str
         f.attrs["points_planned"] = np.int64(len(plan))
         f.attrs["points_summarized"] = np.int64(len({(r["value"], r["replica"]) for r in rows}))
         f.attrs["grid_step"] = GRID_STEP
-        f.attrs["description"] = ("points: one row per point, replica and d/d0 grid value plus the "
-                                  "run's last sample (at_end = 1); stats: mean and spread over replicas")
+        f.attrs["description"] = (
+            "points: one row per point, replica and d/d0 grid value plus the "
+            "run's last sample (at_end = 1); stats: mean and spread over replicas"
+        )
         _h5_table(f.create_group("points"), rows, POINT_COLUMNS + ("replica", "at_end"))
         _h5_table(f.create_group("stats"), st, STATS_COLUMNS + ("at_end",))
     os.replace(tmp, h5_path)
