@@ -143,8 +143,8 @@ def test_defaults_are_the_literal_reading(base_run):
 def test_step_loop_equals_the_plain_kernels_to_the_bit():
     """run_steps (per-thread mu rows, fused passes, its own topology scratch) against the
     plain per-fiber kernels called one by one from Python, over steps that include
-    topology passes: the same network to the bit. (Written for the compact fiber copy,
-    which was reverted; the test stays as the step loop's bitwise check.)"""
+    topology passes: the same network to the bit (the fused passes of kernels/step.py
+    checked against the reference kernels they fuse)."""
     import math
 
     import numpy as np
