@@ -462,12 +462,13 @@ def describe(path, data: dict, cfg) -> list[str]:
     """What ``fibernet inspect PATH`` says of an output file: its lines.
 
     ``data``: the file as :func:`fibernet.output.read` gives it; ``cfg``: its stored
-    config. Whether it is complete, how far each stage got, its samples and
-    snapshots, its checkpoint (:mod:`fibernet.checkpoint`, beside it or as last
+    config. Whether it is complete, how far each stage got, its samples (the last
+    in physical units where the config has ``[material]``, :mod:`fibernet.material`)
+    and snapshots, its checkpoint (:mod:`fibernet.checkpoint`, beside it or as last
     noted in the file), the result, resumes, a live writer (:mod:`fibernet.guard`)
     and the command that made it.
     """
-    from . import checkpoint, guard
+    from . import checkpoint, guard, material
 
     path = os.fspath(path)
     obs, attrs, complete = data["observables"], data["attrs"], data["complete"]
@@ -490,6 +491,9 @@ def describe(path, data: dict, cfg) -> list[str]:
         )
     else:
         lines.append("samples    : 0")
+    physical = material.summary(cfg, *((float(sig), float(d[last])) if len(stage) else ()))
+    if physical:  # the config has [material]: the last sample and the scales, in SI
+        lines.append(f"physical   : {physical}")
     lines.append(f"snapshots  : {len(labels)}" + (f" ({', '.join(labels)})" if labels else ""))
     cpath = checkpoint.path_for(path)
     note = attrs.get("last_checkpoint")

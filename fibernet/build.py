@@ -1,10 +1,12 @@
 r"""The initial random network: straight rods, contacts at their closest approaches.
 
-``F = rho_s V n0 / n_t`` rods of contour ``n_t r0/n0``, centres uniform in the box,
-directions isotropic (seeded). A contact (slip-link) sits midway between two rods
-at their closest approach. The paper's strand density fixes the contact count:
-strands per fiber are ``Z + 1`` (dangling ends counted), so
-``<n> = n0`` needs ``N_c = F (n_t/n0 - 1) / 2`` contacts.
+``F = rho_s V n0 / <n_t>`` rods (``<n_t>`` the number-average length), centres
+uniform in the box, directions and lengths drawn as ``network.orientation`` and
+``network.n_t_dist`` / ``n_t_file`` say (:mod:`fibernet.charges`; seeded). Rod f
+has contour ``n_t[f] r0/n0``. A contact (slip-link) sits midway between two rods at
+their closest approach. The paper's strand density fixes the contact count:
+strands per fiber are ``Z + 1`` (dangling ends counted), so ``<n> = n0`` needs
+``N_c = (sum_f n_t[f]/n0 - F) / 2`` contacts, ``F (n_t/n0 - 1) / 2`` for one length.
 
 Instead of tuning a contact distance D_c and re-tuning after dropping contacts
 closer than ``n_min`` in arc length (the model notes, shared/MODEL.md in the steering repository: one re-tune is not enough), the pairs
@@ -20,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import charges
+from .errors import one_line
 from .kernels import rods as K
 from .kernels.geometry import images_of
 from .kernels.state import NEXT_TAG, USED
@@ -32,59 +36,118 @@ class BuildError(ValueError):
 
 @dataclass(frozen=True)
 class BuildInfo:
+    """What the build made: counts, the contact distance ``D_c`` (r0), the realised
+    fiber lengths (``lengths``: :func:`fibernet.charges.length_stats`, n0) and the
+    rods' length-weighted orientation tensor ``rod_a2`` (3x3 nested lists)."""
+
     n_fibers: int
     n_contacts: int
     D_c: float
+    lengths: dict | None = None
+    rod_a2: list | None = None
+
+
+def length_file(config):
+    """(values, counts) of ``network.n_t_file``; :class:`BuildError` naming the key."""
+    try:
+        return charges.read_length_file(config.network.n_t_file)
+    except ValueError as e:
+        raise BuildError(f"network.n_t_file: {e}") from None
+
+
+def mean_length(config) -> float:
+    """The number-average fiber length (n0) the fiber count is made for: ``network.n_t``,
+    or the count-weighted mean of ``network.n_t_file``'s lengths."""
+    if config.network.n_t_file:
+        values, counts = length_file(config)
+        return float(np.sum(values * counts) / np.sum(counts))
+    return config.network.n_t
+
+
+def min_length(config) -> float:
+    """The shortest fiber (n0) that can keep a slip-link, both dangling ends at least
+    ``model.end_window[0]`` long; shorter drawn lengths are drawn again."""
+    return 2.0 * config.model.end_window[0]
 
 
 def fiber_count(config) -> int:
-    """F = rho_s L^3 n0 / n_t rods (at least 2). Overflows for absurd boxes: ask
+    """F = rho_s L^3 n0 / <n_t> rods (at least 2). Overflows for absurd boxes: ask
     :func:`fibernet.limits.check` first, which refuses them in one line."""
     L = config.box.L
     return max(
-        2, int(round(config.network.strand_density * L**3 * config.model.n0 / config.network.n_t))
+        2, int(round(config.network.strand_density * L**3 * config.model.n0 / mean_length(config)))
     )
 
 
-def contact_count(config) -> int:
-    """N_c = F (n_t/n0 - 1) / 2 initial contacts, so that the mean strand content is n0
-    (``network.n_t`` is given in units of n0)."""
-    return int(round(fiber_count(config) * (config.network.n_t - 1.0) / 2.0))
+def contact_count(config, lengths=None) -> int:
+    """N_c = (sum_f n_t[f] - F) / 2 initial contacts, so that the mean strand content is
+    n0 (``lengths`` in n0, one per fiber); without them, or for the one fixed length,
+    F (<n_t> - 1) / 2."""
+    if lengths is None or (config.network.n_t_dist == "fixed" and not config.network.n_t_file):
+        return int(round(fiber_count(config) * (mean_length(config) - 1.0) / 2.0))
+    return int(round((float(np.sum(lengths)) - lengths.size) / 2.0))
 
 
 def fiber_contour(config) -> float:
-    """Rod length n_t r0/n0 (r0), with ``n_t`` in strand content (``network.n_t`` n0)."""
+    """Mean rod length <n_t> r0/n0 (r0), with ``n_t`` in strand content (n0)."""
     m = config.model
-    return (config.network.n_t * m.n0) * (m.r0 / m.n0)
+    return (mean_length(config) * m.n0) * (m.r0 / m.n0)
 
 
-def random_rods(rng: np.random.Generator, n_rods: int, edges: np.ndarray):
+def draw_lengths(config, rng: np.random.Generator, n_rods: int) -> np.ndarray:
+    """Each rod's length (n0), shape (n_rods,): ``network.n_t`` for every rod with the
+    fixed length (nothing drawn from ``rng``), else drawn from ``network.n_t_dist`` or
+    ``network.n_t_file`` (:func:`fibernet.charges.sample_lengths`)."""
+    net = config.network
+    try:
+        if net.n_t_file:
+            values, counts = length_file(config)
+            return charges.sample_lengths(
+                rng,
+                n_rods,
+                mean_length(config),
+                "file",
+                0.0,
+                file_lengths=(values, counts),
+                minimum=min_length(config),
+            )
+        return charges.sample_lengths(
+            rng, n_rods, net.n_t, net.n_t_dist, net.n_t_cv, minimum=min_length(config)
+        )
+    except ValueError as e:
+        raise BuildError(one_line(e)) from None
+
+
+def random_rods(rng: np.random.Generator, n_rods: int, edges: np.ndarray, orientation="isotropic"):
+    """Centres uniform in the box and unit directions drawn as ``orientation`` says
+    (:func:`fibernet.charges.sample_directions`), each shape (n_rods, 3)."""
     centers = rng.random((n_rods, 3)) * edges
-    dirs = rng.normal(size=(n_rods, 3))
-    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+    dirs = charges.sample_directions(rng, n_rods, orientation)
     return centers, dirs
 
 
 def find_contacts(centers, dirs, length, edges, n_target, gap, reach):
-    """Closest-first contacts; returns (pairs (k, 5), arcs (k, 2), D_c)."""
+    """Closest-first contacts; returns (pairs (k, 5), arcs (k, 2), D_c). ``length``: the
+    rods' contour (r0), one for all or one per rod."""
     n_rods = centers.shape[0]
-    h = min(0.5, length / 4)
+    lengths = np.broadcast_to(np.asarray(length, np.float64), (n_rods,)).copy()
+    h = min(0.5, float(lengths.min()) / 4)
     acc = np.zeros(0, np.int64)
     max_out = max(1024, 4 * n_target)
     for _ in range(12):
         while True:
             pairs = np.empty((max_out, 5), np.int64)
             geo = np.empty((max_out, 3))
-            n = K.close_pairs(centers, dirs, length, edges, reach, h, pairs, geo, max_out)
+            n = K.close_pairs(centers, dirs, lengths, edges, reach, h, pairs, geo, max_out)
             if n >= 0:
                 break
             max_out *= 2
         pairs, first = np.unique(pairs[:n], axis=0, return_index=True)
         geo = geo[:n][first]
         order = np.argsort(geo[:, 0], kind="stable")
-        max_per_rod = int(length / max(gap, 1e-9)) + 2
+        max_per_rod = int(float(lengths.max()) / max(gap, 1e-9)) + 2
         acc = K.greedy_contacts(
-            order, pairs, geo[:, 1:], n_rods, length, gap, n_target, max_per_rod
+            order, pairs, geo[:, 1:], n_rods, lengths, gap, n_target, max_per_rod
         )
         if acc.size == n_target:
             return pairs[acc], geo[acc, 1:], float(geo[acc[-1], 0])
@@ -98,29 +161,36 @@ def find_contacts(centers, dirs, length, edges, n_target, gap, reach):
 
 
 def build_network(config, rng: np.random.Generator | None = None) -> tuple[Network, BuildInfo]:
-    """Random rods and their contacts as a :class:`Network` (seeded by ``config.seed``)."""
+    """Random rods and their contacts as a :class:`Network` (seeded by ``config.seed``).
+
+    Draws, in this order: centres, directions, lengths (none for the fixed length, so
+    that runs of one length are those of before lengths could be drawn).
+    """
     if rng is None:
         rng = np.random.default_rng(config.seed)
     m = config.model
     c0 = m.r0 / m.n0
-    n_t = config.network.n_t * m.n0
     L = config.box.L
     edges = np.full(3, L)
     n_rods = fiber_count(config)
-    n_target = contact_count(config)
-    length = fiber_contour(config)
+    length = fiber_contour(config)  # the mean contour: cell sizes and the D_c guess
     gap = config.numerics.n_min * m.n0 * c0
-    centers, dirs = random_rods(rng, n_rods, edges)
-    centers, dirs = spatial_order(centers, dirs, edges, length)
+    centers, dirs = random_rods(rng, n_rods, edges, config.network.orientation)
+    n_t = draw_lengths(config, rng, n_rods) * m.n0
+    n_target = contact_count(config, n_t / m.n0)
+    centers, dirs, n_t = spatial_order(centers, dirs, edges, length, n_t)
+    contours = n_t * c0
     # first guess of D_c from the excluded volume of thin rods: z = rho_F (pi/2) l^2 D
     z = 2.0 * n_target / n_rods
     guess = z / (n_rods / L**3 * 0.5 * np.pi * length**2)
-    pairs, arcs, D_c = find_contacts(centers, dirs, length, edges, n_target, gap, 1.5 * guess)
-    net = assemble(centers, dirs, length, edges, pairs, arcs, n_t, c0)
-    return net, BuildInfo(n_rods, n_target, D_c)
+    pairs, arcs, D_c = find_contacts(centers, dirs, contours, edges, n_target, gap, 1.5 * guess)
+    net = assemble(centers, dirs, contours, edges, pairs, arcs, n_t, c0)
+    stats = charges.length_stats(n_t / m.n0)
+    a2 = charges.rod_orientation(dirs, n_t)
+    return net, BuildInfo(n_rods, n_target, D_c, stats, a2.tolist())
 
 
-def spatial_order(centers, dirs, edges, length):
+def spatial_order(centers, dirs, edges, length, *per_rod):
     """Rods sorted along a Morton (Z-order) curve through cells a quarter rod long.
 
     Fiber f and its neighbours in space then sit near each other in every per-fiber
@@ -136,12 +206,17 @@ def spatial_order(centers, dirs, edges, length):
         for a in range(3):
             key |= ((c[:, a] >> bit) & 1) << (3 * bit + a)
     order = np.argsort(key, kind="stable")
-    return centers[order], dirs[order]
+    return (centers[order], dirs[order], *(x[order] for x in per_rod))
 
 
 def assemble(centers, dirs, length, edges, pairs, arcs, n_t, c0) -> Network:
-    """Network from rods and accepted contacts (rows ``(i, j, image of j)``, arcs ``(s_i, s_j)``)."""
+    """Network from rods and accepted contacts (rows ``(i, j, image of j)``, arcs ``(s_i, s_j)``).
+
+    ``length`` (r0) and ``n_t`` (n0): the rods' contours and fiber lengths, one value
+    for all or one per rod.
+    """
     n_rods = centers.shape[0]
+    n_t = np.broadcast_to(np.asarray(n_t, np.float64), (n_rods,))
     nc = pairs.shape[0]
     i, j = pairs[:, 0], pairs[:, 1]
     shift = pairs[:, 2:5] * edges
@@ -182,13 +257,14 @@ def assemble(centers, dirs, length, edges, pairs, arcs, n_t, c0) -> Network:
     net.node_tag[:nc] = np.arange(nc)
     net.meta[NEXT_TAG] = nc
     # fiber fractions from arc gaps; ends from the rod ends
-    half = 0.5 * length
+    half = np.broadcast_to(0.5 * np.asarray(length, np.float64), (n_rods,))
     net.fn[:] = 0.0
     has = Z > 0
-    net.fn[~has, 0] = n_t
+    net.fn[~has, 0] = n_t[~has]
     last = first[1:] - 1
-    net.fn[rod[first[:-1][has]], 0] = (arc[first[:-1][has]] + half) / c0
-    net.fn[rod[last[has]], Z[has]] = (half - arc[last[has]]) / c0
+    left, right = rod[first[:-1][has]], rod[last[has]]
+    net.fn[left, 0] = (arc[first[:-1][has]] + half[left]) / c0
+    net.fn[right, Z[has]] = (half[right] - arc[last[has]]) / c0
     inner = slot > 0
     net.fn[rod[inner], slot[inner]] = (arc[inner] - arc[np.nonzero(inner)[0] - 1]) / c0
     # image vectors of the strands from the true (rod-frame) vectors

@@ -781,10 +781,11 @@ def inspect_command(file):
 )
 @click.option(
     "--quantity",
-    type=click.Choice(["sigma_c", "Z", "nodes"]),
+    type=click.Choice(["sigma_c", "Z", "nodes", "a_xx", "a_yy", "a_zz"]),
     default="sigma_c",
     show_default=True,
-    help="Compressive stress, mean slip-links per fiber, or slip-links.",
+    help="Compressive stress, mean slip-links per fiber, slip-links, or a diagonal "
+    "component of the strands' orientation tensor.",
 )
 @click.option(
     "--van-wyk",
@@ -792,7 +793,20 @@ def inspect_command(file):
     help="Overlay van Wyk's sigma ~ phi^3 - phi0^3 (phi ~ d0/d), scaled to the first "
     "curve at d/d0 = 0.9.",
 )
-def plot_command(inputs, out, quantity, van_wyk):
+@click.option(
+    "--toll",
+    is_flag=True,
+    help="Overlay Toll's sigma ~ phi^n - phi0^n (phi ~ d0/d; n = 5 where the first "
+    'file\'s network.orientation is "planar", else 3), scaled like --van-wyk.',
+)
+@click.option(
+    "--units",
+    type=click.Choice(["reduced", "physical"]),
+    default="reduced",
+    show_default=True,
+    help="sigma_c in the model's units, or in MPa through each file's [material] (docs/units.md).",
+)
+def plot_command(inputs, out, quantity, van_wyk, toll, units):
     """Plot QUANTITY against d/d0 during compression, one curve per file.
 
     INPUTS are output files or sweep directories (all points of a directory, in
@@ -803,6 +817,8 @@ def plot_command(inputs, out, quantity, van_wyk):
     Examples:
       fibernet plot paper-fig2-length -o fig2.png --van-wyk
       fibernet plot paper-fig3-rate --quantity Z -o fig3-Z.pdf
+      fibernet plot gmt.h5 --units physical --toll -o gmt.png
+      fibernet plot gmt.h5 --quantity a_zz -o gmt-azz.png
       fibernet plot a.h5 b.h5 -o ab.svg
     """
     from .output import OutputError
@@ -813,7 +829,7 @@ def plot_command(inputs, out, quantity, van_wyk):
         where = inputs[0] if len(inputs) == 1 and os.path.isdir(inputs[0]) else ""
         out = os.path.join(where, f"{quantity}.png")
     try:
-        make_plot(list(inputs), out, quantity=quantity, van_wyk=van_wyk)
+        make_plot(list(inputs), out, quantity=quantity, van_wyk=van_wyk, toll=toll, units=units)
     except (PlotError, OutputError) as e:
         raise UserError(str(e)) from None
     except OSError as e:

@@ -11,6 +11,7 @@ Regenerate the docs with ``python -m fibernet.config > docs/config.md``.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import math
 import numbers
@@ -46,6 +47,7 @@ __all__ = [
     "CompressConfig",
     "HoldConfig",
     "OutputConfig",
+    "MaterialConfig",
     "Config",
     "load_config",
     "config_from_dict",
@@ -112,6 +114,12 @@ class Range:
 
 # Value kinds understood by the validator.
 INT, FLOAT, STR, FLOATS, OPT_FLOAT, BOOL = "int", "float", "str", "floats", "opt_float", "bool"
+# a string among ``choices`` or an array of ``length`` floats in ``range`` (an
+# orientation: a named distribution or a tensor's diagonal)
+STR_OR_FLOATS = "str_or_floats"
+# any string: a file name, "" for none (relative names are taken from the config
+# file's directory by load_config)
+PATH = "path"
 
 
 @dataclass(frozen=True)
@@ -155,12 +163,18 @@ class Field:
             return f"array of {self.length} floats" if self.length else "array of floats"
         if self.kind == OPT_FLOAT:
             return "float, optional"
+        if self.kind == STR_OR_FLOATS:
+            return f"string or array of {self.length} floats"
+        if self.kind == PATH:
+            return "file name"
         return self.kind
 
     @property
     def default_text(self) -> str:
         if self.default_from is not None:
             return f"= {self.default_from}"
+        if self.default is None:
+            return "absent"
         return _toml_value(self.default)
 
 
@@ -180,6 +194,8 @@ SECTIONS: dict[str, str] = {
     "compress": "Compression stage at constant Hencky strain rate.",
     "hold": "Optional hold stage at `d_final` after compression.",
     "output": "Snapshots, checkpoints and progress logging.",
+    "material": "Optional: the fiber and matrix of a real charge, for results in physical units "
+    "(docs/units.md). All four keys or none; they change no number the run computes.",
 }
 
 SCHEMA: tuple[Field, ...] = (
@@ -208,6 +224,49 @@ SCHEMA: tuple[Field, ...] = (
         DENSITY,
         "Strands (dangling ends included) per unit volume before relaxation.",
         _POS,
+    ),
+    Field(
+        "network.orientation",
+        STR_OR_FLOATS,
+        "isotropic",
+        "-",
+        'Rod directions: `"isotropic"` (uniform on the sphere, the paper), `"planar"` '
+        "(uniform in the xy plane, normal to the press axis z), or the diagonal "
+        "`[a_xx, a_yy, a_zz]` of the orientation tensor (non-negative, trace 1): directions "
+        "from the angular central Gaussian distribution with that second moment.",
+        _NONNEG,
+        choices=("isotropic", "planar"),
+        length=3,
+    ),
+    Field(
+        "network.n_t_dist",
+        STR,
+        "fixed",
+        "-",
+        'Fiber-length distribution: `"fixed"` (every fiber `n_t`), `"weibull"` or '
+        '`"lognormal"` with number-average `n_t` and coefficient of variation `n_t_cv`. '
+        "Lengths below `2 model.end_window[0]` (too short to keep a slip-link) are drawn "
+        "again; the realised averages are reported.",
+        choices=("fixed", "weibull", "lognormal"),
+    ),
+    Field(
+        "network.n_t_cv",
+        FLOAT,
+        0.0,
+        "-",
+        "Coefficient of variation (std/mean) of the fiber length for `n_t_dist` "
+        '`"weibull"` or `"lognormal"`.',
+        _NONNEG,
+    ),
+    Field(
+        "network.n_t_file",
+        PATH,
+        "",
+        FRACTION,
+        "Measured fiber lengths instead of a distribution: a file with one length (in n0) "
+        "per line, or `length,count` rows (a histogram), sampled with replacement; the path "
+        "relative to the config file. The fiber count then follows from its number-average "
+        '(`n_t` is not used). `""`: none.',
     ),
     Field(
         "model.k_e",
@@ -419,6 +478,46 @@ SCHEMA: tuple[Field, ...] = (
         _POS,
         neutral=True,
     ),
+    # [material] (fibernet.material, docs/units.md): absent unless given, all four or
+    # none. Neutral: the map only converts what a run stores, it changes no number
+    Field(
+        "material.fiber_diameter",
+        OPT_FLOAT,
+        None,
+        "µm",
+        "Fiber diameter D; with the fraction it sets r0 = b = pi D/(4 phi f), the mean "
+        "contact spacing (Toll; f = 2/pi for a planar `network.orientation`, else pi/4).",
+        _POS,
+        neutral=True,
+    ),
+    Field(
+        "material.fiber_modulus",
+        OPT_FLOAT,
+        None,
+        "GPa",
+        "Fiber Young's modulus E_f; sets the strand stiffness k_s = 48 E_f (pi D^4/64)/b^3.",
+        _POS,
+        neutral=True,
+    ),
+    Field(
+        "material.fiber_fraction",
+        OPT_FLOAT,
+        None,
+        "-",
+        "Fiber volume fraction phi of the charge at d/d0 = 1.",
+        Range(0, 1, lo_open=True, hi_open=True),
+        neutral=True,
+    ),
+    Field(
+        "material.matrix_viscosity",
+        OPT_FLOAT,
+        None,
+        "Pa s",
+        "Matrix viscosity eta at the processing temperature; sets the slip-link friction "
+        "zeta = 4 pi eta b/(ln(b/D) + 1/2).",
+        _POS,
+        neutral=True,
+    ),
 )
 
 FIELDS: dict[str, Field] = {f.key: f for f in SCHEMA}
@@ -456,12 +555,58 @@ def _check_end_window(v: Mapping[str, Any]) -> str | None:
     return f"expected [lo, hi] with lo < hi, got [{lo!r}, {hi!r}]"
 
 
+def _check_orientation(v: Mapping[str, Any]) -> str | None:
+    a = v["network.orientation"]
+    if isinstance(a, str) or abs(sum(a) - 1.0) <= 1e-9:
+        return None
+    return (
+        f"expected a diagonal orientation tensor [a_xx, a_yy, a_zz] of trace 1, got "
+        f"trace {sum(a)!r}"
+    )
+
+
+def _check_material(v: Mapping[str, Any]) -> str | None:
+    keys = [f.key for f in SCHEMA if f.section == "material"]
+    missing = [k for k in keys if v[k] is None]
+    if not missing or len(missing) == len(keys):
+        return None
+    return f"[material] needs all of its {len(keys)} keys or none; missing {', '.join(missing)}"
+
+
+def _check_n_t_cv(v: Mapping[str, Any]) -> str | None:
+    if v["network.n_t_cv"] > 0 and v["network.n_t_dist"] == "fixed":
+        return 'needs network.n_t_dist = "weibull" or "lognormal" (the fixed length has cv 0)'
+    return None
+
+
+def _check_n_t_file(v: Mapping[str, Any]) -> str | None:
+    if v["network.n_t_file"] and v["network.n_t_dist"] != "fixed":
+        return 'a length file replaces network.n_t_dist: leave n_t_dist at "fixed"'
+    return None
+
+
 CROSS_CHECKS: tuple[CrossCheck, ...] = (
+    CrossCheck(
+        "network.orientation", "a tensor `network.orientation` has trace 1", _check_orientation
+    ),
+    CrossCheck(
+        "network.n_t_cv",
+        '`network.n_t_cv > 0` only with a `"weibull"` or `"lognormal"` `network.n_t_dist`',
+        _check_n_t_cv,
+    ),
+    CrossCheck(
+        "network.n_t_file",
+        '`network.n_t_file` only with `network.n_t_dist = "fixed"`',
+        _check_n_t_file,
+    ),
     CrossCheck(
         "model.end_window", "`model.end_window[0] < model.end_window[1]`", _check_end_window
     ),
     CrossCheck("numerics.n_min", "`numerics.n_min < model.end_window[0]`", _check_n_min),
     CrossCheck("relax.t_min", "`relax.t_min <= relax.t_max`", _check_t_min),
+    CrossCheck(
+        "material.fiber_diameter", "`[material]` gives all four keys or none", _check_material
+    ),
 )
 
 
@@ -481,10 +626,16 @@ class BoxConfig:
 
 @dataclass(frozen=True)
 class NetworkConfig:
-    """``n_t``: fiber length (n0); ``strand_density``: strands per r0^3."""
+    """``n_t``: fiber length (n0), the number-average of ``n_t_dist``; ``strand_density``:
+    strands per r0^3; ``orientation``: "isotropic", "planar" or a diagonal tensor;
+    ``n_t_file``: measured lengths ("" for none)."""
 
     n_t: float
     strand_density: float
+    orientation: str | tuple[float, float, float]
+    n_t_dist: str
+    n_t_cv: float
+    n_t_file: str
 
 
 @dataclass(frozen=True)
@@ -554,6 +705,18 @@ class OutputConfig:
     progress_every: float
 
 
+@dataclass(frozen=True)
+class MaterialConfig:
+    """The optional real charge (``fibernet.material``): ``fiber_diameter`` in µm,
+    ``fiber_modulus`` in GPa, ``fiber_fraction`` dimensionless, ``matrix_viscosity`` in
+    Pa s; all ``None`` when the config has no ``[material]``."""
+
+    fiber_diameter: float | None
+    fiber_modulus: float | None
+    fiber_fraction: float | None
+    matrix_viscosity: float | None
+
+
 _SECTION_CLASSES: dict[str, type] = {
     "box": BoxConfig,
     "network": NetworkConfig,
@@ -563,6 +726,7 @@ _SECTION_CLASSES: dict[str, type] = {
     "compress": CompressConfig,
     "hold": HoldConfig,
     "output": OutputConfig,
+    "material": MaterialConfig,
 }
 
 
@@ -584,6 +748,7 @@ class Config:
     compress: CompressConfig
     hold: HoldConfig
     output: OutputConfig
+    material: MaterialConfig
     source: str = field(default="<manual>", compare=False, repr=False)
     derived: frozenset[str] = field(default=frozenset(), compare=False, repr=False)
 
@@ -595,16 +760,22 @@ class Config:
         return getattr(getattr(self, section), name) if section else getattr(self, name)
 
     def to_dict(self) -> dict[str, Any]:
-        """Fully resolved settings as plain Python types, nested by section."""
+        """Fully resolved settings as plain Python types, nested by section; an absent
+        optional key (``[material]``'s) is left out, its section then ``{}``."""
         out: dict[str, Any] = {}
         for f in SCHEMA:
             value = self.get(f.key)
+            if value is None:
+                continue  # an absent optional key ([material]) stays absent
             if isinstance(value, tuple):
                 value = list(value)
             if f.section:
                 out.setdefault(f.section, {})[f.name] = value
             else:
                 out[f.name] = value
+        for section in SECTIONS:  # every section, an absent [material] as {}
+            if section:
+                out.setdefault(section, {})
         return out
 
     def flat(self) -> dict[str, Any]:
@@ -805,6 +976,19 @@ def _convert(f: Field, value: Any, label: str, source: str) -> Any:
             options = " or ".join(f'"{c}"' for c in f.choices)
             raise fail(f"expected {options}, got {_describe(value)}{_suggestion(value, f.choices)}")
         return value
+    if f.kind == PATH:
+        if not isinstance(value, str):
+            raise fail(f"expected a file name (string), got {_describe(value)}")
+        return value
+    if f.kind == STR_OR_FLOATS:
+        if isinstance(value, str):
+            return _convert(dataclasses.replace(f, kind=STR), value, label, source)
+        if not isinstance(value, (list, tuple)):
+            options = " or ".join(f'"{c}"' for c in f.choices)
+            raise fail(
+                f"expected {options} or an array of {f.length} floats, got {_describe(value)}"
+            )
+        return _convert(dataclasses.replace(f, kind=FLOATS), value, label, source)
     if f.kind == FLOATS:
         if not isinstance(value, (list, tuple)):
             raise fail(f"expected an array of floats, got {_describe(value)}")
@@ -967,7 +1151,29 @@ def load_config(path: str | os.PathLike | None, overrides: Sequence[str] = ()) -
         base = key.split("[", 1)[0]
         return f"--set {key}" if base in set_keys else key
 
-    return _build(raw, source, label)
+    cfg = _build(raw, source, label)
+    if cfg.network.n_t_file:
+        cfg = _with_length_file(cfg, path, source, label("network.n_t_file"))
+    return cfg
+
+
+def _with_length_file(cfg: Config, path, source: str, key: str) -> Config:
+    """``cfg`` with ``network.n_t_file`` made absolute (relative names are taken from the
+    config file's directory, or the working directory without one), once the file
+    has been read: a missing or malformed file is a ``ConfigError`` naming the key."""
+    from .charges import read_length_file
+
+    name = os.path.expanduser(cfg.network.n_t_file)
+    if not os.path.isabs(name):
+        base = (
+            os.path.dirname(os.path.abspath(os.fspath(path))) if path is not None else os.getcwd()
+        )
+        name = os.path.join(base, name)
+    try:
+        read_length_file(name)
+    except ValueError as e:
+        raise ConfigError(source, key, str(e)) from None
+    return cfg.replace(**{"network.n_t_file": os.path.normpath(name)})
 
 
 # --------------------------------------------------------------------------
@@ -1022,6 +1228,8 @@ def _dict_to_toml(d: Mapping[str, Any]) -> str:
         if not isinstance(v, Mapping):
             lines.append(f"{k} = {_toml_value(v)}")
     for name, table in tables:
+        if not table:
+            continue  # no header for an absent optional section ([material])
         lines.append("")
         lines.append(f"[{name}]")
         for k, v in table.items():

@@ -226,6 +226,7 @@ class Simulation:
             "removals": int(self.counters[ktopo.REMOVED]),
             "creations": int(self.counters[ktopo.CREATED]),
             "rejected": int(self.counters[ktopo.REJECTED]),
+            "orientation": obs.orientation(net),
             "unmatched": int(self.counters[ktopo.UNMATCHED]),
             "sliding_fraction": float(self.ws.slide_count.sum() / max(2 * nodes, 1)),
             "yield_fraction": float(self.ws.moved[: net.meta[USED]].sum() / max(nodes, 1)),

@@ -33,7 +33,10 @@ CSV (:func:`export_csv`)
     then each observable; vectors and tensors are split into named columns
     (``edges_x``, ``stress_xy``, ``Z_hist_0``, ...). Integers are written as integers,
     floats with Python's shortest round-trip representation (exact on reading back),
-    NaN as an empty cell. A single header line, no comment lines.
+    NaN as an empty cell. A single header line, no comment lines. Where the run's
+    config has ``[material]`` (docs/units.md) two columns follow the others,
+    ``sigma_c_MPa`` and ``time_s`` (:mod:`fibernet.material`); without it the file is
+    exactly as before the map existed.
 
 Existing export files are replaced only with ``overwrite=True``, and only once the new
 files are complete (they are written under temporary names and then renamed).
@@ -359,19 +362,41 @@ def _cell(v) -> str:
     return str(v)
 
 
+def _physical_columns(path: str, data: dict, obs: dict, time, rows: int) -> list:
+    """``[(name, values)]`` of the physical columns, ``sigma_c_MPa`` (MPa) and ``time_s``
+    (s), where the stored config has ``[material]``; ``[]`` without one."""
+    from . import material
+    from .config import ConfigError
+
+    try:
+        s = material.stored_scales(data["config_toml"], f"{path} (stored config)")
+    except (ConfigError, ValueError) as e:
+        raise ExportError(f"{path}: cannot read its [material] ({one_line(e)})") from None
+    if s is None:
+        return []
+    out = []
+    if "sigma_c" in obs:
+        sigma = np.asarray(obs["sigma_c"]["value"][:rows], dtype=np.float64)
+        out.append(("sigma_c_MPa", material.sigma_c_MPa(sigma, s).tolist()))
+    out.append(("time_s", material.time_s(time.astype(np.float64), s).tolist()))
+    return out
+
+
 def export_csv(path, out=None, *, overwrite: bool = False) -> tuple[str, int]:
     """Write the observables of ``path`` as CSV to ``out`` (default: ``path`` with
     ``.csv``); return ``(out, rows)``.
 
     Columns: ``step`` (int), ``time`` (zeta n0/k_e), then the observables (see
-    :func:`csv_columns`), ``stage`` and ``d_over_d0`` first. One header line, one
+    :func:`csv_columns`), ``stage`` and ``d_over_d0`` first, and with a ``[material]``
+    in the stored config ``sigma_c_MPa`` and ``time_s`` last. One header line, one
     row per sample. Raises :class:`ExportError` with a one-line message.
     """
     path = os.fspath(path)
     out = default_output(path, "csv") if out is None else os.fspath(out)
     _check_input(path)
     _check_targets(path, [out], overwrite)
-    obs = _load(path)["observables"]
+    data = _load(path)
+    obs = data["observables"]
     if not obs:
         raise ExportError(
             f"{path}: has no observables to export (the run stopped before its first sample)"
@@ -390,11 +415,15 @@ def export_csv(path, out=None, *, overwrite: bool = False) -> tuple[str, int]:
         v = np.asarray(obs[name]["value"][:rows])
         v = v[(slice(None),) + idx] if idx else v
         columns.append(v.astype(np.int64 if v.dtype.kind in "biu" else np.float64).tolist())
+    names = ["step", "time", *(c for c, _, _ in cols)]
+    for name, values in _physical_columns(path, data, obs, time, rows):
+        names.append(name)
+        columns.append(values)
     tmp = _tmp_name(out)
     try:
         with open(tmp, "w", newline="", encoding="utf-8") as fh:
             w = csv.writer(fh, lineterminator="\n")
-            w.writerow(["step", "time", *(c for c, _, _ in cols)])
+            w.writerow(names)
             for r in zip(*columns):
                 w.writerow([_cell(v) for v in r])
         pause_point("export")

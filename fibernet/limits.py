@@ -168,15 +168,16 @@ def _cube(x: float) -> float:
 
 def estimate(config) -> Estimate:
     """Counts, memory and work of ``config`` (a resolved Config), without building."""
-    from .build import contact_count, fiber_count
+    from .build import contact_count, fiber_count, mean_length
     from .engine import compress_steps, snapshot_plan
 
     net, m, num = config.network, config.model, config.numerics
-    rods = net.strand_density * _cube(config.box.L) * m.n0 / net.n_t
+    n_mean = mean_length(config)
+    rods = net.strand_density * _cube(config.box.L) * m.n0 / n_mean
     if rods < 2**53:
         fibers, slip_links = fiber_count(config), contact_count(config)
     else:  # no such network can be built; the counts only have to say how far off it is
-        fibers, slip_links = rods, rods * (net.n_t - 1.0) / 2.0
+        fibers, slip_links = rods, rods * (n_mean - 1.0) / 2.0
     strands = fibers + 2 * slip_links
     t_end = -math.log(config.compress.d_final) / (2.0 * config.compress.rate)
     steps = (config.relax.t_max + t_end + config.hold.t) / num.dt

@@ -12,7 +12,8 @@ Nodes (slip-links) ``i``:
 Fibers ``f``:
     ``Z[f]`` slip-links at ``fib_nodes[f, 0:Z]`` in order along the fiber;
     ``fn[f, 0:Z+1]`` fiber fractions (0 = left dangling end, 1..Z-1 strands,
-    Z = right dangling end), summing to ``n_t``; ``fimg[f, j]`` the strand's integer
+    Z = right dangling end), summing to the fiber's length ``n_t[f]`` (n0) at all
+    times; ``fimg[f, j]`` the strand's integer
     image vector: true strand vector ``R[b] - R[a] + fimg * edges``
     (:mod:`fibernet.kernels.geometry`).
 
@@ -48,13 +49,17 @@ class Network:
     fn: np.ndarray
     fimg: np.ndarray
     edges: np.ndarray
-    n_t: float
+    n_t: np.ndarray  # (F,) each fiber's length in n0: the sum of its fractions
+
+    def __post_init__(self):
+        # one length for every fiber in checkpoints written before lengths could differ
+        self.n_t = np.broadcast_to(np.asarray(self.n_t, np.float64), self.Z.shape).copy()
 
     # ---- construction -------------------------------------------------------
     @classmethod
-    def empty(
-        cls, n_fibers: int, node_capacity: int, z_capacity: int, edges, n_t: float
-    ) -> Network:
+    def empty(cls, n_fibers: int, node_capacity: int, z_capacity: int, edges, n_t) -> Network:
+        """A network of ``n_fibers`` free fibers (no slip-link) of length ``n_t`` (n0:
+        one value for all, or one per fiber)."""
         nc = max(int(node_capacity), 1)
         zc = max(int(z_capacity), 2)
         fn = np.zeros((n_fibers, zc + 1))
@@ -72,7 +77,7 @@ class Network:
             fn=fn,
             fimg=np.zeros((n_fibers, zc + 1, 3), np.int32),
             edges=np.asarray(edges, np.float64).copy(),
-            n_t=float(n_t),
+            n_t=np.broadcast_to(np.asarray(n_t, np.float64), (n_fibers,)).copy(),
         )
 
     @classmethod
@@ -86,8 +91,7 @@ class Network:
         R = np.asarray(R, np.float64)
         edges = np.asarray(edges, np.float64)
         n_nodes = R.shape[0]
-        sums = [float(np.sum(x)) for x in fn]
-        n_t = sums[0] if n_t is None else float(n_t)
+        n_t = np.array([float(np.sum(x)) for x in fn]) if n_t is None else n_t
         zc = max(len(f) for f in fibers) + 2
         net = cls.empty(len(fibers), n_nodes + spare, zc, edges, n_t)
         net.R[:n_nodes] = R
@@ -177,7 +181,7 @@ class Network:
 
     # ---- derived views -----------------------------------------------------------
     def fiber_n_sum(self) -> np.ndarray:
-        """Sum of n over each fiber (strands and both ends); equals n_t."""
+        """Sum of n over each fiber (strands and both ends), shape (F,); equals n_t."""
         mask = np.arange(self.z_capacity + 1)[None, :] <= self.Z[:, None]
         return np.where(mask, self.fn, 0.0).sum(axis=1)
 
@@ -203,7 +207,7 @@ class Network:
 
     def end_n(self) -> np.ndarray:
         """Dangling-end n, shape (F, 2): left and right. A fiber with no slip-link
-        (Z = 0) is one free piece: (n_t, 0)."""
+        (Z = 0) is one free piece: (n_t[f], 0)."""
         right = np.where(self.Z > 0, self.fn[np.arange(self.n_fibers), self.Z], 0.0)
         return np.stack([self.fn[:, 0], right], axis=1)
 
@@ -250,14 +254,16 @@ class Network:
         if np.any(ids < 0) or not np.all(self.node_alive[ids]):
             raise InvariantError("fiber slot holds a dead node")
         s = self.fiber_n_sum()
-        if not np.allclose(s, self.n_t, rtol=rtol, atol=rtol * self.n_t):
+        if not np.allclose(
+            s, self.n_t, rtol=rtol, atol=rtol * float(np.max(self.n_t, initial=1.0))
+        ):
             worst = np.max(np.abs(s - self.n_t))
-            raise InvariantError(f"sum of n per fiber differs from n_t by {worst:.3e}")
+            raise InvariantError(f"sum of n per fiber differs from its n_t by {worst:.3e}")
         entries = np.arange(zc + 1)[None, :] <= self.Z[:, None]
         vals = self.fn[entries]
         if not np.all(np.isfinite(vals)):
             raise InvariantError("non-finite fiber fraction")
-        if vals.size and vals.min() < n_min - 1e-9 * max(1.0, self.n_t):
+        if vals.size and vals.min() < n_min - 1e-9 * float(np.max(self.n_t, initial=1.0)):
             raise InvariantError(f"fiber fraction {vals.min():.3e} below n_min {n_min}")
         if not np.all(np.isfinite(self.R[alive])):
             raise InvariantError("non-finite node position")

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .kernels.orientation import strand_orientation
+
 Z_HIST_BINS = 64  # Z = 0 .. 62, last bin: 63 or more
 
 
@@ -22,3 +24,11 @@ def contact_stats(Z: np.ndarray):
     z_mean = float(Z[active].mean()) if n_active else 0.0
     hist = np.bincount(np.minimum(Z, Z_HIST_BINS - 1), minlength=Z_HIST_BINS).astype(np.int64)
     return n_active, z_mean, hist
+
+
+def orientation(net) -> np.ndarray:
+    """The strands' length-weighted orientation tensor a2, shape (3, 3), trace 1
+    (:func:`fibernet.kernels.orientation.strand_orientation`)."""
+    out = np.zeros((3, 3))
+    strand_orientation(net.R, net.fib_nodes, net.Z, net.fimg, net.edges, out)
+    return out

@@ -1,5 +1,9 @@
 """Figures as in the paper: a quantity against d/d0 during compression, one curve per run.
 
+Quantities: sigma_c (reduced units, or MPa through a run's ``[material]``), the mean
+slip-links per fiber, the slip-links, the diagonal of the orientation tensor; overlays
+of van Wyk's and Toll's packing laws (:mod:`fibernet.theory`).
+
 :func:`curves` extracts the data (no matplotlib needed); :func:`plot` draws and saves
 it. matplotlib is an optional extra, imported only when a figure is drawn.
 """
@@ -11,7 +15,7 @@ import os
 
 import numpy as np
 
-from . import theory
+from . import material, theory
 from .config import Config
 from .errors import one_line
 from .output import read
@@ -23,7 +27,12 @@ QUANTITIES = {
     "sigma_c": ("sigma_c", rf"compressive stress $\sigma_c$  [{UNITS['stress'].latex}]", True),
     "Z": ("Z_mean", r"mean slip-links per fiber $\langle Z\rangle$", False),
     "nodes": ("nodes", "slip-links", False),
+    **{f"a_{c}{c}": ("orientation", rf"orientation tensor $a_{{{c}{c}}}$", False) for c in "xyz"},
 }
+# quantities that are one element of a per-sample tensor: its index
+COMPONENTS = {f"a_{c}{c}": (i, i) for i, c in enumerate("xyz")}
+UNITS_CHOICES = ("reduced", "physical")
+PHYSICAL_LABEL = r"compressive stress $\sigma_c$  [MPa]"
 FORMATS = (".png", ".pdf", ".svg")
 VAN_WYK_MATCH = 0.9
 INSTALL_HINT = "install it with: pip install 'fibernet[plot]'"
@@ -78,14 +87,23 @@ def _config(data: dict):
     return Config.from_toml(data["config_toml"], "<stored config>")
 
 
-def curves(paths, quantity: str = "sigma_c") -> list[tuple[str, np.ndarray, np.ndarray]]:
+def curves(
+    paths, quantity: str = "sigma_c", units: str = "reduced"
+) -> list[tuple[str, np.ndarray, np.ndarray]]:
     """[(label, d/d0, values)] of the compression stage of each file, in order.
 
     Labels name n_t and/or rate where those differ between the files, else the
-    file name; runs that would share a label get their seed added.
+    file name; runs that would share a label get their seed added. ``a_xx``,
+    ``a_yy``, ``a_zz`` are the diagonal of the ``orientation`` observable (shape
+    (3, 3) per sample). ``units="physical"``: sigma_c in MPa, each file through the
+    ``[material]`` of its stored config (:mod:`fibernet.material`).
     """
     if quantity not in QUANTITIES:
         raise PlotError(f"unknown quantity {quantity!r}; expected one of {', '.join(QUANTITIES)}")
+    if units not in UNITS_CHOICES:
+        raise PlotError(f"unknown units {units!r}; expected one of {', '.join(UNITS_CHOICES)}")
+    if units == "physical" and quantity != "sigma_c":
+        raise PlotError("--units physical applies to --quantity sigma_c only")
     name = QUANTITIES[quantity][0]
     files = expand(paths)
     runs = []
@@ -99,7 +117,24 @@ def curves(paths, quantity: str = "sigma_c") -> list[tuple[str, np.ndarray, np.n
         stage = np.asarray(obs["stage"]["value"])
         comp = stage == Stage.COMPRESS
         d = np.asarray(obs["d_over_d0"]["value"], dtype=float)[comp]
+        if name not in obs:
+            written = (
+                " (written by fibernet before the orientation tensor was sampled)"
+                if name == "orientation"
+                else ""
+            )
+            raise PlotError(f"{f}: no {name} observable{written}")
         y = np.asarray(obs[name]["value"], dtype=float)[comp]
+        if quantity in COMPONENTS:
+            y = y[(slice(None), *COMPONENTS[quantity])]
+        if units == "physical":
+            scales = material.scales(cfg)
+            if scales is None:
+                raise PlotError(
+                    f"{f}: no [material] in its stored config; --units physical needs "
+                    f"one (docs/units.md)"
+                )
+            y = material.sigma_c_MPa(y, scales)
         if d.size == 0:
             raise PlotError(f"{f}: no compression-stage samples to plot")
         runs.append((f, data, cfg, d, y))
@@ -122,19 +157,25 @@ def curves(paths, quantity: str = "sigma_c") -> list[tuple[str, np.ndarray, np.n
     return out
 
 
-def van_wyk_curve(first: tuple[str, np.ndarray, np.ndarray], match: float = VAN_WYK_MATCH):
-    """(label, d/d0, sigma) of K (phi^3 - phi0^3), phi ~ d0/d, with K set to meet ``first`` at ``match``."""
+def _prefactor(first, shape, option: str, match: float) -> float:
+    """K of the overlay ``K shape(d/d0)`` that meets the curve ``first`` at d/d0 = ``match``."""
     label, d, y = first
     if not (d.min() <= match <= d.max()):
-        raise PlotError(f"--van-wyk: the first curve ({label}) does not reach d/d0 = {match}")
+        raise PlotError(f"{option}: the first curve ({label}) does not reach d/d0 = {match}")
     order = np.argsort(d)
     y_match = float(np.interp(match, d[order], y[order]))
     if not y_match > 0:
         raise PlotError(
-            f"--van-wyk: the first curve ({label}) has sigma_c = {y_match:.3g} "
+            f"{option}: the first curve ({label}) has sigma_c = {y_match:.3g} "
             f"at d/d0 = {match}; cannot scale to it"
         )
-    k = y_match / float(theory.van_wyk(match))
+    return y_match / float(shape(match))
+
+
+def van_wyk_curve(first: tuple[str, np.ndarray, np.ndarray], match: float = VAN_WYK_MATCH):
+    """(label, d/d0, sigma) of K (phi^3 - phi0^3), phi ~ d0/d, with K set to meet ``first`` at ``match``."""
+    label, d, _ = first
+    k = _prefactor(first, theory.van_wyk, "--van-wyk", match)
     text = (
         rf"van Wyk $\sigma \propto \phi^3-\phi_0^3$, $\phi \propto d_0/d$ "
         rf"(scaled to {label} at $d/d_0$ = {match:g})"
@@ -142,8 +183,42 @@ def van_wyk_curve(first: tuple[str, np.ndarray, np.ndarray], match: float = VAN_
     return text, d, k * theory.van_wyk(d)
 
 
-def plot(paths, out, quantity: str = "sigma_c", van_wyk: bool = False):
-    """Draw the curves of ``paths`` and save to ``out`` (.png, .pdf or .svg); returns the Figure."""
+def toll_curve(first: tuple[str, np.ndarray, np.ndarray], n: int, match: float = VAN_WYK_MATCH):
+    """(label, d/d0, sigma) of Toll's K (phi^n - phi0^n), phi ~ d0/d
+    (:func:`fibernet.theory.toll`), with K set to meet ``first`` at ``match`` as
+    :func:`van_wyk_curve` does; ``n``: :func:`fibernet.theory.toll_exponent` of the run."""
+    label, d, _ = first
+
+    def shape(x):
+        return theory.toll(x, n)
+
+    k = _prefactor(first, shape, "--toll", match)
+    text = (
+        rf"Toll $\sigma \propto \phi^{n}-\phi_0^{n}$, $\phi \propto d_0/d$ "
+        rf"(scaled to {label} at $d/d_0$ = {match:g})"
+    )
+    return text, d, k * shape(d)
+
+
+def toll_exponent_of(path) -> int:
+    """Toll's exponent for the run of ``path`` (the first file of a plot): 5 where its
+    stored ``network.orientation`` is ``"planar"``, else 3 (also for a config from
+    before the key existed)."""
+    cfg = _config(read(expand([path])[0]))
+    return theory.toll_exponent(getattr(cfg.network, "orientation", None))
+
+
+def plot(
+    paths,
+    out,
+    quantity: str = "sigma_c",
+    van_wyk: bool = False,
+    toll: bool = False,
+    units: str = "reduced",
+):
+    """Draw the curves of ``paths`` and save to ``out`` (.png, .pdf or .svg); returns the
+    Figure. ``van_wyk``, ``toll``: overlays scaled to the first curve at d/d0 = 0.9
+    (sigma_c only); ``units``: ``"reduced"`` or ``"physical"`` (sigma_c in MPa)."""
     out = os.fspath(out)
     ext = os.path.splitext(out)[1].lower()
     if ext not in FORMATS:
@@ -152,8 +227,12 @@ def plot(paths, out, quantity: str = "sigma_c", van_wyk: bool = False):
         )
     if van_wyk and quantity != "sigma_c":
         raise PlotError("--van-wyk applies to --quantity sigma_c only")
-    data = curves(paths, quantity)
-    overlay = van_wyk_curve(data[0]) if van_wyk else None
+    if toll and quantity != "sigma_c":
+        raise PlotError("--toll applies to --quantity sigma_c only")
+    data = curves(paths, quantity, units)
+    overlays = [van_wyk_curve(data[0])] if van_wyk else []
+    if toll:
+        overlays.append(toll_curve(data[0], toll_exponent_of(list(paths)[0])))
     try:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
@@ -167,10 +246,11 @@ def plot(paths, out, quantity: str = "sigma_c", van_wyk: bool = False):
     ax = fig.add_subplot()
     for label, d, y in data:
         ax.plot(d, y, marker="o", markersize=2.5, linewidth=1.2, label=label)
-    if overlay is not None:
-        label, d, y = overlay
-        ax.plot(d, y, linestyle="--", color="black", linewidth=1.0, label=label)
+    for (label, d, y), style in zip(overlays, ("--", ":")):
+        ax.plot(d, y, linestyle=style, color="black", linewidth=1.0, label=label)
     _, ylabel, log = QUANTITIES[quantity]
+    if units == "physical":
+        ylabel = PHYSICAL_LABEL
     if log:
         ax.set_yscale("log", nonpositive="mask")
     ax.set_xlabel(r"$d/d_0$")

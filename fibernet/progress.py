@@ -98,7 +98,7 @@ class Reporter:
             return
         if self.mode == "bar":
             self.stream.write("\n")
-        self._line(format_summary(summary), final=True)
+        self._line(format_summary(summary, sim.config), final=True)
 
     def _line(self, text: str, final: bool = False):
         if self.mode == "bar" and not final:
@@ -108,15 +108,45 @@ class Reporter:
         self.stream.flush()
 
 
-def format_summary(s: dict) -> str:
+def _charge_lines(s: dict) -> list[str]:
+    """The realised lengths and the rods' orientation, where the run has them."""
+    out = []
+    n = s.get("lengths")
+    if n:
+        out.append(
+            f"  lengths   : number-average {n['number_average']:.4g}, weight-average "
+            f"{n['weight_average']:.4g}, cv {n['cv']:.3g} (n0; {n['min']:.3g} to {n['max']:.3g})"
+        )
+    a = s.get("rod_a2")
+    if a:
+        out.append(
+            f"  rods a2   : a_xx = {a[0][0]:.4f}, a_yy = {a[1][1]:.4f}, a_zz = {a[2][2]:.4f}"
+        )
+    return out
+
+
+def _physical_lines(s: dict, config) -> list[str]:
+    """The final sigma_c and the scales in SI units, where ``config`` has ``[material]``
+    (:func:`fibernet.material.summary`)."""
+    from .material import summary
+
+    text = summary(config, s["final_sigma_c"], s["final_d_over_d0"]) if config else ""
+    return [f"  physical  : {text}"] if text else []
+
+
+def format_summary(s: dict, config=None) -> str:
+    """The lines ``fibernet run`` ends with; ``config``: the run's, for the physical
+    values of a ``[material]``."""
     lines = [
         "fibernet run finished",
         f"  network   : {s['fibers']} fibers, {s['initial_contacts']} initial contacts (D_c = {s['D_c']:.4g})",
+        *_charge_lines(s),
         f"  relaxed   : {s['relaxed_nodes']} slip-links, <Z> = {s['relaxed_Z_mean']:.3f}, "
         f"sigma_c = {s['relaxed_sigma_c']:.4g} after t = {s['relax_time']:.4g}"
         f"{'' if s['relax_settled'] else ' (t_max reached before settling)'}",
         f"  final     : d/d0 = {s['final_d_over_d0']:.4f}, sigma_c = {s['final_sigma_c']:.5g}, "
         f"{s['final_nodes']} slip-links, <Z> = {s['final_Z_mean']:.3f}",
+        *_physical_lines(s, config),
         f"  run       : {s['steps']} steps, {s['samples']} samples, {s['snapshots']} snapshots, "
         f"wall time {s['wall_time']:.1f} s",
     ]

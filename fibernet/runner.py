@@ -511,6 +511,8 @@ _SUMMARY_KEYS = (
     "fibers",
     "initial_contacts",
     "D_c",
+    "lengths",
+    "rod_a2",
     "relaxed_nodes",
     "relaxed_Z_mean",
     "relaxed_sigma_c",
@@ -535,6 +537,13 @@ def _summary(sim, sink, path, wall) -> dict:
         "fibers": sim.net.n_fibers,
         "initial_contacts": sim.build_info.n_contacts,
         "D_c": sim.build_info.D_c,
+        # the realised fiber lengths (n0) and the rods' orientation tensor; absent for
+        # a run resumed from a checkpoint written before they were recorded
+        **{
+            k: v
+            for k, v in (("lengths", sim.build_info.lengths), ("rod_a2", sim.build_info.rod_a2))
+            if v is not None
+        },
         "relaxed_nodes": int(relaxed["nodes"]),
         "relaxed_Z_mean": float(relaxed["Z_mean"]),
         "relaxed_sigma_c": float(relaxed["sigma_c"]),

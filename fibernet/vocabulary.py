@@ -156,6 +156,12 @@ OBSERVABLES: dict[str, Observable] = {
     "rejected": Observable(
         DIMENSIONLESS, "rejected slip-link creation/removal attempts since the previous sample"
     ),
+    "orientation": Observable(
+        DIMENSIONLESS,
+        "fiber orientation tensor a2 = sum_j r_j u_j u_j / sum_j r_j over all strands "
+        "(u_j: unit strand vector, r_j: its length), trace 1; a_zz along the press axis",
+        "(3, 3)",
+    ),
     "wall_time": Observable(WALL, "wall-clock seconds since the start of the run"),
     "dt": Observable(TIME, "integration time step in use at this sample"),
 }
@@ -182,7 +188,7 @@ DIAGNOSTICS: dict[str, Observable] = {
 
 _UNKNOWN = Observable("", "")
 # observables whose axes are the box's x, y, z (others get numeric column suffixes)
-_SPATIAL = ("edges", "stress")
+_SPATIAL = ("edges", "stress", "orientation")
 _AXES = "xyz"
 
 

@@ -231,6 +231,7 @@ def sample_values(i, zbins=6):
         "removals": i,
         "creations": 2 * i,
         "rejected": 0,
+        "orientation": np.diag([0.4, 0.4 - 0.001 * i, 0.2 + 0.001 * i]),
         "wall_time": 0.1 * i,
         "dt": 1e-3,
     }

@@ -70,13 +70,13 @@ def exact_closest(c1, u1, h1, c2, u2, h2):
 def brute_pairs(centers, dirs, length, edges, reach):
     """{(i, j, mx, my, mz): (distance, s_i, s_j)} for every i < j and image m of rod j
     (``c_j + m * edges``) closer than ``reach``."""
-    half = 0.5 * length
+    half = 0.5 * np.broadcast_to(np.asarray(length, float), (len(centers),))
     out = {}
     for i in range(len(centers)):
         for j in range(i + 1, len(centers)):
             for m in IMAGES:
                 dist, s, t = exact_closest(
-                    centers[i], dirs[i], half, centers[j] + m * edges, dirs[j], half
+                    centers[i], dirs[i], half[i], centers[j] + m * edges, dirs[j], half[j]
                 )
                 if dist < reach:
                     out[(i, j, *map(int, m))] = (dist, s, t)
@@ -114,7 +114,7 @@ def kernel_pairs(centers, dirs, length, edges, reach, h):
     n = K.close_pairs(
         np.ascontiguousarray(centers),
         np.ascontiguousarray(dirs),
-        length,
+        np.broadcast_to(np.asarray(length, float), (len(centers),)).copy(),
         np.asarray(edges, float),
         reach,
         h,
@@ -223,11 +223,27 @@ def test_close_pairs_equals_brute_force_over_images(edges):
         assert n == len(rows)  # no repeats where every edge has three cells
 
 
+def test_close_pairs_of_rods_of_many_lengths_equals_brute_force():
+    """Rods of lengths 0.8 to 6 (a polydisperse charge): every contact found, once, with
+    each rod's own ends."""
+    edges = np.array([9.0, 8.0, 7.0])
+    rng = np.random.default_rng(12)
+    centers, dirs = random_rods(rng, 40, edges)
+    lengths = rng.uniform(0.8, 6.0, 40)
+    reach, h = 1.0, 0.2
+    rows, _ = kernel_pairs(centers, dirs, lengths, edges, reach, h)
+    want = brute_pairs(centers, dirs, lengths, edges, reach)
+    assert len(want) >= 20
+    assert rows.keys() == want.keys()
+    for key in want:
+        assert rows[key] == pytest.approx(want[key], rel=1e-9, abs=1e-12), key
+
+
 def test_close_pairs_reports_a_full_buffer():
     edges = np.full(3, 10.0)
     centers, dirs = random_rods(np.random.default_rng(4), 30, edges)
     out = np.empty((2, 5), np.int64), np.empty((2, 3))
-    assert K.close_pairs(centers, dirs, 4.0, edges, 1.0, 0.5, *out, 2) == -1
+    assert K.close_pairs(centers, dirs, np.full(len(centers), 4.0), edges, 1.0, 0.5, *out, 2) == -1
 
 
 # --------------------------------------------------------------------------
@@ -250,14 +266,19 @@ def test_greedy_contacts_gap_rule_exact_case():
         ]
     )
     order = np.arange(len(pairs))
-    acc = K.greedy_contacts(order, pairs, arcs, 3, 4.0, 0.5, 10, 10)
+    acc = K.greedy_contacts(order, pairs, arcs, 3, np.full(3, 4.0), 0.5, 10, 10)
     assert acc.tolist() == [0, 3, 5, 6]
     # the target stops it early
-    assert K.greedy_contacts(order, pairs, arcs, 3, 4.0, 0.5, 2, 10).tolist() == [0, 3]
+    assert K.greedy_contacts(order, pairs, arcs, 3, np.full(3, 4.0), 0.5, 2, 10).tolist() == [0, 3]
     # the order given is the order of acceptance: closest first decides who blocks whom
     # (row 1 first blocks row 0 on rod 0, and its arc 1.0 on rod 2 leaves rows 3, 5, 6)
     order = np.array([1, 0, 2, 3, 4, 5, 6])
-    assert K.greedy_contacts(order, pairs, arcs, 3, 4.0, 0.5, 10, 10).tolist() == [1, 3, 5, 6]
+    assert K.greedy_contacts(order, pairs, arcs, 3, np.full(3, 4.0), 0.5, 10, 10).tolist() == [
+        1,
+        3,
+        5,
+        6,
+    ]
 
 
 # --------------------------------------------------------------------------

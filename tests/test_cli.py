@@ -268,8 +268,8 @@ def test_validate_prints_resolved_toml(tiny_config):
     result = invoke("validate", tiny_config)
     assert result.exit_code == 0, all_text(result)
     parsed = tomllib.loads(result.stdout)
-    # every section, every key, defaults filled in
-    assert set(parsed) == {s for s in SECTIONS if s} | {"seed"}
+    # every section, every key, defaults filled in; the optional [material] only when given
+    assert set(parsed) == {s for s in SECTIONS if s and s != "material"} | {"seed"}
     assert parsed["model"]["F_y_slide"] == parsed["model"]["F_y"] == 0.1
     assert parsed["box"]["L"] == 6.0
     assert parsed["hold"]["t"] == 0.0  # a default, not in the file

@@ -282,9 +282,9 @@ def test_csv_matches_the_observables(exported):
                 cols = {name: v}
             elif name == "edges":
                 cols = {f"edges_{c}": v[:, i] for i, c in enumerate("xyz")}
-            elif name == "stress":
+            elif name in ("stress", "orientation"):
                 cols = {
-                    f"stress_{a}{b}": v[:, i, j]
+                    f"{name}_{a}{b}": v[:, i, j]
                     for i, a in enumerate("xyz")
                     for j, b in enumerate("xyz")
                 }

@@ -224,7 +224,16 @@ def test_serial_sweep_writes_one_file_per_point(serial, base):
 def test_summary_values_equal_interpolations_of_the_point_files(serial):
     out = serial["out"]
     header, rows = read_csv(out / "summary.csv")
-    assert header == ["parameter", "value", "seed", "d_over_d0", "sigma_c", "Z_mean", "nodes"]
+    assert header == [
+        "parameter",
+        "value",
+        "seed",
+        "d_over_d0",
+        "sigma_c",
+        "Z_mean",
+        "nodes",
+        "a_zz",
+    ]
     grid = [0.95, 0.9, 0.85, 0.8, 0.75, 0.7, 0.65, 0.6, 0.55, 0.5]
     assert len(rows) == len(FILES) * (len(grid) + 1)
     for k, name in enumerate(FILES):
@@ -239,8 +248,13 @@ def test_summary_values_equal_interpolations_of_the_point_files(serial):
             assert int(row[2]) == data["seed"]
         for row, g in zip(block, grid):
             assert float(row[3]) == g
-            for col, q in ((4, "sigma_c"), (5, "Z_mean"), (6, "nodes")):
-                want = interpolate(d, obs[q]["value"][comp].astype(float), g)
+            for col, q in ((4, "sigma_c"), (5, "Z_mean"), (6, "nodes"), (7, "a_zz")):
+                y = (
+                    obs["orientation"]["value"][comp][:, 2, 2]
+                    if q == "a_zz"
+                    else obs[q]["value"][comp]
+                )
+                want = interpolate(d, y.astype(float), g)
                 assert math.isclose(float(row[col]), want, rel_tol=1e-12, abs_tol=1e-15), (
                     name,
                     g,
@@ -251,6 +265,7 @@ def test_summary_values_equal_interpolations_of_the_point_files(serial):
         assert float(end[4]) == obs["sigma_c"]["value"][-1]
         assert float(end[5]) == obs["Z_mean"]["value"][-1]
         assert float(end[6]) == obs["nodes"]["value"][-1]
+        assert float(end[7]) == obs["orientation"]["value"][-1][2, 2]
 
 
 def test_summary_h5_and_stats_hold_the_same_tables(serial):
@@ -282,11 +297,13 @@ def test_summary_h5_and_stats_hold_the_same_tables(serial):
         "sigma_c_std",
         "Z_mean_mean",
         "nodes_mean",
+        "a_zz_mean",
+        "a_zz_std",
     ]
-    assert [(r[1], r[2], r[4], r[6], r[7]) for r in srows] == [
-        (r[1], r[3], r[4], r[5], r[6]) for r in rows
+    assert [(r[1], r[2], r[4], r[6], r[7], r[8]) for r in srows] == [
+        (r[1], r[3], r[4], r[5], r[6], r[7]) for r in rows
     ]
-    assert all(r[3] == "1" and r[5] == "nan" for r in srows)
+    assert all(r[3] == "1" and r[5] == "nan" and r[9] == "nan" for r in srows)
 
 
 def test_replicas_give_mean_and_spread(base, tmp_path):

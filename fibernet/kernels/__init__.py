@@ -38,6 +38,17 @@ def _cache_dir() -> str:
 _user_cache_dir = _numba_config.CACHE_DIR
 _numba_config.CACHE_DIR = _cache_dir()
 try:
-    from . import forces, geometry, motion, params, rods, search, sliding, step, topology  # noqa: F401,E402
+    from . import (  # noqa: F401,E402
+        forces,
+        geometry,
+        motion,
+        orientation,
+        params,
+        rods,
+        search,
+        sliding,
+        step,
+        topology,
+    )
 finally:
     _numba_config.CACHE_DIR = _user_cache_dir

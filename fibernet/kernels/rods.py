@@ -1,9 +1,9 @@
 """Contacts between straight rods in a periodic box (initial network).
 
-Rods are ``c + s u`` with ``s`` in ``[-l/2, l/2]``. Candidate pairs come from a cell
-list of sample points spaced ``h`` along each rod: two rods closer than D have
-samples closer than ``D + h``, so with cell widths >= D + h the 27 neighbouring
-cells hold every candidate.
+Rods are ``c_i + s u_i`` with ``s`` in ``[-l_i/2, l_i/2]`` (``lengths[i] = l_i``, one
+per rod). Candidate pairs come from a cell list of sample points spaced at most ``h``
+along each rod: two rods closer than D have samples closer than ``D + h``, so with
+cell widths >= D + h the 27 neighbouring cells hold every candidate.
 """
 
 import numpy as np
@@ -38,7 +38,7 @@ def segment_closest(c1, u1, h1, c2, u2, h2):
 
 
 @njit(cache=True, nogil=True)
-def close_pairs(centers, dirs, length, edges, reach, h, out_pairs, out_geo, max_out):
+def close_pairs(centers, dirs, lengths, edges, reach, h, out_pairs, out_geo, max_out):
     """Rod pairs (i < j, image m of rod j) whose closest approach is below ``reach``.
 
     Writes rows ``(i, j, mx, my, mz)`` into ``out_pairs`` and ``(distance, s_i, s_j)``
@@ -47,11 +47,20 @@ def close_pairs(centers, dirs, length, edges, reach, h, out_pairs, out_geo, max_
     its two closest points (that pair is always within ``reach + h``), so no
     candidate list with duplicates is ever held. Rows may still repeat when a box
     edge has fewer than three cells (neighbour cells alias); the caller dedupes.
+    Rod i has ``m_i + 1`` samples, ``m_i = ceil(l_i / h)``, spacing ``l_i / m_i``;
+    ``first[i]`` is its first sample's index.
     """
     nr = centers.shape[0]
-    m = int(np.ceil(length / h))
-    spacing = length / m
-    ns = nr * (m + 1)
+    m = np.empty(nr, np.int64)
+    spacing = np.empty(nr)
+    first = np.empty(nr + 1, np.int64)
+    first[0] = 0
+    for i in range(nr):
+        m[i] = int(np.ceil(lengths[i] / h))
+        spacing[i] = lengths[i] / m[i]
+        first[i + 1] = first[i] + m[i] + 1
+    ns = first[nr]
+    rod = np.empty(ns, np.int64)
     cut = reach + h
     ncell = np.empty(3, np.int64)
     for a in range(3):
@@ -62,8 +71,9 @@ def close_pairs(centers, dirs, length, edges, reach, h, out_pairs, out_geo, max_
     start = np.zeros(nc + 1, np.int64)
     q = 0
     for i in range(nr):
-        for k in range(m + 1):
-            s = -0.5 * length + spacing * k
+        for k in range(m[i] + 1):
+            s = -0.5 * lengths[i] + spacing[i] * k
+            rod[q] = i
             ci = 0
             for a in range(3):
                 xw = wrap_component(centers[i, a] + s * dirs[i, a], edges[a])
@@ -80,13 +90,13 @@ def close_pairs(centers, dirs, length, edges, reach, h, out_pairs, out_geo, max_
         order[cur[cell[q]]] = q
         cur[cell[q]] += 1
     cut2 = cut * cut
-    half = 0.5 * length
     c2 = np.empty(3)
     img = np.empty(3, np.int64)
     nout = 0
     for q in range(ns):
-        i = q // (m + 1)
-        ki = q - i * (m + 1)
+        i = rod[q]
+        ki = q - first[i]
+        hi = 0.5 * lengths[i]
         c = cell[q]
         cz = c % ncell[2]
         cy = (c // ncell[2]) % ncell[1]
@@ -99,7 +109,7 @@ def close_pairs(centers, dirs, length, edges, reach, h, out_pairs, out_geo, max_
                     ) % ncell[2]
                     for pp in range(start[cn], start[cn + 1]):
                         q2 = order[pp]
-                        j = q2 // (m + 1)
+                        j = rod[q2]
                         if j <= i:
                             continue
                         dd = 0.0
@@ -108,22 +118,23 @@ def close_pairs(centers, dirs, length, edges, reach, h, out_pairs, out_geo, max_
                             dd += x * x
                         if dd >= cut2:
                             continue
-                        kj = q2 - j * (m + 1)
-                        si = -half + spacing * ki
-                        sj = -half + spacing * kj
+                        kj = q2 - first[j]
+                        hj = 0.5 * lengths[j]
+                        si = -hi + spacing[i] * ki
+                        sj = -hj + spacing[j] * kj
                         for a in range(3):
                             # image of rod j that brings its sample next to rod i's
                             xi = centers[i, a] + si * dirs[i, a]
                             xj = centers[j, a] + sj * dirs[j, a]
                             img[a] = np.int64(image_of(0.0, xi, xj, edges[a]))
                             c2[a] = centers[j, a] + img[a] * edges[a]
-                        d, s1, s2 = segment_closest(centers[i], dirs[i], half, c2, dirs[j], half)
+                        d, s1, s2 = segment_closest(centers[i], dirs[i], hi, c2, dirs[j], hj)
                         if d >= reach:
                             continue
                         # record only from the samples nearest the closest points
                         if (
-                            int(np.rint((s1 + half) / spacing)) != ki
-                            or int(np.rint((s2 + half) / spacing)) != kj
+                            int(np.rint((s1 + hi) / spacing[i])) != ki
+                            or int(np.rint((s2 + hj) / spacing[j])) != kj
                         ):
                             continue
                         if nout >= max_out:
@@ -141,7 +152,7 @@ def close_pairs(centers, dirs, length, edges, reach, h, out_pairs, out_geo, max_
 
 
 @njit(cache=True, nogil=True)
-def greedy_contacts(order, pairs, arcs, n_rods, length, gap, n_target, max_per_rod):
+def greedy_contacts(order, pairs, arcs, n_rods, lengths, gap, n_target, max_per_rod):
     """Accept contacts in the given order (closest first) until ``n_target``.
 
     A contact is refused when it lies within ``gap`` (arc length) of a rod end or of
@@ -151,7 +162,6 @@ def greedy_contacts(order, pairs, arcs, n_rods, length, gap, n_target, max_per_r
     arcs_on = np.empty((n_rods, max_per_rod))
     acc = np.empty(n_target, np.int64)
     na = 0
-    h = 0.5 * length
     for q in range(order.shape[0]):
         if na >= n_target:
             break
@@ -160,7 +170,9 @@ def greedy_contacts(order, pairs, arcs, n_rods, length, gap, n_target, max_per_r
         j = pairs[k, 1]
         si = arcs[k, 0]
         sj = arcs[k, 1]
-        if si < -h + gap or si > h - gap or sj < -h + gap or sj > h - gap:
+        hi = 0.5 * lengths[i]
+        hj = 0.5 * lengths[j]
+        if si < -hi + gap or si > hi - gap or sj < -hj + gap or sj > hj - gap:
             continue
         if cnt[i] >= max_per_rod or cnt[j] >= max_per_rod:
             continue

@@ -120,6 +120,12 @@ def make_plan(base: Config, parameter: str, values, out_dir: str, replicas: int 
         raise SweepError(f"cannot sweep {parameter}; known: {', '.join(SHORT_NAMES)}")
     if replicas < 1:
         raise SweepError(f"--replicas: expected at least 1, got {replicas}")
+    if parameter == "network.n_t" and base.network.n_t_file:
+        # the lengths are the file's: every point would be the same charge
+        raise SweepError(
+            f"sweep length: the base config takes its lengths from network.n_t_file "
+            f"({base.network.n_t_file}), which network.n_t does not change"
+        )
     values = [float(v) for v in values]
     if len(set(values)) != len(values):
         raise SweepError("the same value is given twice")

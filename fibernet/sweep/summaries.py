@@ -30,7 +30,9 @@ SUMMARY_H5 = "summary.h5"
 # the observables of the summary, interpolated to the d/d0 grid (their units are the
 # registry's, fibernet.vocabulary)
 SUMMARY_OBSERVABLES = ("sigma_c", "Z_mean", "nodes")
-POINT_COLUMNS = ("parameter", "value", "seed", "d_over_d0", *SUMMARY_OBSERVABLES)
+# a_zz: the press-axis component of the strands' orientation tensor (observable
+# "orientation"); NaN for files written before it was recorded
+POINT_COLUMNS = ("parameter", "value", "seed", "d_over_d0", *SUMMARY_OBSERVABLES, "a_zz")
 STATS_COLUMNS = (
     "parameter",
     "value",
@@ -40,6 +42,8 @@ STATS_COLUMNS = (
     "sigma_c_std",
     "Z_mean_mean",
     "nodes_mean",
+    "a_zz_mean",
+    "a_zz_std",
 )
 
 GRID_STEP = 0.05
@@ -70,6 +74,11 @@ def file_rows(data: dict, parameter: str) -> list[dict]:
     stage = np.asarray(obs["stage"]["value"])
     d = np.asarray(obs["d_over_d0"]["value"], dtype=float)
     q = {name: np.asarray(obs[name]["value"], dtype=float) for name in SUMMARY_OBSERVABLES}
+    q["a_zz"] = (
+        np.asarray(obs["orientation"]["value"], dtype=float)[:, 2, 2]
+        if "orientation" in obs
+        else np.full(d.shape, np.nan)
+    )
     comp = np.nonzero(stage == Stage.COMPRESS)[0]
     if comp.size == 0:
         raise SweepError("no compression-stage samples")
@@ -120,6 +129,7 @@ def stats(rows: list[dict]) -> list[dict]:
     out = []
     for (parameter, value, at_end, _), members in groups.items():
         sig = np.array([m["sigma_c"] for m in members])
+        azz = np.array([m["a_zz"] for m in members])
         out.append(
             {
                 "parameter": parameter,
@@ -131,6 +141,8 @@ def stats(rows: list[dict]) -> list[dict]:
                 "sigma_c_std": float(sig.std(ddof=1)) if len(members) > 1 else float("nan"),
                 "Z_mean_mean": float(np.mean([m["Z_mean"] for m in members])),
                 "nodes_mean": float(np.mean([m["nodes"] for m in members])),
+                "a_zz_mean": float(azz.mean()),
+                "a_zz_std": float(azz.std(ddof=1)) if len(members) > 1 else float("nan"),
                 "at_end": at_end,
             }
         )
@@ -171,6 +183,12 @@ _COLUMN_DOCS = {
     ),
     "Z_mean_mean": (_unit("Z_mean"), "mean slip-links per fiber, mean over replicas"),
     "nodes_mean": (_unit("nodes"), "number of slip-links, mean over replicas"),
+    "a_zz": (
+        _unit("orientation"),
+        "press-axis component a_zz of the strands' orientation tensor (NaN: not recorded)",
+    ),
+    "a_zz_mean": (_unit("orientation"), "a_zz, mean over replicas"),
+    "a_zz_std": (_unit("orientation"), "a_zz, sample standard deviation over replicas"),
 }
 
 

@@ -1,0 +1,192 @@
+"""Real charges in the network (issue 13): oriented and polydisperse rods built into the
+network, the ``orientation`` observable, and the config's one-line errors.
+
+The sampling itself (directions, lengths, files) is tested in tests/test_charges.py;
+here: what the build and the run make of it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fibernet import api, charges, runner
+from fibernet.build import build_network, draw_lengths, fiber_count, min_length
+from fibernet.config import config_from_dict
+from fibernet.observables import orientation
+from helpers import assert_one_line_error, invoke, small_config, write
+
+
+def strand_a2_against_rods(net):
+    """(strands' a2, the rods' a2 weighted by each fiber's strand content): a fiber's
+    strands lie along its rod, up to the contact offsets (each slip-link sits midway
+    between two rods, D_c apart)."""
+    rods = []
+    w = []
+    for f in range(net.n_fibers):
+        z = net.Z[f]
+        if z < 2:
+            continue
+        a, b = net.fib_nodes[f, 0], net.fib_nodes[f, z - 1]
+        d = net.R[b] - net.R[a] + net.fimg[f, 1:z].sum(axis=0) * net.edges
+        rods.append(d / np.linalg.norm(d))
+        w.append(net.fn[f, 1:z].sum())
+    return orientation(net), charges.rod_orientation(np.array(rods), np.array(w))
+
+
+@pytest.mark.parametrize("orient", ["isotropic", "planar", [0.45, 0.45, 0.10]])
+def test_the_built_strands_have_the_rods_orientation(orient):
+    cfg = small_config(box__L=8.0, network__orientation=orient, network__n_t=10.0)
+    net, info = build_network(cfg)
+    strands, rods = strand_a2_against_rods(net)
+    assert np.trace(strands) == pytest.approx(1.0, abs=1e-12)
+    # the contact offsets tilt a strand of length ~1 by about D_c/2 against its rod:
+    # a2 moves by at most about that angle
+    np.testing.assert_allclose(strands, rods, atol=info.D_c)
+    # and the rods' own a2 (length-weighted, from the build) is the requested one
+    # within the sampling error of this many rods
+    target = {"isotropic": [1 / 3] * 3, "planar": [0.5, 0.5, 0.0]}.get(
+        orient if isinstance(orient, str) else "", orient
+    )
+    se = charges.sampling_error(target, info.n_fibers)
+    np.testing.assert_array_less(np.abs(np.diag(info.rod_a2) - target), 4 * se + 1e-15)
+    if orient == "planar":
+        assert np.diag(info.rod_a2)[2] == 0.0
+
+
+def test_each_fiber_keeps_its_own_length_at_all_times(tmp_path):
+    cfg = small_config(
+        network={"n_t": 6.0, "n_t_dist": "weibull", "n_t_cv": 0.5},
+        output={"snapshots": [0.8, 0.6]},
+    )
+    lengths = draw_lengths(cfg, np.random.default_rng(1), 4000)
+    assert lengths.min() >= min_length(cfg)
+    net, info = build_network(cfg)
+    assert info.lengths["cv"] > 0.3 and info.lengths["min"] >= min_length(cfg)
+    runner.run(cfg, tmp_path / "w.h5")
+    res = api.load(tmp_path / "w.h5")
+    for snap in res.snapshots:
+        per_fiber = np.bincount(snap.fiber, weights=snap.n, minlength=net.n_fibers)
+        per_fiber += np.asarray(snap.end_n).sum(axis=1)
+        np.testing.assert_allclose(per_fiber, net.n_t, rtol=0, atol=1e-9)
+    # the realised statistics are stored with the run
+    assert res.attrs["lengths"]["number_average"] == pytest.approx(info.lengths["number_average"])
+    np.testing.assert_allclose(res.attrs["rod_a2"], info.rod_a2)
+
+
+def test_the_affine_limit_maps_every_strand_vector(tmp_path):
+    """Motion and sliding pinned (yield forces far above any force) and no topology
+    pass: every strand vector d follows the box, d -> F d with F = diag(edges/edges0),
+    and ``orientation`` is a2 of the mapped initial vectors at every sample."""
+    cfg = small_config(
+        network={"n_t": 6.0, "orientation": [0.5, 0.3, 0.2]},
+        model={"F_y": 1e9, "F_y_slide": 1e9, "F_y_end": 1e9},
+        numerics={"dt": 0.02, "topology_every": 10**9},
+        output={"snapshots": []},
+    )
+    runner.run(cfg, tmp_path / "a.h5")
+    res = api.load(tmp_path / "a.h5")
+    obs = res.observables
+    # the pass at step 0 removes the slip-links of ends born too short; from the
+    # relaxed snapshot on nothing changes the topology
+    first = res.snapshots[0]
+    after = np.nonzero(res.step >= first.step)[0]
+    assert len(after) > 5
+    assert not np.any(obs["removals"][after[1:]]) and not np.any(obs["creations"][after[1:]])
+    d0 = first.strand_vectors()
+    e0 = first.edges
+    for k in after:
+        F = np.asarray(obs["edges"][k]) / e0
+        d = d0 * F
+        r = np.linalg.norm(d, axis=1)
+        expect = (d.T / r) @ d / r.sum()
+        np.testing.assert_allclose(obs["orientation"][k], expect, rtol=0, atol=1e-12)
+    # the press did turn the strands towards the plane
+    assert obs["orientation"][-1][2, 2] < 0.5 * obs["orientation"][0][2, 2]
+
+
+def test_a_length_histogram_is_reproduced():
+    lengths = np.array([3.0, 6.0, 12.0])
+    counts = np.array([1, 2, 1])
+    cfg = small_config()
+    table = charges.sample_lengths(
+        np.random.default_rng(5),
+        20000,
+        0.0,
+        "file",
+        0.0,
+        file_lengths=(lengths, counts),
+        minimum=min_length(cfg),
+    )
+    assert set(np.unique(table)) <= set(lengths)
+    freq = np.array([(table == v).mean() for v in lengths])
+    p = counts / counts.sum()
+    np.testing.assert_array_less(np.abs(freq - p), 4 * np.sqrt(p * (1 - p) / table.size))
+
+
+def test_the_fiber_count_follows_the_file_mean(tmp_path):
+    path = write(tmp_path / "lengths.csv", "length,count\n4,1\n8,1\n")
+    toml = write(
+        tmp_path / "c.toml",
+        small_config().to_toml().replace('n_t_file = ""', 'n_t_file = "lengths.csv"'),
+    )
+    from fibernet.config import load_config
+
+    cfg = load_config(toml)
+    assert cfg.network.n_t_file == str(path)  # relative to the config file, made absolute
+    assert fiber_count(cfg) == fiber_count(small_config(network__n_t=6.0))
+
+
+def test_defaults_draw_the_paper_charge():
+    """The new keys at their defaults leave the charge as it was: the same draws."""
+    cfg = small_config()
+    assert (
+        cfg.network.orientation,
+        cfg.network.n_t_dist,
+        cfg.network.n_t_cv,
+        cfg.network.n_t_file,
+    ) == ("isotropic", "fixed", 0.0, "")
+    net, info = build_network(cfg)
+    rng = np.random.default_rng(cfg.seed)
+    n = info.n_fibers
+    rng.random((n, 3))
+    legacy = rng.normal(size=(n, 3))
+    legacy /= np.linalg.norm(legacy, axis=1)[:, None]
+    again = np.random.default_rng(cfg.seed)
+    again.random((n, 3))
+    np.testing.assert_array_equal(charges.sample_directions(again, n, "isotropic"), legacy)
+    assert np.all(net.n_t == 5.0)
+
+
+@pytest.mark.parametrize(
+    "override, key",
+    [
+        ("network.orientation=[-0.1,0.6,0.5]", "network.orientation[0]"),
+        ("network.orientation=[0.5,0.4,0.2]", "network.orientation"),
+        ("network.orientation=sideways", "network.orientation"),
+        ("network.n_t_cv=-0.2", "network.n_t_cv"),
+        ("network.n_t_cv=0.3", "network.n_t_cv"),
+        ("network.n_t_file=missing.csv", "network.n_t_file"),
+        ("network.n_t_dist=gamma", "network.n_t_dist"),
+    ],
+)
+def test_bad_charge_values_are_one_line_errors_naming_the_key(tmp_path, override, key):
+    toml = write(tmp_path / "c.toml", small_config().to_toml())
+    res = invoke("validate", toml, "--set", override)
+    assert_one_line_error(res, 2, key)
+
+
+def test_a_malformed_length_file_names_the_key_and_the_line(tmp_path):
+    write(tmp_path / "bad.csv", "4\n5\nfive\n")
+    toml = write(
+        tmp_path / "c.toml",
+        small_config().to_toml().replace('n_t_file = ""', 'n_t_file = "bad.csv"'),
+    )
+    res = invoke("run", toml, "-o", tmp_path / "x.h5")
+    assert_one_line_error(res, 2, "network.n_t_file", "line 3")
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_a_planar_config_from_a_dict_round_trips():
+    cfg = config_from_dict({"network": {"orientation": [0.45, 0.45, 0.1]}})
+    assert config_from_dict(__import__("tomllib").loads(cfg.to_toml())) == cfg
