@@ -420,7 +420,12 @@ def _count(n: int, word: str) -> str:
 def _config_line(cfg) -> str:
     return (
         f"seed {cfg.seed}; box.L = {cfg.box.L:g}, n_t = {cfg.network.n_t:g}, "
-        f"rate = {cfg.compress.rate:g}, d_final = {cfg.compress.d_final:g}, "
+        + (
+            f"speed = {cfg.compress.speed:g}, "
+            if getattr(cfg.compress, "mode", "rate") == "speed"
+            else f"rate = {cfg.compress.rate:g}, "
+        )
+        + f"d_final = {cfg.compress.d_final:g}, "
         f"hold.t = {cfg.hold.t:g}, dt = {cfg.numerics.dt:g}"
     )
 

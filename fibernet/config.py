@@ -424,11 +424,32 @@ SCHEMA: tuple[Field, ...] = (
         _POS,
     ),
     Field(
+        "compress.mode",
+        STR,
+        "rate",
+        "-",
+        'How the press closes: `"rate"` at the constant Hencky biaxial rate `compress.rate` '
+        '(the paper), `"speed"` at the constant closing speed `compress.speed` '
+        "(L_z = L_z0 - speed t).",
+        choices=("rate", "speed"),
+    ),
+    Field(
         "compress.rate",
         FLOAT,
         1e-2,
         RATE,
-        "Hencky biaxial strain rate, magnitude of d(ln d)/dt.",
+        "Hencky biaxial strain rate: the transverse edges grow as exp(rate t) and the gap d "
+        "shrinks as exp(-2 rate t), at constant volume.",
+        _POS,
+    ),
+    Field(
+        "compress.speed",
+        FLOAT,
+        0.32,
+        f"{LENGTH} per time unit",
+        'Closing speed of the mold in `compress.mode = "speed"`: the box edge along z '
+        "shrinks by this much per time unit (0.32 on the paper's box starts at the "
+        "paper's rate 1e-2).",
         _POS,
     ),
     Field(
@@ -681,9 +702,12 @@ class RelaxConfig:
 
 @dataclass(frozen=True)
 class CompressConfig:
-    """``rate`` in k_e/(zeta n0); ``d_final`` and ``sample_dlnd`` dimensionless."""
+    """``mode`` "rate" or "speed"; ``rate`` in k_e/(zeta n0); ``speed`` in r0 per
+    zeta n0/k_e; ``d_final`` and ``sample_dlnd`` dimensionless."""
 
+    mode: str
     rate: float
+    speed: float
     d_final: float
     sample_dlnd: float
 

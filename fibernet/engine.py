@@ -31,10 +31,30 @@ PHASES = STAGES + ("final", "done")  # final: the closing sample and snapshot
 MAX_CHUNK = 200  # steps between returns to Python, so progress stays live
 
 
+def time_at(config, d: float) -> float:
+    """Time after the start of compression at which the gap is d/d0 = ``d``:
+    -ln(d)/(2 rate) at the Hencky rate (``compress.mode = "rate"``), (1 - d) L / speed
+    when the mold closes at constant speed (L = ``box.L``, the gap at the start)."""
+    cfg = config.compress
+    if cfg.mode == "speed":
+        return (1.0 - d) * config.box.L / cfg.speed
+    return -math.log(d) / (2.0 * cfg.rate)
+
+
+def peak_rate(config) -> float:
+    """The largest Hencky biaxial rate of the compression (k_e/(zeta n0)): ``rate``, or at
+    constant speed its value at the end, speed / (2 d_final L)."""
+    cfg = config.compress
+    if cfg.mode == "speed":
+        return cfg.speed / (2.0 * cfg.d_final * config.box.L)
+    return cfg.rate
+
+
 def compress_steps(config) -> tuple[float, int]:
     """(dt', n_steps): the compression's step dt' = t_end / ceil(t_end/dt), shortened from
-    ``numerics.dt`` so that the run ends exactly at d_final after t_end = -ln(d_final)/(2 rate)."""
-    t_end = -math.log(config.compress.d_final) / (2.0 * config.compress.rate)
+    ``numerics.dt`` so that the run ends exactly at d_final after t_end =
+    :func:`time_at` (d_final)."""
+    t_end = time_at(config, config.compress.d_final)
     n_steps = max(1, int(math.ceil(t_end / config.numerics.dt - 1e-9)))
     return t_end / n_steps, n_steps
 
@@ -44,7 +64,7 @@ def snapshot_plan(config, dt: float) -> tuple[dict, list]:
     the requested ones that are not).
 
     Each ``output.snapshots`` value d in (d_final, 1) goes to its nearest step,
-    round(-ln(d)/(2 rate dt)). ``why`` says why one is not written: "outside" (d is not
+    round(time_at(d)/dt). ``why`` says why one is not written: "outside" (d is not
     in (d_final, 1); d = d_final or 1 is the final or the relaxed snapshot), "start"
     (its nearest step is the compression's step 0, which is the relaxed state) or "same
     step" (``other`` is a later value on the same step, which replaces it).
@@ -56,7 +76,7 @@ def snapshot_plan(config, dt: float) -> tuple[dict, list]:
         if not cfg.d_final < d < 1.0:
             dropped.append((d, "outside", None))
             continue
-        step = int(round(-math.log(d) / (2 * cfg.rate) / dt))
+        step = int(round(time_at(config, d) / dt))
         if step == 0:
             dropped.append((d, "start", None))
             continue
@@ -78,7 +98,10 @@ def compress_plan(config):
     rate = cfg.rate
     dt, n_steps = compress_steps(config)
     grid = np.arange(0.0, -math.log(cfg.d_final), cfg.sample_dlnd)[1:]
-    sample_steps = set(int(round(g / (2 * rate) / dt)) for g in grid)
+    if cfg.mode == "speed":
+        sample_steps = set(int(round(time_at(config, math.exp(-g)) / dt)) for g in grid)
+    else:
+        sample_steps = set(int(round(g / (2 * rate) / dt)) for g in grid)
     snaps, _ = snapshot_plan(config, dt)
     events = [ev for ev in sorted((sample_steps | set(snaps) | {n_steps}) - {0}) if ev <= n_steps]
     return dt, rate, n_steps, events, sample_steps, snaps
@@ -149,8 +172,9 @@ class Simulation:
         ):
             self.ws.fit(net)
 
-    def advance(self, nsteps: int, dt: float, rate: float) -> None:
-        """Run ``nsteps`` steps of the current stage."""
+    def advance(self, nsteps: int, dt: float, rate: float, speed: float = 0.0) -> None:
+        """Run ``nsteps`` steps of the current stage: the box at the Hencky biaxial
+        ``rate``, or closing at ``speed`` where that is positive (kernels.step.run_steps)."""
         net, ws, c = self.net, self.ws, self.clock
         done = 0
         while done < nsteps:
@@ -164,6 +188,7 @@ class Simulation:
                 c.edges0,
                 dt,
                 rate,
+                speed,
                 c.stage_time,
                 c.step,
                 nsteps - done,
@@ -227,6 +252,8 @@ class Simulation:
             "creations": int(self.counters[ktopo.CREATED]),
             "rejected": int(self.counters[ktopo.REJECTED]),
             "orientation": obs.orientation(net),
+            "press_force": obs.sigma_c(stress) * float(net.edges[0] * net.edges[1]),
+            "strain_rate": self.strain_rate(),
             "unmatched": int(self.counters[ktopo.UNMATCHED]),
             "sliding_fraction": float(self.ws.slide_count.sum() / max(2 * nodes, 1)),
             "yield_fraction": float(self.ws.moved[: net.meta[USED]].sum() / max(nodes, 1)),
@@ -234,6 +261,17 @@ class Simulation:
         }
         self.counters[:] = 0
         return s
+
+    def strain_rate(self) -> float:
+        """The box's Hencky biaxial rate now (k_e/(zeta n0)), positive in compression:
+        ``compress.rate``, or speed / (2 L_z) when the mold closes at constant speed;
+        0 in relaxation and hold."""
+        if self.clock.stage != "compress":
+            return 0.0
+        cfg = self.config.compress
+        if cfg.mode == "speed":
+            return cfg.speed / (2.0 * float(self.net.edges[2]))
+        return cfg.rate
 
     def snapshot(self, label: str) -> dict:
         net = self.net
@@ -382,16 +420,19 @@ class Simulation:
         return compress_plan(self.config)
 
     def compress(self, sink) -> None:
-        """Constant-volume compression at Hencky rate ``rate`` down to ``d_final``
-        (see :meth:`compress_plan`)."""
+        """Constant-volume compression down to ``d_final`` at the Hencky rate ``rate`` or
+        the closing speed ``speed`` (``compress.mode``; see :meth:`compress_plan`)."""
         dt, rate, n_steps, events, sample_steps, snaps = self.compress_plan()
+        speed = 0.0
+        if self.config.compress.mode == "speed":
+            rate, speed = 0.0, self.config.compress.speed
         pos = self._enter("compress")
         if not pos.begun:
             self._begin("compress")
             pos.begun = True
         while pos.events < len(events):
             ev = events[pos.events]
-            self._run_to(sink, ev, dt, rate, n_steps)
+            self._run_to(sink, ev, dt, rate, n_steps, speed)
             if ev in sample_steps or ev == n_steps:
                 self._emit(sink)
             if ev in snaps:
@@ -419,7 +460,7 @@ class Simulation:
                 self._safe_point(sink)
         self._next(sink, "final")
 
-    def _run_to(self, sink, target, dt, rate, total) -> None:
+    def _run_to(self, sink, target, dt, rate, total, speed=0.0) -> None:
         """Step the stage on to step ``target`` in chunks of at most MAX_CHUNK steps.
 
         Chunks are counted from the start of the interval, so a run resumed from a
@@ -429,7 +470,7 @@ class Simulation:
         while pos.done < target:
             k = min(target - pos.done, MAX_CHUNK)
             with _memory_fault(self):
-                self.advance(k, dt, rate)
+                self.advance(k, dt, rate, speed)
             pos.done += k
             sink.on_progress(self, pos.done / max(total, 1))
             if pos.done < target:

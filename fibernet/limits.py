@@ -169,7 +169,7 @@ def _cube(x: float) -> float:
 def estimate(config) -> Estimate:
     """Counts, memory and work of ``config`` (a resolved Config), without building."""
     from .build import contact_count, fiber_count, mean_length
-    from .engine import compress_steps, snapshot_plan
+    from .engine import compress_steps, snapshot_plan, time_at
 
     net, m, num = config.network, config.model, config.numerics
     n_mean = mean_length(config)
@@ -179,7 +179,7 @@ def estimate(config) -> Estimate:
     else:  # no such network can be built; the counts only have to say how far off it is
         fibers, slip_links = rods, rods * (n_mean - 1.0) / 2.0
     strands = fibers + 2 * slip_links
-    t_end = -math.log(config.compress.d_final) / (2.0 * config.compress.rate)
+    t_end = time_at(config, config.compress.d_final)
     steps = (config.relax.t_max + t_end + config.hold.t) / num.dt
     snapshots = 2  # relaxed and final
     if steps <= MAX_STEPS:  # else the run is refused and no plan can be made
@@ -374,11 +374,19 @@ def _dt_warnings(config, refuse) -> list[str]:
     """A step longer than a sample spacing cannot place the samples (several fall on
     one step and the d/d0 grid is lost); otherwise dt is judged by the measured errors
     above: the strain per step for the literal reading, dt itself for soft sliding."""
+    from .engine import peak_rate
+
     dt = config.numerics.dt
-    rate = config.compress.rate
+    # at constant closing speed the rate grows as the gap closes: judged at its end
+    rate = peak_rate(config)
+    rname = (
+        "compress.rate"
+        if config.compress.mode == "rate"
+        else "the peak rate compress.speed / (2 d_final box.L)"
+    )
     spacings = [("relax.sample_dt", config.relax.sample_dt)] if config.relax.t_max > 0 else []
     spacings.append(
-        ("compress.sample_dlnd / (2 compress.rate)", config.compress.sample_dlnd / (2.0 * rate))
+        (f"compress.sample_dlnd / (2 {rname})", config.compress.sample_dlnd / (2.0 * rate))
     )
     if config.hold.t > 0:
         spacings.append(("hold.sample_dt", config.hold.sample_dt))
@@ -398,7 +406,7 @@ def _dt_warnings(config, refuse) -> list[str]:
     if strain >= REFUSED_STRAIN_PER_STEP * (1 - 1e-9):
         raise refuse(
             "numerics.dt",
-            f"compress.rate x numerics.dt = {strain:.3g} strain per step is at or above "
+            f"{rname} x numerics.dt = {strain:.3g} strain per step is at or above "
             f"{REFUSED_STRAIN_PER_STEP:g}, where sigma_c is measured 29 % (d/d0 = 0.5) "
             f"to 79 % (0.3) high (docs/model.md); use numerics.dt <= {good:g}",
         )
@@ -423,7 +431,7 @@ def _dt_warnings(config, refuse) -> list[str]:
     if strain > ACCURATE_STRAIN_PER_STEP * (1 + 1e-9):
         return [
             (
-                f"numerics.dt: compress.rate x numerics.dt = {strain:.3g} strain per step is "
+                f"numerics.dt: {rname} x numerics.dt = {strain:.3g} strain per step is "
                 f"above {ACCURATE_STRAIN_PER_STEP:g}, the accurate range: expect sigma_c "
                 f"{_interpolate(LITERAL_ERRORS[0.5], strain)} high at d/d0 = 0.5 and "
                 f"{_interpolate(LITERAL_ERRORS[0.3], strain)} at 0.3"

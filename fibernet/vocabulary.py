@@ -162,6 +162,15 @@ OBSERVABLES: dict[str, Observable] = {
         "(u_j: unit strand vector, r_j: its length), trace 1; a_zz along the press axis",
         "(3, 3)",
     ),
+    "press_force": Observable(
+        FORCE,
+        "force on the mold: sigma_c L_x L_y, the compressive stress over the box cross-section",
+    ),
+    "strain_rate": Observable(
+        RATE,
+        "instantaneous Hencky biaxial strain rate of the box, positive in compression "
+        "(d ln L_x/dt; 0 outside compression)",
+    ),
     "wall_time": Observable(WALL, "wall-clock seconds since the start of the run"),
     "dt": Observable(TIME, "integration time step in use at this sample"),
 }

@@ -87,7 +87,7 @@ def node_step(net, ws, p, dt, aff):
 
 
 @njit(cache=True, nogil=True)
-def run_steps(net, ws, topo, p, edges0, dt, rate, tau0, step0, nsteps, topology_every):
+def run_steps(net, ws, topo, p, edges0, dt, rate, speed, tau0, step0, nsteps, topology_every):
     """Advance up to ``nsteps`` steps of size dt; returns ``(steps_done, status)``.
 
     ``net`` (:class:`~fibernet.kernels.state.NetArrays`), ``ws``
@@ -95,7 +95,10 @@ def run_steps(net, ws, topo, p, edges0, dt, rate, tau0, step0, nsteps, topology_
     and ``topo`` (:class:`~fibernet.kernels.state.TopoScratch`) are read and written;
     ``p`` is :mod:`~fibernet.kernels.params`' array. The box edges ``net.edges`` follow
     ``edges0 * exp(kappa tau)``, ``kappa = rate * (1, 1, -2)``, with
-    ``tau = tau0 + steps * dt`` the time since the stage began. ``step0`` is the
+    ``tau = tau0 + steps * dt`` the time since the stage began; or, with ``speed > 0``
+    (the mold closing at constant speed), ``L_z = L_z0 - speed tau`` and
+    ``L_x = L_x0 sqrt(L_z0 / L_z)`` (likewise y), the affine map of each step being the
+    ratio of the box after it to the box before it. ``step0`` is the
     global step count, which times the topology passes (every ``topology_every``
     steps). Status NEED_CAPACITY means the next topology pass might need more node
     ids or fiber slots than allocated: grow and call again from the returned step.
@@ -113,6 +116,12 @@ def run_steps(net, ws, topo, p, edges0, dt, rate, tau0, step0, nsteps, topology_
     # the state may come from Python (build, restore, growth): columns afresh
     fiber_columns(net.fib_nodes, Z, net.node_fib, ws.fib_col)
     for s in range(nsteps):
+        if speed > 0.0:
+            za = edges0[2] - speed * (tau0 + s * dt)
+            zb = edges0[2] - speed * (tau0 + (s + 1) * dt)
+            aff[2] = zb / za
+            aff[0] = np.sqrt(za / zb)
+            aff[1] = aff[0]
         if (step0 + s) % topology_every == 0:
             zmax = 0
             for f in range(nf):
@@ -126,7 +135,12 @@ def run_steps(net, ws, topo, p, edges0, dt, rate, tau0, step0, nsteps, topology_
         fiber_step(net, p, dt, ws)
         node_step(net, ws, p, dt, aff)
         tau = tau0 + (s + 1) * dt
-        edges[0] = edges0[0] * np.exp(rate * tau)
-        edges[1] = edges0[1] * np.exp(rate * tau)
-        edges[2] = edges0[2] * np.exp(-2.0 * rate * tau)
+        if speed > 0.0:
+            edges[2] = edges0[2] - speed * tau
+            edges[0] = edges0[0] * np.sqrt(edges0[2] / edges[2])
+            edges[1] = edges0[1] * np.sqrt(edges0[2] / edges[2])
+        else:
+            edges[0] = edges0[0] * np.exp(rate * tau)
+            edges[1] = edges0[1] * np.exp(rate * tau)
+            edges[2] = edges0[2] * np.exp(-2.0 * rate * tau)
     return nsteps, OK
