@@ -8,7 +8,9 @@ rate). For each group it prints:
 
 - the effective exponent n of Toll's form sigma_c = K (phi^n - phi0^n), phi/phi0 = d0/d,
   fitted by least squares over the compression samples with 0.3 <= d/d0 <= 0.9 (K by
-  linear least squares at each n, n on a 0.001 grid), and the local exponents
+  linear least squares at each n, n on a 0.001 grid), the exponent of a plain power
+  law sigma_c ~ phi^n over the same range (least-squares slope of ln sigma_c against
+  ln phi), and the local exponents
   d ln sigma_c / d ln phi between d/d0 = 0.9, 0.7, 0.5 and 0.3 (Toll's form has
   local exponent n phi^n / (phi^n - 1), which tends to n as phi grows);
 - sigma_c at d/d0 = 0.9, 0.7, 0.5, 0.3 (interpolated between samples);
@@ -68,7 +70,13 @@ def one_file(path):
     edges = np.asarray(obs["edges"], float)[comp]
     relaxed = res.snapshots[0]
     relaxed_azz = float(affine_a2(relaxed, relaxed.edges)[2, 2])
-    out = {"n": toll_fit(d, sig)[0], "a_zz_relaxed": relaxed_azz}
+    m = (d >= 0.3 - 1e-9) & (d <= 0.9 + 1e-9)
+    out = {
+        "n": toll_fit(d, sig)[0],
+        # the plain power law sigma_c ~ phi^n: the slope of ln sigma_c against ln phi
+        "n_power": float(np.polyfit(np.log(1.0 / d[m]), np.log(sig[m]), 1)[0]),
+        "a_zz_relaxed": relaxed_azz,
+    }
     x = d[::-1]
     s_at = [float(np.interp(g, x, sig[::-1])) for g in D_POINTS]
     for (g1, s1), (g2, s2) in zip(zip(D_POINTS, s_at), zip(D_POINTS[1:], s_at[1:])):
@@ -106,12 +114,15 @@ def main():
     groups = defaultdict(list)
     for path in sorted(glob.glob(os.path.join(args.dir, "*.h5"))):
         name = os.path.basename(path)[:-3]
+        if not api.load(path).complete:
+            print(f"({name}: not complete, left out)")
+            continue
         m = re.match(r"(.+)_s(\d+)$", name)
         groups[m.group(1) if m else name].append(one_file(path))
     slopes = [f"slope_{a}-{b}" for a, b in zip(D_POINTS, D_POINTS[1:])]
-    cols = ["n"] + slopes + [f"sigma_{g}" for g in D_POINTS]
+    cols = ["n", "n_power"] + slopes + [f"sigma_{g}" for g in D_POINTS]
     print(
-        "| run | seeds | Toll n | "
+        "| run | seeds | Toll n | power-law n | "
         + " | ".join(f"local n {c[6:]}" for c in slopes)
         + " | "
         + " | ".join(f"σ_c at {g}" for g in D_POINTS)

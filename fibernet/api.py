@@ -417,9 +417,25 @@ def _count(n: int, word: str) -> str:
     return f"{n} {word}{'' if n == 1 else 's'}"
 
 
+def _charge_text(net) -> str:
+    """The charge where it is not the paper's one (isotropic, one length)."""
+    parts = []
+    orientation = getattr(net, "orientation", "isotropic")
+    if orientation != "isotropic":
+        parts.append(
+            f"orientation = {orientation if isinstance(orientation, str) else list(orientation)}"
+        )
+    if getattr(net, "n_t_file", ""):
+        parts.append(f"lengths from {net.n_t_file}")
+    elif getattr(net, "n_t_dist", "fixed") != "fixed":
+        parts.append(f"{net.n_t_dist} lengths, cv = {net.n_t_cv:g}")
+    return "".join(f", {p}" for p in parts)
+
+
 def _config_line(cfg) -> str:
+    n_t = "n_t from file" if getattr(cfg.network, "n_t_file", "") else f"n_t = {cfg.network.n_t:g}"
     return (
-        f"seed {cfg.seed}; box.L = {cfg.box.L:g}, n_t = {cfg.network.n_t:g}, "
+        f"seed {cfg.seed}; box.L = {cfg.box.L:g}, {n_t}{_charge_text(cfg.network)}, "
         + (
             f"speed = {cfg.compress.speed:g}, "
             if getattr(cfg.compress, "mode", "rate") == "speed"

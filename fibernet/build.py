@@ -83,7 +83,7 @@ def contact_count(config, lengths=None) -> int:
     """N_c = (sum_f n_t[f] - F) / 2 initial contacts, so that the mean strand content is
     n0 (``lengths`` in n0, one per fiber); without them, or for the one fixed length,
     F (<n_t> - 1) / 2."""
-    if lengths is None or (config.network.n_t_dist == "fixed" and not config.network.n_t_file):
+    if lengths is None or fixed_length(config):
         return int(round(fiber_count(config) * (mean_length(config) - 1.0) / 2.0))
     return int(round((float(np.sum(lengths)) - lengths.size) / 2.0))
 
@@ -94,17 +94,19 @@ def fiber_contour(config) -> float:
     return (mean_length(config) * m.n0) * (m.r0 / m.n0)
 
 
-def draw_lengths(config, rng: np.random.Generator, n_rods: int) -> np.ndarray:
-    """Each rod's length (n0), shape (n_rods,): ``network.n_t`` for every rod with the
-    fixed length (nothing drawn from ``rng``), else drawn from ``network.n_t_dist`` or
-    ``network.n_t_file`` (:func:`fibernet.charges.sample_lengths`)."""
+def fixed_length(config) -> bool:
+    """Every fiber of length ``network.n_t``: no distribution, no length file."""
+    return config.network.n_t_dist == "fixed" and not config.network.n_t_file
+
+
+def _sample(config, rng, n: int) -> np.ndarray:
     net = config.network
     try:
         if net.n_t_file:
             values, counts = length_file(config)
             return charges.sample_lengths(
                 rng,
-                n_rods,
+                n,
                 mean_length(config),
                 "file",
                 0.0,
@@ -112,10 +114,38 @@ def draw_lengths(config, rng: np.random.Generator, n_rods: int) -> np.ndarray:
                 minimum=min_length(config),
             )
         return charges.sample_lengths(
-            rng, n_rods, net.n_t, net.n_t_dist, net.n_t_cv, minimum=min_length(config)
+            rng, n, net.n_t, net.n_t_dist, net.n_t_cv, minimum=min_length(config)
         )
     except ValueError as e:
         raise BuildError(one_line(e)) from None
+
+
+def draw_lengths(config, rng: np.random.Generator) -> np.ndarray:
+    """Each fiber's length (n0), shape (F,); F follows from the strand density and the
+    lengths' realised number-average.
+
+    The fixed length draws nothing (F = :func:`fiber_count`). Otherwise F0 =
+    :func:`fiber_count` lengths are drawn from ``network.n_t_dist`` or ``n_t_file``
+    (:func:`fibernet.charges.sample_lengths`), and the count is corrected to the fixed
+    point F = round(rho_s L^3 n0 / <first F drawn>): the draws continue for a larger F,
+    the first F are kept for a smaller one. The redraw of short fibers raises the realised mean
+    above the requested one (and so would a file's sampling noise): the charge then
+    keeps ``network.strand_density`` rather than the nominal fiber count.
+    """
+    n0 = fiber_count(config)
+    if fixed_length(config):
+        return np.full(n0, config.network.n_t)
+    lengths = _sample(config, rng, n0)
+    target = config.network.strand_density * config.box.L**3 * config.model.n0
+    n = n0
+    for _ in range(50):  # a fixed point in a few rounds; a 2-cycle ends at the bound
+        n_new = max(2, int(round(target / lengths[:n].mean())))
+        if n_new == n:
+            break
+        if n_new > lengths.size:
+            lengths = np.concatenate([lengths, _sample(config, rng, n_new - lengths.size)])
+        n = n_new
+    return lengths[:n]
 
 
 def random_rods(rng: np.random.Generator, n_rods: int, edges: np.ndarray, orientation="isotropic"):
@@ -163,8 +193,9 @@ def find_contacts(centers, dirs, length, edges, n_target, gap, reach):
 def build_network(config, rng: np.random.Generator | None = None) -> tuple[Network, BuildInfo]:
     """Random rods and their contacts as a :class:`Network` (seeded by ``config.seed``).
 
-    Draws, in this order: centres, directions, lengths (none for the fixed length, so
-    that runs of one length are those of before lengths could be drawn).
+    Draws, in this order: lengths (none for the fixed length, so that runs of one
+    length are those of before lengths could be drawn: :func:`draw_lengths`), centres,
+    directions.
     """
     if rng is None:
         rng = np.random.default_rng(config.seed)
@@ -172,11 +203,11 @@ def build_network(config, rng: np.random.Generator | None = None) -> tuple[Netwo
     c0 = m.r0 / m.n0
     L = config.box.L
     edges = np.full(3, L)
-    n_rods = fiber_count(config)
+    n_t = draw_lengths(config, rng) * m.n0
+    n_rods = n_t.size
     length = fiber_contour(config)  # the mean contour: cell sizes and the D_c guess
     gap = config.numerics.n_min * m.n0 * c0
     centers, dirs = random_rods(rng, n_rods, edges, config.network.orientation)
-    n_t = draw_lengths(config, rng, n_rods) * m.n0
     n_target = contact_count(config, n_t / m.n0)
     centers, dirs, n_t = spatial_order(centers, dirs, edges, length, n_t)
     contours = n_t * c0

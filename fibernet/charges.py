@@ -495,7 +495,7 @@ def read_length_file(path) -> tuple[np.ndarray, np.ndarray]:
     One length per line (count 1 each), or ``length,count`` rows (a histogram; the
     counts may be non-integer weights, at least one > 0). Fields are separated by a
     comma, or else by white space. Blank lines and lines starting with ``#`` are
-    skipped, and so is a header whose first field is not a number, if it is the
+    skipped, and so is a header whose first field is a word (no digit), if it is the
     first other line. Every problem (missing or unreadable file, a non-numeric field,
     a length <= 0 or not finite, a negative count, all counts 0, 1- and 2-column rows
     mixed, no lengths) raises ValueError with one line naming the file and, where
@@ -518,7 +518,9 @@ def read_length_file(path) -> tuple[np.ndarray, np.ndarray]:
             continue
         fields = [f.strip() for f in line.split(",")] if "," in line else line.split()
         where = f"{name}: line {number}"
-        if first and _number(fields[0]) is None:
+        # a header is words: a first field with a digit in it ("1O", "12,5") is a
+        # mistyped length, reported as such rather than skipped
+        if first and _number(fields[0]) is None and not any(c.isdigit() for c in fields[0]):
             first = False
             continue  # a header
         first = False

@@ -255,8 +255,9 @@ SCHEMA: tuple[Field, ...] = (
         0.0,
         "-",
         "Coefficient of variation (std/mean) of the fiber length for `n_t_dist` "
-        '`"weibull"` or `"lognormal"`.',
-        _NONNEG,
+        '`"weibull"` or `"lognormal"`; at most 3 (measured LFT charges lie near 0.3 to 1.5; '
+        "beyond 3 the longest fibers of even a small charge are hundreds of boxes long).",
+        Range(0, 3),
     ),
     Field(
         "network.n_t_file",
@@ -578,12 +579,17 @@ def _check_end_window(v: Mapping[str, Any]) -> str | None:
 
 def _check_orientation(v: Mapping[str, Any]) -> str | None:
     a = v["network.orientation"]
-    if isinstance(a, str) or abs(sum(a) - 1.0) <= 1e-9:
+    if isinstance(a, str):
         return None
-    return (
-        f"expected a diagonal orientation tensor [a_xx, a_yy, a_zz] of trace 1, got "
-        f"trace {sum(a)!r}"
-    )
+    if abs(sum(a) - 1.0) > 1e-9:
+        return (
+            f"expected a diagonal orientation tensor [a_xx, a_yy, a_zz] of trace 1 (to 1e-9), "
+            f"got trace {sum(a)!r}"
+        )
+    if sum(x == 0.0 for x in a) >= 2:
+        # every rod along one axis: parallel rods never cross, no network can be built
+        return f"expected at most one zero component (rods all along one axis never cross), got {list(a)}"
+    return None
 
 
 def _check_material(v: Mapping[str, Any]) -> str | None:
@@ -1175,29 +1181,34 @@ def load_config(path: str | os.PathLike | None, overrides: Sequence[str] = ()) -
         base = key.split("[", 1)[0]
         return f"--set {key}" if base in set_keys else key
 
-    cfg = _build(raw, source, label)
-    if cfg.network.n_t_file:
-        cfg = _with_length_file(cfg, path, source, label("network.n_t_file"))
-    return cfg
+    _resolve_length_file(raw, path, source, "network.n_t_file" in set_keys, label)
+    return _build(raw, source, label)
 
 
-def _with_length_file(cfg: Config, path, source: str, key: str) -> Config:
-    """``cfg`` with ``network.n_t_file`` made absolute (relative names are taken from the
-    config file's directory, or the working directory without one), once the file
-    has been read: a missing or malformed file is a ``ConfigError`` naming the key."""
+def _resolve_length_file(raw: dict, path, source: str, from_set: bool, label) -> None:
+    """Make ``network.n_t_file`` in ``raw`` absolute and check that it reads, before the
+    config is validated (so that every later message names the config's own source).
+
+    A name in the config file is taken relative to that file's directory; one given
+    with ``--set`` (or without a config file) relative to the working directory. A
+    missing or malformed file is a ``ConfigError`` naming the key.
+    """
+    net = raw.get("network")
+    name = net.get("n_t_file") if isinstance(net, dict) else None
+    if not isinstance(name, str) or not name:
+        return  # absent, or not a string: the validator says what was expected
     from .charges import read_length_file
 
-    name = os.path.expanduser(cfg.network.n_t_file)
+    name = os.path.expanduser(name)
     if not os.path.isabs(name):
-        base = (
-            os.path.dirname(os.path.abspath(os.fspath(path))) if path is not None else os.getcwd()
-        )
+        in_file = path is not None and not from_set
+        base = os.path.dirname(os.path.abspath(os.fspath(path))) if in_file else os.getcwd()
         name = os.path.join(base, name)
     try:
         read_length_file(name)
     except ValueError as e:
-        raise ConfigError(source, key, str(e)) from None
-    return cfg.replace(**{"network.n_t_file": os.path.normpath(name)})
+        raise ConfigError(source, label("network.n_t_file"), str(e)) from None
+    net["n_t_file"] = os.path.normpath(name)
 
 
 # --------------------------------------------------------------------------

@@ -59,8 +59,11 @@ def test_each_fiber_keeps_its_own_length_at_all_times(tmp_path):
         network={"n_t": 6.0, "n_t_dist": "weibull", "n_t_cv": 0.5},
         output={"snapshots": [0.8, 0.6]},
     )
-    lengths = draw_lengths(cfg, np.random.default_rng(1), 4000)
+    lengths = draw_lengths(cfg, np.random.default_rng(1))
     assert lengths.min() >= min_length(cfg)
+    # the count follows the realised mean: the charge keeps its strand density
+    want = cfg.network.strand_density * cfg.box.L**3 * cfg.model.n0
+    assert abs(lengths.size * lengths.mean() - want) <= lengths.mean()
     net, info = build_network(cfg)
     assert info.lengths["cv"] > 0.3 and info.lengths["min"] >= min_length(cfg)
     runner.run(cfg, tmp_path / "w.h5")
@@ -135,6 +138,11 @@ def test_the_fiber_count_follows_the_file_mean(tmp_path):
     cfg = load_config(toml)
     assert cfg.network.n_t_file == str(path)  # relative to the config file, made absolute
     assert fiber_count(cfg) == fiber_count(small_config(network__n_t=6.0))
+    # relative to the working directory when given with --set
+    from fibernet.config import ConfigError
+
+    with pytest.raises(ConfigError, match="--set network.n_t_file"):
+        load_config(toml, ["network.n_t_file=lengths.csv"])  # cwd is not tmp_path
 
 
 def test_defaults_draw_the_paper_charge():
