@@ -18,6 +18,7 @@ is the self-consistent limit of the re-tuning.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -217,6 +218,10 @@ def build_network(config, rng: np.random.Generator | None = None) -> tuple[Netwo
     pairs, arcs, D_c = find_contacts(centers, dirs, contours, edges, n_target, gap, 1.5 * guess)
     net = assemble(centers, dirs, contours, edges, pairs, arcs, n_t, c0)
     stats = charges.length_stats(n_t / m.n0)
+    if config.network.n_t_file:
+        # the file's content, so that a result can be told from one of an edited file
+        with open(config.network.n_t_file, "rb") as fh:
+            stats["file_sha256"] = hashlib.sha256(fh.read()).hexdigest()
     a2 = charges.rod_orientation(dirs, n_t)
     return net, BuildInfo(n_rods, n_target, D_c, stats, a2.tolist())
 

@@ -25,7 +25,9 @@ def compression(res):
 @pytest.fixture(scope="module")
 def speed_run(tmp_path_factory):
     d = tmp_path_factory.mktemp("speed")
-    cfg = small_config(compress={"mode": "speed", "speed": 0.6, "d_final": 0.5, "sample_dlnd": 0.05})
+    cfg = small_config(
+        compress={"mode": "speed", "speed": 0.6, "d_final": 0.5, "sample_dlnd": 0.05}
+    )
     runner.run(cfg, d / "s.h5")
     return cfg, api.load(d / "s.h5")
 
