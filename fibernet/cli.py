@@ -426,6 +426,8 @@ def sweep():
     Examples:
       fibernet sweep length configs/paper-fig2.toml --values 3,5,10,20 --jobs 4
       fibernet sweep rate configs/paper-fig3.toml --values 1e-3,3e-3,1e-2,3e-2,1e-1
+      fibernet sweep speed configs/paper.toml --values 0.032,0.1,0.32,1
+      fibernet sweep param model.F_y_slide configs/paper.toml --values 1e-3,1e-2,0.1
       fibernet sweep length base.toml --values 3,5,10,20 --count      # size a SLURM array
       fibernet sweep length base.toml --values 3,5,10,20 --task-id 2  # one point of it
       fibernet sweep summarize paper-fig2-length
@@ -510,15 +512,16 @@ def _echo_err(text):
     click.echo(text, err=True)
 
 
-def _report_problems(problems, total):
+def _report_problems(problems, total, unfinished=0, what="points"):
+    """The points left out of a summary; ``unfinished``: runs of a folder without
+    sweep.json that were left out before its plan was made (named already)."""
     for p, why in problems:
         click.echo(
             f"fibernet: sweep: point {p.index} ({p.label}) left out of the summary: {why}", err=True
         )
-    if problems:
-        click.echo(
-            f"fibernet: sweep: summary covers {total - len(problems)} of {total} points", err=True
-        )
+    missing = len(problems) + unfinished
+    if missing:
+        click.echo(f"fibernet: sweep: summary covers {total - missing} of {total} {what}", err=True)
 
 
 def _sweep(
@@ -648,16 +651,19 @@ def _sweep(
         sys.exit(1)
 
 
-def _write_summary(sw, plan, out_dir, echo, report=True):
-    """Summary of the finished points; exit 1 when some are missing (unless already failing)."""
+def _write_summary(sw, plan, out_dir, echo, report=True, unfinished=None):
+    """Summary of the finished points; exit 1 when some are missing (unless already failing).
+    ``unfinished``: for a folder of runs without sweep.json, its runs left out before
+    its plan was made (None for a sweep)."""
     try:
         paths, problems = sw.summarize(plan, out_dir)
     except OSError as e:
         raise UserError(f"cannot write the summary in {out_dir} ({one_line(e)})") from None
     if echo:
         echo(f"summary: {', '.join(paths)}")
-    if report and problems:
-        _report_problems(problems, len(plan))
+    if report and (problems or unfinished):
+        what = "points" if unfinished is None else "runs"
+        _report_problems(problems, len(plan) + (unfinished or 0), unfinished or 0, what)
         sys.exit(1)
 
 
@@ -687,7 +693,8 @@ def sweep_rate(**kw):
 
     Each value runs as `fibernet run` would with --set compress.rate=VALUE and its
     own seed (derived from BASE's seed), into OUT/rate-VALUE.h5 (e.g. rate-1e-02.h5).
-    Finished points are skipped, so rerunning a killed sweep completes it.
+    Finished points are skipped, so rerunning a killed sweep completes it. The
+    summary adds power_law.csv, the index m of sigma_c ~ rate^m at each d/d0.
 
     \b
     Examples:
@@ -695,6 +702,51 @@ def sweep_rate(**kw):
       fibernet sweep rate configs/paper-fig3.toml --values 1e-3,1e-2,1e-1 --list
     """
     _sweep("compress.rate", "rate", **kw)
+
+
+@sweep.command("speed")
+@_sweep_options
+def sweep_speed(**kw):
+    """Sweep the closing speed compress.speed of a constant-speed press.
+
+    Every point sets compress.mode = "speed" (the mold closes as L_z = L_z0 - speed t,
+    speed in r0 per time unit), whatever BASE's mode: a base in rate mode is pressed
+    at constant speed here, one already in speed mode is fine. Each value runs as
+    `fibernet run` would with --set compress.mode=speed --set compress.speed=VALUE
+    and its own seed, into OUT/speed-VALUE.h5 (e.g. speed-3.2e-01.h5). The summary
+    adds power_law.csv, the index m of sigma_c ~ speed^m at each d/d0 (docs/batch.md).
+
+    \b
+    Examples:
+      fibernet sweep speed configs/paper.toml --values 0.032,0.1,0.32,1
+      fibernet sweep speed configs/paper.toml --values 0.1,0.32,1 --replicas 3 --jobs 4
+    """
+    _sweep("compress.speed", "speed", **kw)
+
+
+@sweep.command("param")
+@click.argument("key")
+@_sweep_options
+def sweep_param(key, **kw):
+    """Sweep any numeric config KEY (float or integer), e.g. model.F_y_slide.
+
+    Each value runs as `fibernet run` would with --set KEY=VALUE and its own seed,
+    into OUT/NAME-VALUE.h5, NAME being KEY's last part (F_y_slide-0.001.h5). Keys
+    that do not change results (numerics.threads, output cadences, [material]) and
+    the seed (use --replicas) cannot be swept; param compress.speed is sweep speed.
+
+    \b
+    Examples:
+      fibernet sweep param model.F_y_slide configs/paper.toml --values 1e-3,1e-2,0.1
+      fibernet sweep param network.strand_density base.toml --values 5,10,20 --jobs 3
+    """
+    from . import sweep as sw
+
+    try:
+        sw.sweepable(key)
+    except sw.SweepError as e:
+        raise UserError(str(e)) from None
+    _sweep(key, sw.short_name(key), **kw)
 
 
 @sweep.command("summarize")
@@ -706,17 +758,39 @@ def sweep_summarize(directory, quiet):
     For a sweep run as a job array: run this once all tasks have ended. Exit code 1
     when some points are not finished (they are named; the summary covers the rest).
 
+    A directory without sweep.json (runs made by hand) is summarized from its
+    finished fibernet files: the swept key is the one config key in which they
+    differ (seeds apart); runs that differ in nothing else are replicas of one
+    config; runs that differ in several keys are refused (docs/batch.md).
+
     \b
-    Example:
+    Examples:
       fibernet sweep summarize paper-fig2-length
+      fibernet sweep summarize my-runs
     """
     from . import sweep as sw
 
+    echo = None if quiet else _echo_err
+    skipped, unfinished = [], None
     try:
-        plan = sw.plan_from_directory(directory)
+        if os.path.isdir(directory) and not os.path.exists(os.path.join(directory, sw.MANIFEST)):
+            plan, skipped = sw.plan_from_runs(directory)
+            unfinished = sum(is_run for *_, is_run in skipped)
+            p0 = plan[0]
+            if echo:
+                what = (
+                    f"differing in {p0.parameter}"
+                    if p0.parameter != sw.SEED
+                    else "differing only in their seeds (replicas of one config)"
+                )
+                echo(f"{directory}: no {sw.MANIFEST}; {len(plan)} finished runs {what}")
+        else:
+            plan = sw.plan_from_directory(directory)
     except sw.SweepError as e:
         raise UserError(str(e)) from None
-    _write_summary(sw, plan, directory, None if quiet else _echo_err)
+    for path, why, _ in skipped:
+        click.echo(f"fibernet: sweep: {path} left out of the summary: {why}", err=True)
+    _write_summary(sw, plan, directory, echo, unfinished=unfinished)
 
 
 # --------------------------------------------------------------------------
@@ -806,17 +880,40 @@ def inspect_command(file):
     show_default=True,
     help="sigma_c in the model's units, or in MPa through each file's [material] (docs/units.md).",
 )
-def plot_command(inputs, out, quantity, van_wyk, toll, units):
+@click.option(
+    "--power-law",
+    "power_law",
+    is_flag=True,
+    help="Plot the index m of sigma_c ~ value^m against d/d0 (least-squares slope over the "
+    "swept values, error bars its standard error; local indices as thin lines) from the "
+    "sweep directory's power_law.csv, or its summary.",
+)
+@click.option(
+    "--versus",
+    metavar="KEY",
+    help="Plot sigma_c against the swept value (rate, speed, length, or the swept key) at "
+    "the d/d0 of --at, on log-log axes, from the sweep directory's summary.",
+)
+@click.option(
+    "--at",
+    metavar="D1,D2,...",
+    help="d/d0 values for --versus, each on the summary's grid (default: those of "
+    "0.8,0.5,0.3 that are on it).",
+)
+def plot_command(inputs, out, quantity, van_wyk, toll, units, power_law, versus, at):
     """Plot QUANTITY against d/d0 during compression, one curve per file.
 
     INPUTS are output files or sweep directories (all points of a directory, in
     sweep order). Curves are labelled with the swept value where the files differ
-    in n_t or rate, else with the file name. Needs pip install 'fibernet[plot]'.
+    in n_t, rate or speed, else with the file name. With --power-law or --versus,
+    INPUTS is one summarized sweep directory. Needs pip install 'fibernet[plot]'.
 
     \b
     Examples:
       fibernet plot paper-fig2-length -o fig2.png --van-wyk
       fibernet plot paper-fig3-rate --quantity Z -o fig3-Z.pdf
+      fibernet plot paper-fig3-rate --power-law -o fig3-m.png
+      fibernet plot paper-speed --versus speed --at 0.8,0.5,0.3
       fibernet plot gmt.h5 --units physical --toll -o gmt.png
       fibernet plot gmt.h5 --quantity a_zz -o gmt-azz.png
       fibernet plot a.h5 b.h5 -o ab.svg
@@ -825,11 +922,38 @@ def plot_command(inputs, out, quantity, van_wyk, toll, units):
     from .plot import PlotError
     from .plot import plot as make_plot
 
+    summary = "--power-law" if power_law else "--versus" if versus is not None else None
+    if power_law and versus is not None:
+        raise UserError("--power-law and --versus exclude each other")
+    if at is not None and versus is None:
+        raise UserError("--at applies to --versus only")
+    if summary and (len(inputs) != 1 or not os.path.isdir(inputs[0])):
+        raise UserError(f"{summary} takes one sweep directory, got {' '.join(inputs)}")
+    if summary and (van_wyk or toll or quantity != "sigma_c" or units != "reduced"):
+        raise UserError(
+            f"{summary}: --quantity, --van-wyk, --toll and --units apply to curves against d/d0"
+        )
     if out is None:
         where = inputs[0] if len(inputs) == 1 and os.path.isdir(inputs[0]) else ""
-        out = os.path.join(where, f"{quantity}.png")
+        name = (
+            "power_law"
+            if power_law
+            else f"sigma_c-vs-{versus.rpartition('.')[2]}"
+            if summary
+            else quantity
+        )
+        out = os.path.join(where, f"{name}.png")
     try:
-        make_plot(list(inputs), out, quantity=quantity, van_wyk=van_wyk, toll=toll, units=units)
+        if power_law:
+            from .plot import plot_power_law
+
+            plot_power_law(inputs[0], out)
+        elif summary:
+            from .plot import parse_at, plot_versus
+
+            plot_versus(inputs[0], out, versus, None if at is None else parse_at(at))
+        else:
+            make_plot(list(inputs), out, quantity=quantity, van_wyk=van_wyk, toll=toll, units=units)
     except (PlotError, OutputError) as e:
         raise UserError(str(e)) from None
     except OSError as e:

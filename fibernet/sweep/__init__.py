@@ -1,4 +1,5 @@
-"""Parameter sweeps over fiber length or press rate: plan, execute, summarize.
+"""Parameter sweeps over fiber length, press rate or speed, or any numeric key:
+plan, execute, summarize.
 
 A sweep is a plan of :class:`Point` s, each a complete config (the base config with
 the swept key and the seed changed) and the file it writes. Every executor (in
@@ -13,14 +14,16 @@ directory alone) and the summary (``summary.csv``, ``summary_stats.csv``,
 
 The package has three parts, each name below re-exported here (``sweep.make_plan``):
 
-* :mod:`.plans`: the plan (:class:`Point`, :func:`make_plan`, seeds, file names,
-  :func:`check_plan`), ``sweep.json`` (:func:`write_manifest`,
-  :func:`plan_from_directory`), the state of a point's file (:func:`point_status`)
-  and :class:`SweepError`, the one error of the package.
+* :mod:`.plans`: the plan (:class:`Point`, :func:`make_plan`, which keys can be
+  swept (:func:`sweepable`), seeds, file names, :func:`check_plan`), ``sweep.json``
+  (:func:`write_manifest`, :func:`plan_from_directory`), the plan of a folder of
+  runs made by hand (:func:`plan_from_runs`), the state of a point's file
+  (:func:`point_status`) and :class:`SweepError`, the one error of the package.
 * :mod:`.executors`: running points (:func:`execute`, serially, in a process pool or
   on Dask, chosen by :func:`choose_executor`); :func:`run_point` is what each runs.
 * :mod:`.summaries`: the finished points on one d/d0 grid (:func:`summarize`,
-  :func:`collect`, :func:`stats`) and the summary files.
+  :func:`collect`, :func:`stats`), the power law sigma_c ~ value^m of a rate or
+  speed sweep (:func:`power_law`) and the summary files (written and read back).
 """
 
 from __future__ import annotations
@@ -34,8 +37,11 @@ from .executors import (
     threads_per_job,
 )
 from .plans import (
+    EXPONENT_FORM,
+    IMPLIED,
     MANIFEST,
     PARAMETERS,
+    SEED,
     SHORT_NAMES,
     Point,
     SweepError,
@@ -45,14 +51,20 @@ from .plans import (
     make_plan,
     parse_values,
     plan_from_directory,
+    plan_from_runs,
     point_filename,
     point_status,
     read_manifest,
+    short_name,
+    sweepable,
     write_manifest,
 )
 from .summaries import (
     GRID_STEP,
     POINT_COLUMNS,
+    POWER_LAW_COLUMNS,
+    POWER_LAW_CSV,
+    POWER_LAW_PARAMETERS,
     STATS_COLUMNS,
     STATS_CSV,
     SUMMARY_CSV,
@@ -61,6 +73,9 @@ from .summaries import (
     collect,
     file_rows,
     grid,
+    power_law,
+    read_power_law,
+    read_summary,
     stats,
     summarize,
     write_summary,
@@ -70,11 +85,16 @@ __all__ = [
     # plans
     "PARAMETERS",
     "SHORT_NAMES",
+    "EXPONENT_FORM",
+    "IMPLIED",
+    "SEED",
     "MANIFEST",
     "SweepError",
     "Point",
     "parse_values",
     "format_value",
+    "short_name",
+    "sweepable",
     "point_filename",
     "derive_seed",
     "make_plan",
@@ -82,6 +102,7 @@ __all__ = [
     "write_manifest",
     "read_manifest",
     "plan_from_directory",
+    "plan_from_runs",
     "point_status",
     # executors
     "run_point",
@@ -94,14 +115,20 @@ __all__ = [
     "SUMMARY_CSV",
     "STATS_CSV",
     "SUMMARY_H5",
+    "POWER_LAW_CSV",
     "SUMMARY_OBSERVABLES",
     "POINT_COLUMNS",
     "STATS_COLUMNS",
+    "POWER_LAW_COLUMNS",
+    "POWER_LAW_PARAMETERS",
     "GRID_STEP",
     "grid",
     "file_rows",
     "collect",
     "stats",
+    "power_law",
     "write_summary",
     "summarize",
+    "read_summary",
+    "read_power_law",
 ]

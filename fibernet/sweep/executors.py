@@ -18,7 +18,7 @@ from .. import ownership, runner
 from ..checkpoint import ResumeError
 from ..config import Config
 from ..errors import one_line
-from .plans import SHORT_NAMES, Point, SweepError, point_status
+from .plans import Point, SweepError, point_status, short_name
 
 _DASK_HINT = "install it with: pip install 'fibernet[dask]'"
 
@@ -431,7 +431,7 @@ def _execute_dask(todo, jobs, scheduler, force, command, log, record) -> None:
                 threads=threads,
                 command=command,
                 pure=False,
-                key=f"fibernet-{SHORT_NAMES[p.parameter]}-{p.index}-{token}",
+                key=f"fibernet-{short_name(p.parameter)}-{p.index}-{token}",
             )
             futures[fut] = p
             # the scheduler decides when it starts

@@ -3,12 +3,18 @@
 A plan is a list of :class:`Point` s, each a complete config (the base config with
 the swept key and the seed changed) and the file it writes. The plan is recorded in
 the directory's ``sweep.json`` (:func:`write_manifest`) so that it can be rebuilt
-from the directory alone (:func:`plan_from_directory`); :func:`point_status` says
-whether a point's file is missing, unfinished, finished, or another config's.
+from the directory alone (:func:`plan_from_directory`); a folder of runs made by
+hand, without one, gives the plan its files would have had (:func:`plan_from_runs`).
+:func:`point_status` says whether a point's file is missing, unfinished, finished,
+or another config's.
+
+Any numeric key that changes results can be swept (:func:`sweepable`); ``length``,
+``rate`` and ``speed`` are the named sweeps of :data:`PARAMETERS`.
 """
 
 from __future__ import annotations
 
+import glob
 import json
 import math
 import os
@@ -20,12 +26,30 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import __version__
-from ..config import Config, ConfigError
+from ..config import FIELDS, FLOAT, INT, OPT_FLOAT, SCHEMA, Config, ConfigError, _unknown_dotted
 from ..errors import one_line
-from ..output import is_complete, read
+from ..output import OutputError, is_complete, read
 
-PARAMETERS = {"length": "network.n_t", "rate": "compress.rate"}
-SHORT_NAMES = {"network.n_t": "n_t", "compress.rate": "rate"}
+
+def short_name(key: str) -> str:
+    """The key's last part (``"network.n_t"`` -> ``"n_t"``): file names and labels."""
+    return key.rpartition(".")[2]
+
+
+# the named sweeps (`fibernet sweep length|rate|speed`); `sweep param KEY` takes any
+# key that sweepable() accepts
+PARAMETERS = {"length": "network.n_t", "rate": "compress.rate", "speed": "compress.speed"}
+SHORT_NAMES = {key: short_name(key) for key in PARAMETERS.values()}
+# press rates and speeds are swept over decades: their values are written in
+# exponent form (rate-1e-02.h5), every other key's as the shortest repr (n_t-10.h5)
+EXPONENT_FORM = ("compress.rate", "compress.speed")
+# keys a point sets along with the swept one: compress.speed is the press's only
+# in speed mode, so a speed sweep presses at constant speed whatever its base says
+IMPLIED = {"compress.speed": {"compress.mode": "speed"}}
+NUMERIC_KINDS = (FLOAT, INT, OPT_FLOAT)
+# the "parameter" of a folder of runs that differ in nothing but their seeds
+# (plan_from_runs): one group of replicas, value NaN
+SEED = "seed"
 
 MANIFEST = "sweep.json"
 
@@ -48,7 +72,9 @@ class Point:
 
     @property
     def label(self) -> str:
-        text = f"{SHORT_NAMES[self.parameter]} = {format_value(self.parameter, self.value)}"
+        if math.isnan(self.value):  # a folder of replicas of one config (plan_from_runs)
+            return f"seed = {self.seed}"
+        text = f"{short_name(self.parameter)} = {format_value(self.parameter, self.value)}"
         if os.path.basename(self.path).endswith(f"_r{self.replica}.h5"):
             text += f" replica {self.replica}"
         return text
@@ -78,11 +104,12 @@ def parse_values(text: str) -> list[float]:
 def format_value(parameter: str, value: float) -> str:
     """Shortest text that reads back as exactly ``value``: ``10``, ``2.5``, ``1e-02``.
 
-    Rates take exponent form with as few digits as round-tripping needs, so
-    distinct values always get distinct names, whatever else is in the sweep.
+    Rates and speeds (:data:`EXPONENT_FORM`) take exponent form with as few digits as
+    round-tripping needs, so distinct values always get distinct names, whatever
+    else is in the sweep.
     """
     value = float(value)
-    if parameter == "compress.rate":
+    if parameter in EXPONENT_FORM:
         for digits in range(17):
             text = f"{value:.{digits}e}"
             if float(text) == value:
@@ -92,7 +119,9 @@ def format_value(parameter: str, value: float) -> str:
 
 
 def point_filename(parameter: str, value: float, replica: int = 0, replicas: int = 1) -> str:
-    stem = f"{SHORT_NAMES[parameter]}-{format_value(parameter, value)}"
+    """``n_t-10.h5``, ``rate-1e-02.h5``, ``F_y_slide-0.001_r1.h5``: the key's last part
+    (two keys sharing it never meet in one sweep directory) and the value."""
+    stem = f"{short_name(parameter)}-{format_value(parameter, value)}"
     return f"{stem}_r{replica}.h5" if replicas > 1 else f"{stem}.h5"
 
 
@@ -114,27 +143,77 @@ def derive_seed(base_seed: int, parameter: str, value: float, replica: int) -> i
     return int(np.random.SeedSequence(entropy).generate_state(1, np.uint32)[0])
 
 
-def make_plan(base: Config, parameter: str, values, out_dir: str, replicas: int = 1) -> list[Point]:
-    """Points in order: values as given, replicas of each value together."""
-    if parameter not in SHORT_NAMES:
-        raise SweepError(f"cannot sweep {parameter}; known: {', '.join(SHORT_NAMES)}")
-    if replicas < 1:
-        raise SweepError(f"--replicas: expected at least 1, got {replicas}")
+def _numeric_problem(key: str) -> str | None:
+    """Why ``key`` cannot be a sweep's parameter, or None: it must be a known, numeric
+    key that changes results and is not the seed (each point derives its own)."""
+    if key not in FIELDS:
+        return _unknown_dotted(key)
+    f = FIELDS[key]
+    if key == SEED:
+        return "each point's seed is derived from it; use --replicas for runs that differ in seed"
+    if f.kind not in NUMERIC_KINDS:
+        return f"it takes a {f.type_text}, not a number (sweeps take float or integer keys)"
+    if f.neutral:
+        # Field.neutral: every value would compute the same run, bit for bit
+        return "it does not change results (every point would compute the same run)"
+    return None
+
+
+def sweepable(key: str) -> str:
+    """``key`` if a sweep can vary it, else :class:`SweepError` naming it (one line)."""
+    problem = _numeric_problem(key)
+    if problem:
+        raise SweepError(f"cannot sweep {key}: {problem}")
+    return key
+
+
+def _check_base(base: Config, parameter: str) -> None:
+    """Refuse a base config in which ``parameter`` changes nothing."""
     if parameter == "network.n_t" and base.network.n_t_file:
         # the lengths are the file's: every point would be the same charge
         raise SweepError(
             f"sweep length: the base config takes its lengths from network.n_t_file "
             f"({base.network.n_t_file}), which network.n_t does not change"
         )
+    if parameter == "compress.rate" and base.compress.mode != "rate":
+        # a constant-speed press ignores compress.rate: every point the same run
+        raise SweepError(
+            f"cannot sweep compress.rate: the base config presses at constant speed "
+            f'(compress.mode = "{base.compress.mode}"), which compress.rate does not change; '
+            f"sweep speed, or --set compress.mode=rate"
+        )
+
+
+def _point_value(parameter: str, v: float):
+    """The value as the config takes it: an integer key's as an int."""
+    if FIELDS[parameter].kind == INT:
+        if not float(v).is_integer():
+            raise SweepError(f"{parameter} = {v!r}: expected an integer")
+        return int(v)
+    return v
+
+
+def make_plan(base: Config, parameter: str, values, out_dir: str, replicas: int = 1) -> list[Point]:
+    """Points in order: values as given, replicas of each value together.
+
+    Each point is ``base`` with ``parameter`` set to the value, its seed from
+    :func:`derive_seed`, and the keys :data:`IMPLIED` by the parameter.
+    """
+    sweepable(parameter)
+    if replicas < 1:
+        raise SweepError(f"--replicas: expected at least 1, got {replicas}")
+    _check_base(base, parameter)
     values = [float(v) for v in values]
     if len(set(values)) != len(values):
         raise SweepError("the same value is given twice")
+    implied = IMPLIED.get(parameter, {})
     points: list[Point] = []
     for v in values:
+        given = _point_value(parameter, v)
         for r in range(replicas):
             seed = derive_seed(base.seed, parameter, v, r)
             try:
-                cfg = base.replace(**{parameter: v, "seed": seed})
+                cfg = base.replace(**{**implied, parameter: given, "seed": seed})
             except ConfigError as e:
                 raise SweepError(
                     f"{parameter} = {format_value(parameter, v)}: {e.message}"
@@ -161,7 +240,7 @@ def check_plan(plan: list[Point]) -> list[str]:
             notes = limits.check(p.config)
         except limits.LimitError as e:
             raise SweepError(f"point {p.index} ({p.label}): {e.key}: {e.message}") from None
-        value = f"{SHORT_NAMES[p.parameter]} = {format_value(p.parameter, p.value)}"
+        value = f"{short_name(p.parameter)} = {format_value(p.parameter, p.value)}"
         if value not in values:
             values.append(value)
         for note in notes:
@@ -230,6 +309,88 @@ def plan_from_directory(out_dir: str) -> list[Point]:
     except (KeyError, TypeError, ValueError, ConfigError) as e:
         raise SweepError(f"{path}: damaged sweep manifest ({one_line(e, typed=True)})") from None
     return plan
+
+
+def plan_from_runs(directory: str) -> tuple[list[Point], list[tuple[str, str, bool]]]:
+    """The plan of a folder of runs made by hand (no ``sweep.json``): (points, skipped).
+
+    Every complete fibernet file ``*.h5`` of ``directory`` (``summary.h5`` apart) is a
+    point. The parameter is the one config key in which the runs differ, their seeds
+    and the keys that do not change results (:meth:`Config.changes`) apart; a
+    defaulted key that only follows it (``model.F_y_slide`` = ``model.F_y``) does not
+    count. Points are ordered by value, then file name; the files of one value are
+    its replicas 0, 1, ... Runs that differ in nothing but their seeds are replicas
+    of one config: parameter :data:`SEED`, value NaN. Runs that differ in several
+    keys are refused (:class:`SweepError`): a summary's rows have one swept value.
+
+    ``skipped``: (path, why, is_run) for the files left out; ``is_run`` is True for a
+    fibernet run that is not finished or cannot be read back (the summary then does
+    not cover it), False for files that are not fibernet output.
+    """
+    from .summaries import SUMMARY_H5  # summaries imports this module
+
+    if os.path.isfile(directory):
+        raise SweepError(f"{directory} is a file, not a sweep directory")
+    if not os.path.isdir(directory):
+        raise SweepError(f"{directory}: no such directory")
+    runs: list[tuple[str, Config, int]] = []
+    skipped: list[tuple[str, str, bool]] = []
+    for path in sorted(glob.glob(os.path.join(directory, "*.h5"))):
+        if os.path.basename(path) == SUMMARY_H5:
+            continue
+        try:
+            data = read(path)
+        except OutputError as e:
+            why = str(e).removeprefix(f"{path}: ")
+            skipped.append((path, f"not a fibernet run ({why})", False))
+            continue
+        if not data["complete"] or not is_complete(path):
+            skipped.append((path, "file incomplete", True))
+            continue
+        try:
+            runs.append((path, Config.from_toml(data["config_toml"], path), int(data["seed"])))
+        except Exception as e:  # ConfigError, or a TOML error of a damaged file
+            skipped.append((path, f"unreadable stored config ({one_line(e)})", True))
+    if not runs:
+        unfinished = sum(is_run for _, _, is_run in skipped)
+        raise SweepError(
+            f"{directory}: not a sweep directory (no {MANIFEST}) and no finished fibernet "
+            f"runs in it" + (f" ({unfinished} unfinished)" if unfinished else "")
+        )
+    configs = [c for _, c, _ in runs]
+    differ = {k for c in configs[1:] for k in configs[0].changes(c)} - {SEED}
+    # a key equal to the one it defaults from in every run follows it (a chain:
+    # model.F_y -> F_y_slide -> F_y_end); the first key of the chain is the parameter
+    follows = {
+        k
+        for k in differ
+        if FIELDS[k].default_from in differ
+        and all(c.get(k) == c.get(FIELDS[k].default_from) for c in configs)
+    }
+    keys = [f.key for f in SCHEMA if f.key in differ - follows]  # schema order
+    if len(keys) > 1:
+        raise SweepError(
+            f"{directory}: the runs differ in {len(keys)} config keys ({', '.join(keys)}); "
+            f"a summary takes runs that differ in one key (and their seeds): put each "
+            f"series in its own directory"
+        )
+    if keys and _numeric_problem(keys[0]):
+        raise SweepError(f"{directory}: the runs differ in {keys[0]}; {_numeric_problem(keys[0])}")
+    if keys and any(c.get(keys[0]) is None for c in configs):
+        raise SweepError(f"{directory}: the runs differ in {keys[0]}, which some leave unset")
+    parameter = keys[0] if keys else SEED
+
+    def group(cfg: Config) -> float:  # replicas of one config: one group, no value
+        return float(cfg.get(parameter)) if keys else 0.0
+
+    runs.sort(key=lambda run: (group(run[1]), os.path.basename(run[0])))
+    points: list[Point] = []
+    replicas: dict[float, int] = {}
+    for path, cfg, seed in runs:
+        g = group(cfg)
+        r = replicas[g] = replicas.get(g, -1) + 1
+        points.append(Point(len(points), parameter, g if keys else math.nan, r, seed, cfg, path))
+    return points, skipped
 
 
 def point_status(config: Config, path: str) -> tuple[str, str]:

@@ -3,14 +3,17 @@
 :func:`summarize` reads every complete point file of a plan and writes
 ``summary.csv`` (one row per point and grid value, plus each run's last sample),
 ``summary_stats.csv`` (mean and spread over replicas) and ``summary.h5`` (both
-tables, each column with its unit and description). The formats are described
-in ``docs/batch.md``.
+tables, each column with its unit and description); for a rate or speed sweep
+also ``power_law.csv`` (:func:`power_law`: the index m of sigma_c ~ value^m at
+each d/d0). The formats are described in ``docs/batch.md``; :func:`read_summary`
+and :func:`read_power_law` read them back.
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import math
 import os
 import uuid
 
@@ -26,6 +29,7 @@ from .plans import Point, SweepError, _write_atomic, point_status
 SUMMARY_CSV = "summary.csv"
 STATS_CSV = "summary_stats.csv"
 SUMMARY_H5 = "summary.h5"
+POWER_LAW_CSV = "power_law.csv"
 
 # the observables of the summary, interpolated to the d/d0 grid (their units are the
 # registry's, fibernet.vocabulary)
@@ -46,6 +50,23 @@ STATS_COLUMNS = (
     "a_zz_std",
 )
 
+# the press rate and speed: sweeps whose summary gets power_law.csv, the index of
+# sigma_c ~ value^m being the question a rate study asks
+POWER_LAW_PARAMETERS = ("compress.rate", "compress.speed")
+# kind "local": one neighbouring pair of values; kind "fit": all values
+POWER_LAW_COLUMNS = (
+    "parameter",
+    "d_over_d0",
+    "kind",
+    "value_lo",
+    "value_hi",
+    "n_values",
+    "n_replicas",
+    "m",
+    "m_se",
+    "m_std",
+)
+
 GRID_STEP = 0.05
 
 
@@ -61,8 +82,11 @@ def grid(d_final: float) -> list[float]:
         k += 1
 
 
-def file_rows(data: dict, parameter: str) -> list[dict]:
+def file_rows(data: dict, parameter: str, value: float | None = None) -> list[dict]:
     """Summary rows of one run read with :func:`fibernet.output.read`.
+
+    ``value``: the swept value of the rows (default: the stored config's value of
+    ``parameter``; NaN for a folder of replicas, :func:`plan_from_runs`).
 
     Grid rows interpolate linearly in d/d0 between the compression stage's samples,
     preceded by the last relaxation sample, which is the state at d/d0 = 1. The
@@ -86,7 +110,9 @@ def file_rows(data: dict, parameter: str) -> list[dict]:
     idx = np.concatenate([relax[-1:], comp])
     # np.interp wants increasing x; d/d0 falls during compression.
     x = d[idx][::-1]
-    common = {"parameter": parameter, "value": float(cfg.get(parameter)), "seed": int(data["seed"])}
+    if value is None:
+        value = float(cfg.get(parameter))
+    common = {"parameter": parameter, "value": float(value), "seed": int(data["seed"])}
     rows = []
     for g in grid(cfg.compress.d_final):
         row = dict(common, d_over_d0=g, at_end=0)
@@ -110,7 +136,7 @@ def collect(plan: list[Point]) -> tuple[list[dict], list[tuple[Point, str]]]:
             problems.append((p, detail or ("no file" if state == "missing" else "file incomplete")))
             continue
         try:
-            point_rows = file_rows(read(p.path), p.parameter)
+            point_rows = file_rows(read(p.path), p.parameter, p.value)
         except Exception as e:
             problems.append((p, f"cannot summarize {p.path} ({one_line(e, typed=True)})"))
             continue
@@ -120,14 +146,25 @@ def collect(plan: list[Point]) -> tuple[list[dict], list[tuple[Point, str]]]:
     return rows, problems
 
 
+def _same(value: float):
+    """A grouping key for a value: NaN (a folder of replicas) equal to itself."""
+    return "nan" if math.isnan(value) else value
+
+
 def stats(rows: list[dict]) -> list[dict]:
     """Mean and spread over replicas, per value and grid row (the end rows apart)."""
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
-        key = (r["parameter"], r["value"], r["at_end"], None if r["at_end"] else r["d_over_d0"])
+        key = (
+            r["parameter"],
+            _same(r["value"]),
+            r["at_end"],
+            None if r["at_end"] else r["d_over_d0"],
+        )
         groups.setdefault(key, []).append(r)
     out = []
-    for (parameter, value, at_end, _), members in groups.items():
+    for (parameter, _, at_end, _), members in groups.items():
+        value = members[0]["value"]
         sig = np.array([m["sigma_c"] for m in members])
         azz = np.array([m["a_zz"] for m in members])
         out.append(
@@ -146,6 +183,92 @@ def stats(rows: list[dict]) -> list[dict]:
                 "at_end": at_end,
             }
         )
+    return out
+
+
+def _ln(x: float) -> float:
+    """ln x; NaN where x <= 0 (or NaN), the log being undefined there."""
+    return math.log(x) if x > 0 else math.nan
+
+
+def _fit(x, y) -> tuple[float, float]:
+    """(m, se): slope of the least-squares line y = a + m x and its standard error.
+
+    m = sum (x - <x>)(y - <y>) / Sxx with Sxx = sum (x - <x>)^2, and
+    se = sqrt(sum e^2 / (N - 2) / Sxx), e the residuals: the regression's standard
+    error, NaN for N = 2 (the line meets both points; no degree of freedom is left).
+    Both NaN for N < 2 or where any x or y is NaN.
+    """
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    if x.size < 2 or not (np.isfinite(x).all() and np.isfinite(y).all()):
+        return math.nan, math.nan
+    xc = x - x.mean()
+    sxx = float(xc @ xc)
+    m = float(xc @ (y - y.mean())) / sxx
+    if x.size < 3:
+        return m, math.nan
+    e = y - y.mean() - m * xc
+    return m, math.sqrt(float(e @ e) / (x.size - 2) / sxx)
+
+
+def _replica_spread(x, by_value: dict, values: list) -> tuple[float, int]:
+    """(spread, replicas): sample standard deviation (ddof = 1) of the slopes fitted to
+    each replica number present at every one of ``values`` on its own; NaN for fewer
+    than two such replicas, or where a replica has sigma_c <= 0 at one of them."""
+    common = set.intersection(*(set(by_value[v]) for v in values))
+    slopes = [_fit(x, [_ln(by_value[v][r]) for v in values])[0] for r in sorted(common)]
+    return (float(np.std(slopes, ddof=1)) if len(slopes) > 1 else math.nan), len(slopes)
+
+
+def power_law(rows: list[dict]) -> list[dict]:
+    """The index m of sigma_c ~ value^m at each d/d0 of the grid: power_law.csv's rows.
+
+    ``rows``: point rows as :func:`collect` returns them (with ``replica`` and
+    ``at_end``; the end rows are not used). At each grid value d/d0, in the order of
+    the summary (0.95 first), with the values v_1 < ... < v_N summarized there and
+    S(v) the mean of sigma_c over v's replicas (as ``sigma_c_mean`` of :func:`stats`):
+
+    * one ``local`` row per neighbouring pair: m = (ln S(v_i+1) - ln S(v_i)) /
+      (ln v_i+1 - ln v_i); ``m_se`` NaN;
+    * one ``fit`` row: m, ``m_se`` = the least-squares slope of ln S against ln v over
+      all N values and its standard error from the residuals (:func:`_fit`; NaN for
+      N = 2, and both NaN for N < 2).
+
+    ``m_std`` is the spread over replicas: the same slope fitted to each replica
+    number on its own (replicas present at every value of the row, ``n_replicas``
+    of them), their sample standard deviation; NaN for one replica. Where any
+    sigma_c a number uses is <= 0 (at small strain, or noise) the log is undefined
+    and the number is NaN. Slopes are dimensionless.
+    """
+    grid_rows = [r for r in rows if not r["at_end"]]
+    by_d: dict[float, dict[float, dict[int, float]]] = {}
+    for r in grid_rows:
+        by_d.setdefault(r["d_over_d0"], {}).setdefault(r["value"], {})[r["replica"]] = r["sigma_c"]
+    out = []
+    for d in sorted(by_d, reverse=True):
+        by_value = by_d[d]
+        values = sorted(by_value)
+        x = [_ln(v) for v in values]
+        # the replica mean, as stats() takes it
+        y = [_ln(float(np.mean(list(by_value[v].values())))) for v in values]
+        spans = [("local", i, i + 2) for i in range(len(values) - 1)]
+        for kind, i, j in [*spans, ("fit", 0, len(values))]:
+            m, se = _fit(x[i:j], y[i:j])
+            spread, n_replicas = _replica_spread(x[i:j], by_value, values[i:j])
+            out.append(
+                {
+                    "parameter": grid_rows[0]["parameter"],
+                    "d_over_d0": d,
+                    "kind": kind,
+                    "value_lo": values[i],
+                    "value_hi": values[j - 1],
+                    "n_values": j - i,
+                    "n_replicas": n_replicas,
+                    "m": m,
+                    "m_se": se,
+                    "m_std": spread,
+                }
+            )
     return out
 
 
@@ -218,10 +341,12 @@ def _h5_table(group, rows: list[dict], columns) -> None:
 
 
 def write_summary(out_dir: str, plan: list[Point], rows: list[dict]) -> list[str]:
-    """Write summary.csv, summary_stats.csv and summary.h5; returns their paths."""
+    """Write summary.csv, summary_stats.csv and summary.h5, and power_law.csv for a
+    rate or speed sweep (:data:`POWER_LAW_PARAMETERS`); returns their paths."""
     import h5py
 
     st = stats(rows)
+    parameter = plan[0].parameter if plan else ""
     csv_path = os.path.join(out_dir, SUMMARY_CSV)
     stats_path = os.path.join(out_dir, STATS_CSV)
     h5_path = os.path.join(out_dir, SUMMARY_H5)
@@ -231,11 +356,14 @@ def write_summary(out_dir: str, plan: list[Point], rows: list[dict]) -> list[str
     with h5py.File(tmp, "w") as f:
         f.attrs["format"] = "fibernet-sweep-summary"
         f.attrs["fibernet_version"] = __version__
-        f.attrs["parameter"] = plan[0].parameter if plan else ""
-        f.attrs["values"] = np.array(list(dict.fromkeys(p.value for p in plan)), dtype=np.float64)
+        f.attrs["parameter"] = parameter
+        values = {_same(p.value): p.value for p in plan}
+        f.attrs["values"] = np.array(list(values.values()), dtype=np.float64)
         f.attrs["replicas"] = np.int64(max((p.replica for p in plan), default=0) + 1)
         f.attrs["points_planned"] = np.int64(len(plan))
-        f.attrs["points_summarized"] = np.int64(len({(r["value"], r["replica"]) for r in rows}))
+        f.attrs["points_summarized"] = np.int64(
+            len({(_same(r["value"]), r["replica"]) for r in rows})
+        )
         f.attrs["grid_step"] = GRID_STEP
         f.attrs["description"] = (
             "points: one row per point, replica and d/d0 grid value plus the "
@@ -244,7 +372,68 @@ def write_summary(out_dir: str, plan: list[Point], rows: list[dict]) -> list[str
         _h5_table(f.create_group("points"), rows, POINT_COLUMNS + ("replica", "at_end"))
         _h5_table(f.create_group("stats"), st, STATS_COLUMNS + ("at_end",))
     os.replace(tmp, h5_path)
-    return [csv_path, stats_path, h5_path]
+    paths = [csv_path, stats_path, h5_path]
+    if parameter in POWER_LAW_PARAMETERS:
+        paths.append(os.path.join(out_dir, POWER_LAW_CSV))
+        _write_atomic(paths[-1], _csv_text(power_law(rows), POWER_LAW_COLUMNS))
+    return paths
+
+
+def read_summary(out_dir: str) -> dict:
+    """``{"parameter": key, "points": rows, "stats": rows}`` of ``out_dir/summary.h5``:
+    the rows :func:`collect` and :func:`stats` made (with ``replica``, ``at_end``).
+    :class:`SweepError` (one line) where there is none or it cannot be read."""
+    import h5py
+
+    path = os.path.join(out_dir, SUMMARY_H5)
+    if not os.path.isfile(path):
+        raise SweepError(
+            f"{out_dir}: no {SUMMARY_H5}; make it with: fibernet sweep summarize {out_dir}"
+        )
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("format") != "fibernet-sweep-summary":
+                raise SweepError(f"{path}: not a fibernet sweep summary")
+            tables = {}
+            for name in ("points", "stats"):
+                columns = {}
+                for c, ds in f[name].items():
+                    v = ds[()]
+                    columns[c] = [
+                        x.decode() if isinstance(x, bytes) else x.item() for x in np.atleast_1d(v)
+                    ]
+                n = len(next(iter(columns.values()), []))
+                tables[name] = [{c: columns[c][i] for c in columns} for i in range(n)]
+            parameter = str(f.attrs["parameter"])
+    except SweepError:
+        raise
+    except Exception as e:
+        raise SweepError(f"{path}: cannot read ({one_line(e, typed=True)})") from None
+    return {"parameter": parameter, **tables}
+
+
+def read_power_law(out_dir: str) -> list[dict]:
+    """The rows of ``out_dir/power_law.csv`` (:func:`power_law`'s); :class:`SweepError`
+    (one line) where there is none or it cannot be read."""
+    path = os.path.join(out_dir, POWER_LAW_CSV)
+    text = {"parameter", "kind"}
+    counts = {"n_values", "n_replicas"}
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            table = list(csv.DictReader(f))
+        if table and set(table[0]) != set(POWER_LAW_COLUMNS):
+            raise ValueError(f"columns {', '.join(table[0])}")
+        return [
+            {
+                c: r[c] if c in text else int(r[c]) if c in counts else float(r[c])
+                for c in POWER_LAW_COLUMNS
+            }
+            for r in table
+        ]
+    except FileNotFoundError:
+        raise SweepError(f"{out_dir}: no {POWER_LAW_CSV}") from None
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise SweepError(f"{path}: cannot read ({one_line(e, typed=True)})") from None
 
 
 def summarize(plan: list[Point], out_dir: str) -> tuple[list[str], list[tuple[Point, str]]]:
