@@ -45,7 +45,7 @@ def slope(x, y):
 
 
 def series(paths):
-    runs = sorted(((api.load(p).config.compress.speed, p) for p in paths))
+    runs = sorted((api.load(p).config.compress.speed, p) for p in paths)
     v = np.array([s for s, _ in runs])
     F = np.array([at(api.load(p), "press_force", AT) for _, p in runs])
     print("| speed v | " + " | ".join(f"F at d/d0 = {g}" for g in AT) + " |")
