@@ -971,10 +971,11 @@ def plot_command(inputs, out, quantity, van_wyk, toll, units, power_law, versus,
 @click.option(
     "--format",
     "fmt",
-    type=click.Choice(["xdmf", "csv"]),
+    type=click.Choice(["xdmf", "gsd", "csv"]),
     required=True,
     help="xdmf: the network snapshots as fiber polylines for ParaView (OUT.xmf and "
-    "OUT.xmf.h5); csv: the observables time series as one table.",
+    "OUT.xmf.h5); gsd: the network snapshots as particles and bonds for OVITO "
+    "(OUT.gsd); csv: the observables time series as one table.",
 )
 @click.option(
     "-o",
@@ -982,8 +983,8 @@ def plot_command(inputs, out, quantity, van_wyk, toll, units, power_law, versus,
     "out",
     type=click.Path(),
     help="Export file OUT: .xmf/.xdmf for xdmf (its data go beside it, in OUT "
-    "plus .h5), any name for csv (default: FILE's name with .xmf or .csv, "
-    "beside FILE; a directory puts that name inside it).",
+    "plus .h5), .gsd for gsd, any name for csv (default: FILE's name with .xmf, "
+    ".gsd or .csv, beside FILE; a directory puts that name inside it).",
 )
 @click.option("--overwrite", is_flag=True, help="Replace existing export files.")
 def export_command(file, fmt, out, overwrite):
@@ -995,6 +996,10 @@ def export_command(file, fmt, out, overwrite):
     is drawn unwrapped (no segment crosses the periodic box) as a chain of 2-node
     polyline cells, one per strand, with cell data n, fiber_id, strand and stretch
     and point data node_id. Open OUT.xmf in ParaView with the XDMF reader.
+    --format gsd: OUT.gsd (HOOMD schema), one frame per snapshot: the slip-links as
+    particles (one copy per fiber, unwrapped along it; types slip_link, end_link;
+    node_id names the slip-link), the strands as bonds with n, stretch, fiber and
+    strand. Open it in OVITO. Needs pip install 'fibernet[gsd]'.
     --format csv: one row per sample, columns step, time and every observable,
     vectors and tensors split (edges_x, stress_xy, Z_hist_0, ...); floats round-trip
     exactly. Layout and units: docs/export.md.
@@ -1002,6 +1007,7 @@ def export_command(file, fmt, out, overwrite):
     \b
     Examples:
       fibernet export paper.h5 --format xdmf             # paper.xmf + paper.xmf.h5
+      fibernet export paper.h5 --format gsd              # paper.gsd, for OVITO
       fibernet export paper.h5 --format csv -o paper-observables.csv
       fibernet export paper.h5 --format xdmf -o views/paper.xmf --overwrite
     """
@@ -1015,6 +1021,8 @@ def export_command(file, fmt, out, overwrite):
         with guard.raise_on_signals():
             if fmt == "xdmf":
                 written = ex.export_xdmf(file, out, overwrite=overwrite)
+            elif fmt == "gsd":
+                written = (ex.export_gsd(file, out, overwrite=overwrite)[0],)
             else:
                 written = (ex.export_csv(file, out, overwrite=overwrite)[0],)
     except OutputError as e:
@@ -1027,3 +1035,103 @@ def export_command(file, fmt, out, overwrite):
         )
         sys.exit(128 + e.signum)
     click.echo(f"wrote {', '.join(written)}", err=True)
+
+
+# --------------------------------------------------------------------------
+# fibernet render
+# --------------------------------------------------------------------------
+
+
+@main.command("render")
+@click.argument("file", type=click.Path())
+@click.option(
+    "--snapshot",
+    metavar="LABEL|INDEX",
+    help="Snapshot to draw: its label (relaxed, d=0.9, final, ...) or its index in the "
+    "file (0 the first, -1 the last; default: the last).",
+)
+@click.option(
+    "-o",
+    "--output",
+    "out",
+    type=click.Path(),
+    help="Picture file, .png, .pdf or .svg; with --movie also .gif (default: FILE's name "
+    "with .png, .gif with --movie, beside FILE; a directory puts that name inside it).",
+)
+@click.option(
+    "--highlight",
+    type=int,
+    multiple=True,
+    metavar="FIBER",
+    help="Fiber index to draw bold with its slip-links marked (repeatable; default: the "
+    "fiber with the most slip-links).",
+)
+@click.option(
+    "--view",
+    type=click.Choice(["x", "y", "z", "3d"]),
+    default="y",
+    show_default=True,
+    help="Look along x, y or z (x and y: the press axis z vertical), or 3d: a perspective view.",
+)
+@click.option(
+    "--color",
+    type=click.Choice(["n", "stretch", "fiber"]),
+    default="n",
+    show_default=True,
+    help="Colour the fibers by the strand's fiber fraction n, by its stretch r/(c0 n) - 1, "
+    "or one colour per fiber.",
+)
+@click.option(
+    "--movie",
+    is_flag=True,
+    help="One frame per snapshot: OUT-000.png, OUT-001.png, ... (or .pdf, .svg), or one "
+    "GIF where OUT ends in .gif.",
+)
+@click.option("--overwrite", is_flag=True, help="Replace existing picture files.")
+def render_command(file, snapshot, out, highlight, view, color, movie, overwrite):
+    """Draw the fiber network of FILE as in the paper's Fig. 1 (bottom panel).
+
+    Every fiber as a thin line, unwrapped (no line jumps across the periodic
+    box), over the box outline; the highlighted fibers bold, their slip-links
+    marked. The title gives the snapshot, d/d0 and the slip-links of each bold
+    fiber. Needs pip install 'fibernet[plot]'. Details: docs/export.md.
+
+    \b
+    Examples:
+      fibernet render paper.h5 -o net.png
+      fibernet render paper.h5 --snapshot relaxed --view 3d --color stretch -o relaxed.png
+      fibernet render paper.h5 --highlight 12 --highlight 40 --color fiber -o two.pdf
+      fibernet render paper.h5 --movie -o press.gif
+    """
+    from . import guard
+    from .export import default_output
+    from .output import OutputError
+    from .render import render
+
+    if out is not None and os.path.isdir(out):
+        name = default_output(os.path.basename(file), ".gif" if movie else ".png")
+        out = os.path.join(out, name)
+    try:
+        with guard.raise_on_signals():
+            pictures = render(
+                file,
+                out,
+                snapshot=snapshot,
+                highlight=highlight,
+                view=view,
+                color=color,
+                movie=movie,
+                overwrite=overwrite,
+            )
+    except OutputError as e:
+        raise UserError(str(e)) from None
+    except guard.Signalled as e:
+        # render writes temporary files and removes them on any exception
+        click.echo(
+            f"fibernet: render interrupted by {_signal_name(e.signum)}; nothing was written",
+            err=True,
+        )
+        sys.exit(128 + e.signum)
+    files = list(dict.fromkeys(p.path for p in pictures))
+    shown = files[0] if len(files) == 1 else f"{files[0]} ... {files[-1]} ({len(files)} files)"
+    click.echo(f"wrote {shown}", err=True)

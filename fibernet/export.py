@@ -1,7 +1,8 @@
-"""Export a fibernet output file for other tools: XDMF for ParaView, CSV for spreadsheets.
+"""Export a fibernet output file for other tools: XDMF for ParaView, GSD for OVITO,
+CSV for spreadsheets.
 
-Both exports only read the result file (through :func:`fibernet.output.read`, which
-checks every checksum) and never change it. ``docs/export.md`` describes the files.
+Every export only reads the result file (through :func:`fibernet.output.read`, which
+checks every checksum) and never changes it. ``docs/export.md`` describes the files.
 
 XDMF (:func:`export_xdmf`)
     Two files: ``OUT.xmf``, the XDMF 3 description, and ``OUT.xmf.h5``, an HDF5 file
@@ -28,6 +29,22 @@ XDMF (:func:`export_xdmf`)
     stretch, node_id}`` and, as attributes of each group, the snapshot's ``step``,
     ``time``, ``stage``, ``d_over_d0``, ``label`` and box ``edges``.
 
+GSD (:func:`export_gsd`)
+    One HOOMD-schema GSD file (``OUT.gsd``), one frame per network snapshot, for OVITO
+    (and any ``gsd.hoomd`` reader). The particles are the points of
+    :func:`fiber_polylines`: per-fiber copies of the slip-links, unwrapped along each
+    fiber, so a slip-link joining two fibers is two particles; ``log/particles/node_id``
+    names the slip-link each copy stands for. Particle type ``slip_link`` (0) or
+    ``end_link`` (1): the slip-link is the first or last one of at least one of its
+    fibers. The bonds are the strands, in the order of the segments, with per-bond
+    ``log/bonds/{n, fiber, strand, stretch}``. Positions are shifted by ``-edges/2``
+    (a HOOMD box is centred on the origin, fibernet's has its corner there), in double
+    precision where the installed gsd writes it (gsd >= 5), else float32. OVITO gives every bond the minimum image of its two ends,
+    which folds a strand longer than half a box edge; ``log/bonds/Periodic Image``
+    (zeros), which OVITO reads as its standard bond property of that name, makes it
+    draw each bond as the straight segment between its two unwrapped ends instead.
+    ``docs/export.md`` lists every chunk.
+
 CSV (:func:`export_csv`)
     One row per sample of ``/observables``, one column per scalar: ``step``, ``time``,
     then each observable; vectors and tensors are split into named columns
@@ -45,6 +62,7 @@ files are complete (they are written under temporary names and then renamed).
 from __future__ import annotations
 
 import csv
+import inspect
 import math
 import os
 import xml.etree.ElementTree as ET
@@ -62,15 +80,25 @@ __all__ = [
     "ExportError",
     "export_csv",
     "export_xdmf",
+    "export_gsd",
+    "gsd_frame",
+    "end_links",
     "default_output",
     "csv_columns",
     "fiber_polylines",
     "XDMF_SUFFIXES",
     "SIDECAR_SUFFIX",
+    "GSD_SUFFIX",
+    "GSD_TYPES",
 ]
 
 XDMF_SUFFIXES = (".xmf", ".xdmf")
 SIDECAR_SUFFIX = ".h5"  # OUT.xmf -> OUT.xmf.h5
+GSD_SUFFIX = ".gsd"
+# particle types of the GSD export, by typeid: 1 where the slip-link is the first or
+# last of at least one of its two fibers
+GSD_TYPES = ("slip_link", "end_link")
+_SUFFIX = {"xdmf": ".xmf", "csv": ".csv", "gsd": GSD_SUFFIX}
 
 
 class ExportError(OutputError):
@@ -81,11 +109,12 @@ class ExportError(OutputError):
 
 
 def default_output(path, fmt: str) -> str:
-    """Default export name: the input's name with ``.xmf`` or ``.csv``, beside it."""
+    """Default export name: the input's name with ``.xmf``, ``.csv`` or ``.gsd`` (or
+    ``fmt`` itself where it is a suffix, ``".png"``), beside it."""
     stem, ext = os.path.splitext(os.fspath(path))
     if ext.lower() not in (".h5", ".hdf5", ".hdf"):
         stem = os.fspath(path)
-    return stem + (".xmf" if fmt == "xdmf" else ".csv")
+    return stem + _SUFFIX.get(fmt, fmt)
 
 
 def sidecar_path(xmf_path) -> str:
@@ -100,7 +129,9 @@ def _same_file(a: str, b: str) -> bool:
         return os.path.abspath(a) == os.path.abspath(b)
 
 
-def _check_targets(source: str, targets: list[str], overwrite: bool) -> None:
+def _check_targets(
+    source: str, targets: list[str], overwrite: bool, what: str = "export file"
+) -> None:
     for t in targets:
         if _same_file(source, t):
             raise ExportError(f"{t}: is the input file itself; choose another output name")
@@ -111,12 +142,16 @@ def _check_targets(source: str, targets: list[str], overwrite: bool) -> None:
             raise ExportError(f"{t}: directory {directory} does not exist")
     existing = [t for t in targets if os.path.lexists(t)]
     if existing and not overwrite:
-        raise ExportError(f"export file {existing[0]} exists; use --overwrite to replace it")
+        raise ExportError(f"{what} {existing[0]} exists; use --overwrite to replace it")
 
 
-def _tmp_name(path: str) -> str:
+def _tmp_name(path: str, keep_suffix: bool = False) -> str:
+    """A hidden name beside ``path`` for the file until it is complete; with
+    ``keep_suffix`` it ends in ``path``'s suffix (for writers that choose the format
+    by the name, as Pillow does)."""
     d, name = os.path.split(os.path.abspath(path))
-    return os.path.join(d, f".{name}.tmp-{os.getpid()}")
+    suffix = os.path.splitext(name)[1] if keep_suffix else ""
+    return os.path.join(d, f".{name}.tmp-{os.getpid()}{suffix}")
 
 
 def _cleanup(*paths: str) -> None:
@@ -333,6 +368,145 @@ def export_xdmf(path, out=None, *, overwrite: bool = False) -> tuple[str, str]:
         _cleanup(tmp_h5, tmp_xmf)
         raise
     return out, h5_out
+
+
+# -- GSD ------------------------------------------------------------------------
+
+# display diameter of the particles (r0): the model gives slip-links no size, and
+# the GSD default (1 r0) hides strands, which are about 1 r0 long
+GSD_DIAMETER = 0.2
+
+
+def end_links(snap: dict, geo: dict) -> np.ndarray:
+    """(P,) bool: point ``i`` of ``geo`` (:func:`fiber_polylines` of ``snap``) is a
+    copy of a slip-link that is the first or last slip-link of at least one of its
+    fibers (a fiber with one slip-link, which has no strand and no points, counts:
+    that slip-link is both)."""
+    seg, f = geo["segments"], geo["fiber_id"]
+    ends = np.zeros(0, dtype=np.int64)
+    if len(seg):
+        first = np.flatnonzero(np.r_[True, f[1:] != f[:-1]])
+        last = np.r_[first[1:], len(f)] - 1
+        ends = geo["node_id"][np.r_[seg[first, 0], seg[last, 1]]]
+    z = np.asarray(snap["fiber_Z"])
+    nf = np.asarray(snap["node_fibers"]).reshape(-1, 2)
+    if nf.size and z.size:
+        valid = (nf >= 0) & (nf < z.size)
+        single = np.zeros(nf.shape, dtype=bool)
+        single[valid] = z[nf[valid]] == 1
+        ends = np.r_[ends, np.asarray(snap["node_id"])[single.any(axis=1)]]
+    return np.isin(geo["node_id"], ends)
+
+
+def gsd_frame(snap: dict, path: str = "", label: str = ""):
+    """One ``gsd.hoomd.Frame`` of one snapshot (a dict as in ``read(path)["snapshots"]``).
+
+    Particles (P of them, :func:`fiber_polylines`' points): ``position`` (P, 3) r0, the
+    unwrapped per-fiber copies shifted by ``-edges/2`` into HOOMD's centred box;
+    ``typeid`` 0 ``slip_link``, 1 ``end_link`` (:func:`end_links`); ``diameter``
+    :data:`GSD_DIAMETER`. Bonds (M, the strands in order along each fiber): ``group``
+    (M, 2) particle indices. Logged per particle ``node_id``, ``fiber`` (int64); per
+    bond ``n`` (n0), ``stretch`` (|r|/n, r0/n0), ``fiber``, ``strand`` and
+    ``Periodic Image`` (M, 3) int32 zeros, OVITO's bond image: each bond is the
+    straight segment between its unwrapped ends. Per frame ``fibernet/time``
+    (zeta n0/k_e), ``fibernet/d_over_d0``, ``fibernet/stage``, ``fibernet/snapshot``
+    and ``fibernet/edges`` (3,) r0 in double precision (the box chunk is float32).
+    """
+    import gsd.hoomd
+
+    geo = fiber_polylines(snap, path, label)
+    edges = np.asarray(snap["edges"], dtype=np.float64)
+    seg = geo["segments"]
+    p, m = len(geo["points"]), len(seg)
+    point_fiber = np.empty(p, dtype=np.int64)
+    point_fiber[seg[:, 0]] = geo["fiber_id"]
+    point_fiber[seg[:, 1]] = geo["fiber_id"]
+
+    frame = gsd.hoomd.Frame()
+    if "step" in snap:
+        frame.configuration.step = int(snap["step"])
+    frame.configuration.box = [*edges, 0.0, 0.0, 0.0]
+    frame.configuration.dimensions = 3
+    # Every chunk is written in every frame, with zero rows where a frame has none:
+    # a reader takes a chunk missing from a frame from frame 0 (gsd.hoomd and OVITO
+    # both do), which for a frame of another size is wrong or an error.
+    frame.particles.N = p
+    frame.particles.types = list(GSD_TYPES)
+    frame.particles.position = geo["points"] - edges / 2
+    frame.particles.typeid = end_links(snap, geo).astype(np.uint32)
+    frame.particles.diameter = np.full(p, GSD_DIAMETER)
+    frame.bonds.N = m
+    frame.bonds.types = ["strand"]
+    frame.bonds.group = seg
+    frame.bonds.typeid = np.zeros(m, dtype=np.uint32)
+    frame.log = {
+        "particles/node_id": geo["node_id"],
+        "particles/fiber": point_fiber,
+        "bonds/n": geo["n"],
+        "bonds/stretch": geo["stretch"],
+        "bonds/fiber": geo["fiber_id"],
+        "bonds/strand": geo["strand"],
+        "bonds/Periodic Image": np.zeros((m, 3), dtype=np.int32),
+        "fibernet/edges": edges,
+    }
+    frame.log["fibernet/snapshot"] = np.array([int(snap["index"])], dtype=np.int64)
+    for key, dtype in (("time", np.float64), ("d_over_d0", np.float64), ("stage", np.int64)):
+        if key in snap:
+            frame.log[f"fibernet/{key}"] = np.array([snap[key]], dtype=dtype)
+    return frame
+
+
+def export_gsd(path, out=None, *, overwrite: bool = False) -> tuple[str, int]:
+    """Write the network snapshots of ``path`` as a HOOMD-schema GSD file ``out``
+    (``.gsd``; default: ``path`` with ``.gsd``); return ``(out, frames)``.
+
+    One frame per snapshot, in order (:func:`gsd_frame`; ``docs/export.md``). OVITO
+    opens it (File > Load File); so does ``gsd.hoomd.open``. Needs the ``gsd``
+    package (``pip install 'fibernet[gsd]'``). Raises :class:`ExportError` (or
+    :class:`~fibernet.output.OutputError` for an unreadable input) with a one-line
+    message.
+    """
+    path = os.fspath(path)
+    out = default_output(path, "gsd") if out is None else os.fspath(out)
+    if not out.lower().endswith(GSD_SUFFIX):
+        raise ExportError(f"{out}: a GSD export must be named .gsd")
+    try:
+        import gsd.hoomd
+    except ImportError:
+        raise ExportError(
+            "the gsd export needs the gsd package; install it with: pip install 'fibernet[gsd]'"
+        ) from None
+    _check_input(path)
+    _check_targets(path, [out], overwrite)
+    snaps = _load(path)["snapshots"]
+    if not snaps:
+        raise ExportError(
+            f"{path}: has no network snapshots to export as GSD "
+            f"(the run stopped before its first snapshot)"
+        )
+    frames = [gsd_frame(s, path, f"{int(s['index']):03d}") for s in snaps]
+    # double precision where gsd can write it (gsd >= 5, HOOMD schema 2.0, which OVITO
+    # reads from 3.15.2 on): positions to the bit of fiber_polylines'; older gsd (the
+    # newest for Python 3.10 is 4.0) stores float32
+    kw = (
+        {"precision": "double"}
+        if "precision" in inspect.signature(gsd.hoomd.open).parameters
+        else {}
+    )
+    tmp = _tmp_name(out)
+    try:
+        with gsd.hoomd.open(tmp, "w", **kw) as traj:
+            for frame in frames:
+                traj.append(frame)
+        pause_point("export")
+        os.replace(tmp, out)
+    except OSError as exc:
+        _cleanup(tmp)
+        raise ExportError(f"{out}: cannot write ({one_line(exc)})") from None
+    except BaseException:
+        _cleanup(tmp)
+        raise
+    return out, len(frames)
 
 
 # -- CSV ------------------------------------------------------------------------
