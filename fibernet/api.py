@@ -5,9 +5,11 @@
     res                              # one-line summary of the run
     res["sigma_c"]                   # an observable, numpy array, one row per sample
     res.time, res.step               # the samples' simulation time and step
+    res.keys()                       # "step", "time" and the observables' names
     df = res.to_pandas()             # the observables as a DataFrame (needs pandas)
     snap = res.snapshots[-1]         # the network at one moment
     snap.strand_vectors()            # true (unwrapped) strand vectors
+    snap.to_pandas()                 # its strands as a DataFrame
     snap.polylines()[7]              # fiber 7 as an unwrapped polyline
     u = res.universe()               # the node trajectory in MDAnalysis
 
@@ -30,6 +32,21 @@ from .output import observable_attrs, read
 from .vocabulary import Stage, column_names, ordered
 
 __all__ = ["Run", "Snapshot", "load", "fiber_order", "describe", "describe_checkpoint"]
+
+# per-sample arrays that are no observable: ``res["step"]``, ``res["time"]``
+SAMPLE_KEYS = ("step", "time")
+
+
+def _pandas(what: str):
+    """pandas, or an ImportError that says how to install it."""
+    try:
+        import pandas as pd
+    except ImportError:
+        raise ImportError(
+            f"fibernet: {what} needs pandas; install it with "
+            "`pip install pandas` (or `pip install 'fibernet[pandas]'`)"
+        ) from None
+    return pd
 
 
 def load(path) -> Run:
@@ -57,7 +74,7 @@ class Run:
         ``res.sigma_c`` are the same array).
     step, time : numpy.ndarray
         Integration step (int64) and simulation time (``zeta n0/k_e``) of each
-        sample.
+        sample; also ``res["step"]``, ``res["time"]`` (:meth:`keys` lists them).
     units, descriptions : dict[str, str]
         The ``unit`` and ``description`` attributes stored with each observable.
     snapshots : list[Snapshot]
@@ -101,19 +118,25 @@ class Run:
     # -- observables ----------------------------------------------------
 
     def __getitem__(self, name: str) -> np.ndarray:
+        if name in SAMPLE_KEYS:
+            return getattr(self, name)
         try:
             return self.observables[name]
         except KeyError:
             raise KeyError(
-                f"{self.path}: no observable {name!r}; it has {', '.join(self.observables)}"
+                f"{self.path}: no observable {name!r}; it has {', '.join(self.keys())}"
             ) from None
 
     def __contains__(self, name) -> bool:
-        return name in self.observables
+        return name in SAMPLE_KEYS or name in self.observables
 
-    def keys(self):
-        """Names of the observables (``res[name]`` for each)."""
-        return self.observables.keys()
+    def keys(self) -> list[str]:
+        """``step``, ``time``, then the names of the observables: ``res[name]`` for
+        each, in the column order of :meth:`to_pandas`."""
+        return [*SAMPLE_KEYS, *self.observables]
+
+    def __iter__(self):
+        return iter(self.keys())
 
     def __getattr__(self, name: str):
         # Only reached when normal lookup fails: observables as attributes.
@@ -137,13 +160,7 @@ class Run:
         Integer observables keep an integer dtype. Needs pandas
         (``pip install pandas``).
         """
-        try:
-            import pandas as pd
-        except ImportError:
-            raise ImportError(
-                "fibernet: Run.to_pandas() needs pandas; install it with "
-                "`pip install pandas` (or `pip install 'fibernet[pandas]'`)"
-            ) from None
+        pd = _pandas("Run.to_pandas()")
         columns: dict[str, np.ndarray] = {"step": self.step, "time": self.time}
         for name, value in self.observables.items():
             value = np.asarray(value)
@@ -402,6 +419,51 @@ class Snapshot:
             if rows.size:
                 out[int(f)] = self.positions[rows[:1]].astype(np.float64)
         return out
+
+    def to_pandas(self, with_time: bool = False):
+        """The strands as a :class:`pandas.DataFrame`, one row per strand (index
+        ``strand``: the row in the stored arrays, strands grouped by fiber in order
+        along it).
+
+        Columns: ``fiber``; ``a``, ``b`` the node ids at its two ends (as
+        :attr:`strand_nodes`; :attr:`node_id` numbers the positions); ``n`` its
+        fiber fraction (n0); ``r_x``, ``r_y``, ``r_z`` the true strand vector
+        (:meth:`strand_vectors`, r0); ``length`` its norm (r0). ``df.attrs`` holds
+        the snapshot's ``index``, ``label``, ``step``, ``time``, ``stage``,
+        ``d_over_d0`` and ``edges``; ``with_time``: ``snapshot`` (the index),
+        ``step``, ``time`` and ``d_over_d0`` also as the first columns, which
+        ``pandas.concat`` of several snapshots keeps (attrs it may drop). Needs
+        pandas.
+        """
+        pd = _pandas("Snapshot.to_pandas()")
+        nodes = np.asarray(self.strand_nodes, dtype=np.int64).reshape(-1, 2)
+        vec = self.strand_vectors() if self.n_strands else np.zeros((0, 3))
+        columns: dict[str, Any] = {}
+        if with_time:
+            columns.update(
+                snapshot=self.index, step=self.step, time=self.time, d_over_d0=self.d_over_d0
+            )
+        columns.update(
+            fiber=np.asarray(self.fiber),
+            a=nodes[:, 0],
+            b=nodes[:, 1],
+            n=np.asarray(self.n, dtype=np.float64),
+            r_x=vec[:, 0],
+            r_y=vec[:, 1],
+            r_z=vec[:, 2],
+            length=np.linalg.norm(vec, axis=1),
+        )
+        df = pd.DataFrame(columns, index=pd.RangeIndex(self.n_strands, name="strand"))
+        df.attrs.update(
+            index=self.index,
+            label=self.label,
+            step=self.step,
+            time=self.time,
+            stage=self.stage,
+            d_over_d0=self.d_over_d0,
+            edges=self.edges.tolist(),
+        )
+        return df
 
     def __repr__(self) -> str:
         return (

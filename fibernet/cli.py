@@ -156,7 +156,7 @@ def main():
     """
 
 
-@main.command()
+@main.command(short_help="Build, relax and compress one network; write one HDF5 file.")
 @click.argument("config", required=False, type=click.Path())
 @click.option(
     "-o",
@@ -320,7 +320,7 @@ def _signal_name(signum: int) -> str:
     return signal_name(signum)
 
 
-@main.command("resume")
+@main.command("resume", short_help="Continue the run of OUTPUT from its checkpoint OUTPUT.ckpt.")
 @click.argument("output", type=click.Path())
 @click.option(
     "--set",
@@ -384,7 +384,7 @@ def resume_command(output, overrides, quiet):
     _run(cfg, output, overwrite=False, resume=True, quiet=quiet)
 
 
-@main.command()
+@main.command(short_help="Check CONFIG and print the fully resolved config.")
 @click.argument("config", required=False, type=click.Path())
 @set_option
 def validate(config, overrides):
@@ -418,7 +418,7 @@ def validate(config, overrides):
 # --------------------------------------------------------------------------
 
 
-@main.group()
+@main.group(short_help="Parameter sweeps: one run per value, then their summary.")
 def sweep():
     """Parameter sweeps: one `fibernet run` per value, files and a summary in one directory.
 
@@ -667,7 +667,7 @@ def _write_summary(sw, plan, out_dir, echo, report=True, unfinished=None):
         sys.exit(1)
 
 
-@sweep.command("length")
+@sweep.command("length", short_help="Sweep the fiber length network.n_t (the paper's Fig. 2).")
 @_sweep_options
 def sweep_length(**kw):
     """Sweep the fiber length network.n_t (the paper's Fig. 2).
@@ -686,7 +686,7 @@ def sweep_length(**kw):
     _sweep("network.n_t", "length", **kw)
 
 
-@sweep.command("rate")
+@sweep.command("rate", short_help="Sweep the press rate compress.rate (the paper's Fig. 3).")
 @_sweep_options
 def sweep_rate(**kw):
     """Sweep the press rate compress.rate (the paper's Fig. 3).
@@ -704,7 +704,9 @@ def sweep_rate(**kw):
     _sweep("compress.rate", "rate", **kw)
 
 
-@sweep.command("speed")
+@sweep.command(
+    "speed", short_help="Sweep the closing speed compress.speed of a constant-speed press."
+)
 @_sweep_options
 def sweep_speed(**kw):
     """Sweep the closing speed compress.speed of a constant-speed press.
@@ -724,7 +726,7 @@ def sweep_speed(**kw):
     _sweep("compress.speed", "speed", **kw)
 
 
-@sweep.command("param")
+@sweep.command("param", short_help="Sweep any numeric config KEY, e.g. model.F_y_slide.")
 @click.argument("key")
 @_sweep_options
 def sweep_param(key, **kw):
@@ -749,7 +751,7 @@ def sweep_param(key, **kw):
     _sweep(key, sw.short_name(key), **kw)
 
 
-@sweep.command("summarize")
+@sweep.command("summarize", short_help="Build DIRECTORY's summary from its finished point files.")
 @click.argument("directory", type=click.Path())
 @click.option("-q", "--quiet", is_flag=True, help="Do not print the summary's paths.")
 def sweep_summarize(directory, quiet):
@@ -798,7 +800,7 @@ def sweep_summarize(directory, quiet):
 # --------------------------------------------------------------------------
 
 
-@main.command("inspect")
+@main.command("inspect", short_help="Say what an output file (or a checkpoint, FILE.ckpt) holds.")
 @click.argument("file", type=click.Path())
 def inspect_command(file):
     """Say what an output file (or a checkpoint, FILE.ckpt) holds.
@@ -843,15 +845,17 @@ def inspect_command(file):
 # --------------------------------------------------------------------------
 
 
-@main.command("plot")
+@main.command(
+    "plot", short_help="Plot a quantity against d/d0 or hold time, or a sweep's power law."
+)
 @click.argument("inputs", nargs=-1, required=True, type=click.Path())
 @click.option(
     "-o",
     "--output",
     "out",
     type=click.Path(),
-    help="Figure file, .png, .pdf or .svg (default: QUANTITY.png, inside the sweep "
-    "directory when one directory is given).",
+    help="Figure file, .png, .pdf or .svg (default: QUANTITY.png, QUANTITY-hold.png with "
+    "--stage hold, inside the sweep directory when one directory is given).",
 )
 @click.option(
     "--quantity",
@@ -900,13 +904,78 @@ def inspect_command(file):
     help="d/d0 values for --versus, each on the summary's grid (default: those of "
     "0.8,0.5,0.3 that are on it).",
 )
-def plot_command(inputs, out, quantity, van_wyk, toll, units, power_law, versus, at):
-    """Plot QUANTITY against d/d0 during compression, one curve per file.
+@click.option(
+    "--stage",
+    type=click.Choice(["compress", "hold"]),
+    default="compress",
+    show_default=True,
+    help="compress: QUANTITY against d/d0; hold: against the time since the press stopped, "
+    "t - t_hold (the files need hold.t > 0).",
+)
+@click.option(
+    "--label",
+    "labels",
+    multiple=True,
+    metavar="TEXT",
+    help="Legend text of one curve, instead of the automatic ones (repeatable: one per "
+    "curve, in order; replicas of one config are one curve). $...$ is math text.",
+)
+@click.option("--title", metavar="TEXT", help="Title over the axes.")
+@click.option(
+    "--xscale",
+    type=click.Choice(["linear", "log"]),
+    help="Scale of the x axis (default: linear).",
+)
+@click.option(
+    "--yscale",
+    type=click.Choice(["linear", "log"]),
+    help="Scale of the y axis (default: log for sigma_c against d/d0, else linear).",
+)
+@click.option(
+    "--xlim",
+    metavar="LO,HI",
+    help="Range of the x axis, two numbers (a d/d0 axis still runs from the higher on the "
+    "left to the lower).",
+)
+@click.option("--ylim", metavar="LO,HI", help="Range of the y axis.")
+@click.option("--markers", is_flag=True, help="A marker at every sample (default: lines only).")
+@click.option(
+    "--style",
+    metavar="FILE",
+    type=click.Path(),
+    help="A matplotlib style file (.mplstyle), or a style name, for fonts, line widths and "
+    "the figure size.",
+)
+def plot_command(
+    inputs,
+    out,
+    quantity,
+    van_wyk,
+    toll,
+    units,
+    power_law,
+    versus,
+    at,
+    stage,
+    labels,
+    title,
+    xscale,
+    yscale,
+    xlim,
+    ylim,
+    markers,
+    style,
+):
+    """Plot QUANTITY against d/d0 during compression, one curve per config.
 
     INPUTS are output files or sweep directories (all points of a directory, in
-    sweep order). Curves are labelled with the swept value where the files differ
-    in n_t, rate or speed, else with the file name. With --power-law or --versus,
-    INPUTS is one summarized sweep directory. Needs pip install 'fibernet[plot]'.
+    sweep order). Files that differ only in their seed (replicas) are one curve:
+    their mean, in a band of +-1 sample standard deviation. Curves are labelled
+    with the config keys in which they differ (n_t, rate, ...), else with the file
+    name; a note in a corner gives the box edge L and the model reading. With
+    --stage hold, QUANTITY against the time since the press stopped. With
+    --power-law or --versus, INPUTS is one summarized sweep directory. Needs pip
+    install 'fibernet[plot]'.
 
     \b
     Examples:
@@ -916,7 +985,9 @@ def plot_command(inputs, out, quantity, van_wyk, toll, units, power_law, versus,
       fibernet plot paper-speed --versus speed --at 0.8,0.5,0.3
       fibernet plot gmt.h5 --units physical --toll -o gmt.png
       fibernet plot gmt.h5 --quantity a_zz -o gmt-azz.png
-      fibernet plot a.h5 b.h5 -o ab.svg
+      fibernet plot a.h5 b.h5 -o ab.svg --label 'soft' --label 'literal'
+      fibernet plot held.h5 --stage hold --xscale log -o relax.pdf
+      fibernet plot runs/ --style paper.mplstyle --title 'Fig. 2' --ylim 1e-3,10
     """
     from .output import OutputError
     from .plot import PlotError
@@ -929,9 +1000,20 @@ def plot_command(inputs, out, quantity, van_wyk, toll, units, power_law, versus,
         raise UserError("--at applies to --versus only")
     if summary and (len(inputs) != 1 or not os.path.isdir(inputs[0])):
         raise UserError(f"{summary} takes one sweep directory, got {' '.join(inputs)}")
-    if summary and (van_wyk or toll or quantity != "sigma_c" or units != "reduced"):
+    curve_only = (
+        van_wyk
+        or toll
+        or quantity != "sigma_c"
+        or units != "reduced"
+        or stage != "compress"
+        or labels
+        or markers
+        or any(v is not None for v in (xscale, yscale, xlim, ylim))
+    )
+    if summary and curve_only:
         raise UserError(
-            f"{summary}: --quantity, --van-wyk, --toll and --units apply to curves against d/d0"
+            f"{summary}: --quantity, --van-wyk, --toll, --units, --stage, --label, --markers, "
+            f"--xscale, --yscale, --xlim and --ylim apply to curves against d/d0"
         )
     if out is None:
         where = inputs[0] if len(inputs) == 1 and os.path.isdir(inputs[0]) else ""
@@ -941,19 +1023,38 @@ def plot_command(inputs, out, quantity, van_wyk, toll, units, power_law, versus,
             else f"sigma_c-vs-{versus.rpartition('.')[2]}"
             if summary
             else quantity
+            if stage == "compress"
+            else f"{quantity}-{stage}"
         )
         out = os.path.join(where, f"{name}.png")
     try:
         if power_law:
             from .plot import plot_power_law
 
-            plot_power_law(inputs[0], out)
+            plot_power_law(inputs[0], out, title=title, style=style)
         elif summary:
             from .plot import parse_at, plot_versus
 
-            plot_versus(inputs[0], out, versus, None if at is None else parse_at(at))
+            at_values = None if at is None else parse_at(at)
+            plot_versus(inputs[0], out, versus, at_values, title=title, style=style)
         else:
-            make_plot(list(inputs), out, quantity=quantity, van_wyk=van_wyk, toll=toll, units=units)
+            make_plot(
+                list(inputs),
+                out,
+                quantity=quantity,
+                van_wyk=van_wyk,
+                toll=toll,
+                units=units,
+                stage=stage,
+                labels=list(labels) or None,
+                title=title,
+                xscale=xscale,
+                yscale=yscale,
+                xlim=xlim,
+                ylim=ylim,
+                style=style,
+                markers=markers,
+            )
     except (PlotError, OutputError) as e:
         raise UserError(str(e)) from None
     except OSError as e:
@@ -966,7 +1067,7 @@ def plot_command(inputs, out, quantity, van_wyk, toll, units, power_law, versus,
 # --------------------------------------------------------------------------
 
 
-@main.command("export")
+@main.command("export", short_help="Export FILE for other tools (ParaView, OVITO, pandas).")
 @click.argument("file", type=click.Path())
 @click.option(
     "--format",
@@ -1042,7 +1143,7 @@ def export_command(file, fmt, out, overwrite):
 # --------------------------------------------------------------------------
 
 
-@main.command("render")
+@main.command("render", short_help="Draw the fiber network of FILE as in the paper's Fig. 1.")
 @click.argument("file", type=click.Path())
 @click.option(
     "--snapshot",

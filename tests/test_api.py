@@ -30,7 +30,8 @@ def test_observables_equal_the_stored_datasets(res, quickstart_h5):
     assert isinstance(res, Run)
     with h5py.File(quickstart_h5, "r") as f:
         obs = f["observables"]
-        assert set(res.observables) == set(res.keys()) == set(obs)
+        assert set(res.observables) == set(obs)
+        assert res.keys() == ["step", "time", *res.observables]
         for name in obs:
             value = obs[name]["value"][()]
             got = res.observables[name]

@@ -134,16 +134,16 @@ def test_plot_hands_the_curves_to_matplotlib(runs, tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 1000
     ax = fig.axes[0]
     lines = ax.get_lines()
-    want = fplot.curves([runs["lengths"]])
+    want = fplot.figure_data([runs["lengths"]]).series
     assert len(lines) == len(want) == 2
-    for line, (label, _, _), path in zip(lines, want, runs["length_files"]):
-        assert line.get_label() == label
+    for line, series, path in zip(lines, want, runs["length_files"]):
+        assert line.get_label() == series.label
         file_d, file_y = compression(path, "sigma_c")
         assert np.array_equal(line.get_xdata(), file_d)
         assert np.array_equal(line.get_ydata(), file_y)
     assert ax.get_yscale() == "log"
     assert ax.xaxis_inverted()
-    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["n_t = 5", "n_t = 3"]
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["$n_t$ = 5", "$n_t$ = 3"]
 
 
 def test_plot_van_wyk_and_other_quantities(runs, tmp_path):
@@ -151,7 +151,7 @@ def test_plot_van_wyk_and_other_quantities(runs, tmp_path):
     fig = fplot.plot([runs["lengths"]], tmp_path / "vw.svg", van_wyk=True)
     lines = fig.axes[0].get_lines()
     assert len(lines) == 3
-    label, d, y = fplot.van_wyk_curve(fplot.curves([runs["lengths"]])[0])
+    label, d, y = fplot.van_wyk_curve(("$n_t$ = 5", *fplot.curves([runs["lengths"]])[0][1:]))
     assert lines[-1].get_label() == label
     assert np.array_equal(lines[-1].get_ydata(), y)
     assert (tmp_path / "vw.svg").read_text().lstrip().startswith("<?xml")
@@ -160,8 +160,12 @@ def test_plot_van_wyk_and_other_quantities(runs, tmp_path):
     assert (tmp_path / "z.pdf").read_bytes()[:4] == b"%PDF"
     ax = fig.axes[0]
     assert ax.get_yscale() == "linear"
-    for line, (label, _, y) in zip(ax.get_lines(), fplot.curves([runs["rates"]], "Z")):
-        assert np.array_equal(line.get_ydata(), y) and line.get_label() == label
+    for line, (_, _, y) in zip(ax.get_lines(), fplot.curves([runs["rates"]], "Z")):
+        assert np.array_equal(line.get_ydata(), y)
+    assert [line.get_label() for line in ax.get_lines()] == [
+        r"$\dot{\varepsilon}_b$ = 2e-01",
+        r"$\dot{\varepsilon}_b$ = 4e-01",
+    ]
 
 
 def test_cli_plot_directory(runs, tmp_path):
