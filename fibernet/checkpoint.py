@@ -48,7 +48,9 @@ _META = "meta.json"
 # start from the same bits. A new workspace array is added here, or stated below as
 # not saved; a test compares this list with the workspace. Left out: the per-thread
 # rows ``thread_rows`` (mu, dmu, sliding scratch; rewritten before every use, and
-# their number is the thread count, which a resume may change) and the arrays made
+# their number is the thread count, which a resume may change), the press's slot images
+# ``smask``/``simg`` (made afresh by each step loop that presses) and the parts of its
+# virial ``w_fib``/``w_node`` (written and summed within one step), and the arrays made
 # on demand for diagnostics.
 WORKSPACE_FIELDS = (
     "fib_col",
@@ -67,7 +69,7 @@ WORKSPACE_FIELDS = (
     "hit_i",
     "hit_x",
 )
-WORKSPACE_NOT_SAVED = ("thread_rows",)
+WORKSPACE_NOT_SAVED = ("thread_rows", "nimg", "w_node")
 # the samples a simulation keeps between safe points (``sim/<key>/<observable>``)
 SAMPLE_FIELDS = ("prev", "relaxed", "final")
 
@@ -279,8 +281,9 @@ def sim_state(sim) -> tuple[dict, dict[str, np.ndarray]]:
 
     Names: ``net/<field>`` for every array field of the network (its other fields in
     ``meta["net"]``), ``ws/<name>`` for :data:`WORKSPACE_FIELDS`, ``counters``,
-    ``clock/edges0`` and ``<key>/<observable>`` for the kept samples of
-    :data:`SAMPLE_FIELDS`.
+    ``clock/edges0``, ``press`` (the press's work, rate, strain and controller sums,
+    kernels/state.py) and ``<key>/<observable>`` for the kept samples of
+    :data:`SAMPLE_FIELDS`; ``meta["press_end"]`` the force press's end line.
     """
     arrays: dict[str, np.ndarray] = {}
     meta: dict = {"net": {}, "samples": {}}
@@ -294,6 +297,7 @@ def sim_state(sim) -> tuple[dict, dict[str, np.ndarray]]:
         arrays[f"ws/{name}"] = getattr(sim.ws, name).copy()
     arrays["counters"] = sim.counters.copy()
     arrays["clock/edges0"] = sim.clock.edges0.copy()
+    arrays["press"] = sim.press.copy()
     for key in SAMPLE_FIELDS:
         s = getattr(sim, key)
         if s is not None:
@@ -312,6 +316,7 @@ def sim_state(sim) -> tuple[dict, dict[str, np.ndarray]]:
         ws_shape=list(sim.ws.shape),
         relax_time=float(sim.relax_time),
         relax_settled=bool(sim.relax_settled),
+        press_end=sim.press_end,
         build_info=dataclasses.asdict(sim.build_info),
         wall_elapsed=time.perf_counter() - sim.wall0,
     )
@@ -366,6 +371,15 @@ def restore(cls, config, meta: dict, arrays):
     sim.pos = Position(**meta["pos"])
     if sim.pos.phase not in PHASES:
         raise ValueError(f"unknown phase {sim.pos.phase!r}")
+    if "press" in arrays:
+        press = get("press")
+        if press.shape != sim.press.shape:
+            raise ValueError(f"press state has shape {press.shape}, expected {sim.press.shape}")
+        sim.press[:] = press
+    elif sim.pos.phase != "relax":
+        # a checkpoint from before press_work: its press work cannot be rebuilt
+        raise ValueError("state has no array 'press' (written before the press state existed)")
+    sim.press_end = meta.get("press_end")
     for key, names in meta["samples"].items():
         setattr(sim, key, {n: _plain(get(f"{key}/{n}")) for n in names})
     sim.relax_time = float(meta["relax_time"])

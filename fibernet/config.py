@@ -27,7 +27,7 @@ except ModuleNotFoundError:  # Python < 3.11
     import tomli as tomllib  # type: ignore[no-redef]
 
 from .errors import one_line
-from .vocabulary import DENSITY, ENERGY, FORCE, FRACTION, LENGTH, RATE, TIME, WALL
+from .vocabulary import DENSITY, ENERGY, FORCE, FRACTION, LENGTH, RATE, STRESS, TIME, WALL
 
 __all__ = [
     "ConfigError",
@@ -179,6 +179,9 @@ class Field:
 
 
 _POS = Range(lo=0, lo_open=True)
+# the force controller's gain, updating every step (docs/model.md, "The force press":
+# measured stability limit and tracking on the quickstart system)
+GAIN_DEFAULT = 3.0
 _NONNEG = Range(lo=0)
 _TIME = TIME
 _ENERGY = ENERGY
@@ -191,7 +194,8 @@ SECTIONS: dict[str, str] = {
     "model": "Slip-link model parameters.",
     "numerics": "Integration and bookkeeping.",
     "relax": "Relaxation stage before compression; it ends at `t_max` or once the network has settled.",
-    "compress": "Compression stage at constant Hencky strain rate.",
+    "compress": "Compression stage: the press closes at a constant Hencky strain rate, at a "
+    "constant speed, or holds a compressive stress (`mode`).",
     "hold": "Optional hold stage at `d_final` after compression.",
     "output": "Snapshots, checkpoints and progress logging.",
     "material": "Optional: the fiber and matrix of a real charge, for results in physical units "
@@ -431,8 +435,11 @@ SCHEMA: tuple[Field, ...] = (
         "-",
         'How the press closes: `"rate"` at the constant Hencky biaxial rate `compress.rate` '
         '(the paper), `"speed"` at the constant closing speed `compress.speed` '
-        "(L_z = L_z0 - speed t).",
-        choices=("rate", "speed"),
+        '(L_z = L_z0 - speed t), or `"force"`: it holds the compressive stress '
+        "`compress.sigma` (after a ramp of `compress.ramp`) and the gap follows from the "
+        "network, the rate set by a controller no faster than `compress.rate`, until "
+        '`d_final` or `compress.t_max` (docs/model.md, "The force press").',
+        choices=("rate", "speed", "force"),
     ),
     Field(
         "compress.rate",
@@ -440,7 +447,8 @@ SCHEMA: tuple[Field, ...] = (
         1e-2,
         RATE,
         "Hencky biaxial strain rate: the transverse edges grow as exp(rate t) and the gap d "
-        "shrinks as exp(-2 rate t), at constant volume.",
+        'shrinks as exp(-2 rate t), at constant volume. In `mode = "force"` the fastest '
+        "rate the controller may set, closing or opening.",
         _POS,
     ),
     Field(
@@ -451,6 +459,59 @@ SCHEMA: tuple[Field, ...] = (
         'Closing speed of the mold in `compress.mode = "speed"`: the box edge along z '
         "shrinks by this much per time unit (0.32 on the paper's box starts at the "
         "paper's rate 1e-2).",
+        _POS,
+    ),
+    Field(
+        "compress.sigma",
+        FLOAT,
+        0.5,
+        STRESS,
+        'The compressive stress sigma_c the press holds in `mode = "force"`.',
+        _POS,
+    ),
+    Field(
+        "compress.ramp",
+        FLOAT,
+        10.0,
+        _TIME,
+        'Time over which the target of `mode = "force"` rises linearly from 0 to '
+        "`compress.sigma`; 0 asks for sigma at once.",
+        _NONNEG,
+    ),
+    Field(
+        "compress.gain",
+        FLOAT,
+        GAIN_DEFAULT,
+        RATE,
+        'Gain of the force controller (`mode = "force"`): the rate it sets per relative '
+        "stress error, rate = gain (target - sigma_c)/sigma, clamped to +-`compress.rate`.",
+        _POS,
+    ),
+    Field(
+        "compress.control_every",
+        INT,
+        1,
+        "steps",
+        'Steps between updates of the force controller (`mode = "force"`); it acts on the '
+        "mean sigma_c of those steps.",
+        Range(1, 2**31 - 1),
+    ),
+    Field(
+        "compress.t_max",
+        FLOAT,
+        200.0,
+        _TIME,
+        'Longest compression in `mode = "force"`: the stage ends at `d_final` or after this '
+        "time, whichever comes first.",
+        _POS,
+    ),
+    Field(
+        "compress.sample_dt",
+        FLOAT,
+        1.0,
+        _TIME,
+        'Time between samples of the compression in `mode = "force"` (the other modes '
+        "sample on `sample_dlnd`).",
         _POS,
     ),
     Field(
@@ -708,12 +769,20 @@ class RelaxConfig:
 
 @dataclass(frozen=True)
 class CompressConfig:
-    """``mode`` "rate" or "speed"; ``rate`` in k_e/(zeta n0); ``speed`` in r0 per
-    zeta n0/k_e; ``d_final`` and ``sample_dlnd`` dimensionless."""
+    """``mode`` "rate", "speed" or "force"; ``rate`` and ``gain`` in k_e/(zeta n0);
+    ``speed`` in r0 per zeta n0/k_e; ``sigma`` in k_e/(n0 r0); ``ramp``, ``t_max`` and
+    ``sample_dt`` in zeta n0/k_e; ``control_every`` in steps; ``d_final`` and
+    ``sample_dlnd`` dimensionless."""
 
     mode: str
     rate: float
     speed: float
+    sigma: float
+    ramp: float
+    gain: float
+    control_every: int
+    t_max: float
+    sample_dt: float
     d_final: float
     sample_dlnd: float
 

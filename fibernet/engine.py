@@ -18,11 +18,12 @@ import numpy as np
 from . import observables as obs
 from .build import BuildInfo, build_network
 from .kernels import params as kparams
+from .kernels import state as kstate
 from .kernels import topology as ktopo
 from .kernels.forces import compute_forces, fiber_columns
 from .kernels.motion import all_finite
 from .kernels.state import USED
-from .kernels.step import NEED_CAPACITY, run_steps
+from .kernels.step import NEED_CAPACITY, STOPPED, press_target, run_steps
 from .kernels.workspace import Workspace
 from .network import Network
 from .vocabulary import STAGES
@@ -34,8 +35,14 @@ MAX_CHUNK = 200  # steps between returns to Python, so progress stays live
 def time_at(config, d: float) -> float:
     """Time after the start of compression at which the gap is d/d0 = ``d``:
     -ln(d)/(2 rate) at the Hencky rate (``compress.mode = "rate"``), (1 - d) L / speed
-    when the mold closes at constant speed (L = ``box.L``, the gap at the start)."""
+    when the mold closes at constant speed (L = ``box.L``, the gap at the start). In
+    force mode the gap follows from the network: ``compress.t_max`` at ``d_final`` (the
+    longest the stage may take), and ValueError for any other d."""
     cfg = config.compress
+    if cfg.mode == "force":
+        if d == cfg.d_final:
+            return cfg.t_max
+        raise ValueError("in force mode the time at a gap is known only by running")
     if cfg.mode == "speed":
         return (1.0 - d) * config.box.L / cfg.speed
     return -math.log(d) / (2.0 * cfg.rate)
@@ -53,10 +60,27 @@ def peak_rate(config) -> float:
 def compress_steps(config) -> tuple[float, int]:
     """(dt', n_steps): the compression's step dt' = t_end / ceil(t_end/dt), shortened from
     ``numerics.dt`` so that the run ends exactly at d_final after t_end =
-    :func:`time_at` (d_final)."""
+    :func:`time_at` (d_final). In force mode (dt, the most steps: ``compress.t_max``
+    over dt): the last step is cut to end exactly at d_final instead."""
+    if config.compress.mode == "force":
+        return force_plan(config)[:2]
     t_end = time_at(config, config.compress.d_final)
     n_steps = max(1, int(math.ceil(t_end / config.numerics.dt - 1e-9)))
     return t_end / n_steps, n_steps
+
+
+def force_plan(config) -> tuple[float, int, int, list]:
+    """(dt, most steps, steps between samples, [(d, L_z)] of the snapshots) of a force-mode
+    compression: dt is ``numerics.dt``; the stage takes at most ceil(t_max/dt) steps
+    and samples every round(sample_dt/dt) of them (and where it ends); a snapshot is
+    written at the first step whose gap is at or below each ``output.snapshots`` value
+    in (d_final, 1), largest first (several passed in one step: the smallest one's)."""
+    cfg = config.compress
+    dt = config.numerics.dt
+    n_max = max(1, int(math.ceil(cfg.t_max / dt - 1e-9)))
+    every = max(1, int(round(cfg.sample_dt / dt)))
+    snaps = sorted({d for d in config.output.snapshots if cfg.d_final < d < 1.0}, reverse=True)
+    return dt, n_max, every, [(d, d * config.box.L) for d in snaps]
 
 
 def snapshot_plan(config, dt: float) -> tuple[dict, list]:
@@ -75,6 +99,8 @@ def snapshot_plan(config, dt: float) -> tuple[dict, list]:
     for d in config.output.snapshots:
         if not cfg.d_final < d < 1.0:
             dropped.append((d, "outside", None))
+            continue
+        if cfg.mode == "force":  # its steps are known only by running (force_plan)
             continue
         step = int(round(time_at(config, d) / dt))
         if step == 0:
@@ -131,6 +157,7 @@ class Position:
     begun: bool = False
     done: int = 0
     events: int = 0
+    snaps: int = 0  # force mode: snapshot gaps passed (force_plan's list)
 
 
 class Simulation:
@@ -156,6 +183,10 @@ class Simulation:
         self.relax_time = 0.0
         self.relax_settled = False
         self.final = None
+        # what the press carries from step to step (kernels/state.py: WORK, RATE, ...)
+        self.press = np.zeros(kstate.PRESS_SIZE)
+        # force mode: the line saying how the compression ended (None before it ends)
+        self.press_end = None
 
     # ---- geometry --------------------------------------------------------------
     @property
@@ -172,11 +203,20 @@ class Simulation:
         ):
             self.ws.fit(net)
 
-    def advance(self, nsteps: int, dt: float, rate: float, speed: float = 0.0) -> None:
+    def advance(self, nsteps: int, dt: float, rate: float, speed: float = 0.0, drive=None) -> bool:
         """Run ``nsteps`` steps of the current stage: the box at the Hencky biaxial
-        ``rate``, or closing at ``speed`` where that is positive (kernels.step.run_steps)."""
+        ``rate``, or closing at ``speed`` where that is positive, or as ``drive`` says
+        (:meth:`force_drive`; kernels.step.run_steps). Returns True when the force
+        press stopped early, at a snapshot's gap or at the end."""
         net, ws, c = self.net, self.ws, self.clock
+        if drive is None:
+            drive = np.zeros(kstate.DRIVE_SIZE)
+            if speed > 0.0:
+                drive[kstate.MODE], drive[kstate.D_SPEED] = kstate.BY_SPEED, speed
+            elif rate != 0.0:
+                drive[kstate.MODE], drive[kstate.D_RATE] = kstate.BY_RATE, rate
         done = 0
+        stopped = False
         while done < nsteps:
             self._ensure_capacity()
             # records built afresh: capacity growth may have replaced arrays
@@ -185,10 +225,10 @@ class Simulation:
                 ws.step_scratch(),
                 ws.topo_scratch(self.counters),
                 self.p,
+                self.press,
+                drive,
                 c.edges0,
                 dt,
-                rate,
-                speed,
                 c.stage_time,
                 c.step,
                 nsteps - done,
@@ -201,11 +241,34 @@ class Simulation:
             if status == NEED_CAPACITY:
                 net.reserve(spare_nodes=2 * net.n_fibers, z_headroom=2)
                 self.ws.fit(net)
+            elif status == STOPPED:
+                stopped = True
+                break
         ce = self.config.numerics.check_every
         if not all_finite(net.R, net.node_alive, net.Z, net.fn):
             raise SimulationError(self._where() + ": non-finite node position or fiber fraction")
-        if ce and (c.step // ce) != ((c.step - nsteps) // ce):
+        if ce and (c.step // ce) != ((c.step - done) // ce):
             self.check()
+        return stopped
+
+    def force_drive(self, z_stop: float) -> np.ndarray:
+        """The ``drive`` of a force-mode compression (kernels/state.py's slots): the
+        controller's settings from ``compress.*`` and the gaps where the loop stops,
+        ``z_stop`` (a snapshot's, or d_final's)."""
+        cfg = self.config.compress
+        z0 = float(self.clock.edges0[2])
+        z_final = cfg.d_final * self.L0
+        d = np.zeros(kstate.DRIVE_SIZE)
+        d[kstate.MODE] = kstate.BY_FORCE
+        d[kstate.D_RATE] = cfg.rate
+        d[kstate.D_SIGMA] = cfg.sigma
+        d[kstate.D_RAMP] = cfg.ramp
+        d[kstate.D_GAIN] = cfg.gain
+        d[kstate.D_EVERY] = cfg.control_every
+        d[kstate.D_Z_FINAL] = z_final
+        d[kstate.D_EPS_FINAL] = 0.5 * math.log(z0 / z_final)
+        d[kstate.D_Z_STOP] = max(z_stop, z_final)
+        return d
 
     def check(self) -> None:
         from .network import InvariantError
@@ -254,6 +317,7 @@ class Simulation:
             "orientation": obs.orientation(net),
             "press_force": obs.sigma_c(stress) * float(net.edges[0] * net.edges[1]),
             "strain_rate": self.strain_rate(),
+            "press_work": float(self.press[kstate.WORK]),
             "unmatched": int(self.counters[ktopo.UNMATCHED]),
             "sliding_fraction": float(self.ws.slide_count.sum() / max(2 * nodes, 1)),
             "yield_fraction": float(self.ws.moved[: net.meta[USED]].sum() / max(nodes, 1)),
@@ -264,11 +328,13 @@ class Simulation:
 
     def strain_rate(self) -> float:
         """The box's Hencky biaxial rate now (k_e/(zeta n0)), positive in compression:
-        ``compress.rate``, or speed / (2 L_z) when the mold closes at constant speed;
-        0 in relaxation and hold."""
+        ``compress.rate``, or speed / (2 L_z) when the mold closes at constant speed, or
+        the rate the force controller set; 0 in relaxation and hold."""
         if self.clock.stage != "compress":
             return 0.0
         cfg = self.config.compress
+        if cfg.mode == "force":
+            return float(self.press[kstate.RATE])
         if cfg.mode == "speed":
             return cfg.speed / (2.0 * float(self.net.edges[2]))
         return cfg.rate
@@ -334,6 +400,7 @@ class Simulation:
         c.stage = stage
         c.stage_time = 0.0
         c.edges0 = self.net.edges.copy()
+        self.press[:] = 0.0  # press_work is the work since the stage began
 
     def run(self, sink=None) -> dict:
         """Relax, compress and (optionally) hold; returns the final sample.
@@ -381,6 +448,8 @@ class Simulation:
         with _memory_fault(self):
             s = self.sample()
         sink.on_sample(self, s)
+        # the per-step sigma_c summed since the previous sample (kernels/state.py)
+        self.press[kstate.SMP_SUM] = self.press[kstate.SMP_N] = 0.0
         return s
 
     def relax(self, sink) -> dict:
@@ -421,7 +490,10 @@ class Simulation:
 
     def compress(self, sink) -> None:
         """Constant-volume compression down to ``d_final`` at the Hencky rate ``rate`` or
-        the closing speed ``speed`` (``compress.mode``; see :meth:`compress_plan`)."""
+        the closing speed ``speed`` (``compress.mode``; see :meth:`compress_plan`), or
+        holding a compressive stress (:meth:`compress_force`)."""
+        if self.config.compress.mode == "force":
+            return self.compress_force(sink)
         dt, rate, n_steps, events, sample_steps, snaps = self.compress_plan()
         speed = 0.0
         if self.config.compress.mode == "speed":
@@ -442,6 +514,66 @@ class Simulation:
                 self._safe_point(sink)
         self._next(sink, "hold" if self.config.hold.t > 0 else "final")
 
+    def compress_force(self, sink) -> None:
+        """The press holds ``compress.sigma`` (after the ramp) and the gap follows: steps
+        of ``numerics.dt`` with the rate the controller sets (kernels.step.press_rate),
+        samples every ``compress.sample_dt`` and where the stage ends, snapshots where
+        the gap passes ``output.snapshots`` (:func:`force_plan`). The stage ends at
+        d_final or after ``compress.t_max``; :attr:`press_end` says which, or that the
+        network could not carry the stress (the gap reached d_final at the fastest
+        allowed rate), in which case the run ends there (no hold)."""
+        dt, n_max, every, snaps = force_plan(self.config)
+        pos = self._enter("compress")
+        if not pos.begun:
+            self._begin("compress")
+            self.press_end = None
+            pos.begun = True
+        z_final = self.config.compress.d_final * self.L0
+        while True:
+            z_next = snaps[pos.snaps][1] if pos.snaps < len(snaps) else z_final
+            target = min((pos.events + 1) * every, n_max)
+            drive = self.force_drive(z_next)
+            self._run_to(sink, target, dt, 0.0, n_max, drive=drive)
+            z = float(self.net.edges[2])
+            at_end = z <= z_final
+            passed = None
+            while pos.snaps < len(snaps) and z <= snaps[pos.snaps][1]:
+                passed = snaps[pos.snaps][0]
+                pos.snaps += 1
+            if at_end or pos.done >= target:
+                self._emit(sink)
+                pos.events += 1
+            if passed is not None and not at_end:
+                label = f"d={passed:.3g}"
+                sink.on_snapshot(self, label, self.snapshot(label))
+            if at_end or pos.done >= n_max:
+                self.press_end = self._force_end(at_end)
+                break
+            self._safe_point(sink)
+        collapsed = self.press_end.startswith("the network could not carry")
+        self._next(sink, "hold" if self.config.hold.t > 0 and not collapsed else "final")
+
+    def _force_end(self, at_d_final: bool) -> str:
+        """The one line that says how a force-mode compression ended."""
+        cfg = self.config.compress
+        t = self.clock.stage_time
+        seen = float(self.press[kstate.CTL_MEAN])
+        target = float(press_target(t, self.force_drive(0.0)))
+        state = f"sigma_c = {seen:.4g} (mean of the last control interval), target {target:.4g}"
+        if not at_d_final:
+            return (
+                f"force press ended at compress.t_max = {cfg.t_max:g} with the gap at "
+                f"d/d0 = {self.d_over_d0:.4f}, {state}"
+            )
+        if self.press[kstate.RATE] >= cfg.rate * (1.0 - 1e-12):
+            return (
+                f"the network could not carry sigma = {cfg.sigma:g}: the gap reached "
+                f"d_final = {cfg.d_final:g} at t = {t:.4g} closing at the fastest allowed rate "
+                f"(compress.rate = {cfg.rate:g}), {state}; the run stops there"
+                + (" (no hold)" if self.config.hold.t > 0 else "")
+            )
+        return f"force press reached d_final = {cfg.d_final:g} at t = {t:.4g}, {state}"
+
     def hold(self, sink) -> None:
         """Box fixed after pressing: stress relaxation."""
         cfg = self.config.hold
@@ -460,8 +592,9 @@ class Simulation:
                 self._safe_point(sink)
         self._next(sink, "final")
 
-    def _run_to(self, sink, target, dt, rate, total, speed=0.0) -> None:
-        """Step the stage on to step ``target`` in chunks of at most MAX_CHUNK steps.
+    def _run_to(self, sink, target, dt, rate, total, speed=0.0, drive=None) -> None:
+        """Step the stage on to step ``target`` in chunks of at most MAX_CHUNK steps, or
+        until a force press stops early (``drive``, :meth:`advance`).
 
         Chunks are counted from the start of the interval, so a run resumed from a
         safe point between chunks makes the same calls as one that never stopped.
@@ -469,10 +602,13 @@ class Simulation:
         pos = self.pos
         while pos.done < target:
             k = min(target - pos.done, MAX_CHUNK)
+            step = self.clock.step
             with _memory_fault(self):
-                self.advance(k, dt, rate, speed)
-            pos.done += k
+                stopped = self.advance(k, dt, rate, speed, drive)
+            pos.done += self.clock.step - step
             sink.on_progress(self, pos.done / max(total, 1))
+            if stopped:
+                return
             if pos.done < target:
                 self._safe_point(sink)
 

@@ -122,6 +122,14 @@ SOFT_SLIDE_ERRORS = {  # (dt, % high) at rate 1e-2
         (0.5, 634.0),
     ),
 }
+# The force press's controller (compress.mode = "force"): it oscillates (a limit cycle at
+# +-compress.rate) once its gain per control interval, gain x control_every x dt, times
+# the network's relative stiffness (d sigma_c/d eps_b)/sigma is of order 1. On the
+# quickstart system (docs/model.md, "The force press") gain x interval first oscillates
+# at ~0.06 for sigma = 0.1 (the stiffest relative to its stress, ~28), at 0.15-0.2 for
+# sigma = 0.3 and 0.2-0.4 for sigma = 0.6; the default 3 x 1 x 0.01 = 0.03 keeps a factor
+# 2 below the first.
+CONTROL_GAIN_LIMIT = 0.06
 SOFT_SLIDE_ACCURATE_DT = 5e-4  # ~3 %, first order from the 7 % at 0.00125
 # Refused from dt = 0.03 on, the first measured point more than 50 % high (106 %).
 SOFT_SLIDE_REFUSED_DT = 0.03
@@ -169,7 +177,7 @@ def _cube(x: float) -> float:
 def estimate(config) -> Estimate:
     """Counts, memory and work of ``config`` (a resolved Config), without building."""
     from .build import contact_count, fiber_count, mean_length
-    from .engine import compress_steps, snapshot_plan, time_at
+    from .engine import compress_steps, force_plan, snapshot_plan, time_at
 
     net, m, num = config.network, config.model, config.numerics
     n_mean = mean_length(config)
@@ -184,13 +192,20 @@ def estimate(config) -> Estimate:
     snapshots = 2  # relaxed and final
     if steps <= MAX_STEPS:  # else the run is refused and no plan can be made
         dt, n_compress = compress_steps(config)
-        snapshots += len(snapshot_plan(config, dt)[0])
+        if config.compress.mode == "force":  # at most one per requested gap
+            snapshots += len(force_plan(config)[3])
+        else:
+            snapshots += len(snapshot_plan(config, dt)[0])
         steps = math.ceil(config.relax.t_max / num.dt - 1e-9) + n_compress
         if config.hold.t > 0:
             steps += max(1, round(config.hold.t / num.dt))
+    if config.compress.mode == "force":
+        compress_samples = config.compress.t_max / config.compress.sample_dt
+    else:
+        compress_samples = -math.log(config.compress.d_final) / config.compress.sample_dlnd
     samples = (
         config.relax.t_max / config.relax.sample_dt
-        - math.log(config.compress.d_final) / config.compress.sample_dlnd
+        + compress_samples
         + config.hold.t / config.hold.sample_dt
         + 3
     )
@@ -337,6 +352,7 @@ def check(config, *, available: float | None = None) -> list[str]:
                 f"of the {_bytes(available)} of memory available; it may not fit"
             )
     notes += dt_notes
+    notes += _press_warnings(config)
     if est.cpu_seconds > LONG_RUN_S:
         notes.append(
             f"numerics.dt, box.L: the run needs up to {est.node_steps:.3g} node-steps, "
@@ -380,14 +396,17 @@ def _dt_warnings(config, refuse) -> list[str]:
     # at constant closing speed the rate grows as the gap closes: judged at its end
     rate = peak_rate(config)
     rname = (
-        "compress.rate"
-        if config.compress.mode == "rate"
-        else "the peak rate compress.speed / (2 d_final box.L)"
+        "the peak rate compress.speed / (2 d_final box.L)"
+        if config.compress.mode == "speed"
+        else "compress.rate"
     )
     spacings = [("relax.sample_dt", config.relax.sample_dt)] if config.relax.t_max > 0 else []
-    spacings.append(
-        (f"compress.sample_dlnd / (2 {rname})", config.compress.sample_dlnd / (2.0 * rate))
-    )
+    if config.compress.mode == "force":  # compress.rate is the fastest it may go
+        spacings.append(("compress.sample_dt", config.compress.sample_dt))
+    else:
+        spacings.append(
+            (f"compress.sample_dlnd / (2 {rname})", config.compress.sample_dlnd / (2.0 * rate))
+        )
     if config.hold.t > 0:
         spacings.append(("hold.sample_dt", config.hold.sample_dt))
     for name, spacing in spacings:
@@ -440,6 +459,24 @@ def _dt_warnings(config, refuse) -> list[str]:
             )
         ]
     return []
+
+
+def _press_warnings(config) -> list[str]:
+    """The force controller's gain per control interval against where it was measured to
+    oscillate (CONTROL_GAIN_LIMIT)."""
+    cfg = config.compress
+    if cfg.mode != "force":
+        return []
+    per_interval = cfg.gain * cfg.control_every * config.numerics.dt
+    if per_interval <= CONTROL_GAIN_LIMIT * (1 + 1e-9):
+        return []
+    return [
+        f"compress.gain: gain x control_every x numerics.dt = {per_interval:.3g} is above "
+        f"{CONTROL_GAIN_LIMIT:g}, where the force controller was measured to oscillate "
+        f"(sigma = 0.1 on the quickstart system; higher targets tolerate up to ~3x more, "
+        f"docs/model.md); compress.gain <= "
+        f"{CONTROL_GAIN_LIMIT / (cfg.control_every * config.numerics.dt):.3g} is stable there"
+    ]
 
 
 def _nice_dt(limit: float) -> float:

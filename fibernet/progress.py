@@ -146,6 +146,7 @@ def format_summary(s: dict, config=None) -> str:
         f"{'' if s['relax_settled'] else ' (t_max reached before settling)'}",
         f"  final     : d/d0 = {s['final_d_over_d0']:.4f}, sigma_c = {s['final_sigma_c']:.5g}, "
         f"{s['final_nodes']} slip-links, <Z> = {s['final_Z_mean']:.3f}",
+        *([f"  press     : {s['compress_end']}"] if s.get("compress_end") else []),
         *_physical_lines(s, config),
         f"  run       : {s['steps']} steps, {s['samples']} samples, {s['snapshots']} snapshots, "
         f"wall time {s['wall_time']:.1f} s",

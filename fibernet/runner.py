@@ -523,6 +523,7 @@ _SUMMARY_KEYS = (
     "final_sigma_c",
     "final_nodes",
     "final_Z_mean",
+    "compress_end",
     "steps",
     "samples",
     "snapshots",
@@ -554,6 +555,9 @@ def _summary(sim, sink, path, wall) -> dict:
         "final_sigma_c": float(final["sigma_c"]),
         "final_nodes": int(final["nodes"]),
         "final_Z_mean": float(final["Z_mean"]),
+        # force mode: how the compression ended (d_final, t_max, or a press the network
+        # could not carry)
+        **({"compress_end": sim.press_end} if sim.press_end is not None else {}),
         "steps": int(sim.clock.step),
         "samples": sink.n_samples,
         "snapshots": sink.n_snapshots,

@@ -169,7 +169,13 @@ OBSERVABLES: dict[str, Observable] = {
     "strain_rate": Observable(
         RATE,
         "instantaneous Hencky biaxial strain rate of the box, positive in compression "
-        "(d ln L_x/dt; 0 outside compression)",
+        "(d ln L_x/dt; 0 outside compression; in force mode the rate the controller set)",
+    ),
+    "press_work": Observable(
+        ENERGY,
+        "work done by the press on the network since the stage began, "
+        "W = integral of V sigma : kappa dt = 2 integral of sigma_c V d(eps_b), summed step by "
+        "step (eps_b the Hencky biaxial strain ln L_x; 0 in relaxation and hold)",
     ),
     "wall_time": Observable(WALL, "wall-clock seconds since the start of the run"),
     "dt": Observable(TIME, "integration time step in use at this sample"),

@@ -234,6 +234,7 @@ def sample_values(i, zbins=6):
         "orientation": np.diag([0.4, 0.4 - 0.001 * i, 0.2 + 0.001 * i]),
         "press_force": 50.0 * i,
         "strain_rate": 0.01 if i % 3 == 1 else 0.0,
+        "press_work": 2.5 * i if i % 3 == 1 else 0.0,
         "wall_time": 0.1 * i,
         "dt": 1e-3,
     }

@@ -257,6 +257,35 @@ def fiber_columns(fib_nodes, Z, node_fib, fib_col):
             fib_col[f, k] = 0 if node_fib[fib_nodes[f, k], 0] == f else 1
 
 
+@njit(cache=True, parallel=True, nogil=True)
+def fiber_images(fib_nodes, Z, fimg, fib_col, nimg, changed, every):
+    """``nimg[i, c]``: the image of node i along its fiber in column c (``fib_col``,
+    current), the sum ``S_k = s_1 + ... + s_k`` of the image vectors of that fiber's
+    strands up to its slot k (0 at slot 0). ``X_k = R_i + S_k * L`` is then
+    the slot's position unfolded along the fiber (``X_k - X_{k-1} = d_k``, the strand
+    vector), so that the fiber's virial is ``-sum_k F_k (x) X_k`` over its slot forces
+    (``step.node_step_press``). For every fiber, or (``every`` False) only those a
+    topology pass changed (``changed``): a node's images change only with its fibers.
+    ``nimg`` (N, 2, 3) int16 written (a fiber would have to wrap around the box 32767
+    times to overflow it; as floats the node pass converts nothing, but its 48 bytes a
+    node cost the whole step more in cache than the conversions, measured), the rest
+    read."""
+    for f in prange(Z.shape[0]):
+        if not every and not changed[f]:
+            continue
+        s0 = s1 = s2 = 0
+        for k in range(Z[f]):
+            if k > 0:
+                s0 += fimg[f, k, 0]
+                s1 += fimg[f, k, 1]
+                s2 += fimg[f, k, 2]
+            i = fib_nodes[f, k]
+            c = fib_col[f, k]
+            nimg[i, c, 0] = s0
+            nimg[i, c, 1] = s1
+            nimg[i, c, 2] = s2
+
+
 @njit(cache=True, inline="always")
 def node_force(i, fnode):
     """Force (3 components) and stiffness of node i: the sum of its two fibers' parts."""

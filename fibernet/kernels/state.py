@@ -37,6 +37,37 @@ USED = 1  # high-water mark: ids >= meta[USED] were never alive
 NEXT_TAG = 2  # tag of the next slip-link created
 META_SIZE = 3
 
+# ``press`` (float64, shape (PRESS_SIZE,), read and written by ``step.run_steps``): what
+# the press carries from step to step, zeroed when a stage begins and saved in
+# checkpoints (``sim/press``). Accumulated only while the box deforms (compression).
+WORK = 0  # work done by the press on the network since the stage began (k_e r0^2/n0)
+RATE = 1  # force mode: the box's Hencky biaxial rate the controller set (k_e/(zeta n0))
+STRAIN = 2  # force mode: Hencky biaxial strain ln(L_x/L_x0) since the stage began
+CTL_SUM = 3  # force mode: sum of the per-step sigma_c over the open controller interval
+CTL_N = 4  # force mode: steps in that sum
+CTL_MEAN = 5  # force mode: the mean sigma_c of the last closed interval (what it acted on)
+SMP_SUM = 6  # sum of the per-step sigma_c since the last sample (reset by the engine)
+SMP_N = 7  # steps in that sum
+PRESS_SIZE = 8
+
+# ``drive`` (float64, shape (DRIVE_SIZE,), read by ``step.run_steps``): how the box moves
+# in the steps of one call, made by the engine from the stage and the config.
+MODE = 0  # one of the modes below
+D_RATE = 1  # rate mode: the Hencky biaxial rate; force mode: the fastest allowed |rate|
+D_SPEED = 2  # speed mode: the closing speed (r0 per time unit)
+D_SIGMA = 3  # force mode: the target compressive stress sigma (k_e/(n0 r0))
+D_RAMP = 4  # force mode: time of the linear ramp of the target from 0 to sigma
+D_GAIN = 5  # force mode: controller gain, rate per relative stress error (k_e/(zeta n0))
+D_EVERY = 6  # force mode: controller interval in steps
+D_Z_FINAL = 7  # force mode: L_z at d_final, where the stage ends exactly
+D_EPS_FINAL = 8  # force mode: the strain there, ln(L_z0/L_z_final)/2
+D_Z_STOP = 9  # force mode: the loop returns STOPPED once L_z <= this (snapshot or end)
+DRIVE_SIZE = 10
+FIXED = 0  # box fixed (relaxation, hold): no virial, no work
+BY_RATE = 1  # compress.mode = "rate"
+BY_SPEED = 2  # compress.mode = "speed"
+BY_FORCE = 3  # compress.mode = "force"
+
 NetArrays = namedtuple(
     "NetArrays",
     [
@@ -66,6 +97,8 @@ StepScratch = namedtuple(
         "delta",  # (rows, zc) float64, sliding transfers, rows as mu
         "e_fib",  # (F, 2) float64, stretch and bend energy per fiber
         "vir_fib",  # (F, 3, 3) float64, virial per fiber
+        "nimg",  # (N, 2, 3) int16, press: image of each node along each of its fibers
+        "w_node",  # (N,) float64, press: each node's part of the biaxial virial
         "slide_count",  # (F,) int64, slip-links of the fiber that slid this step
         "moved",  # (N,) int8, 1 where the node yielded this step
     ],

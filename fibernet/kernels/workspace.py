@@ -58,6 +58,12 @@ class Workspace:
         self.thread_rows = (np.zeros((nt, zc + 1)), np.zeros((nt, zc + 1)), np.zeros((nt, zc)))
         self._on_demand = {}
         self.moved = np.zeros(nc, np.int8)
+        # the press's virial (step.node_step_press): each node's images along its two
+        # fibers (forces.fiber_images; made afresh by every step loop that presses, kept
+        # up to date by it after each topology pass) and each node's part, summed within
+        # its step; neither saved
+        self.nimg = np.zeros((nc, 2, 3), np.int16)
+        self.w_node = np.zeros(nc)
         self.changed = np.zeros(nf, np.bool_)
         self.shape = (nf, zc, nc)
         # contact search: two probes per fiber at most, and hit rows per fiber
@@ -95,6 +101,8 @@ class Workspace:
             delta=rows[2],
             e_fib=self.e_fib,
             vir_fib=self.vir_fib,
+            nimg=self.nimg,
+            w_node=self.w_node,
             slide_count=self.slide_count,
             moved=self.moved,
         )
