@@ -190,7 +190,7 @@ def test_sweep_jobs_and_replicas_zero_are_one_line(kind, option, tiny, tmp_path)
     "args, parts",
     [
         (["export", "{h5}", "--format", "vtk"], ["'--format'", "'vtk'", "fibernet export --help"]),
-        (["export", "{h5}"], ["missing option '--format'", "xdmf, csv"]),
+        (["export", "{h5}"], ["missing option '--format'", "xdmf, gsd, csv"]),
         (["plot", "{h5}", "--quantity", "foo"], ["'--quantity'", "'foo'"]),
         (["plot"], ["missing argument 'INPUTS...'", "fibernet plot --help"]),
         (["inspect"], ["missing argument 'FILE'"]),
