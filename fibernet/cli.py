@@ -156,6 +156,15 @@ def main():
     """
 
 
+progress_every_option = click.option(
+    "--progress-every",
+    "progress_every",
+    type=click.FloatRange(min=0, min_open=True),
+    metavar="S",
+    help="Seconds between progress log lines without a terminal (default: output.progress_every).",
+)
+
+
 @main.command(short_help="Build, relax and compress one network; write one HDF5 file.")
 @click.argument("config", required=False, type=click.Path())
 @click.option(
@@ -175,12 +184,15 @@ def main():
     "in anything but threads, check_every and output cadence.",
 )
 @click.option("-q", "--quiet", is_flag=True, help="No progress output, no warnings and no summary.")
-def run(config, out, overrides, overwrite, resume, quiet):
+@progress_every_option
+def run(config, out, overrides, overwrite, resume, quiet, progress_every):
     """Build, relax and compress one network; write one HDF5 file.
 
     Without CONFIG the embedded quickstart config runs (a small box, under a
     minute). Progress goes to stderr: a live bar on a terminal, a log line every
-    output.progress_every seconds otherwise.
+    output.progress_every seconds (or --progress-every S) otherwise, with the
+    stage, d/d0, sigma_c and the run's ETA. The summary splits the wall time into
+    compile and first steps (to the end of the first chunk) and the run after it.
 
     The run checkpoints to OUT.ckpt every output.checkpoint_every seconds and at
     the end of each stage. SIGINT (Ctrl-C) or SIGTERM stops it at the next safe
@@ -215,10 +227,10 @@ def run(config, out, overrides, overwrite, resume, quiet):
             raise UserError(str(e)) from None
         if note and not quiet:
             click.echo(f"fibernet: {note}", err=True)
-    _run(cfg, out, overwrite=overwrite, resume=resume, quiet=quiet)
+    _run(cfg, out, overwrite=overwrite, resume=resume, quiet=quiet, every=progress_every)
 
 
-def _run(cfg, out, *, overwrite, resume, quiet):
+def _run(cfg, out, *, overwrite, resume, quiet, every=None):
     """Run with signal handling and map every outcome to its message and exit code."""
     from . import checkpoint, guard
     from .build import BuildError
@@ -228,7 +240,7 @@ def _run(cfg, out, *, overwrite, resume, quiet):
     from .runner import Aborted, Interrupted, StopFlag
     from .runner import run as run_config
 
-    reporter = Reporter("quiet" if quiet else "auto", every=cfg.output.progress_every)
+    reporter = Reporter("quiet" if quiet else "auto", every=every or cfg.output.progress_every)
     stop = StopFlag()
     again = f"fibernet resume {shlex.quote(out)}"
     hook = sys.unraisablehook
@@ -330,7 +342,8 @@ def _signal_name(signum: int) -> str:
     help=f"Change a setting that does not change results ({', '.join(RESULT_NEUTRAL_KEYS)}).",
 )
 @click.option("-q", "--quiet", is_flag=True, help="No progress output, no warnings and no summary.")
-def resume_command(output, overrides, quiet):
+@progress_every_option
+def resume_command(output, overrides, quiet, progress_every):
     """Continue the run of OUTPUT from its checkpoint OUTPUT.ckpt.
 
     The config is the one stored with the run. The resumed run's samples are
@@ -381,7 +394,7 @@ def resume_command(output, overrides, quiet):
             f"resumed samples may differ in the last bits from an uninterrupted run's",
             err=True,
         )
-    _run(cfg, output, overwrite=False, resume=True, quiet=quiet)
+    _run(cfg, output, overwrite=False, resume=True, quiet=quiet, every=progress_every)
 
 
 @main.command(short_help="Check CONFIG and print the fully resolved config.")
@@ -502,6 +515,14 @@ def _sweep_options(f):
         click.option(
             "-q", "--quiet", is_flag=True, help="No progress lines (failures are still shown)."
         ),
+        click.option(
+            "--progress-every",
+            "progress_every",
+            type=click.FloatRange(min=0, min_open=True),
+            metavar="S",
+            help="Seconds between a running point's progress lines (serial and process "
+            "executors; default: each point's output.progress_every).",
+        ),
     ]
     for option in reversed(options):
         f = option(f)
@@ -541,6 +562,7 @@ def _sweep(
     summarize,
     overrides,
     quiet,
+    progress_every=None,
 ):
     from . import sweep as sw
 
@@ -619,6 +641,7 @@ def _sweep(
                 total=len(plan),
                 command=shlex.join(["fibernet", *FibernetGroup.args]),
                 stop=stop,
+                progress_every=progress_every,
             ),
             stop,
             echo=_echo_err,

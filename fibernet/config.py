@@ -557,7 +557,8 @@ SCHEMA: tuple[Field, ...] = (
         FLOAT,
         5.0,
         f"{WALL} (wall)",
-        "Wall-clock time between plain progress log lines.",
+        "Wall-clock time between progress log lines without a terminal (batch jobs, "
+        "sweep points; not the terminal bar's redraw); --progress-every overrides it.",
         _POS,
         neutral=True,
     ),

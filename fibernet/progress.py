@@ -15,67 +15,129 @@ def _fmt_time(s: float) -> str:
     return f"{h:d}:{m:02d}:{sec:02d}" if h else f"{m:02d}:{sec:02d}"
 
 
+STAGES = ("relax", "compress", "hold")
+
+
+def planned_steps(config) -> dict:
+    """The most steps each stage of ``config`` takes: relax to ``relax.t_max`` (it stops
+    earlier once settled), compress as planned (force mode: to ``compress.t_max``),
+    hold ``hold.t``; {} where the plan cannot be computed."""
+    import math
+
+    from .engine import compress_steps
+
+    try:
+        dt = config.numerics.dt
+        hold = config.hold.t
+        return {
+            "relax": int(math.ceil(config.relax.t_max / dt)),
+            "compress": int(compress_steps(config)[1]),
+            "hold": max(1, int(round(hold / dt))) if hold > 0 else 0,
+        }
+    except Exception:  # a config without a plan (a test's stand-in): the stage's ETA
+        return {}
+
+
 class Reporter:
-    """Shows stage, d/d0, sigma_c and the stage's ETA.
+    """Shows stage, d/d0, sigma_c and the run's ETA.
 
     ``mode``: "bar" (rewrites one terminal line), "log" (a line every ``every``
-    seconds) or "quiet". ``auto`` picks bar on a terminal and log otherwise.
+    seconds, the first after the first chunk of steps), "lines" (only those progress
+    lines, for a sweep's points: no start lines, warnings or summary) or "quiet".
+    ``auto`` picks bar on a terminal and log otherwise. ``echo``: a callable taking one
+    line, instead of writing to ``stream``; ``prefix`` starts every line (a sweep's
+    ``[k/N] label: ``); ``clock``: the wall clock in seconds (tests pass a fake one).
+
+    The ETA is the planned steps left (the rest of this stage and the stages after it,
+    relax counted to its t_max) over the steps per wall second since the end of the
+    first chunk: the first chunk carries numba's compilation and is left out.
+    ``--:--`` until there is a second chunk to measure.
     """
 
-    def __init__(self, mode: str = "auto", every: float = 5.0, stream=None):
+    def __init__(
+        self,
+        mode: str = "auto",
+        every: float = 5.0,
+        stream=None,
+        *,
+        clock=time.perf_counter,
+        echo=None,
+        prefix: str = "",
+    ):
         self.stream = stream or sys.stderr
+        self.echo = echo
         if mode == "auto":
-            mode = "bar" if getattr(self.stream, "isatty", lambda: False)() else "log"
+            tty = echo is None and getattr(self.stream, "isatty", lambda: False)()
+            mode = "bar" if tty else "log"
         self.mode = mode
         self.every = every
-        self.last_print = 0.0
+        self.clock = clock
+        self.prefix = prefix
+        self.last_print = None
         self.sigma_c = float("nan")
-        self.stage_start = time.perf_counter()
         self.stage = None
+        self.plan: dict = {}
+        self.t0 = self.clock()
+        self.first = None  # (wall, step) at the end of the first chunk
+        self.timing = None  # (compile and first steps, run) in seconds, set by finish
 
     def start(self, sim, resumed: str = ""):
         """``resumed``: the line to show instead of the network's, for a resumed run."""
-        self.t0 = time.perf_counter()
-        if self.mode != "quiet" and resumed:
+        self.t0 = self.clock()
+        self.first = None
+        self.plan = planned_steps(getattr(sim, "config", None))
+        if self.mode in ("quiet", "lines"):
+            return
+        if resumed:
             self._line(resumed, final=True)
-        elif self.mode != "quiet":
+        else:
             n = sim.net
             self._line(
                 f"built {n.n_fibers} fibers, {n.n_nodes} slip-links "
                 f"(D_c = {sim.build_info.D_c:.4g}) in a {sim.config.box.L:g}^3 box",
                 final=True,
             )
-        if self.mode != "quiet":
-            # what the config costs in accuracy (fibernet.limits), said where the run
-            # starts: after the checks that may still refuse it, so a refused command
-            # stays one line, and on every resume
-            from .limits import warnings
+        # what the config costs in accuracy (fibernet.limits), said where the run
+        # starts: after the checks that may still refuse it, so a refused command
+        # stays one line, and on every resume
+        from .limits import warnings
 
-            for w in warnings(sim.config):
-                self._line(f"fibernet: warning: {w}", final=True)
+        for w in warnings(sim.config):
+            self._line(f"fibernet: warning: {w}", final=True)
 
     def warn(self, text: str) -> None:
-        """One ``fibernet: warning: ...`` line (not in quiet mode)."""
-        if self.mode != "quiet":
+        """One ``fibernet: warning: ...`` line (not in quiet or lines mode)."""
+        if self.mode not in ("quiet", "lines"):
             self._line(f"fibernet: warning: {text}", final=True)
 
     def sample(self, sim, s):
         self.sigma_c = s["sigma_c"]
 
+    def eta(self, stage: str, fraction: float, step: int, now: float) -> float:
+        """Seconds left, or nan before there is an estimate (see the class)."""
+        if self.first is None or stage not in self.plan:
+            return float("nan")
+        t1, step1 = self.first
+        if now <= t1 or step <= step1:
+            return float("nan")
+        rate = (step - step1) / (now - t1)
+        later = STAGES[STAGES.index(stage) + 1 :]
+        left = (1.0 - min(max(fraction, 0.0), 1.0)) * self.plan[stage]
+        left += sum(self.plan.get(s, 0) for s in later)
+        return left / rate
+
     def progress(self, sim, fraction):
+        now = self.clock()
+        step = int(sim.clock.step)
+        if self.first is None:
+            self.first = (now, step)
         if self.mode == "quiet":
             return
-        now = time.perf_counter()
         stage = sim.clock.stage
-        if stage != self.stage:
-            self.stage = stage
-            self.stage_start = now
-            self.stage_frac0 = fraction
-        el = now - self.stage_start
-        df = fraction - self.stage_frac0
-        eta = el * (1.0 - fraction) / df if df > 0 else float("nan")
+        self.stage = stage
+        eta = self.eta(stage, fraction, step, now)
         if self.mode == "bar":
-            if now - self.last_print < 0.2 and fraction < 1.0:
+            if self.last_print is not None and now - self.last_print < 0.2 and fraction < 1.0:
                 return
             width = 24
             fill = int(width * min(max(fraction, 0.0), 1.0))
@@ -84,27 +146,39 @@ class Reporter:
                 f"{stage:8s} [{bar}] d/d0={sim.d_over_d0:.3f} sigma_c={self.sigma_c:.4g} "
                 f"t={sim.clock.time:.4g} ETA {_fmt_time(eta)}"
             )
-        elif now - self.last_print >= self.every:
+        elif self.last_print is None or now - self.last_print >= self.every:
             self._line(
                 f"[{_fmt_time(now - self.t0)}] {stage} {100 * fraction:5.1f}% "
                 f"d/d0={sim.d_over_d0:.4f} sigma_c={self.sigma_c:.5g} nodes={sim.net.n_nodes} "
                 f"t={sim.clock.time:.5g} ETA {_fmt_time(eta)}",
                 final=True,
             )
+        else:
+            return
         self.last_print = now
 
     def finish(self, sim, summary):
-        if self.mode == "quiet":
+        now = self.clock()
+        if self.first is not None:
+            self.timing = (self.first[0] - self.t0, now - self.first[0])
+        if self.mode in ("quiet", "lines"):
             return
         if self.mode == "bar":
             self.stream.write("\n")
-        self._line(format_summary(summary, sim.config), final=True)
+        s = dict(summary)
+        if self.timing is not None:
+            s["timing"] = self.timing
+        self._line(format_summary(s, sim.config), final=True)
 
     def _line(self, text: str, final: bool = False):
+        if self.echo is not None:
+            for line in text.splitlines():
+                self.echo(self.prefix + line)
+            return
         if self.mode == "bar" and not final:
-            self.stream.write("\r" + text[:160].ljust(100))
+            self.stream.write("\r" + (self.prefix + text)[:160].ljust(100))
         else:
-            self.stream.write(text + "\n")
+            self.stream.write("".join(self.prefix + ln + "\n" for ln in text.splitlines()))
         self.stream.flush()
 
 
@@ -134,6 +208,18 @@ def _physical_lines(s: dict, config) -> list[str]:
     return [f"  physical  : {text}"] if text else []
 
 
+def _timing(s: dict) -> str:
+    """The wall time split (:class:`Reporter`, this process only): from the start of
+    stepping to the end of the first chunk of steps (numba's compilation or cache
+    load, the first sample and checkpoint, the first steps), and the rest of the run
+    to its end (the last sample, the file closed and verified). The wall time also
+    counts the network's build (and, for a resumed run, the earlier pieces)."""
+    t = s.get("timing")
+    if not t:
+        return ""
+    return f" (compile and first steps: {t[0]:.1f} s, run: {t[1]:.1f} s)"
+
+
 def format_summary(s: dict, config=None) -> str:
     """The lines ``fibernet run`` ends with; ``config``: the run's, for the physical
     values of a ``[material]``."""
@@ -149,7 +235,7 @@ def format_summary(s: dict, config=None) -> str:
         *([f"  press     : {s['compress_end']}"] if s.get("compress_end") else []),
         *_physical_lines(s, config),
         f"  run       : {s['steps']} steps, {s['samples']} samples, {s['snapshots']} snapshots, "
-        f"wall time {s['wall_time']:.1f} s",
+        f"wall time {s['wall_time']:.1f} s{_timing(s)}",
     ]
     if s.get("path"):
         lines.append(f"  output    : {s['path']}")

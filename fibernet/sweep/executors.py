@@ -31,6 +31,9 @@ def run_point(
     threads: int = 0,
     command: str = "",
     stop=None,
+    progress: str | None = None,
+    progress_every: float | None = None,
+    echo=None,
 ) -> dict:
     """Run one point unless its file is already complete; never raises for a failed run.
 
@@ -41,6 +44,12 @@ def run_point(
     ``stop`` (a :class:`fibernet.guard.StopFlag`, in-process executors only) stops the
     point at its next safe point with a checkpoint: :class:`runner.Interrupted` is
     raised, not reported as a failure.
+
+    ``progress`` (the prefix of its lines, ``[k/N] label: ``; None: none) makes the
+    run print its progress lines (:class:`fibernet.progress.Reporter`, "lines" mode)
+    every ``progress_every`` seconds (None: the point's ``output.progress_every``) to
+    ``echo``, or, in a process-pool worker, to the queue the pool's initializer gave
+    it (:func:`_init_worker`), which the sweep's process prints from.
     """
     t0 = time.perf_counter()
     try:
@@ -64,6 +73,13 @@ def run_point(
                 "error": detail,
                 "wall_time": time.perf_counter() - t0,
             }
+        reporter = None
+        sink = echo if echo is not None else _QUEUE_ECHO
+        if progress is not None and sink is not None:
+            from ..progress import Reporter
+
+            every = progress_every if progress_every else config.output.progress_every
+            reporter = Reporter("lines", every=every, echo=sink, prefix=progress)
         # runner.run is looked up here, not imported by name, so that there is one
         # run path to replace in tests and no copy of it here. An unfinished point
         # continues from its checkpoint; one that cannot (none, damaged, another
@@ -75,7 +91,7 @@ def run_point(
                     config,
                     path,
                     overwrite=True,
-                    reporter=None,
+                    reporter=reporter,
                     command=command,
                     resume=True,
                     stop=stop,
@@ -84,11 +100,13 @@ def run_point(
                 summary = None
         if summary is None:
             summary = runner.run(
-                config, path, overwrite=True, reporter=None, command=command, stop=stop
+                config, path, overwrite=True, reporter=reporter, command=command, stop=stop
             )
         import numba
 
+        timing = getattr(reporter, "timing", None)
         return {
+            **({"timing": list(timing)} if timing else {}),
             "status": "done",
             "path": path,
             "final_sigma_c": summary["final_sigma_c"],
@@ -120,6 +138,27 @@ def threads_per_job(jobs: int, cores: int | None = None) -> int:
     return max(1, (cores or available_cores()) // max(1, jobs))
 
 
+_QUEUE_ECHO = None  # in a process-pool worker: puts a progress line on the sweep's queue
+
+
+def _init_worker(queue) -> None:
+    """A process-pool worker's initializer: its points' progress lines go to ``queue``."""
+    global _QUEUE_ECHO
+    _QUEUE_ECHO = queue.put
+
+
+def _drain(queue, echo) -> None:
+    """Print the progress lines the workers have put on ``queue`` so far."""
+    import queue as q
+
+    while True:
+        try:
+            line = queue.get_nowait()
+        except (q.Empty, OSError, EOFError, ValueError):
+            return
+        echo(line)
+
+
 class _Log:
     """Start and finish lines per point, for ``echo`` (None: silent)."""
 
@@ -130,6 +169,10 @@ class _Log:
     def _tag(self, p: Point) -> str:
         return f"[{p.index + 1}/{self.total}] {p.label}"
 
+    def prefix(self, p: Point) -> str | None:
+        """What starts each of ``p``'s progress lines; None when silent."""
+        return f"{self._tag(p)}: " if self.echo else None
+
     def info(self, text: str) -> None:
         if self.echo:
             self.echo(text)
@@ -139,8 +182,10 @@ class _Log:
 
     def finish(self, p: Point, res: dict) -> None:
         if res["status"] == "done":
+            t = res.get("timing")
+            split = f" (compile and first steps: {t[0]:.1f} s, run: {t[1]:.1f} s)" if t else ""
             self.info(
-                f"{self._tag(p)}: done in {res['wall_time']:.1f} s, "
+                f"{self._tag(p)}: done in {res['wall_time']:.1f} s{split}, "
                 f"sigma_c = {res['final_sigma_c']:.5g} at d/d0 = {res['final_d_over_d0']:.4g}"
             )
         elif res["status"] == "skipped":
@@ -200,6 +245,7 @@ def execute(
     echo=None,
     total: int | None = None,
     stop=None,
+    progress_every: float | None = None,
 ) -> dict[int, dict]:
     """Run ``points``; returns {point index: run_point result}. Never stops at a failure.
 
@@ -211,6 +257,12 @@ def execute(
     Complete files are skipped here already, so a finished sweep starts no workers.
     ``echo`` (a callable taking one line) gets the progress lines; ``total`` is the
     plan's size when ``points`` is part of it (a SLURM array task).
+
+    A running point prints progress lines (stage, d/d0, sigma_c, ETA) prefixed by
+    ``[k/N] label:`` every ``progress_every`` seconds (None: the point's
+    ``output.progress_every``): a serial point to ``echo`` directly, a process-pool
+    worker through a queue the sweep's process prints from while it waits. Dask
+    points print only their submitted and done lines.
     """
     log = _Log(total or len(points), echo)
     results: dict[int, dict] = {}
@@ -238,10 +290,20 @@ def execute(
         for p in todo:
             log.start(p, "resumed" if _resumes(p, force) else "started")
             record(
-                p, run_point(p.config.to_toml(), p.path, force=force, command=command, stop=stop)
+                p,
+                run_point(
+                    p.config.to_toml(),
+                    p.path,
+                    force=force,
+                    command=command,
+                    stop=stop,
+                    progress=log.prefix(p),
+                    progress_every=progress_every,
+                    echo=log.echo,
+                ),
             )
     elif executor == "process":
-        _execute_processes(todo, jobs, force, command, log, record, stop)
+        _execute_processes(todo, jobs, force, command, log, record, stop, progress_every)
     elif executor == "dask":
         _execute_dask(todo, jobs, scheduler or "local", force, command, log, record)
     else:
@@ -272,7 +334,9 @@ def _workers(jobs: int, n_points: int, log: _Log) -> int:
     return max(1, min(jobs, n_points, cores))
 
 
-def _execute_processes(todo, jobs, force, command, log, record, stop=None) -> None:
+def _execute_processes(
+    todo, jobs, force, command, log, record, stop=None, progress_every=None
+) -> None:
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
@@ -282,6 +346,9 @@ def _execute_processes(todo, jobs, force, command, log, record, stop=None) -> No
     # spawn, not fork: forking a process whose numba thread pool is running can
     # deadlock the child. Workers load the kernels from numba's on-disk cache.
     context = multiprocessing.get_context("spawn")
+    # the workers' progress lines: put on this queue by each worker (its pool's
+    # initializer hands it over), printed here between the waits below
+    lines = context.Queue() if log.echo else None
     pending = deque(todo)
     running: dict = {}
     pool = None
@@ -307,7 +374,11 @@ def _execute_processes(todo, jobs, force, command, log, record, stop=None) -> No
             if stop:
                 raise runner.Interrupted(stop.signum, None, None, "the sweep")
             if pool is None:
-                pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
+                pool = ProcessPoolExecutor(
+                    max_workers=workers,
+                    mp_context=context,
+                    **({"initializer": _init_worker, "initargs": (lines,)} if lines else {}),
+                )
             # At most one point per worker is handed out, so "started" is when a
             # point really starts and an interrupted sweep leaves nothing queued.
             while pending and len(running) < workers:
@@ -322,11 +393,15 @@ def _execute_processes(todo, jobs, force, command, log, record, stop=None) -> No
                         force=force,
                         threads=threads,
                         command=command,
+                        progress=log.prefix(p),
+                        progress_every=progress_every,
                     )
                 ] = p
                 log.start(p, verb)
             # woken now and then to see a stop request
             done, _ = wait(list(running), timeout=0.2, return_when=FIRST_COMPLETED)
+            if lines is not None:
+                _drain(lines, log.echo)
             broken = False
             for fut in done:
                 p = running.pop(fut)
@@ -375,6 +450,9 @@ def _execute_processes(todo, jobs, force, command, log, record, stop=None) -> No
                 # (_processes is private, hence the guard.)
                 terminate()
             pool.shutdown(wait=clean, cancel_futures=True)
+        if lines is not None:
+            _drain(lines, log.echo)
+            lines.close()
         if abort is not None:
             stop.forget(abort)
 
