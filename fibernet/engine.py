@@ -293,8 +293,9 @@ class Simulation:
         stress = ws.vir_fib.sum(axis=0) / V
         return float(ws.e_fib[:, 0].sum()), float(ws.e_fib[:, 1].sum()), stress
 
-    def sample(self) -> dict:
-        """All time-series observables now; resets the event counters."""
+    def sample(self, reset: bool = True) -> dict:
+        """All time-series observables now; resets the event counters unless ``reset``
+        is false (a sample added at a snapshot's step, :meth:`_emit`)."""
         net, c = self.net, self.clock
         es, eb, stress = self.evaluate()
         n_active, z_mean, hist = obs.contact_stats(net.Z)
@@ -323,7 +324,8 @@ class Simulation:
             "yield_fraction": float(self.ws.moved[: net.meta[USED]].sum() / max(nodes, 1)),
             "wall_time": time.perf_counter() - self.wall0,
         }
-        self.counters[:] = 0
+        if reset:
+            self.counters[:] = 0
         return s
 
     def strain_rate(self) -> float:
@@ -444,12 +446,17 @@ class Simulation:
         if hook is not None:
             hook(self, stage_end)
 
-    def _emit(self, sink) -> dict:
+    def _emit(self, sink, reset: bool = True) -> dict:
+        """Hand a sample to ``sink``. ``reset=False`` is the sample added at a snapshot's
+        step that is not on the stage's own grid: it leaves what is counted since the
+        previous sample (event counters, the per-step sigma_c sum) to the next grid
+        sample, so that sample's values are those of a run without the snapshot."""
         with _memory_fault(self):
-            s = self.sample()
+            s = self.sample(reset)
         sink.on_sample(self, s)
-        # the per-step sigma_c summed since the previous sample (kernels/state.py)
-        self.press[kstate.SMP_SUM] = self.press[kstate.SMP_N] = 0.0
+        if reset:
+            # the per-step sigma_c summed since the previous sample (kernels/state.py)
+            self.press[kstate.SMP_SUM] = self.press[kstate.SMP_N] = 0.0
         return s
 
     def relax(self, sink) -> dict:
@@ -491,7 +498,9 @@ class Simulation:
     def compress(self, sink) -> None:
         """Constant-volume compression down to ``d_final`` at the Hencky rate ``rate`` or
         the closing speed ``speed`` (``compress.mode``; see :meth:`compress_plan`), or
-        holding a compressive stress (:meth:`compress_force`)."""
+        holding a compressive stress (:meth:`compress_force`). A snapshot off the sample
+        grid gets a sample at its step too (one that does not reset the counts, see
+        :meth:`_emit`)."""
         if self.config.compress.mode == "force":
             return self.compress_force(sink)
         dt, rate, n_steps, events, sample_steps, snaps = self.compress_plan()
@@ -507,6 +516,8 @@ class Simulation:
             self._run_to(sink, ev, dt, rate, n_steps, speed)
             if ev in sample_steps or ev == n_steps:
                 self._emit(sink)
+            elif ev in snaps:  # every snapshot has a sample at its step
+                self._emit(sink, reset=False)
             if ev in snaps:
                 sink.on_snapshot(self, f"d={snaps[ev]:.3g}", self.snapshot(f"d={snaps[ev]:.3g}"))
             pos.events += 1
@@ -517,8 +528,8 @@ class Simulation:
     def compress_force(self, sink) -> None:
         """The press holds ``compress.sigma`` (after the ramp) and the gap follows: steps
         of ``numerics.dt`` with the rate the controller sets (kernels.step.press_rate),
-        samples every ``compress.sample_dt`` and where the stage ends, snapshots where
-        the gap passes ``output.snapshots`` (:func:`force_plan`). The stage ends at
+        samples every ``compress.sample_dt``, where the stage ends and with each snapshot,
+        snapshots where the gap passes ``output.snapshots`` (:func:`force_plan`). The stage ends at
         d_final or after ``compress.t_max``; :attr:`press_end` says which, or that the
         network could not carry the stress (the gap reached d_final at the fastest
         allowed rate), in which case the run ends there (no hold)."""
@@ -543,6 +554,8 @@ class Simulation:
             if at_end or pos.done >= target:
                 self._emit(sink)
                 pos.events += 1
+            elif passed is not None:  # every snapshot has a sample at its step
+                self._emit(sink, reset=False)
             if passed is not None and not at_end:
                 label = f"d={passed:.3g}"
                 sink.on_snapshot(self, label, self.snapshot(label))

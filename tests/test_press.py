@@ -42,10 +42,13 @@ def test_speed_mode_closes_linearly_at_constant_volume_and_ends_at_d_final(speed
     np.testing.assert_allclose(edges.prod(axis=1), L**3, rtol=1e-13)
     assert obs["d_over_d0"][comp[-1]] == pytest.approx(cfg.compress.d_final, abs=1e-13)
     assert t[-1] == pytest.approx(time_at(cfg, cfg.compress.d_final), rel=1e-12)
-    # the samples sit on the d/d0 grid, to the nearest step
-    dt = compress_plan(cfg)[0]
+    # the samples sit on the d/d0 grid, to the nearest step (apart from those added at
+    # the snapshots' steps)
+    dt, _, _, _, sample_steps, _ = compress_plan(cfg)
+    step0 = res.step[np.nonzero(obs["stage"] == 0)[0][-1]]
+    on_grid = np.isin(res.step[comp] - step0, sorted(sample_steps))
     grid = np.exp(-np.arange(1, 14) * cfg.compress.sample_dlnd)
-    got = np.asarray(obs["d_over_d0"])[comp][: len(grid)]
+    got = np.asarray(obs["d_over_d0"])[comp][on_grid][: len(grid)]
     assert np.all(np.abs(got - grid) <= cfg.compress.speed * dt / L + 1e-12)
 
 
