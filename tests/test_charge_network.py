@@ -198,3 +198,23 @@ def test_a_malformed_length_file_names_the_key_and_the_line(tmp_path):
 def test_a_planar_config_from_a_dict_round_trips():
     cfg = config_from_dict({"network": {"orientation": [0.45, 0.45, 0.1]}})
     assert config_from_dict(__import__("tomllib").loads(cfg.to_toml())) == cfg
+
+
+def test_a_sweep_point_of_an_edited_length_file_is_not_passed_off_as_done(tmp_path):
+    """The file name stays, its lengths change: the finished point is a conflict, not
+    a result to skip."""
+    from fibernet.config import load_config
+    from fibernet.sweep.plans import point_status
+
+    write(tmp_path / "lengths.csv", "4\n6\n8\n")
+    toml = write(
+        tmp_path / "c.toml",
+        small_config().to_toml().replace('n_t_file = ""', 'n_t_file = "lengths.csv"'),
+    )
+    cfg = load_config(toml)
+    out = tmp_path / "p.h5"
+    runner.run(cfg, out)
+    assert point_status(cfg, str(out))[0] == "complete"
+    write(tmp_path / "lengths.csv", "3\n3\n3\n")
+    state, why = point_status(cfg, str(out))
+    assert state == "conflict" and "n_t_file" in why
