@@ -173,6 +173,14 @@ def _total(w, n):
     return (s0 + s1) + (s2 + s3)
 
 
+@njit(cache=True, inline="always")
+def _box_at_gap(edges, edges0, z):
+    """The box at gap L_z = z, the volume of ``edges0`` kept: L_x = L_x0 sqrt(L_z0/z)."""
+    edges[2] = z
+    edges[0] = edges0[0] * np.sqrt(edges0[2] / edges[2])
+    edges[1] = edges0[1] * np.sqrt(edges0[2] / edges[2])
+
+
 @njit(cache=True, nogil=True)
 def press_target(t, drive):
     """The force mode's target compressive stress at stage time t: sigma t / ramp
@@ -302,15 +310,11 @@ def run_steps(net, ws, topo, p, press, drive, edges0, dt, tau0, step0, nsteps, t
             node_step(net, ws, p, dt, aff)
         tau = tau0 + (s + 1) * dt
         if mode == BY_SPEED:
-            edges[2] = edges0[2] - speed * tau
-            edges[0] = edges0[0] * np.sqrt(edges0[2] / edges[2])
-            edges[1] = edges0[1] * np.sqrt(edges0[2] / edges[2])
+            _box_at_gap(edges, edges0, edges0[2] - speed * tau)
         elif mode == BY_FORCE:
             if last:
                 press[STRAIN] = drive[D_EPS_FINAL]
-                edges[2] = drive[D_Z_FINAL]
-                edges[0] = edges0[0] * np.sqrt(edges0[2] / edges[2])
-                edges[1] = edges0[1] * np.sqrt(edges0[2] / edges[2])
+                _box_at_gap(edges, edges0, drive[D_Z_FINAL])
             else:
                 press[STRAIN] += eps
                 edges[0] = edges0[0] * np.exp(press[STRAIN])
