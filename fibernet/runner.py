@@ -83,11 +83,17 @@ class WriterSink:
     points to the checkpoint keeper; keeps what was written while there is a keeper
     (a checkpoint carries it, so the file can be rebuilt to match)."""
 
-    def __init__(self, writer: Writer | None, reporter=None, keeper=None, stop=None):
+    def __init__(
+        self, writer: Writer | None, reporter=None, keeper=None, stop=None, threads_from=None
+    ):
         self.writer = writer
         self.reporter = reporter
         self.keeper = keeper
         self.stop = stop
+        # a callable giving the threads the run may use from now on (a sweep's share of
+        # its cores, which grows as other points finish); asked between chunks, where
+        # numba's thread count may change without changing a bit of the results
+        self.threads_from = threads_from
         self.samples: list[tuple[int, float, dict]] = []
         self.snaps: list[dict] = []
         self.n_samples = 0
@@ -112,6 +118,12 @@ class WriterSink:
     def on_progress(self, sim, fraction):
         if self.reporter:
             self.reporter.progress(sim, fraction)
+        if self.threads_from is not None:
+            import numba
+
+            n = self.threads_from()
+            if n and n != numba.get_num_threads():
+                set_threads(n)
 
     def at_safe_point(self, sim, stage_end):
         pause_point(sim.clock.stage, self.keeper.stop if self.keeper else self.stop)
@@ -267,6 +279,7 @@ def run(
     command: str = "",
     resume: bool = False,
     stop: StopFlag | None = None,
+    threads_from=None,
 ) -> dict:
     """Run ``config`` (a resolved :class:`fibernet.config.Config`) and write ``out_path``.
 
@@ -285,6 +298,9 @@ def run(
     unusable or another run's. ``stop`` (a :class:`StopFlag`) makes the run
     checkpoint and raise :class:`Interrupted` at its next safe point once set.
     Faults raise :class:`engine.SimulationError` after checkpointing the last good state.
+    ``threads_from`` (a callable returning a thread count, 0 or None for no change) is
+    asked between chunks of steps (:class:`WriterSink`): a sweep's point takes over the
+    cores of points that finished.
     """
     used = set_threads(config.numerics.threads)
     if config.numerics.threads > used and reporter is not None and hasattr(reporter, "warn"):
@@ -297,7 +313,7 @@ def run(
     stop = stop if stop is not None else StopFlag()
     if out_path is None:
         sim = _build(config, stop)
-        sink = WriterSink(None, reporter, stop=stop)
+        sink = WriterSink(None, reporter, stop=stop, threads_from=threads_from)
         if reporter:
             reporter.start(sim)
         sim.run(sink)
@@ -325,6 +341,7 @@ def run(
             resume=resume,
             stop=stop,
             t0=t0,
+            threads_from=threads_from,
         )
     finally:
         stop.forget(release)
@@ -348,7 +365,9 @@ def _build(config, stop: StopFlag) -> Simulation:
     return sim
 
 
-def _run_owned(config, out, *, overwrite, reporter, command, resume, stop, t0) -> dict:
+def _run_owned(
+    config, out, *, overwrite, reporter, command, resume, stop, t0, threads_from=None
+) -> dict:
     state = None
     if resume:
         state, found = resume_state(out, config)
@@ -356,7 +375,15 @@ def _run_owned(config, out, *, overwrite, reporter, command, resume, stop, t0) -
             summary = {k: v for k, v in found["attrs"].items() if k in _SUMMARY_KEYS}
             return dict(summary, path=out, already_complete=True)
         if state == "checkpoint":
-            return _resume(config, out, found, reporter=reporter, command=command, stop=stop)
+            return _resume(
+                config,
+                out,
+                found,
+                reporter=reporter,
+                command=command,
+                stop=stop,
+                threads_from=threads_from,
+            )
     empty = os.path.lexists(out) and is_empty_start(out, owned=True)
     if os.path.lexists(out) and not overwrite and state != "restart" and not empty:
         raise OutputError(f"output file {out} exists; use --overwrite")
@@ -404,7 +431,7 @@ def _run_owned(config, out, *, overwrite, reporter, command, resume, stop, t0) -
             keeper = _Keeper(
                 ckpt.path_for(out), out, base, config.output.checkpoint_every, stop, writer
             )
-            sink = WriterSink(writer, reporter, keeper)
+            sink = WriterSink(writer, reporter, keeper, threads_from=threads_from)
             if reporter:
                 reporter.start(sim)
         except BaseException:
@@ -426,7 +453,7 @@ def _run_owned(config, out, *, overwrite, reporter, command, resume, stop, t0) -
         stop.forget(cleanup)
 
 
-def _resume(config, out, found, *, reporter, command, stop):
+def _resume(config, out, found, *, reporter, command, stop, threads_from=None):
     from . import limits
 
     t0 = time.perf_counter()
@@ -489,7 +516,7 @@ def _resume(config, out, found, *, reporter, command, stop):
             ckpt.path_for(out), out, base, config.output.checkpoint_every, stop, writer
         )
         keeper.written_at = found.where
-        sink = WriterSink(writer, reporter, keeper)
+        sink = WriterSink(writer, reporter, keeper, threads_from=threads_from)
         sink.samples = list(samples)
         sink.snaps = list(snaps)
         sink.n_samples, sink.n_snapshots = len(samples), len(snaps)

@@ -34,6 +34,7 @@ def run_point(
     progress: str | None = None,
     progress_every: float | None = None,
     echo=None,
+    share: int | None = None,
 ) -> dict:
     """Run one point unless its file is already complete; never raises for a failed run.
 
@@ -50,10 +51,16 @@ def run_point(
     every ``progress_every`` seconds (None: the point's ``output.progress_every``) to
     ``echo``, or, in a process-pool worker, to the queue the pool's initializer gave
     it (:func:`_init_worker`), which the sweep's process prints from.
+
+    ``share`` (a process-pool worker's point): the slot of the sweep's table of
+    threads per running point (:func:`_init_worker`) that this point reads between
+    chunks of steps, so that it takes over the cores of points that finished; never
+    more than a ``numerics.threads`` the config sets.
     """
     t0 = time.perf_counter()
     try:
         config = Config.from_toml(config_toml, "<sweep point>")
+        threads_from = _share_reader(share, config.numerics.threads)
         if threads and (config.numerics.threads == 0 or config.numerics.threads > threads):
             config = config.replace(**{"numerics.threads": int(threads)})
         if os.path.isdir(path):
@@ -95,12 +102,19 @@ def run_point(
                     command=command,
                     resume=True,
                     stop=stop,
+                    threads_from=threads_from,
                 )
             except ResumeError:
                 summary = None
         if summary is None:
             summary = runner.run(
-                config, path, overwrite=True, reporter=reporter, command=command, stop=stop
+                config,
+                path,
+                overwrite=True,
+                reporter=reporter,
+                command=command,
+                stop=stop,
+                threads_from=threads_from,
             )
         import numba
 
@@ -139,12 +153,57 @@ def threads_per_job(jobs: int, cores: int | None = None) -> int:
 
 
 _QUEUE_ECHO = None  # in a process-pool worker: puts a progress line on the sweep's queue
+_SHARES = None  # in a process-pool worker: the sweep's threads per running point
 
 
-def _init_worker(queue) -> None:
-    """A process-pool worker's initializer: its points' progress lines go to ``queue``."""
-    global _QUEUE_ECHO
-    _QUEUE_ECHO = queue.put
+def _init_worker(queue, shares=None) -> None:
+    """A process-pool worker's initializer: its points' progress lines go to ``queue``
+    (None: none are printed); ``shares`` is the sweep's table of threads per point
+    (a shared int array, written by the sweep's process, read by :func:`run_point`)."""
+    global _QUEUE_ECHO, _SHARES
+    _QUEUE_ECHO = queue.put if queue is not None else None
+    _SHARES = shares
+
+
+def _share_reader(share: int | None, cap: int):
+    """The callable :func:`runner.run` asks for its threads between chunks: slot
+    ``share`` of the worker's table, at most ``cap`` (0: no cap); None outside a pool."""
+    table = _SHARES
+    if share is None or table is None:
+        return None
+
+    def threads() -> int:
+        n = int(table[share])
+        return min(n, cap) if cap > 0 else n
+
+    return threads
+
+
+def work(p: Point) -> float:
+    """A point's work in node-steps (:func:`fibernet.limits.estimate`: slip-links x
+    the most steps it can take), to start the longest points first; 0 where the
+    estimate cannot be made (the point then fails or runs last, as it would)."""
+    from .. import limits
+
+    try:
+        return float(limits.estimate(p.config).node_steps)
+    except Exception:
+        return 0.0
+
+
+def shares(works: list[float], cores: int) -> list[int]:
+    """Threads for each running point (``works``: their :func:`work`): every core
+    used, ``cores // n`` each and one more for the ``cores % n`` with the most work
+    (ties: the earlier point), at least 1."""
+    n = len(works)
+    if n == 0:
+        return []
+    base, extra = divmod(max(cores, n), n)
+    order = sorted(range(n), key=lambda k: -works[k])
+    out = [base] * n
+    for k in order[:extra]:
+        out[k] += 1
+    return out
 
 
 def _drain(queue, echo) -> None:
@@ -342,15 +401,28 @@ def _execute_processes(
     from concurrent.futures.process import BrokenProcessPool
 
     workers = _workers(jobs, len(todo), log)
-    threads = threads_per_job(workers)
+    cores = available_cores()
     # spawn, not fork: forking a process whose numba thread pool is running can
     # deadlock the child. Workers load the kernels from numba's on-disk cache.
     context = multiprocessing.get_context("spawn")
     # the workers' progress lines: put on this queue by each worker (its pool's
     # initializer hands it over), printed here between the waits below
     lines = context.Queue() if log.echo else None
-    pending = deque(todo)
+    # Longest first, so that the last point to finish is not a long one started late;
+    # each running point's threads are its slot of this table, rewritten whenever a
+    # point starts or ends (shares): the points still running take over the cores of
+    # one that finished, at their next chunk of steps.
+    works = {p.index: work(p) for p in todo}
+    pending = deque(sorted(todo, key=lambda p: -works[p.index]))
+    table = context.RawArray("i", len(todo))
+    slot = {p.index: k for k, p in enumerate(todo)}
     running: dict = {}
+
+    def rebalance() -> None:
+        pts = list(running.values())
+        for p, n in zip(pts, shares([works[p.index] for p in pts], cores)):
+            table[slot[p.index]] = n
+
     pool = None
     clean = False
 
@@ -377,7 +449,8 @@ def _execute_processes(
                 pool = ProcessPoolExecutor(
                     max_workers=workers,
                     mp_context=context,
-                    **({"initializer": _init_worker, "initargs": (lines,)} if lines else {}),
+                    initializer=_init_worker,
+                    initargs=(lines, table),
                 )
             # At most one point per worker is handed out, so "started" is when a
             # point really starts and an interrupted sweep leaves nothing queued.
@@ -385,18 +458,19 @@ def _execute_processes(
                 p = pending.popleft()
                 # asked before the submit: the worker then has the file to itself
                 verb = "resumed" if _resumes(p, force) else "started"
-                running[
-                    pool.submit(
-                        run_point,
-                        p.config.to_toml(),
-                        os.path.abspath(p.path),
-                        force=force,
-                        threads=threads,
-                        command=command,
-                        progress=log.prefix(p),
-                        progress_every=progress_every,
-                    )
-                ] = p
+                fut = pool.submit(
+                    run_point,
+                    p.config.to_toml(),
+                    os.path.abspath(p.path),
+                    force=force,
+                    threads=threads_per_job(workers, cores),
+                    command=command,
+                    progress=log.prefix(p),
+                    progress_every=progress_every,
+                    share=slot[p.index],
+                )
+                running[fut] = p
+                rebalance()
                 log.start(p, verb)
             # woken now and then to see a stop request
             done, _ = wait(list(running), timeout=0.2, return_when=FIRST_COMPLETED)
@@ -405,6 +479,8 @@ def _execute_processes(
             broken = False
             for fut in done:
                 p = running.pop(fut)
+                if not pending:  # else the next point takes its cores (rebalanced there)
+                    rebalance()
                 try:
                     res = fut.result()
                 except BrokenProcessPool:
