@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import compilation
 from . import observables as obs
 from .build import BuildInfo, build_network
 from .kernels import params as kparams
@@ -166,8 +167,13 @@ class Simulation:
     def __init__(self, config, net: Network | None = None):
         self.config = config
         self.p = kparams.pack(config)
+        # seconds numba spent compiling the build's kernels: the scale of the estimate
+        # a first run prints for the step loop's compilation (fibernet.compilation)
+        self.build_compile_s = 0.0
         if net is None:
-            net, info = build_network(config)
+            with compilation.timer() as compiled:
+                net, info = build_network(config)
+            self.build_compile_s = compiled[0]
         else:
             info = BuildInfo(net.n_fibers, net.n_nodes, float("nan"))
         self.net = net

@@ -104,6 +104,12 @@ class Reporter:
 
         for w in warnings(sim.config):
             self._line(f"fibernet: warning: {w}", final=True)
+        # the first run's silent half minute, said before it starts
+        from .compilation import note
+
+        line = note(getattr(sim, "build_compile_s", 0.0))
+        if line:
+            self._line(line, final=True)
 
     def warn(self, text: str) -> None:
         """One ``fibernet: warning: ...`` line (not in quiet or lines mode)."""

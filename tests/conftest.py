@@ -13,6 +13,18 @@ import pytest  # noqa: E402
 from helpers import KILL_TOML, small_config  # noqa: E402
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _step_loop_compiled():
+    """The step loop compiled, or loaded from numba's cache, before the first test: no
+    run a test starts (here or in a subprocess) meets a cold cache, so none prints the
+    first run's "compiling kernels" line (fibernet.compilation), in any test order."""
+    from fibernet.engine import Simulation
+
+    c = small_config()
+    sim = Simulation(c)
+    sim.advance(1, c.numerics.dt, c.compress.rate)
+
+
 @pytest.fixture
 def cfg():
     return small_config()
