@@ -1,15 +1,20 @@
-"""The MDAnalysis reader for fibernet output files: :class:`FibernetH5MDReader`.
+"""fibernet's MDAnalysis reader: :class:`FibernetH5MDReader`, a thin convenience.
+
+MDAnalysis's stock ``H5MDReader`` opens fibernet output files with its default
+arguments (the node trajectory's ``unit`` attributes are MDAnalysis's base units,
+stand-ins that make its conversion the identity: ``docs/output.md#units``)::
 
     import MDAnalysis as mda
-    from fibernet.mdanalysis import FibernetH5MDReader
-    u = mda.Universe.empty(n_atoms, trajectory=False)
-    u.load_new("quickstart.h5", format=FibernetH5MDReader)
+    u = mda.Universe.empty(n_atoms, trajectory=False)  # n_atoms: position/value.shape[1]
+    u.load_new("quickstart.h5", format="H5MD")
 
-(or ``fibernet.load(path).universe()``). The class is made on first use, so that
-importing fibernet does not import MDAnalysis, which loads slowly; it is named
-``fibernet.mdanalysis.FibernetH5MDReader`` and readers pickle by that name.
-``fibernet.api.FibernetH5MDReader``, its name before, is kept as an alias of it.
-``docs/api.md`` says what it reads and how.
+This subclass adds what the stock reader gets wrong for fibernet's sampling:
+``ts.data`` holds each observable at the frame's step, and the slip-link ids; it
+also opens files written before the stand-ins. ``fibernet.load(path).universe()``
+uses it. The class is made on first use, so that importing fibernet does not import
+MDAnalysis, which loads slowly; it is named ``fibernet.mdanalysis.FibernetH5MDReader``
+and readers pickle by that name. ``fibernet.api.FibernetH5MDReader``, its name
+before, is kept as an alias of it. ``docs/api.md`` says what it reads and how.
 """
 
 from __future__ import annotations
@@ -19,11 +24,9 @@ from typing import Any
 import h5py
 import numpy as np
 
+from .output.layout import MDANALYSIS_STANDINS
 from .vocabulary import LENGTH, TIME
 
-# fibernet's reduced units, which MDAnalysis has no conversion for: they are read
-# as "no unit" (None), so MDAnalysis leaves the numbers as stored.
-_REDUCED_UNITS = {"length": {LENGTH}, "time": {TIME}}
 _READER = None
 
 
@@ -34,45 +37,26 @@ def _mda_reader():
         return _READER
     from MDAnalysis.coordinates.H5MD import H5MDReader
 
-    class _Units(dict):
-        """H5MDReader's unit table for one quantity, also taking fixed-length
-        (bytes) unit attributes and fibernet's reduced units (-> None)."""
-
-        def __init__(self, table, reduced):
-            super().__init__(table)
-            self.reduced = frozenset(reduced)
-
-        def __missing__(self, key):
-            if isinstance(key, (bytes, np.bytes_)):
-                key = bytes(key).decode("utf-8", "replace")
-                if key in self:
-                    return self[key]
-            if key in self.reduced:
-                return None
-            raise KeyError(key)
+    # Files written before the stand-ins have the reduced units themselves as ``unit``
+    # (fixed-length, so h5py reads bytes): read them as the stand-ins new files have.
+    translation = {kind: dict(table) for kind, table in H5MDReader._unit_translation.items()}
+    for reduced, kind in ((LENGTH, "length"), (TIME, "time")):
+        translation[kind][reduced.encode()] = MDANALYSIS_STANDINS[reduced]
 
     class FibernetH5MDReader(H5MDReader):
-        """MDAnalysis's H5MD reader for fibernet output files.
+        """MDAnalysis's H5MD reader for fibernet output files (``format=`` of
+        ``Universe.load_new``).
 
-        The stock ``H5MDReader`` refuses any file whose ``unit`` attributes it
-        does not know, even with ``convert_units=False``; fibernet's lengths
-        (``r0``) and times (``zeta n0/k_e``) are reduced units with no value in
-        nm or ps. This reader takes them as "no unit": ``u.trajectory.units``
-        is all None and nothing is converted (``convert_units`` defaults to
-        False; True raises MDAnalysis's "must have readable units" error).
-        Besides, ``ts.data`` holds each observable *at the frame's step* (the
-        stock reader takes row ``frame`` of every observable, which belongs to
-        another time here: observables are sampled more often than frames) and
-        ``ts.data["id"]``, the slip-link id of each row.
+        As the stock ``H5MDReader``, but ``ts.data`` holds each observable *at the
+        frame's step*, where a sample was taken there (the stock reader takes row
+        ``frame`` of every observable, which belongs to another time here:
+        observables are sampled more often than frames), ``ts.data["step"]`` and
+        ``ts.data["id"]``, the slip-link id of each row. Units as the stock reader
+        reads them: the stand-ins ``Angstrom`` and ``ps``, numbers unconverted
+        (r0 and zeta n0/k_e).
         """
 
-        _unit_translation = {
-            kind: _Units(table, _REDUCED_UNITS.get(kind, ()))
-            for kind, table in H5MDReader._unit_translation.items()
-        }
-
-        def __init__(self, filename, convert_units=False, **kwargs):
-            super().__init__(filename, convert_units=convert_units, **kwargs)
+        _unit_translation = translation
 
         def _copy_to_data(self):
             ts, k = self.ts, self._frame

@@ -37,7 +37,7 @@ def test_observables_equal_the_stored_datasets(res, quickstart_h5):
             got = res.observables[name]
             assert got.dtype == value.dtype and np.array_equal(got, value), name
             assert res[name] is got and getattr(res, name) is got
-            assert res.units[name] == _text(obs[name]["value"].attrs["unit"])
+            assert res.units[name] == _text(obs[name]["value"].attrs["fibernet_unit"])
             assert res.descriptions[name] == _text(obs[name]["value"].attrs["description"])
         np.testing.assert_array_equal(res.step, obs["sigma_c/step"][()])
         np.testing.assert_array_equal(res.time, obs["sigma_c/time"][()])

@@ -1,4 +1,5 @@
-"""The output against H5MD 1.1 (tests/h5md_check.py), and MDAnalysis reading it."""
+"""The output against H5MD 1.1 (tests/h5md_check.py), and MDAnalysis (its stock reader
+and fibernet's) reading it."""
 
 import shutil
 
@@ -167,17 +168,64 @@ def test_checker_catches_a_broken_copy(broken_copy, breakage, expected):
     assert any(expected in v for v in violations), violations
 
 
-def test_checker_takes_an_open_file_and_a_units_module(broken_copy):
-    # Declaring the units module makes its rule apply: unit attributes must then be
-    # variable-length ASCII strings, which fibernet's fixed-length ones are not.
-    def _declare_units(f):
-        m = f.create_group("h5md/modules/units")
-        m.attrs["version"] = np.array([1, 0], np.int32)
-        m.attrs["system"] = "SI"
+def _declare_units(f):
+    m = f.create_group("h5md/modules/units")
+    m.attrs["version"] = np.array([1, 0], np.int32)
+    m.attrs["system"] = "SI"
 
+
+def test_unit_attributes_have_the_units_module_type(broken_copy):
+    # Declaring the units module makes the checker's rule for it apply: unit attributes
+    # must then be variable-length ASCII strings. fibernet writes them so (MDAnalysis
+    # looks them up as str; h5py reads fixed-length ones as bytes).
     with h5py.File(broken_copy(_declare_units), "r") as f:
-        violations = check(f)
-    assert violations and all("variable-length ASCII" in v for v in violations)
+        assert check(f) == []
+
+    def _fixed_length_unit(f):
+        _declare_units(f)
+        f["observables/nodes/value"].attrs["unit"] = np.bytes_(b"1")
+
+    violations = check(broken_copy(_fixed_length_unit))
+    assert violations == [
+        "/observables/nodes/value: with the units module, 'unit' must be a variable-length "
+        "ASCII string"
+    ]
+
+
+def test_reduced_units_are_in_fibernet_unit_and_unit_only_where_parseable(quickstart_h5):
+    # H5MD's `unit` only where a generic tool can parse it (the node trajectory's
+    # stand-ins, and units H5MD spells as fibernet does); fibernet's own unit, reduced
+    # or not, on every dataset that had one, as fixed-length text.
+    from fibernet import vocabulary
+    from fibernet.output.layout import FIBERNET_UNIT, H5MD_SPELLED, MDANALYSIS_STANDINS
+
+    seen = {}
+
+    def visit(name, obj):
+        if isinstance(obj, h5py.Dataset) and (FIBERNET_UNIT in obj.attrs or "unit" in obj.attrs):
+            mine = obj.attrs[FIBERNET_UNIT]
+            assert isinstance(mine, bytes), name  # fixed-length: under the header checksum
+            h5md = obj.attrs.get("unit")
+            assert h5md is None or isinstance(h5md, str), name  # variable-length
+            seen[name] = (mine.decode(), h5md)
+
+    with h5py.File(quickstart_h5, "r") as f:
+        f.visititems(visit)  # a hard-linked dataset once, under its first name
+        for name in ("particles/nodes/position/time", "observables/sigma_c/time"):
+            visit(name, f[name])
+    nodes = "particles/nodes/"
+    assert seen[nodes + "position/value"] == (vocabulary.LENGTH, "Angstrom")
+    assert seen[nodes + "box/edges/value"] == (vocabulary.LENGTH, "Angstrom")
+    assert seen[nodes + "position/time"] == (vocabulary.TIME, "ps")
+    assert seen["observables/sigma_c/value"] == (vocabulary.STRESS, None)
+    assert seen["observables/sigma_c/time"] == (vocabulary.TIME, None)
+    assert seen["observables/wall_time/value"] == ("s", "s")
+    assert seen["fibernet/snapshots/000/position"] == (vocabulary.LENGTH, None)
+    for name, (mine, h5md) in seen.items():
+        if name.startswith(nodes):
+            assert h5md in (None, *MDANALYSIS_STANDINS.values()), name
+        else:
+            assert h5md == (mine if mine in H5MD_SPELLED else None), name
 
 
 def test_a_node_id_names_one_slip_link_for_the_whole_run(quickstart_h5):
@@ -205,12 +253,64 @@ def mda():
     return pytest.importorskip("MDAnalysis")
 
 
-def test_stock_mdanalysis_reader_refuses_reduced_units(mda, quickstart_h5):
-    # Why fibernet ships its own reader class: MDAnalysis's H5MDReader raises on a
-    # unit it does not know, even with convert_units=False.
-    u = mda.Universe.empty(_n_atoms(quickstart_h5), trajectory=False)
+def test_stock_mdanalysis_reader_reads_the_quickstart_output(mda, quickstart_h5):
+    # MDAnalysis's own H5MDReader, default arguments (convert_units=True): positions,
+    # box and time as fibernet's reader gives them (the stand-in units make its
+    # conversion the identity).
+    from MDAnalysis.coordinates.H5MD import H5MDReader
+
+    from fibernet.output import read
+
+    traj = read(quickstart_h5)["trajectory"]
+    u = mda.Universe.empty(traj["position"].shape[1], trajectory=False)
+    u.load_new(str(quickstart_h5), format="H5MD")
+    assert type(u.trajectory) is H5MDReader
+    assert u.trajectory.convert_units is True
+    assert u.trajectory.units["length"] == "Angstrom" and u.trajectory.units["time"] == "ps"
+    assert u.trajectory.n_frames == len(traj["step"]) >= 2
+    for ts in u.trajectory:
+        k = ts.frame
+        present = traj["id"][k] != -1
+        np.testing.assert_array_equal(
+            ts.positions[present], traj["position"][k][present].astype(np.float32)
+        )
+        assert np.isnan(ts.positions[~present]).all()
+        np.testing.assert_array_equal(
+            ts.dimensions, np.r_[traj["edges"][k], 90, 90, 90].astype(np.float32)
+        )
+        assert ts.time == traj["time"][k] and ts.data["step"] == traj["step"][k]
+
+
+def _as_written_before_fibernet_unit(f):
+    # the reduced units themselves in `unit`, fixed-length; no fibernet_unit
+    from fibernet.output.layout import FIBERNET_UNIT
+
+    def visit(name, obj):
+        if FIBERNET_UNIT in obj.attrs:
+            unit = obj.attrs[FIBERNET_UNIT]
+            del obj.attrs[FIBERNET_UNIT]
+            obj.attrs["unit"] = np.array(unit, dtype=h5py.string_dtype("utf-8", max(1, len(unit))))
+
+    f.visititems(visit)
+
+
+def test_files_from_before_fibernet_unit_still_read(mda, broken_copy):
+    import fibernet
+    from fibernet.mdanalysis import FibernetH5MDReader
+
+    path = broken_copy(_as_written_before_fibernet_unit)
+    res = fibernet.load(path)
+    assert res.units["sigma_c"] == "k_e/(n0 r0)" and res.units["edges"] == "r0"
+    u = mda.Universe.empty(_n_atoms(path), trajectory=False)
     with pytest.raises(RuntimeError, match="not recognized"):
-        u.load_new(str(quickstart_h5), format="H5MD", convert_units=False)
+        u.load_new(str(path), format="H5MD")
+    u.load_new(str(path), format=FibernetH5MDReader)
+    assert u.trajectory.units["length"] == "Angstrom" and u.trajectory.units["time"] == "ps"
+    u.trajectory[-1]
+    assert u.trajectory.ts.time == res.trajectory["time"][-1]
+    np.testing.assert_array_equal(
+        u.trajectory.ts.dimensions[:3], res.trajectory["edges"][-1].astype(np.float32)
+    )
 
 
 @pytest.fixture(scope="module")
@@ -231,10 +331,10 @@ def test_mdanalysis_reads_the_node_trajectory(universe, quickstart_h5):
         sigma = f["observables/sigma_c/value"][()]
         assert universe.trajectory.n_frames == len(step) == pos.shape[0]
         assert universe.atoms.n_atoms == pos.shape[1]
-        # reduced units: nothing converted, and MDAnalysis says it has no units
+        # the stand-in units: converted by the identity, numbers as stored
         assert universe.trajectory.units == {
-            "time": None,
-            "length": None,
+            "time": "ps",
+            "length": "Angstrom",
             "velocity": None,
             "force": None,
         }
@@ -260,12 +360,18 @@ def test_mdanalysis_reads_the_node_trajectory(universe, quickstart_h5):
         assert sum("sigma_c" in ts.data for ts in universe.trajectory) >= 2  # relaxed and final
 
 
-def test_mdanalysis_refuses_to_convert_reduced_units(mda, quickstart_h5):
+def test_fibernet_reader_is_the_stock_one_plus_observables(mda, universe, quickstart_h5):
     # by its old name, fibernet.api's alias of fibernet.mdanalysis.FibernetH5MDReader
+    from MDAnalysis.coordinates.H5MD import H5MDReader
+
     from fibernet import mdanalysis
     from fibernet.api import FibernetH5MDReader
 
     assert FibernetH5MDReader is mdanalysis.FibernetH5MDReader
-    u = mda.Universe.empty(_n_atoms(quickstart_h5), trajectory=False)
-    with pytest.raises(ValueError, match="readable units"):
-        u.load_new(str(quickstart_h5), format=FibernetH5MDReader, convert_units=True)
+    assert issubclass(FibernetH5MDReader, H5MDReader)
+    stock = mda.Universe.empty(_n_atoms(quickstart_h5), trajectory=False)
+    stock.load_new(str(quickstart_h5), format="H5MD")
+    for ts, ref in zip(universe.trajectory, stock.trajectory):
+        np.testing.assert_array_equal(ts.positions, ref.positions)
+        np.testing.assert_array_equal(ts.dimensions, ref.dimensions)
+        assert ts.time == ref.time

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from fibernet import vocabulary
-from fibernet.output import OBSERVABLES, OutputError, is_complete, read
+from fibernet.output import OBSERVABLES, OutputError, is_complete, observable_attrs, read
 from helpers import REPO, make_writer, sample_values, snapshot_arrays, write_snapshot
 
 
@@ -53,14 +53,23 @@ def test_observable_units_and_shared_step(tmp_path):
     with h5py.File(path, "r") as f:
         for name, known in OBSERVABLES.items():
             value = f[f"observables/{name}/value"]
-            assert text(value.attrs["unit"]) == known.unit
+            assert text(value.attrs["fibernet_unit"]) == known.unit
             assert text(value.attrs["description"]) == known.description
-        assert text(f["observables/my_extra/value"].attrs["unit"]) == ""
-        assert text(f["observables/stress/value"].attrs["unit"]) == vocabulary.STRESS
+        extra = f["observables/my_extra/value"].attrs
+        assert text(extra["fibernet_unit"]) == "" and "unit" not in extra
+        stress = f["observables/stress/value"].attrs
+        assert text(stress["fibernet_unit"]) == vocabulary.STRESS
+        # a reduced unit is no H5MD unit string: no H5MD `unit`; seconds and 1 are
+        assert "unit" not in stress
+        assert f["observables/wall_time/value"].attrs["unit"] == "s"
+        assert f["observables/nodes/value"].attrs["unit"] == "1"
         # One step/time pair, hard-linked into every observable.
         steps = [f[f"observables/{n}/step"] for n in f["observables"]]
         assert all(s == steps[0] for s in steps)
-        assert text(f["observables/dt/time"].attrs["unit"]) == vocabulary.TIME
+        time = f["observables/dt/time"].attrs
+        assert text(time["fibernet_unit"]) == vocabulary.TIME and "unit" not in time
+    units, _ = observable_attrs(path, ["stress", "my_extra", "wall_time"])
+    assert units == {"stress": vocabulary.STRESS, "my_extra": "", "wall_time": "s"}
 
 
 def test_sample_keys_and_shapes_must_match(tmp_path):
@@ -120,7 +129,8 @@ def test_snapshots_round_trip_with_variable_node_count(tmp_path):
         pos = f["particles/nodes/position/value"]
         assert pos.maxshape == (None, None, 3)
         assert pos.chunks is not None
-        assert text(pos.attrs["unit"]) == "r0"
+        # r0 for fibernet; for MDAnalysis's stock reader, its identity stand-in
+        assert text(pos.attrs["fibernet_unit"]) == "r0" and pos.attrs["unit"] == "Angstrom"
         assert np.isnan(pos.fillvalue)
         assert f["particles/nodes/id/value"].fillvalue == -1
         assert f["particles/nodes/id/value"].maxshape == (None, None)

@@ -1,9 +1,10 @@
 """The layout of a fibernet output file, shared by its writer and its reader.
 
 The format version, the chunk shapes, the names of the reserved attributes and
-datasets, the snapshot arrays with their units, the per-sample checksum and the
-attribute encodings (fixed-length UTF-8 text, JSON-valued attributes): what
-:mod:`.writer` puts in a file and :mod:`.reader` expects to find there.
+datasets, the snapshot arrays with their units, the unit attributes, the
+per-sample checksum and the attribute encodings (fixed-length UTF-8 text,
+JSON-valued attributes): what :mod:`.writer` puts in a file and :mod:`.reader`
+expects to find there.
 ``docs/output.md`` describes every object.
 """
 
@@ -14,7 +15,7 @@ import zlib
 import h5py
 import numpy as np
 
-from ..vocabulary import FRACTION, LENGTH
+from ..vocabulary import DIMENSIONLESS, FRACTION, LENGTH, TIME, WALL
 
 FORMAT_VERSION = 1
 H5MD_VERSION = (1, 1)
@@ -55,6 +56,59 @@ SNAPSHOT_ARRAYS: dict[str, tuple[type, tuple[int, ...], str | None, str, str]] =
     ),
     "fiber_Z": (np.int64, (), "F", "", "number of slip-links on each fiber"),
 }
+
+
+# -- units ----------------------------------------------------------------------
+# fibernet's reduced units (r0, zeta n0/k_e, ...) are outside H5MD's unit grammar
+# (space-separated symbols with integer powers) and outside MDAnalysis's table,
+# whose stock H5MDReader raises on a ``unit`` it does not know and, with its default
+# convert_units=True, also on a ``unit`` that is missing. So each dataset's own
+# unit is in FIBERNET_UNIT, the one fibernet reads; the H5MD ``unit`` attribute is
+# written only where it says something a generic tool can parse (h5md_unit).
+FIBERNET_UNIT = "fibernet_unit"
+# fibernet units that H5MD's grammar spells the same way: the H5MD ``unit`` too
+H5MD_SPELLED = frozenset({DIMENSIONLESS, WALL})
+# The node trajectory's H5MD ``unit``: MDAnalysis's base units, so that its stock
+# reader opens the file with default arguments and its conversion is the identity
+# (1 r0 reads as 1 Angstrom, 1 zeta n0/k_e as 1 ps: the numbers as stored). They are
+# stand-ins, not a claim about physical size; FIBERNET_UNIT beside them is the unit.
+MDANALYSIS_STANDINS = {LENGTH: "Angstrom", TIME: "ps"}
+
+
+def h5md_unit(unit: str, *, trajectory: bool = False) -> str | None:
+    """The H5MD ``unit`` attribute for a dataset in fibernet unit ``unit``, or None
+    for none: the stand-in on the node trajectory (``trajectory``), the unit itself
+    where H5MD spells it so, else None."""
+    if trajectory and unit in MDANALYSIS_STANDINS:
+        return MDANALYSIS_STANDINS[unit]
+    return unit if unit in H5MD_SPELLED else None
+
+
+def set_units(attrs, unit: str, *, trajectory: bool = False) -> None:
+    """Write ``unit`` (a fibernet unit, ``""`` for none) into the attributes ``attrs``
+    of one dataset: FIBERNET_UNIT always, H5MD's ``unit`` as :func:`h5md_unit` says.
+
+    ``unit`` is a variable-length ASCII string, unlike every other text attribute
+    (:func:`text_attr`): MDAnalysis looks it up as ``str``, and h5py reads
+    fixed-length text as bytes. fibernet reads it only in files without
+    FIBERNET_UNIT (:func:`stored_unit`), so in its own files a damage in the
+    unchecksummed global heap cannot change what fibernet reads.
+    """
+    attrs[FIBERNET_UNIT] = text_attr(unit)
+    h5md = h5md_unit(unit, trajectory=trajectory)
+    if h5md is not None:
+        attrs.create("unit", h5md, dtype=h5py.string_dtype("ascii"))
+
+
+def stored_unit(attrs) -> str:
+    """The fibernet unit of a dataset from its attributes ``attrs``; ``""`` if none.
+
+    Files written before FIBERNET_UNIT existed kept the reduced unit in ``unit``.
+    """
+    for key in (FIBERNET_UNIT, "unit"):
+        if key in attrs:
+            return str(to_python(attrs[key]))
+    return ""
 
 
 class OutputError(Exception):

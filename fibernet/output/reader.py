@@ -25,6 +25,7 @@ from .layout import (
     SNAPSHOT_ARRAYS,
     OutputError,
     sample_crc,
+    stored_unit,
     to_python,
 )
 
@@ -268,7 +269,8 @@ def read(path) -> dict:
 
 
 def observable_attrs(path, names) -> tuple[dict[str, str], dict[str, str]]:
-    """({name: unit}, {name: description}): the attributes stored with each
+    """({name: unit}, {name: description}): the fibernet unit
+    (:func:`~.layout.stored_unit`) and the description stored with each
     ``/observables/<name>/value`` of the file ``path``, ``""`` where one is missing
     (a file that :func:`read` has read: an unreadable one raises :class:`OutputError`)."""
     path = os.fspath(path)
@@ -278,7 +280,7 @@ def observable_attrs(path, names) -> tuple[dict[str, str], dict[str, str]]:
     try:
         for name in names:
             attrs = f[f"observables/{name}/value"].attrs
-            units[name] = str(to_python(attrs["unit"])) if "unit" in attrs else ""
+            units[name] = stored_unit(attrs)
             descriptions[name] = (
                 str(to_python(attrs["description"])) if "description" in attrs else ""
             )

@@ -30,6 +30,7 @@ from .layout import (
     WriteError,
     json_default,
     sample_crc,
+    set_units,
     text_attr,
 )
 
@@ -177,6 +178,7 @@ class Writer:
             LENGTH,
             "box edge lengths (x, y, z)",
             frame_chunk=SNAPSHOT_FRAME_CHUNK,
+            trajectory=True,
         )
         # Box, positions and ids are sampled together: one step/time pair, hard-linked.
         step, time = edges.parent["step"], edges.parent["time"]
@@ -192,6 +194,7 @@ class Writer:
             "slip-link positions; rows past the frame's node count are NaN",
             step=step,
             time=time,
+            trajectory=True,
             grow=(None, 3),
             chunks=(1, NODE_CHUNK, 3),
         )
@@ -230,8 +233,14 @@ class Writer:
         grow=None,
         chunks=None,
         frame_chunk=FRAME_CHUNK,
+        trajectory=False,
     ) -> h5py.Dataset:
-        """Create an H5MD time-dependent element; return its ``value`` dataset."""
+        """Create an H5MD time-dependent element; return its ``value`` dataset.
+
+        ``unit``: the fibernet unit of ``value`` (:func:`~.layout.set_units`; the
+        ``time`` made here is in zeta n0/k_e); ``trajectory``: an element of the node
+        trajectory, which MDAnalysis reads (its stand-in H5MD units).
+        """
         group = parent.create_group(name)
         if step is None:
             step = group.create_dataset(
@@ -250,7 +259,7 @@ class Writer:
                 chunks=(frame_chunk,),
                 fletcher32=True,
             )
-            time.attrs["unit"] = text_attr(TIME)
+            set_units(time.attrs, TIME, trajectory=trajectory)
         else:
             group["step"] = step
             group["time"] = time
@@ -266,7 +275,7 @@ class Writer:
             fillvalue=fill,
             fletcher32=True,
         )
-        value.attrs["unit"] = text_attr(unit)
+        set_units(value.attrs, unit, trajectory=trajectory)
         value.attrs["description"] = text_attr(description)
         return value
 
@@ -445,7 +454,7 @@ class Writer:
                 ds.attrs["crc32"] = np.uint32(zlib.crc32(np.ascontiguousarray(a).tobytes()))
                 unit, description = SNAPSHOT_ARRAYS[name][3:]
                 if unit:
-                    ds.attrs["unit"] = text_attr(unit)
+                    set_units(ds.attrs, unit)
                 ds.attrs["description"] = text_attr(description)
             snaps.move(tmp, final)
             self._append_frame(
