@@ -12,6 +12,9 @@
     snap.to_pandas()                 # its strands as a DataFrame
     snap.polylines()[7]              # fiber 7 as an unwrapped polyline
     u = res.universe()               # the node trajectory in MDAnalysis
+    res.plot()                       # sigma_c against d/d0, as `fibernet plot` draws it
+    snap.plot()                      # the network, as `fibernet render` draws it
+    res                              # in Jupyter: a table of the summary (_repr_html_)
 
 Everything is read through :func:`fibernet.output.read`, which checks every
 checksum, so a damaged file raises :class:`~fibernet.output.OutputError` (one line
@@ -22,6 +25,7 @@ reduced units (``docs/output.md``); ``res.units[name]`` gives each observable's.
 
 from __future__ import annotations
 
+import html
 import os
 import shlex
 from typing import Any
@@ -76,7 +80,8 @@ class Run:
         Integration step (int64) and simulation time (``zeta n0/k_e``) of each
         sample; also ``res["step"]``, ``res["time"]`` (:meth:`keys` lists them).
     units, descriptions : dict[str, str]
-        The ``unit`` and ``description`` attributes stored with each observable.
+        The unit (``fibernet_unit``, docs/output.md#units) and description stored
+        with each observable.
     snapshots : list[Snapshot]
         The network at each snapshot, in order.
     trajectory : dict
@@ -104,7 +109,7 @@ class Run:
             self.step, self.time = np.zeros(0, np.int64), np.zeros(0)
         self.units = {name: units.get(name, "") for name in self.observables}
         self.descriptions = {name: descriptions.get(name, "") for name in self.observables}
-        self.snapshots = [Snapshot(s) for s in data["snapshots"]]
+        self.snapshots = [Snapshot(s, run=self) for s in data["snapshots"]]
         self.trajectory: dict = data["trajectory"]
         self.config_toml: str = data["config_toml"]
         self.seed: int = data["seed"]
@@ -210,10 +215,10 @@ class Run:
         One atom per row of the padded position array (the largest node count
         of any frame); rows past a frame's node count are NaN, and atom ``i`` of
         frame ``k`` is the slip-link ``ts.data["id"][i]`` (rows are not one
-        slip-link across frames). Lengths stay in r0 and time in zeta n0/k_e:
-        MDAnalysis does not convert them (``convert_units`` is False).
-        ``ts.data`` holds each observable sampled at the frame's step, where
-        there is one. Needs MDAnalysis. See
+        slip-link across frames). Lengths stay in r0 and time in zeta n0/k_e, the
+        numbers as stored (MDAnalysis reads the file's stand-in units, Angstrom
+        and ps, and converts by the identity). ``ts.data`` holds each observable
+        sampled at the frame's step, where there is one. Needs MDAnalysis. See
         :class:`fibernet.mdanalysis.FibernetH5MDReader`.
         """
         try:
@@ -230,7 +235,75 @@ class Run:
         u.load_new(self.path, format=FibernetH5MDReader, **kwargs)
         return u
 
+    # -- figures --------------------------------------------------------
+
+    def plot(self, quantity: str = "sigma_c", out=None, *, style=None, markers=False, **options):
+        """This run's curve as ``fibernet plot FILE`` draws it, as a matplotlib Figure
+        (a notebook shows it): :func:`fibernet.plot.figure_data` of this file, drawn
+        by :func:`fibernet.plot.draw`. ``quantity``: ``sigma_c``, ``Z``, ``nodes``,
+        ``a_zz``, ...; ``options``: figure_data's (``units``, ``stage``, ``van_wyk``,
+        ``toll``, ``labels``, ``title``, ``xscale``, ``yscale``, ``xlim``, ``ylim``);
+        ``out``: also save it there (.png, .pdf, .svg). Needs matplotlib; raises
+        :class:`fibernet.plot.PlotError` with a one-line message.
+        """
+        from . import plot
+
+        data = plot.figure_data([self.path], quantity, **options)
+        return plot.draw(data, out, style=style, markers=markers)
+
     # -- summary --------------------------------------------------------
+
+    def _final(self) -> dict:
+        """The last sample's ``d_over_d0``, ``sigma_c``, ``nodes``, ``Z_mean`` (those it has)."""
+        if not self.n_samples:
+            return {}
+        keys = ("d_over_d0", "sigma_c", "nodes", "Z_mean")
+        return {k: self.observables[k][-1] for k in keys if k in self.observables}
+
+    def summary_rows(self) -> list[tuple[str, str]]:
+        """The run at a glance as (label, text) rows, what ``fibernet inspect``
+        summarises: file and whether complete, config, seed, stages, samples,
+        snapshots, final d/d0, sigma_c, slip-links and <Z>, command. The table of
+        :meth:`_repr_html_` (a notebook's view of a Run)."""
+        cfg = self.config
+        validated = not isinstance(cfg, dict)
+        state = "complete" if self.complete else "INCOMPLETE (running, killed or failed)"
+        rows = [("file", f"{os.path.basename(self.path)}: {state}")]
+        if validated:
+            rows.append(("config", _config_line(cfg)))
+        rows.append(("seed", str(self.seed)))
+        if "fibers" in self.attrs:
+            rows.append(("fibers", str(self.attrs["fibers"])))
+        if validated:
+            rows.append(("stages", _stages(self._data, cfg)))
+        samples = str(self.n_samples)
+        if self.n_samples:
+            samples += f", t = {self.time[0]:.4g}..{self.time[-1]:.4g} zeta n0/k_e"
+        rows.append(("samples", samples))
+        labels = [s.label for s in self.snapshots]
+        rows.append(("snapshots", f"{len(labels)}" + (f" ({', '.join(labels)})" if labels else "")))
+        last = self._final()
+        if "d_over_d0" in last:
+            rows.append(("final d/d0", f"{last['d_over_d0']:.4g}"))
+        if "sigma_c" in last:
+            unit = self.units.get("sigma_c", "")
+            rows.append(("final sigma_c", f"{last['sigma_c']:.5g} {unit}".rstrip()))
+        if "nodes" in last:
+            rows.append(("slip-links", str(int(last["nodes"]))))
+        if "Z_mean" in last:
+            rows.append(("<Z>", f"{last['Z_mean']:.4g}"))
+        if self.command:
+            rows.append(("command", self.command))
+        return rows
+
+    def _repr_html_(self) -> str:
+        """A small HTML table of :meth:`summary_rows` (Jupyter shows it for ``res``)."""
+        body = "".join(
+            f"<tr><th style='text-align:left'>{html.escape(k)}</th>"
+            f"<td style='text-align:left'>{html.escape(v)}</td></tr>"
+            for k, v in self.summary_rows()
+        )
+        return f"<table class='fibernet-run'>{body}</table>"
 
     def __repr__(self) -> str:
         name = os.path.basename(self.path)
@@ -241,11 +314,7 @@ class Run:
         labels = [s.label for s in self.snapshots]
         parts.append(f"{len(labels)} snapshots" + (f" ({', '.join(labels)})" if labels else ""))
         if self.n_samples:
-            last = {
-                k: self.observables[k][-1]
-                for k in ("d_over_d0", "sigma_c", "nodes", "Z_mean")
-                if k in self.observables
-            }
+            last = self._final()
             if "d_over_d0" in last:
                 parts.append(
                     f"d/d0 {self.observables['d_over_d0'][0]:.3g} -> {last['d_over_d0']:.3g}"
@@ -328,10 +397,13 @@ class Snapshot:
     fiber : (M,) fiber each strand belongs to
     end_n : (F, 2) fiber fraction of the left and right dangling ends
     fiber_Z : (F,) slip-links on each fiber
+    run : Run or None
+        The run it was read with (:func:`load`); :meth:`plot` needs it.
     """
 
-    def __init__(self, snap: dict):
+    def __init__(self, snap: dict, run: Run | None = None):
         self.data = snap
+        self.run = run
         self.index = int(snap["index"])
         self.label = str(snap.get("label", f"{self.index:03d}"))
         self.step = int(snap["step"]) if "step" in snap else None
@@ -464,6 +536,23 @@ class Snapshot:
             edges=self.edges.tolist(),
         )
         return df
+
+    def plot(self, *, highlight=(), view: str = "y", color: str = "n"):
+        """This network as ``fibernet render FILE --snapshot INDEX`` draws it, as a
+        matplotlib Figure (a notebook shows it): :func:`fibernet.render.figure`.
+        ``highlight``: fibers drawn bold with their slip-links (default one of the
+        longest-connected); ``view``: ``x``, ``y``, ``z`` or ``3d``; ``color``: ``n``,
+        ``stretch`` or ``fiber``. Needs matplotlib; raises
+        :class:`fibernet.render.RenderError` with a one-line message.
+        """
+        from .render import RenderError, figure
+
+        if self.run is None:
+            raise RenderError(
+                f"snapshot {self.label}: plot() needs the run it belongs to; "
+                "read it with fibernet.load(path)"
+            )
+        return figure(self.run, self, highlight=highlight, view=view, color=color)
 
     def __repr__(self) -> str:
         return (

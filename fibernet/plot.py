@@ -684,15 +684,16 @@ _CORNERS = {
 }
 
 
-def draw(data: FigureData, out, style=None, markers: bool = False):
+def draw(data: FigureData, out=None, style=None, markers: bool = False):
     """Draw ``data`` (:func:`figure_data`) and save it to ``out``; returns the Figure.
+    ``out`` None: nothing is saved (``Run.plot()`` in a notebook, which shows it).
 
     Each series a line through its samples (a marker at each with ``markers``), its
     replicas' ±1 s.d. as a band of the line's colour; the overlays in black; the
     note in its corner. ``style``: a matplotlib style file (or style name) for
     everything it sets, the figure size and line widths included.
     """
-    out = _checked_out(out)
+    out = None if out is None else _checked_out(out)
     with _styled(style):
         fig, ax = _figure(styled=style is not None)
         line_kw = {} if style is not None else {"linewidth": 1.2}
@@ -717,7 +718,10 @@ def draw(data: FigureData, out, style=None, markers: bool = False):
             x, y, data.note, transform=ax.transAxes, ha=ha, va=va, fontsize="x-small", color="0.35"
         )
         ax.legend(fontsize="small")
-        _save(fig, ax, data.title, out)
+        if out is not None:
+            _save(fig, ax, data.title, out)
+        elif data.title:
+            ax.set_title(data.title)
     return fig
 
 

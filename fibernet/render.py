@@ -12,7 +12,8 @@ config) or by fiber.
 :func:`render` writes one picture (a snapshot) or a movie (every snapshot: a PNG, PDF
 or SVG sequence ``OUT-000.png``, ... or one GIF through matplotlib's PillowWriter) and
 returns what it drew (:class:`Picture`), so that callers and tests can check the
-caption against the file. Files are written under temporary names and renamed once
+caption against the file; :func:`figure` returns one picture as an unsaved Figure
+(``Snapshot.plot()`` in a notebook). Files are written under temporary names and renamed once
 complete; an existing file is replaced only with ``overwrite=True``. matplotlib (the
 ``plot`` extra) is imported only when drawing.
 """
@@ -41,6 +42,7 @@ __all__ = [
     "RenderError",
     "Picture",
     "render",
+    "figure",
     "select_snapshot",
     "default_highlight",
     "VIEWS",
@@ -309,6 +311,80 @@ def _targets(path: str, out, movie: bool, n_snaps: int) -> tuple[str, list[str]]
     return out, [out]
 
 
+def _check_choices(view: str, color: str) -> None:
+    if view not in VIEWS:
+        raise RenderError(f"unknown view {view!r}; expected one of {', '.join(VIEWS)}")
+    if color not in COLORS:
+        raise RenderError(f"unknown colouring {color!r}; expected one of {', '.join(COLORS)}")
+
+
+def _scene(mpl, run, chosen, highlight, color: str, path: str) -> dict:
+    """What every frame of one picture or movie shares: the bold fibers, each chosen
+    snapshot's geometry, the colouring and the axis limits."""
+    fibers = _check_fibers(highlight, chosen, path) or [default_highlight(chosen[0])]
+    c0 = _c0(run)
+    geos = [_geometry(s, c0, path) for s in chosen]
+    colorize, sm, label = _color_spec(mpl, color, geos)
+    return dict(
+        fibers=fibers,
+        geos=geos,
+        colorize=colorize,
+        sm=sm,
+        label=label,
+        limits=_limits(geos, chosen),
+    )
+
+
+def _new_figure(mpl, view: str):
+    """A bare Figure on the Agg canvas: no pyplot state, the caller's backend left alone."""
+    fig = mpl["Figure"](figsize=(7.0, 5.5) if view == "3d" else (7.0, 4.8), layout="constrained")
+    mpl["Canvas"](fig)
+    return fig
+
+
+def _frame(fig, mpl, path: str, snaps, snap, geo, scene: dict, view: str):
+    """Draw ``snap`` onto ``fig`` (cleared first); return ({fiber: slip-links drawn}, caption)."""
+    pts = {f: _highlight_points(snap, geo, f) for f in scene["fibers"]}
+    counts = {f: len(p) for f, p in pts.items()}
+    place = next(i for i, s in enumerate(snaps) if s is snap)
+    caption = _caption(path, snap, counts, place, len(snaps))
+    fig.clear()
+    _draw(
+        fig,
+        mpl,
+        snap,
+        geo,
+        pts,
+        caption,
+        view,
+        scene["colorize"],
+        scene["sm"],
+        scene["label"],
+        scene["limits"],
+    )
+    return counts, caption
+
+
+def figure(run, snapshot=None, *, highlight=(), view: str = "y", color: str = "n"):
+    """The picture :func:`render` writes of one snapshot of ``run`` (a
+    :class:`fibernet.api.Run`), as a matplotlib Figure that is not saved: for notebooks
+    (``Snapshot.plot()``). ``snapshot``: a :class:`~fibernet.api.Snapshot` of ``run``,
+    or what :func:`select_snapshot` takes (default the last); the other arguments as
+    :func:`render`'s. Raises :class:`RenderError` with a one-line message.
+    """
+    _check_choices(view, color)
+    mpl = _matplotlib()
+    snaps = run.snapshots
+    if any(snapshot is s for s in snaps):
+        snap = snapshot
+    else:
+        snap = select_snapshot(snaps, snapshot, run.path)
+    scene = _scene(mpl, run, [snap], highlight, color, run.path)
+    fig = _new_figure(mpl, view)
+    _frame(fig, mpl, run.path, snaps, snap, scene["geos"][0], scene, view)
+    return fig
+
+
 def render(
     path,
     out=None,
@@ -331,13 +407,10 @@ def render(
     ``movie``: every snapshot, to ``OUT-000.EXT``, ... (``out`` .png, .pdf, .svg) or to
     one GIF (``out`` .gif). ``out`` default: ``path`` with ``.png`` (``.gif`` for a
     movie). Raises :class:`RenderError` (an :class:`~fibernet.output.OutputError`)
-    with a one-line message.
+    with a one-line message. :func:`figure` draws the same, unsaved.
     """
     path = os.fspath(path)
-    if view not in VIEWS:
-        raise RenderError(f"unknown view {view!r}; expected one of {', '.join(VIEWS)}")
-    if color not in COLORS:
-        raise RenderError(f"unknown colouring {color!r}; expected one of {', '.join(COLORS)}")
+    _check_choices(view, color)
     if movie and snapshot is not None:
         raise RenderError("--movie draws every snapshot; --snapshot does not apply")
     mpl = _matplotlib()
@@ -351,20 +424,17 @@ def render(
             f"{path}: has no network snapshots to render (the run stopped before its first)"
         )
     chosen = snaps if movie else [select_snapshot(snaps, snapshot, path)]
-    fibers = _check_fibers(highlight, chosen, path) or [default_highlight(chosen[0])]
+    # a bad --highlight is reported before anything about the targets
+    _check_fibers(highlight, chosen, path)
     out, files = _targets(path, out, movie, len(chosen))
     try:
         _check_targets(path, files, overwrite, what="picture")
     except ExportError as e:
         raise RenderError(str(e)) from None
-    c0 = _c0(run)
-    geos = [_geometry(s, c0, path) for s in chosen]
-    colorize, sm, label = _color_spec(mpl, color, geos)
-    limits = _limits(geos, chosen)
+    scene = _scene(mpl, run, chosen, highlight, color, path)
 
     pictures = []
-    fig = mpl["Figure"](figsize=(7.0, 5.5) if view == "3d" else (7.0, 4.8), layout="constrained")
-    mpl["Canvas"](fig)
+    fig = _new_figure(mpl, view)
     gif = files[0].lower().endswith(".gif")
     tmps = [_tmp_name(f, keep_suffix=True) for f in files]
     writer = None
@@ -376,13 +446,8 @@ def render(
                 raise RenderError(f"{out}: a GIF needs Pillow; {INSTALL_HINT}")
             writer = animation.PillowWriter(fps=GIF_FPS)
             writer.setup(fig, tmps[0], dpi=dpi)
-        for k, (snap, geo) in enumerate(zip(chosen, geos)):
-            pts = {f: _highlight_points(snap, geo, f) for f in fibers}
-            counts = {f: len(p) for f, p in pts.items()}
-            place = next(i for i, s in enumerate(snaps) if s is snap)
-            caption = _caption(path, snap, counts, place, len(snaps))
-            fig.clear()
-            _draw(fig, mpl, snap, geo, pts, caption, view, colorize, sm, label, limits)
+        for k, (snap, geo) in enumerate(zip(chosen, scene["geos"])):
+            counts, caption = _frame(fig, mpl, path, snaps, snap, geo, scene, view)
             if writer is not None:
                 writer.grab_frame()
             else:

@@ -1,8 +1,10 @@
 """Details of the Python API (fibernet.api): Snapshot.to_pandas() (the strands as a
-table), Run.keys() with step and time, and the `fibernet[all]` extra."""
+table), Run.keys() with step and time, the `fibernet[all]` extra, and what a notebook
+uses: Run.plot(), Snapshot.plot() and Run._repr_html_."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -141,3 +143,93 @@ def test_all_extra_names_every_optional_dependency():
     mdanalysis = [req for req in extras["test"] if req.startswith("MDAnalysis")]
     assert len(mdanalysis) == 1
     assert extras["all"] == [*features, *mdanalysis]
+
+
+# -- notebooks: figures and the HTML summary ------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def real(quickstart_h5):
+    return fibernet.load(quickstart_h5)
+
+
+def test_run_plot_draws_what_fibernet_plot_draws(real, tmp_path, monkeypatch):
+    pytest.importorskip("matplotlib")
+    from matplotlib.figure import Figure
+
+    from fibernet import plot
+
+    monkeypatch.chdir(tmp_path)
+    fig = real.plot()
+    assert isinstance(fig, Figure) and list(tmp_path.iterdir()) == []  # nothing saved
+    (line,) = fig.axes[0].get_lines()
+    (series,) = plot.figure_data([real.path]).series
+    np.testing.assert_array_equal(line.get_xdata(), series.x)
+    np.testing.assert_array_equal(line.get_ydata(), series.y)
+    assert fig.axes[0].get_yscale() == "log"
+    # the command's options, and a file where asked
+    fig = real.plot("Z", tmp_path / "z.png", title="Z here", markers=True)
+    assert (tmp_path / "z.png").stat().st_size > 0
+    assert fig.axes[0].get_title() == "Z here" and fig.axes[0].get_yscale() == "linear"
+    (line,) = fig.axes[0].get_lines()
+    assert line.get_marker() == "o"
+    np.testing.assert_array_equal(line.get_ydata(), plot.figure_data([real.path], "Z").series[0].y)
+    with pytest.raises(plot.PlotError, match="unknown"):
+        real.plot(units="furlongs")
+
+
+def test_snapshot_plot_draws_what_fibernet_render_draws(real, tmp_path):
+    pytest.importorskip("matplotlib")
+    from fibernet.api import Snapshot
+    from fibernet.render import RenderError, render
+
+    snap = real.snapshots[1]
+    fig = snap.plot(highlight=(3,), view="z", color="fiber")
+    (picture,) = render(
+        real.path, tmp_path / "s.png", snapshot=1, highlight=(3,), view="z", color="fiber"
+    )
+    ax = fig.axes[0]
+    assert ax.get_title() == picture.caption and f"snapshot {snap.label} (2 of" in ax.get_title()
+    assert ax.get_xlabel() == "$x$  [$r_0$]" and ax.get_ylabel() == "$y$  [$r_0$]"
+    # the thin lines are the snapshot's strands; the bold one fiber 3 with its slip-links
+    assert len(ax.collections[0].get_segments()) == picture.strands
+    bold = [ln for ln in ax.get_lines() if ln.get_label() == "fiber 3"]
+    assert len(bold) == 1 and len(bold[0].get_xdata()) == picture.highlight[3]
+    assert snap.plot(view="3d").axes[0].name == "3d"
+    with pytest.raises(RenderError, match="unknown view"):
+        snap.plot(view="w")
+    with pytest.raises(RenderError, match="needs the run"):
+        Snapshot(snap.data).plot()
+
+
+def test_run_html_summary_is_a_table_of_what_inspect_says(real):
+    import html
+
+    text = real._repr_html_()
+    assert text.startswith("<table") and text.endswith("</table>")
+    rows = dict(real.summary_rows())
+    cells = re.findall(r"<tr><th[^>]*>(.*?)</th><td[^>]*>(.*?)</td></tr>", text)
+    assert [(html.unescape(k), html.unescape(v)) for k, v in cells] == list(rows.items())
+    assert rows["file"] == f"{Path(real.path).name}: complete"
+    assert rows["seed"] == str(real.seed)
+    assert rows["slip-links"] == str(int(real["nodes"][-1])) == str(real.snapshots[-1].n_nodes)
+    assert float(rows["<Z>"]) == pytest.approx(real["Z_mean"][-1], rel=1e-3)
+    assert rows["final sigma_c"] == f"{real['sigma_c'][-1]:.5g} k_e/(n0 r0)"
+    assert "&lt;Z&gt;" in text  # escaped
+    # config and stages as fibernet inspect prints them
+    from fibernet.api import describe
+
+    lines = describe(real.path, real._data, real.config)
+    assert f"config     : {rows['config']}" in lines
+    assert f"stages     : {rows['stages']}" in lines
+    assert rows["stages"].startswith("relax done") and "compress done" in rows["stages"]
+
+
+def test_run_html_summary_of_an_incomplete_file(tmp_path):
+    path = tmp_path / "killed.h5"
+    w = make_writer(path)
+    w.append_sample(0, 0.0, sample_values(0))
+    w.close(complete=False)
+    rows = dict(fibernet.load(path).summary_rows())
+    assert rows["file"] == "killed.h5: INCOMPLETE (running, killed or failed)"
+    assert rows["snapshots"] == "0" and rows["samples"].startswith("1, ")
