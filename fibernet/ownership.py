@@ -177,6 +177,23 @@ def check_new_run(out: str) -> str | None:
     )
 
 
+def remove_stale(out: str) -> list[str]:
+    """Remove what a writer of ``out`` killed while making the file left beside it
+    (``layout.creating_files``: files fibernet made exclusively under a name of its
+    own, never renamed to ``out``); the caller holds ``out``'s lock, so no live
+    writer is making one. Returns the paths removed."""
+    from .output.layout import creating_files
+
+    gone = []
+    for path in creating_files(out):
+        try:
+            os.remove(path)
+            gone.append(path)
+        except OSError:
+            pass
+    return gone
+
+
 def check_names(out: str) -> None:
     """Every file a run writes beside ``out`` must be creatable: refuse up front a missing
     or read-only directory, and a name
@@ -193,7 +210,13 @@ def check_names(out: str) -> None:
         limit = 255
     longest = max(
         len(os.fsencode(os.path.basename(p)))
-        for p in (ckpt.path_for(out) + ".tmp", partial_path(out), guard.lock_path(out))
+        for p in (
+            ckpt.path_for(out) + ".tmp",
+            partial_path(out),
+            guard.lock_path(out),
+            # the name the writer makes the file under (output.layout.creating_files)
+            os.path.join(os.path.dirname(out), "." + os.path.basename(out) + ".XXXXXXXX.creating"),
+        )
     )
     if longest > limit:
         raise OutputError(

@@ -25,7 +25,7 @@ from .engine import Simulation, SimulationError
 from .errors import one_line
 from .guard import LockedError, StopFlag, pause_point  # noqa: F401 (StopFlag: part of the API)
 from .output import OutputError, Writer, read
-from .ownership import check_names, is_empty_start, partial_path, resume_state
+from .ownership import check_names, is_empty_start, partial_path, remove_stale, resume_state
 
 
 def versions() -> dict:
@@ -393,6 +393,8 @@ def _run_owned(
     sim = _build(config, stop)
 
     vers = versions()
+    for path in {out, write_path}:  # a killed writer's half-made files (we hold the lock)
+        remove_stale(path)
     writer = Writer(
         write_path,
         config_toml=config.to_toml(),
@@ -468,6 +470,7 @@ def _resume(config, out, found, *, reporter, command, stop, threads_from=None):
         ) from None
     # check_belongs made sure this is OUT or its .partial, written by this run
     write_path = os.path.join(os.path.dirname(os.path.abspath(out)), meta["data_file"])
+    remove_stale(write_path)
     # The file is rebuilt from the checkpoint rather than cut back: whatever a kill
     # left in it (a half-flushed sample, damaged metadata) then cannot matter.
     writer = Writer(

@@ -109,6 +109,46 @@ def test_a_stale_lock_of_a_killed_run_is_taken_over(kill_setup, tmp_path):
     assert not os.path.exists(guard.lock_path(out))
 
 
+class _Killed(BaseException):
+    """Stands for SIGKILL at one instant: no handler runs, nothing is cleaned up."""
+
+
+@pytest.mark.parametrize("overwrite", [False, True])
+def test_a_kill_while_the_file_is_made_leaves_no_truncated_output(
+    overwrite, kill_setup, tmp_path, monkeypatch
+):
+    """Killed after HDF5 created the new file but before its skeleton was renamed into
+    place (the moment a kill left a truncated OUT that neither resume nor run could
+    open): OUT is not there (or is the old result, untouched), only the writer's own
+    ``.OUT.XXXXXXXX.creating``; the next run removes that and writes the same file as
+    an uninterrupted run."""
+    from fibernet.config import load_config
+    from fibernet.output import layout, writer
+
+    out = tmp_path / "k.h5"
+    if overwrite:
+        shutil.copy(kill_setup["ref"], out)
+        before = digest(out)
+    with monkeypatch.context() as m:
+        m.setattr(writer.os, "replace", lambda a, b: (_ for _ in ()).throw(_Killed()))
+        with pytest.raises(_Killed):
+            runner.run(load_config(kill_setup["config"]), out, overwrite=overwrite)
+    left = [p for p in os.listdir(tmp_path) if p != "k.h5.lock"]
+    if overwrite:
+        assert digest(out) == before
+        assert len(layout.creating_files(runner.partial_path(str(out)))) == 1, left
+    else:
+        assert not os.path.exists(out)
+        (made,) = layout.creating_files(str(out))
+        assert h5py.is_hdf5(made)  # the writer's own file, under its own name
+    res = invoke(
+        "run", kill_setup["config"], "-o", out, "-q", *(["--overwrite"] if overwrite else [])
+    )
+    assert res.exit_code == 0, all_text(res)
+    assert_same_run(kill_setup["ref"], out)
+    assert sorted(os.listdir(tmp_path)) == ["k.h5"]
+
+
 def test_a_lock_file_fibernet_did_not_write_is_never_overwritten(kill_setup, tmp_path):
     out = tmp_path / "mine.h5"
     lock = guard.lock_path(out)

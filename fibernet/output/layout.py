@@ -10,6 +10,7 @@ expects to find there.
 
 from __future__ import annotations
 
+import os
 import zlib
 
 import h5py
@@ -109,6 +110,38 @@ def stored_unit(attrs) -> str:
         if key in attrs:
             return str(to_python(attrs[key]))
     return ""
+
+
+# -- a new file's name while it is made -------------------------------------------
+# A new output is built under a name of its own, ``.OUT.XXXXXXXX.creating`` beside
+# OUT (made exclusively, so never a file fibernet did not create), and renamed to OUT
+# once its skeleton is on disk: a kill while HDF5 writes a new file's first blocks
+# then leaves no truncated OUT, which neither a reader nor a resume could open, only
+# this file, which the next run of OUT removes (fibernet.ownership.remove_stale).
+CREATING_SUFFIX = ".creating"
+
+
+def creating_prefix(out: str) -> str:
+    """The start of the name ``out`` is built under (:data:`CREATING_SUFFIX`)."""
+    return "." + os.path.basename(out) + "."
+
+
+def creating_files(out: str) -> list[str]:
+    """The files beside ``out`` a fibernet writer left while building it (killed before
+    the rename), by name: hidden, ``out``'s name, eight characters, CREATING_SUFFIX."""
+    d = os.path.dirname(os.path.abspath(out))
+    prefix = creating_prefix(out)
+    try:
+        names = os.listdir(d)
+    except OSError:
+        return []
+    return sorted(
+        os.path.join(d, n)
+        for n in names
+        if n.startswith(prefix)
+        and n.endswith(CREATING_SUFFIX)
+        and len(n) == len(prefix) + 8 + len(CREATING_SUFFIX)
+    )
 
 
 class OutputError(Exception):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 import zlib
 
 import h5py
@@ -17,6 +18,7 @@ import numpy as np
 from ..errors import one_line
 from ..vocabulary import LENGTH, TIME, observable
 from .layout import (
+    CREATING_SUFFIX,
     FORMAT_VERSION,
     FRAME_CHUNK,
     H5MD_VERSION,
@@ -28,6 +30,7 @@ from .layout import (
     SNAPSHOT_FRAME_CHUNK,
     OutputError,
     WriteError,
+    creating_prefix,
     json_default,
     sample_crc,
     set_units,
@@ -100,10 +103,20 @@ class Writer:
         if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
             raise OutputError(f"{self.path}: seed must be an integer, got {seed!r}")
 
+        # Built under a name of its own, renamed to path once its skeleton is flushed
+        # (layout.CREATING_SUFFIX: a kill in between leaves no truncated file at path).
+        tmp = None
         try:
+            fd, tmp = tempfile.mkstemp(
+                dir=os.path.dirname(os.path.abspath(self.path)),
+                prefix=creating_prefix(self.path),
+                suffix=CREATING_SUFFIX,
+            )
+            os.close(fd)
             # File format version 2 (HDF5 >= 1.8 superblock), as H5MD recommends.
-            self._file = h5py.File(self.path, "w", libver=("v108", "latest"))
+            self._file = h5py.File(tmp, "w", libver=("v108", "latest"))
         except OSError as exc:
+            _remove(tmp)
             raise OutputError(f"{self.path}: cannot create file ({one_line(exc)})") from None
         try:
             self._build_layout(
@@ -115,14 +128,13 @@ class Writer:
                 command=str(command),
             )
             self._file.flush()
+            # HDF5 keeps writing through its open descriptor, whatever the name
+            os.replace(tmp, self.path)
         except Exception as exc:
             # A half-built file would look like a crashed run; remove it.
             self._file.close()
             self._file = None
-            try:
-                os.remove(self.path)
-            except OSError:
-                pass
+            _remove(tmp)
             raise OutputError(
                 f"{self.path}: cannot initialise output file ({one_line(exc)})"
             ) from None
@@ -608,3 +620,12 @@ class Writer:
     def __exit__(self, exc_type, exc, tb) -> bool:
         self.close(complete=exc_type is None)
         return False
+
+
+def _remove(path: str | None) -> None:
+    """Remove ``path`` (a file this writer created) if it is there."""
+    if path is not None:
+        try:
+            os.remove(path)
+        except OSError:
+            pass
