@@ -208,7 +208,7 @@ def test_readme_starts_with_the_two_commands():
     first = text.split("```bash\n", 1)[1].split("```", 1)[0]
     assert (
         "pip install . && fibernet run" in first
-        and "pip install '.[test]' && python -m pytest -q" in first
+        and "pip install '.[test]' && python -m pytest -q -n auto" in first
     )
 
 
