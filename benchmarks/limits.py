@@ -105,7 +105,7 @@ def machine():
 
 def step_bytes(sim):
     """Bytes the fiber pass (``step.fiber_step``) and the node pass while pressing
-    (``step.node_step_press``, then ``step._total`` over ``w_node``) read and write in
+    (``step.node_step`` with ``press``, then ``step._total`` over ``w_node``) read and write in
     one step, array by array: ``[(pass, array, access, touched, nbytes)]``.
 
     ``touched`` counts the elements the kernels address (a fiber's slots ``Z[f]``, its

@@ -28,9 +28,10 @@ from fibernet.kernels import search as S
 from fibernet.kernels import topology as T
 from fibernet.kernels.forces import compute_forces, fiber_columns
 from fibernet.kernels.sliding import slide
-from fibernet.kernels.step import fiber_step, node_step
+from fibernet.kernels.state import USED
+from fibernet.kernels.step import _total, fiber_step, node_step
 
-PHASES = ["forces", "sliding", "fibers", "nodes", "removal", "search", "creation"]
+PHASES = ["forces", "sliding", "fibers", "nodes", "pressing", "removal", "search", "creation"]
 
 
 def phases(sim, steps):
@@ -59,8 +60,12 @@ def phases(sim, steps):
         t3 = time.perf_counter()
         fiber_step(wa, p, dt, per_thread)
         t4 = time.perf_counter()
-        node_step(wa, per_thread, p, dt, aff)
+        node_step(wa, per_thread, p, dt, aff, False)
         t5 = time.perf_counter()
+        # the node pass while the press moves: with the press's virial, and its sum
+        node_step(wa, per_thread, p, dt, aff, True)
+        _total(per_thread.w_node, w.meta[USED])
+        t["pressing"] += time.perf_counter() - t5
         t["forces"] += t1 - t0
         t["sliding"] += t3 - t2
         t["fibers"] += t4 - t3
@@ -155,7 +160,7 @@ def main():
         )
     print(
         "phase columns: ns per node-step (topology phases: per pass / topology_every); "
-        "fibers = forces + sliding fused, nodes = gather + motion fused"
+        "fibers = forces + sliding fused, nodes = gather + motion fused, pressing = nodes with the press's virial and its sum"
     )
 
 

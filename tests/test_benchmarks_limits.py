@@ -23,7 +23,7 @@ def _fields(kernel):
 
 
 def test_every_array_of_the_passes_is_counted_or_excused():
-    used = _fields(K.fiber_step) | _fields(K.node_step_press)
+    used = _fields(K.fiber_step) | _fields(K.node_step)
     cfg = small_config()
     sim = Simulation(cfg)
     sim.advance(3, cfg.numerics.dt, cfg.compress.rate)

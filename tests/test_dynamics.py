@@ -221,7 +221,7 @@ def test_fused_step_kernels_equal_the_separate_kernels_to_the_bit(rule):
     w2 = Workspace(net)
     fiber_columns(net.fib_nodes, net.Z, net.node_fib, w2.fib_col)
     fiber_step(net.arrays(), p, dt, w2.step_scratch())
-    node_step(net.arrays(), w2.step_scratch(), p, dt, aff)
+    node_step(net.arrays(), w2.step_scratch(), p, dt, aff, False)
     assert ws.slide_count.sum() > 0 and moved_ref.sum() > 0
     np.testing.assert_array_equal(net.fn, ref.fn)
     np.testing.assert_array_equal(net.R, ref.R)

@@ -19,7 +19,7 @@ from fibernet.engine import NullSink, Simulation
 from fibernet.kernels import state as ks
 from fibernet.kernels.forces import compute_forces, fiber_columns, fiber_images
 from fibernet.kernels.state import USED
-from fibernet.kernels.step import _total, node_step, node_step_press
+from fibernet.kernels.step import _total, node_step
 from fibernet.kernels.workspace import Workspace
 from helpers import small_config
 
@@ -33,7 +33,7 @@ class Recorder(NullSink):
 
 
 def test_the_press_pass_moves_nothing_differently_and_sums_the_virial():
-    """node_step_press moves every node as node_step does, to the bit, and its per-node
+    """node_step with press moves every node as without it, to the bit, and its per-node
     parts add up to the fiber pass's biaxial virial, V sigma : diag(1, 1, -2) = 2 V sigma_c
     (with strands across the periodic boundary: the unfolded positions' images)."""
     cfg = small_config(seed=5)
@@ -50,9 +50,11 @@ def test_the_press_pass_moves_nothing_differently_and_sums_the_virial():
     biaxial = v[0, 0] + v[1, 1] - 2.0 * v[2, 2]
     fiber_images(net.fib_nodes, net.Z, net.fimg, ws.fib_col, ws.nimg, ws.changed, True)
     a, b = net.copy(), net.copy()
-    node_step(a.arrays(), ws.step_scratch(), sim.p, dt, aff)
+    ws.w_node[:] = np.nan  # written only with press
+    node_step(a.arrays(), ws.step_scratch(), sim.p, dt, aff, False)
+    assert np.isnan(ws.w_node).all()
     moved = ws.moved.copy()
-    node_step_press(b.arrays(), ws.step_scratch(), sim.p, dt, aff)
+    node_step(b.arrays(), ws.step_scratch(), sim.p, dt, aff, True)
     assert np.array_equal(a.R, b.R)
     assert np.array_equal(moved, ws.moved)
     assert abs(biaxial) > 1e-3

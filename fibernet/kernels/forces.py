@@ -257,20 +257,23 @@ def fiber_columns(fib_nodes, Z, node_fib, fib_col):
             fib_col[f, k] = 0 if node_fib[fib_nodes[f, k], 0] == f else 1
 
 
-@njit(cache=True, parallel=True, nogil=True)
+@njit(cache=True, nogil=True)
 def fiber_images(fib_nodes, Z, fimg, fib_col, nimg, changed, every):
     """``nimg[i, c]``: the image of node i along its fiber in column c (``fib_col``,
     current), the sum ``S_k = s_1 + ... + s_k`` of the image vectors of that fiber's
     strands up to its slot k (0 at slot 0). ``X_k = R_i + S_k * L`` is then
     the slot's position unfolded along the fiber (``X_k - X_{k-1} = d_k``, the strand
     vector), so that the fiber's virial is ``-sum_k F_k (x) X_k`` over its slot forces
-    (``step.node_step_press``). For every fiber, or (``every`` False) only those a
+    (``step.node_step`` with ``press``). For every fiber, or (``every`` False) only those a
     topology pass changed (``changed``): a node's images change only with its fibers.
     ``nimg`` (N, 2, 3) int16 written (a fiber would have to wrap around the box 32767
     times to overflow it; as floats the node pass converts nothing, but its 48 bytes a
     node cost the whole step more in cache than the conversions, measured), the rest
-    read."""
-    for f in prange(Z.shape[0]):
+    read. Serial: it runs once per chunk of steps over every fiber (a few tens of
+    microseconds at the paper's size) and after each topology pass over the few fibers
+    it changed, and as a parallel kernel it cost a first run 1.5 s of compilation.
+    Its output does not depend on the order of the fibers."""
+    for f in range(Z.shape[0]):
         if not every and not changed[f]:
             continue
         s0 = s1 = s2 = 0

@@ -8,14 +8,13 @@ The box's motion in every press mode, the press's work and the force mode's cont
 (:func:`press_rate`) are here.
 
 Two fused passes do the work of four kernels: :func:`fiber_step` (forces, then that
-fiber's sliding) and :func:`node_step` (force gather, then motion). They are tested,
+fiber's sliding) and :func:`node_step` (force gather, then motion, and while the
+press moves each node's part of the press's virial). They are tested,
 to the bit, against the separate kernels called one by one (tests/test_engine.py,
 tests/test_dynamics.py): ``forces.compute_forces`` then ``sliding.slide``, and
 ``forces.gather_nodes`` then ``motion.move_nodes``. Of these the engine calls only
 ``compute_forces`` (for samples, with the virial); ``slide``, ``gather_nodes`` and
-``move_nodes`` are kept as the reference implementations. While the press moves the
-node pass is :func:`node_step_press`, the same pass that also writes each node's part
-of the biaxial virial for the press's work and stress.
+``move_nodes`` are kept as the reference implementations.
 """
 
 import numpy as np
@@ -95,43 +94,30 @@ def fiber_step(net, p, dt, ws):
 
 
 @njit(cache=True, parallel=True, nogil=True)
-def node_step(net, ws, p, dt, aff):
+def node_step(net, ws, p, dt, aff, press):
     """Gather each node's force and move it, in one pass over the node ids below the
     high-water mark ``net.meta[USED]`` (ids above it were never alive).
 
     ``aff`` (3,): diag(exp(kappa dt)). Writes ``net.R`` and ``ws.moved``, reads
     ``ws.fnode``. Equal, to the bit, to ``gather_nodes`` followed by ``move_nodes``.
-    """
-    # every array the loop uses taken out of the records before it (kernels/state.py)
-    R = net.R
-    node_alive = net.node_alive
-    fnode = ws.fnode
-    moved = ws.moved
-    for i in prange(net.meta[USED]):
-        if not node_alive[i]:
-            moved[i] = 0
-            continue
-        F0, F1, F2, K = node_force(i, fnode)
-        moved[i] = 1 if move_node(i, R, F0, F1, F2, K, p, dt, aff) else 0
 
-
-@njit(cache=True, parallel=True, nogil=True)
-def node_step_press(net, ws, p, dt, aff):
-    """:func:`node_step` that also writes each node's part of the biaxial virial,
+    ``press`` (while the press moves) also writes each node's part of the biaxial
+    virial,
 
     ``w_node[i] = -sum_c F_c . diag(1, 1, -2) (R_i + nimg[i, c] * L)``
 
     over the slot forces ``F_c = fnode[i, c]`` of its two fibers and its positions
-    unfolded along them (``forces.fiber_images``), at the state the step starts
-    from (before the move). Summed over the nodes this is ``sum_fibers -sum_k F_k (x)
-    X_k`` contracted with diag(1, 1, -2), i.e. ``V sigma : diag(1, 1, -2) = 2 V sigma_c``
-    (the fiber pass's virial to round-off, tests/test_press_work.py): the press's power
-    per unit Hencky biaxial rate. Here and not in the fiber pass, whose hot loop it
-    slowed by 5-17 % in every form tried (the whole virial in registers, its image part
-    at the strands across the boundary, at the slots' stores); here it costs a quarter
-    of this pass, about 3 % of the step (docs/model.md, "Press work"). The motion is
-    :func:`node_step`'s, to the bit. Writes ``net.R``, ``ws.moved`` and ``ws.w_node``;
-    reads ``ws.fnode``, ``ws.nimg`` and ``net.edges``.
+    unfolded along them (``forces.fiber_images``, read from ``ws.nimg``), at the state
+    the step starts from (before the move). Summed over the nodes this is
+    ``sum_fibers -sum_k F_k (x) X_k`` contracted with diag(1, 1, -2), i.e.
+    ``V sigma : diag(1, 1, -2) = 2 V sigma_c`` (the fiber pass's virial to round-off,
+    tests/test_press_work.py): the press's power per unit Hencky biaxial rate. Here and
+    not in the fiber pass, whose hot loop it slowed by 5-17 % in every form tried (the
+    whole virial in registers, its image part at the strands across the boundary, at
+    the slots' stores); here it costs about 3 % of the step (docs/performance.md,
+    ``pressing``). One kernel for both, not two: the flag's branch costs nothing
+    measurable and a second parallel kernel costs a first run 1-2 s of compilation.
+    The motion is the same, to the bit, with and without ``press``.
     """
     R = net.R
     node_alive = net.node_alive
@@ -146,14 +132,22 @@ def node_step_press(net, ws, p, dt, aff):
     for i in prange(net.meta[USED]):
         if not node_alive[i]:
             moved[i] = 0
-            w_node[i] = 0.0
+            if press:
+                w_node[i] = 0.0
             continue
         F0, F1, F2, K = node_force(i, fnode)
-        # F . R plus the images' part, sum_c F_c . (S_c L), per axis
-        wx = F0 * R[i, 0] + L0 * (fnode[i, 0, 0] * nimg[i, 0, 0] + fnode[i, 1, 0] * nimg[i, 1, 0])
-        wy = F1 * R[i, 1] + L1 * (fnode[i, 0, 1] * nimg[i, 0, 1] + fnode[i, 1, 1] * nimg[i, 1, 1])
-        wz = F2 * R[i, 2] + L2 * (fnode[i, 0, 2] * nimg[i, 0, 2] + fnode[i, 1, 2] * nimg[i, 1, 2])
-        w_node[i] = 2.0 * wz - (wx + wy)
+        if press:
+            # F . R plus the images' part, sum_c F_c . (S_c L), per axis
+            wx = F0 * R[i, 0] + L0 * (
+                fnode[i, 0, 0] * nimg[i, 0, 0] + fnode[i, 1, 0] * nimg[i, 1, 0]
+            )
+            wy = F1 * R[i, 1] + L1 * (
+                fnode[i, 0, 1] * nimg[i, 0, 1] + fnode[i, 1, 1] * nimg[i, 1, 1]
+            )
+            wz = F2 * R[i, 2] + L2 * (
+                fnode[i, 0, 2] * nimg[i, 0, 2] + fnode[i, 1, 2] * nimg[i, 1, 2]
+            )
+            w_node[i] = 2.0 * wz - (wx + wy)
         moved[i] = 1 if move_node(i, R, F0, F1, F2, K, p, dt, aff) else 0
 
 
@@ -234,7 +228,7 @@ def run_steps(net, ws, topo, p, press, drive, edges0, dt, tau0, step0, nsteps, t
       pass ``drive[D_Z_FINAL]`` ends exactly there. Status STOPPED: L_z reached
       ``drive[D_Z_STOP]``.
 
-    While the box moves, the node pass is :func:`node_step_press` and each step adds
+    While the box moves, the node pass writes the press's virial and each step adds
     the press's work on the network, ``press[WORK] += eps * sum_i w_node[i]`` (eps = ln
     of the step's transverse affine factor; the sum is V sigma : diag(1, 1, -2) =
     2 V sigma_c at the state the step starts from), and sigma_c to
@@ -300,14 +294,14 @@ def run_steps(net, ws, topo, p, press, drive, edges0, dt, tau0, step0, nsteps, t
         sig = 0.0
         if pressing:
             volume = edges[0] * edges[1] * edges[2]
-            node_step_press(net, ws, p, dt, aff)
+            node_step(net, ws, p, dt, aff, True)
             w = _total(w_node, meta[USED])
             sig = 0.5 * w / volume
             press[WORK] += eps * w
             press[SMP_SUM] += sig
             press[SMP_N] += 1.0
         else:
-            node_step(net, ws, p, dt, aff)
+            node_step(net, ws, p, dt, aff, False)
         tau = tau0 + (s + 1) * dt
         if mode == BY_SPEED:
             _box_at_gap(edges, edges0, edges0[2] - speed * tau)

@@ -58,7 +58,7 @@ class Workspace:
         self.thread_rows = (np.zeros((nt, zc + 1)), np.zeros((nt, zc + 1)), np.zeros((nt, zc)))
         self._on_demand = {}
         self.moved = np.zeros(nc, np.int8)
-        # the press's virial (step.node_step_press): each node's images along its two
+        # the press's virial (step.node_step with press): each node's images along its two
         # fibers (forces.fiber_images; made afresh by every step loop that presses, kept
         # up to date by it after each topology pass) and each node's part, summed within
         # its step; neither saved
