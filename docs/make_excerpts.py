@@ -46,6 +46,11 @@ does:
 - the machine's memory: ``of … GiB available`` in ``fibernet validate``'s estimate;
 - paths of the scratch directory (none are expected; one left would fail the run).
 
+The first run on a machine (numba's cache empty for this code) prints
+``compiling kernels, first run only, about N s``; whether a command is that first run
+depends on what ran before it, not on the code, so the line is dropped (the tutorial
+shows it in its prose).
+
 Trailing spaces (pandas pads its header lines) are stripped, so that an editor that
 trims them does not make a page stale.
 
@@ -95,6 +100,7 @@ PAPER_STOP = "compress@38"
 # --------------------------------------------------------------------------
 
 _PROGRESS = re.compile(r"^\[[\d:]+\] ")
+_FIRST_RUN = "compiling kernels, first run only, about "  # fibernet.compilation.note
 _RULES = [
     (re.compile(r"wall time [\d.]+ s"), f"wall time {MASK} s"),
     (
@@ -115,6 +121,8 @@ def mask(text: str, workdir: Path | None = None) -> str:
         text = text.replace(f"{workdir}{os.sep}", "").replace(str(workdir), ".")
     out, seen = [], False
     for line in text.splitlines():
+        if line.startswith(_FIRST_RUN):
+            continue
         if _PROGRESS.match(line):
             if seen:
                 continue

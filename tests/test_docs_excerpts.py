@@ -289,3 +289,9 @@ def test_the_tutorial_names_the_safe_point_the_script_stops_at():
     k = int(X.PAPER_STOP.split("@")[1])
     text = (REPO / "docs" / "tutorial.md").read_text(encoding="utf-8")
     assert f"after its {k}th sample or snapshot" in text, X.PAPER_STOP
+
+
+def test_the_first_runs_compile_line_is_not_part_of_an_excerpt():
+    """Whether a command compiles depends on what ran before it, not on the code."""
+    text = "built 8 fibers\ncompiling kernels, first run only, about 25 s\n[00:03] relax 1.0% x"
+    assert X.mask(text) == f"built 8 fibers\n[{X.MASK}] relax 1.0% x"
