@@ -195,22 +195,33 @@ def brute_force_candidates(net, P_, q_f, rc):
         )
         * E
     )
+    # every strand (g, j) as rows: start A, true vector D
+    G, J = [], []
     for g in range(net.n_fibers):
         for j in range(1, net.Z[g]):
-            a = net.R[net.fib_nodes[g, j - 1]]
-            d = net.R[net.fib_nodes[g, j]] - a + net.fimg[g, j] * E
-            for q in range(len(P_)):
-                if q_f[q] == g:
-                    continue
-                rel = P_[q] + shifts - a  # probe images relative to A
-                tau = np.clip(rel @ d / (d @ d), 0.0, 1.0)
-                dist = np.linalg.norm(rel - tau[:, None] * d, axis=1).min()
-                if dist < rc:
-                    out[(q, g, j)] = dist
+            G.append(g)
+            J.append(j)
+    G, J = np.array(G), np.array(J)
+    A = net.R[net.fib_nodes[G, J - 1]]
+    D = net.R[net.fib_nodes[G, J]] - A + net.fimg[G, J] * E
+    dd = np.einsum("sk,sk->s", D, D)
+    # a point closer than rc to a segment is within rc + half its length of its
+    # midpoint (a margin for rounding): only those (strand, image) pairs are measured
+    M = A + 0.5 * D
+    reach2 = (rc + 0.5 * np.sqrt(dd) + 1e-6) ** 2
+    for q in range(len(P_)):
+        near = (P_[q] + shifts[None, :, :] - M[:, None, :]) ** 2
+        s, i = np.nonzero(near.sum(axis=2) <= reach2[:, None])
+        rel = P_[q] + shifts[i] - A[s]  # probe images relative to A
+        tau = np.clip(np.einsum("nk,nk->n", rel, D[s]) / dd[s], 0.0, 1.0)
+        dist = np.linalg.norm(rel - tau[:, None] * D[s], axis=1)
+        for k in np.flatnonzero((dist < rc) & (G[s] != q_f[q])):
+            key = (q, int(G[s[k]]), int(J[s[k]]))
+            out[key] = min(out.get(key, np.inf), dist[k])
     return out
 
 
-@pytest.mark.slow  # ~17 s each: the brute-force reference is a Python loop
+@pytest.mark.slow
 @pytest.mark.parametrize("rows,press", [(1, 60), (64, 60), (8, 350)])
 def test_contact_search_finds_exactly_the_strands_within_the_cutoff(rows, press):
     # press = 350 steps leaves a z edge of 6 exp(-2 0.1 7) ~ 1.5 < 2.5 cutoffs: probes
