@@ -8,11 +8,26 @@ later run loads it from the cache in well under a second. The estimate scales th
 machine's compilation of the network build's kernels, which a run compiles first, by
 :data:`STEP_OVER_BUILD`, the ratio of the two measured on the development machine:
 compile speed differs between machines far more than that ratio does.
+
+A first run on more than one core compiles in two processes at once
+(:func:`start_helper`, :func:`before_first_steps`): numba compiles one function at a
+time under a global lock, and the topology pass is about half of the step loop's
+compilation. A helper process (``python -m fibernet.compilation topology``) compiles it
+into numba's on-disk cache while the run builds its network and compiles the fiber and
+node passes; the step loop then finds the topology pass in the cache and compiles only
+itself. The kernels are compiled for explicit signatures, the types of the records a
+run passes, taken from a network of two free fibers: nothing is executed. Whatever
+becomes of the helper (killed, failed, slow), the run compiles what is not in the cache
+itself: the helper can only save time.
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
+import os
+import subprocess
+import sys
 
 # seconds to compile the step loop and the sampling kernels over seconds to compile
 # the build's kernels (rods.close_pairs, greedy_contacts, segment_closest), both from an
@@ -20,6 +35,9 @@ import contextlib
 STEP_OVER_BUILD = 14.0
 # the estimate where the build's kernels came from the cache (nothing to scale)
 DEFAULT_SECONDS = 25.0
+# the compilation with the helper process over the compilation without it: 13.0-13.5 s
+# against 24.4 s (quickstart, 2 cores, docs/performance.md)
+WITH_HELPER = 0.55
 
 
 def cached(dispatcher) -> bool | None:
@@ -54,6 +72,113 @@ def timer():
     out[0] = listener.duration if listener.done else 0.0
 
 
+# -- compiling in two processes ---------------------------------------------------
+
+_HELPER: subprocess.Popen | None = None
+
+
+def _signature_types():
+    """numba types of what a run passes the step's kernels, from a network of two free
+    fibers (the records' types do not depend on their sizes)."""
+    import numpy as np
+    from numba import typeof, types
+
+    from .kernels import params as kparams
+    from .kernels import topology as ktopo
+    from .kernels.workspace import Workspace
+    from .network import Network
+
+    net = Network.empty(2, 8, 4, [6.0, 6.0, 6.0], 10.0)
+    ws = Workspace(net)
+    return {
+        "net": typeof(net.arrays()),
+        "ws": typeof(ws.step_scratch()),  # one row per thread, as the run passes it
+        "topo": typeof(ws.topo_scratch(np.zeros(ktopo.N_COUNTERS, np.int64))),
+        "p": typeof(np.zeros(kparams.SIZE)),
+        "vec": typeof(np.zeros(3)),
+        "f8": types.float64,
+        "b1": types.boolean,
+    }
+
+
+def signatures(group: str) -> list:
+    """``[(dispatcher, signature), ...]`` of ``group``: "topology" (the helper's: the
+    topology pass, with the search and creation it calls) or "passes" (the run's own
+    share: the fiber and node passes as the step loop calls them, the sampling force
+    pass as the engine calls it)."""
+    t = _signature_types()
+    if group == "topology":
+        from .kernels.topology import topology_pass
+
+        return [(topology_pass, (t["net"], t["p"], t["topo"]))]
+    if group == "passes":
+        from .kernels.forces import compute_forces
+        from .kernels.step import fiber_step, node_step
+
+        return [
+            (fiber_step, (t["net"], t["p"], t["f8"], t["ws"])),
+            (node_step, (t["net"], t["ws"], t["p"], t["f8"], t["vec"], t["b1"])),
+            (compute_forces, (t["net"], t["p"], t["ws"], t["b1"], t["b1"])),
+        ]
+    raise ValueError(f"unknown group {group!r}; expected topology or passes")
+
+
+def compile_group(group: str) -> None:
+    """Compile :func:`signatures` of ``group`` into numba's cache (nothing runs)."""
+    for dispatcher, sig in signatures(group):
+        dispatcher.compile(sig)
+
+
+def start_helper(cores: int | None = None) -> bool:
+    """Start the helper process that compiles the topology pass, where the step loop
+    is not in the cache and there is more than one core; True when started."""
+    global _HELPER
+    if _HELPER is not None or os.environ.get("FIBERNET_COMPILE_HELPER") == "0":
+        return False
+    if cores is None:
+        try:
+            cores = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            cores = os.cpu_count() or 1
+    if cores < 2 or not step_loop_cold():
+        return False
+    try:
+        _HELPER = subprocess.Popen(
+            [sys.executable, "-m", "fibernet.compilation", "topology"],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+    except OSError:
+        return False
+    return True
+
+
+def before_first_steps() -> None:
+    """Where the run first steps: with a helper at work, compile the fiber and node
+    passes here, then wait for the helper (the step loop then loads the topology
+    pass from the cache). A no-op without a helper."""
+    global _HELPER
+    helper = _HELPER
+    if helper is None:
+        return
+    try:
+        compile_group("passes")
+        helper.wait()
+    finally:
+        _stop_helper()
+        _HELPER = None
+
+
+@atexit.register
+def _stop_helper() -> None:
+    # a run that ends (or is stopped) first leaves no compiler behind
+    helper = _HELPER
+    if helper is not None and helper.poll() is None:
+        helper.kill()
+        helper.wait()
+
+
 def note(build_compile_seconds: float) -> str | None:
     """The line a run prints before its first steps when they compile the step loop
     (None when they do not): ``compiling kernels, first run only, about N s``."""
@@ -63,6 +188,8 @@ def note(build_compile_seconds: float) -> str | None:
         seconds = STEP_OVER_BUILD * build_compile_seconds
     else:
         seconds = DEFAULT_SECONDS
+    if _HELPER is not None and _HELPER.poll() is None:
+        seconds *= WITH_HELPER
     return f"compiling kernels, first run only, about {_round(seconds)} s"
 
 
@@ -73,3 +200,10 @@ def _round(s: float) -> str:
     if s < 20:
         return f"{round(s):d}"
     return f"{int(s / 5.0 + 0.5) * 5:d}"
+
+
+if __name__ == "__main__":  # the helper process: python -m fibernet.compilation topology
+    if sys.argv[1:] == ["topology"]:
+        compile_group("topology")
+    else:
+        sys.exit("usage: python -m fibernet.compilation topology")

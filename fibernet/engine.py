@@ -215,6 +215,7 @@ class Simulation:
         (:meth:`force_drive`; kernels.step.run_steps). Returns True when the force
         press stopped early, at a snapshot's gap or at the end."""
         net, ws, c = self.net, self.ws, self.clock
+        compilation.before_first_steps()  # a first run's helper process (compilation.py)
         if drive is None:
             drive = np.zeros(kstate.DRIVE_SIZE)
             if speed > 0.0:

@@ -19,7 +19,7 @@ import uuid
 
 import numpy as np
 
-from . import __version__, guard
+from . import __version__, compilation, guard
 from . import checkpoint as ckpt
 from .engine import Simulation, SimulationError
 from .errors import one_line
@@ -354,6 +354,8 @@ def _build(config, stop: StopFlag) -> Simulation:
     from . import limits
 
     limits.check(config)  # a LimitError (ConfigError) for what cannot fit or run sanely
+    # a first run: the topology pass compiles in a second process meanwhile
+    compilation.start_helper()
     note = stop.on_abort(lambda urgent: "stopped while building the network; nothing was written")
     try:
         pause_point("build", stop)
@@ -460,6 +462,7 @@ def _resume(config, out, found, *, reporter, command, stop, threads_from=None):
 
     t0 = time.perf_counter()
     limits.check(config)
+    compilation.start_helper()
     meta = found.meta
     try:
         sim = Simulation.from_state(config, meta["sim"], found.sim_arrays())

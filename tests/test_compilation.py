@@ -88,3 +88,85 @@ def tiny_sim():
     from helpers import small_config
 
     return Simulation(small_config())
+
+
+# --------------------------------------------------------------------------
+# the helper process of a first run
+# --------------------------------------------------------------------------
+
+
+def test_the_helpers_signatures_are_the_ones_the_step_loop_compiles(tiny_sim):
+    """What the helper and the run compile (compilation.signatures) is what the step
+    loop and the samples then look up: the same numba signatures (else a first run
+    compiles all twice). The step loop has run, so each callee's signatures are in this process or
+    in numba's cache (where a step loop loaded from the cache found them)."""
+    tiny_sim.advance(2, tiny_sim.config.numerics.dt, tiny_sim.config.compress.rate)
+    tiny_sim.sample()
+
+    def known(dispatcher):
+        cached = dispatcher._cache._cache_file._load_index()
+        return set(dispatcher.signatures) | {key[0] for key in cached}
+
+    for group in ("topology", "passes"):
+        for dispatcher, sig in compilation.signatures(group):
+            assert sig in known(dispatcher), (group, dispatcher.py_func.__name__)
+
+
+def _helper(monkeypatch, code):
+    proc = subprocess.Popen([sys.executable, "-c", code])
+    monkeypatch.setattr(compilation, "_HELPER", proc)
+    return proc
+
+
+def test_a_failed_helper_costs_the_run_nothing(monkeypatch):
+    calls = []
+    monkeypatch.setattr(compilation, "compile_group", calls.append)
+    proc = _helper(monkeypatch, "import sys; sys.exit(3)")
+    compilation.before_first_steps()
+    assert calls == ["passes"] and proc.returncode == 3
+    assert compilation._HELPER is None
+    compilation.before_first_steps()  # nothing left to wait for
+    assert calls == ["passes"]
+
+
+def test_a_run_stopped_while_compiling_leaves_no_helper(monkeypatch):
+    """Ctrl-C in the run's own compilation: the helper is killed, not left running."""
+
+    def interrupted(group):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(compilation, "compile_group", interrupted)
+    proc = _helper(monkeypatch, "import time; time.sleep(600)")
+    with pytest.raises(KeyboardInterrupt):
+        compilation.before_first_steps()
+    assert proc.poll() is not None and compilation._HELPER is None
+
+
+@pytest.mark.parametrize(
+    "cores,cold,env,started",
+    [
+        (2, True, None, True),
+        (1, True, None, False),
+        (2, False, None, False),
+        (2, True, "0", False),
+    ],
+)
+def test_a_helper_only_for_a_first_run_on_more_than_one_core(
+    monkeypatch, cores, cold, env, started
+):
+    monkeypatch.setattr(compilation, "step_loop_cold", lambda: cold)
+    if env is not None:
+        monkeypatch.setenv("FIBERNET_COMPILE_HELPER", env)
+    monkeypatch.setattr(compilation, "_HELPER", None)
+    made = []
+    monkeypatch.setattr(
+        compilation.subprocess, "Popen", lambda *a, **k: made.append(a[0]) or _FakeProc()
+    )
+    assert compilation.start_helper(cores) is started
+    assert made == ([[sys.executable, "-m", "fibernet.compilation", "topology"]] if started else [])
+    monkeypatch.setattr(compilation, "_HELPER", None)
+
+
+class _FakeProc:
+    def poll(self):
+        return 0
