@@ -366,11 +366,18 @@ def main():
         "speed-up = OpenMM time / fibernet time (> 1: fibernet faster); "
         "frozen/OpenMM and full/OpenMM are fibernet/OpenMM time ratios (< 1: fibernet faster)"
     )
+    # issue 15's targets (the first pass's were 5x frozen and a full model faster
+    # than OpenMM's frozen step): frozen 15x / 20x, full 10x / 15x, on 1 / 2 threads
+    goals = {1: (15.0, 10.0), 2: (20.0, 15.0)}
     for t, t_omm, t_frz, t_full in rows:
+        if t not in goals:
+            continue
+        g_frz, g_full = goals[t]
+        s_frz, s_full = t_omm / t_frz, t_omm / t_full
         print(
-            f"targets, {t} thread{'s' if t > 1 else ''}: frozen speed-up {t_omm / t_frz:.2f}x "
-            f"({'meets' if t_omm / t_frz >= 5 else 'misses'} >= 5x); full model "
-            f"{'faster' if t_full < t_omm else 'slower'} than OpenMM's frozen step"
+            f"targets, {t} thread{'s' if t > 1 else ''}: frozen {s_frz:.2f}x "
+            f"({'meets' if s_frz >= g_frz else 'misses'} >= {g_frz:g}x), full model "
+            f"{s_full:.2f}x ({'meets' if s_full >= g_full else 'misses'} >= {g_full:g}x)"
         )
 
 
