@@ -75,6 +75,7 @@ def timer():
 # -- compiling in two processes ---------------------------------------------------
 
 _HELPER: subprocess.Popen | None = None
+HELPER_TIMEOUT = 600.0  # seconds a run waits for its helper at most
 
 
 def _signature_types():
@@ -90,7 +91,18 @@ def _signature_types():
 
     net = Network.empty(2, 8, 4, [6.0, 6.0, 6.0], 10.0)
     ws = Workspace(net)
+    a = lambda x: typeof(x)  # noqa: E731
     return {
+        # the arrays the step loop hands fiber_columns and fiber_images
+        "images": (
+            a(net.fib_nodes),
+            a(net.Z),
+            a(net.fimg),
+            a(ws.fib_col),
+            a(ws.nimg),
+            a(ws.changed),
+        ),
+        "columns": (a(net.fib_nodes), a(net.Z), a(net.node_fib), a(ws.fib_col)),
         "net": typeof(net.arrays()),
         "ws": typeof(ws.step_scratch()),  # one row per thread, as the run passes it
         "topo": typeof(ws.topo_scratch(np.zeros(ktopo.N_COUNTERS, np.int64))),
@@ -112,13 +124,15 @@ def signatures(group: str) -> list:
 
         return [(topology_pass, (t["net"], t["p"], t["topo"]))]
     if group == "passes":
-        from .kernels.forces import compute_forces
+        from .kernels.forces import compute_forces, fiber_columns, fiber_images
         from .kernels.step import fiber_step, node_step
 
         return [
             (fiber_step, (t["net"], t["p"], t["f8"], t["ws"])),
             (node_step, (t["net"], t["ws"], t["p"], t["f8"], t["vec"], t["b1"])),
             (compute_forces, (t["net"], t["p"], t["ws"], t["b1"], t["b1"])),
+            (fiber_images, (*t["images"], t["b1"])),
+            (fiber_columns, t["columns"]),
         ]
     raise ValueError(f"unknown group {group!r}; expected topology or passes")
 
@@ -164,7 +178,12 @@ def before_first_steps() -> None:
         return
     try:
         compile_group("passes")
-        helper.wait()
+        try:
+            # a helper that hangs must not hang the run: past this the run compiles
+            # what is missing itself (a helper takes ~11 s on a 2-core laptop)
+            helper.wait(timeout=HELPER_TIMEOUT)
+        except subprocess.TimeoutExpired:
+            pass
     finally:
         _stop_helper()
         _HELPER = None
@@ -188,7 +207,7 @@ def note(build_compile_seconds: float) -> str | None:
         seconds = STEP_OVER_BUILD * build_compile_seconds
     else:
         seconds = DEFAULT_SECONDS
-    if _HELPER is not None and _HELPER.poll() is None:
+    if _HELPER is not None and _HELPER.poll() in (None, 0):  # at work, or done
         seconds *= WITH_HELPER
     return f"compiling kernels, first run only, about {_round(seconds)} s"
 

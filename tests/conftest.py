@@ -18,11 +18,35 @@ def _step_loop_compiled():
     """The step loop compiled, or loaded from numba's cache, before the first test: no
     run a test starts (here or in a subprocess) meets a cold cache, so none prints the
     first run's "compiling kernels" line (fibernet.compilation), in any test order."""
+    from fibernet import compilation
     from fibernet.engine import Simulation
 
+    if compilation.step_loop_cold():
+        _share_the_first_compilation(compilation)
     c = small_config()
     sim = Simulation(c)
     sim.advance(1, c.numerics.dt, c.compress.rate)
+
+
+def _share_the_first_compilation(compilation, timeout=600.0):
+    """Under pytest-xdist with a cold cache (CI): the first two workers split the step
+    loop's kernels between them as a first run and its helper process do
+    (fibernet.compilation), and every worker waits until both halves are in numba's
+    cache before compiling the step loop itself, instead of each compiling it all.
+    Waiting only saves time: past ``timeout`` a worker compiles what is missing."""
+    import time
+
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    mine = {"gw0": "topology", "gw1": "passes"}.get(worker)
+    if not worker or int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) < 2:
+        return
+    if mine:
+        compilation.compile_group(mine)
+    t0 = time.monotonic()
+    for group in ("topology", "passes"):
+        for dispatcher, _ in compilation.signatures(group):
+            while not compilation.cached(dispatcher) and time.monotonic() - t0 < timeout:
+                time.sleep(0.2)
 
 
 @pytest.fixture

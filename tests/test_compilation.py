@@ -107,9 +107,16 @@ def test_the_helpers_signatures_are_the_ones_the_step_loop_compiles(tiny_sim):
         cached = dispatcher._cache._cache_file._load_index()
         return set(dispatcher.signatures) | {key[0] for key in cached}
 
+    from numba.core.types import Literal
+
     for group in ("topology", "passes"):
         for dispatcher, sig in compilation.signatures(group):
-            assert sig in known(dispatcher), (group, dispatcher.py_func.__name__)
+            name = dispatcher.py_func.__name__
+            assert sig in known(dispatcher), (group, name)
+            # a constant True/False passed inside the step loop would be typed as a
+            # literal and compiled apart from the helper's (and once per value)
+            for other in known(dispatcher):
+                assert not any(isinstance(t, Literal) for t in other), (name, other)
 
 
 def _helper(monkeypatch, code):
@@ -170,3 +177,11 @@ def test_a_helper_only_for_a_first_run_on_more_than_one_core(
 class _FakeProc:
     def poll(self):
         return 0
+
+
+def test_a_hung_helper_is_given_up(monkeypatch):
+    monkeypatch.setattr(compilation, "compile_group", lambda group: None)
+    monkeypatch.setattr(compilation, "HELPER_TIMEOUT", 0.5)
+    proc = _helper(monkeypatch, "import time; time.sleep(600)")
+    compilation.before_first_steps()
+    assert proc.poll() is not None and compilation._HELPER is None

@@ -256,8 +256,12 @@ def run_steps(net, ws, topo, p, press, drive, edges0, dt, tau0, step0, nsteps, t
     # pressing, the nodes' images along their fibers) afresh
     fiber_columns(net.fib_nodes, Z, net.node_fib, ws.fib_col)
     pressing = mode != FIXED
+    # flags passed as values, not constants: numba compiles a callee once for each
+    # literal True or False it is called with (fibernet.compilation's signatures)
+    every_fiber = np.bool_(True)
+    changed_only = np.bool_(False)
     if pressing:
-        fiber_images(net.fib_nodes, Z, net.fimg, ws.fib_col, ws.nimg, topo.changed, True)
+        fiber_images(net.fib_nodes, Z, net.fimg, ws.fib_col, ws.nimg, topo.changed, every_fiber)
     for s in range(nsteps):
         last = False
         if mode == BY_SPEED:
@@ -289,19 +293,21 @@ def run_steps(net, ws, topo, p, press, drive, edges0, dt, tau0, step0, nsteps, t
             topology_pass(net, p, topo)
             fiber_columns(net.fib_nodes, Z, net.node_fib, ws.fib_col)
             if pressing:  # the fibers the pass changed (topo.changed)
-                fiber_images(net.fib_nodes, Z, net.fimg, ws.fib_col, ws.nimg, topo.changed, False)
+                fiber_images(
+                    net.fib_nodes, Z, net.fimg, ws.fib_col, ws.nimg, topo.changed, changed_only
+                )
         fiber_step(net, p, dt, ws)
         sig = 0.0
         if pressing:
             volume = edges[0] * edges[1] * edges[2]
-            node_step(net, ws, p, dt, aff, True)
+            node_step(net, ws, p, dt, aff, pressing)
             w = _total(w_node, meta[USED])
             sig = 0.5 * w / volume
             press[WORK] += eps * w
             press[SMP_SUM] += sig
             press[SMP_N] += 1.0
         else:
-            node_step(net, ws, p, dt, aff, False)
+            node_step(net, ws, p, dt, aff, pressing)
         tau = tau0 + (s + 1) * dt
         if mode == BY_SPEED:
             _box_at_gap(edges, edges0, edges0[2] - speed * tau)

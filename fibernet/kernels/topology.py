@@ -255,18 +255,20 @@ def creation_pass(net, p, topo, start, cg, cj, cx):
                 d = strand_vector(R[ia, a], R[ib, a], fimg[g, j, a], edges[a])
                 img_a[a] = np.int32(image_of(tau * d, R[ia, a], R[m, a], edges[a]))
                 img_b[a] = fimg[g, j, a] - img_a[a]
-            # every call with int64 indices: one compiled specialisation, not three
-            insert_slot(net, np.int64(g), np.int64(j), m, n_left, n_right, img_a, img_b, 1)
+            # every call with int64 values, none a literal: one compiled specialisation
+            insert_slot(
+                net, np.int64(g), np.int64(j), m, n_left, n_right, img_a, img_b, np.int64(1)
+            )
             # the new strand on fiber f between the new link and the old end link
             if side == 0:
                 for a in range(3):
                     # true vector m -> i is -t
                     img_new[a] = np.int32(image_of(-t[a], R[m, a], R[i, a], edges[a]))
-                insert_slot(net, f, np.int64(0), m, n_end, n_new, img0, img_new, 0)
+                insert_slot(net, f, np.int64(0), m, n_end, n_new, img0, img_new, np.int64(0))
             else:
                 for a in range(3):
                     img_new[a] = np.int32(image_of(t[a], R[i, a], R[m, a], edges[a]))
-                insert_slot(net, f, np.int64(z), m, n_new, n_end, img_new, img0, 0)
+                insert_slot(net, f, np.int64(z), m, n_new, n_end, img_new, img0, np.int64(0))
             changed[f] = True
             changed[g] = True
             counters[CREATED] += 1
