@@ -312,7 +312,8 @@ class Run:
         if self.n_samples:
             parts[0] += f", t = {self.time[0]:.4g}..{self.time[-1]:.4g} zeta n0/k_e"
         labels = [s.label for s in self.snapshots]
-        parts.append(f"{len(labels)} snapshots" + (f" ({', '.join(labels)})" if labels else ""))
+        noun = "snapshot" if len(labels) == 1 else "snapshots"
+        parts.append(f"{len(labels)} {noun}" + (f" ({', '.join(labels)})" if labels else ""))
         if self.n_samples:
             last = self._final()
             if "d_over_d0" in last:

@@ -109,15 +109,17 @@ def _signature_types():
         "p": typeof(np.zeros(kparams.SIZE)),
         "vec": typeof(np.zeros(3)),
         "f8": types.float64,
+        "i8": types.int64,
         "b1": types.boolean,
     }
 
 
 def signatures(group: str) -> list:
     """``[(dispatcher, signature), ...]`` of ``group``: "topology" (the helper's: the
-    topology pass, with the search and creation it calls) or "passes" (the run's own
+    topology pass, with the search and creation it calls), "passes" (the run's own
     share: the fiber and node passes as the step loop calls them, the sampling force
-    pass as the engine calls it)."""
+    pass as the engine calls it) or "loop" (the step loop as ``Simulation.advance``
+    calls it, compiled last: it finds the other two in the cache)."""
     t = _signature_types()
     if group == "topology":
         from .kernels.topology import topology_pass
@@ -134,7 +136,18 @@ def signatures(group: str) -> list:
             (fiber_images, (*t["images"], t["b1"])),
             (fiber_columns, t["columns"]),
         ]
-    raise ValueError(f"unknown group {group!r}; expected topology or passes")
+    if group == "loop":
+        from .kernels.step import run_steps
+
+        i8 = t["i8"]
+        return [
+            (
+                run_steps,
+                (t["net"], t["ws"], t["topo"], t["p"], t["vec"], t["vec"], t["vec"])
+                + (t["f8"], t["f8"], i8, i8, i8),
+            )
+        ]
+    raise ValueError(f"unknown group {group!r}; expected topology, passes or loop")
 
 
 def compile_group(group: str) -> None:
@@ -159,6 +172,7 @@ def start_helper(cores: int | None = None) -> bool:
     try:
         _HELPER = subprocess.Popen(
             [sys.executable, "-m", "fibernet.compilation", "topology"],
+            env=dict(os.environ, FIBERNET_COMPILE_PARENT=str(os.getpid())),
             stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
@@ -185,17 +199,53 @@ def before_first_steps() -> None:
         except subprocess.TimeoutExpired:
             pass
     finally:
-        _stop_helper()
+        stop_helper()
         _HELPER = None
 
 
 @atexit.register
-def _stop_helper() -> None:
-    # a run that ends (or is stopped) first leaves no compiler behind
+def stop_helper(urgent: bool = False) -> None:
+    """Kill the helper if it is still at work: a run that ends or is stopped first
+    leaves no compiler behind (at exit, and as a stop's abort action, which also runs
+    where a hard stop skips the exit handlers; ``urgent`` is that action's argument)."""
     helper = _HELPER
     if helper is not None and helper.poll() is None:
         helper.kill()
         helper.wait()
+
+
+def _exit_with_parent(parent: int) -> None:
+    """In the helper: end when the run that started it (pid ``parent``, handed over
+    in FIBERNET_COMPILE_PARENT: it may be gone before the helper gets here) is gone
+    (killed with -9, where nothing in the run could stop the helper), looked at twice
+    a second."""
+    import threading
+    import time
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(0)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
+def warm(cores: int, say=None, stop=None) -> bool:
+    """Compile the whole step loop into the cache here, if it is not there, with the
+    helper where ``cores`` > 1: what a sweep does once before its points start, so that
+    its workers load the kernels instead of each compiling them. ``say`` gets the
+    :func:`note` line; ``stop`` (a StopFlag) kills the helper with the sweep. True if
+    it compiled."""
+    if not step_loop_cold():
+        return False
+    if start_helper(cores) and stop is not None:
+        stop.on_abort(stop_helper)
+    line = note(0.0)
+    if line and say is not None:
+        say(line)
+    before_first_steps()
+    compile_group("loop")
+    return True
 
 
 def note(build_compile_seconds: float) -> str | None:
@@ -223,6 +273,7 @@ def _round(s: float) -> str:
 
 if __name__ == "__main__":  # the helper process: python -m fibernet.compilation topology
     if sys.argv[1:] == ["topology"]:
+        _exit_with_parent(int(os.environ.get("FIBERNET_COMPILE_PARENT", os.getppid())))
         compile_group("topology")
     else:
         sys.exit("usage: python -m fibernet.compilation topology")

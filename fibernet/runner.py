@@ -348,14 +348,24 @@ def run(
         lock.release()
 
 
+def _start_helper(stop: StopFlag) -> None:
+    """compilation.start_helper for a run on this thread's numba threads; a stop,
+    even a hard one (which skips the exit handlers), kills the helper with the run."""
+    import numba
+
+    if compilation.start_helper(numba.get_num_threads()):
+        stop.on_abort(compilation.stop_helper)
+
+
 def _build(config, stop: StopFlag) -> Simulation:
     """The network, built while no file exists yet: a stop during the build (hard, from
     guard.supervise, or at its end) leaves nothing behind."""
     from . import limits
 
     limits.check(config)  # a LimitError (ConfigError) for what cannot fit or run sanely
-    # a first run: the topology pass compiles in a second process meanwhile
-    compilation.start_helper()
+    # a first run: the topology pass compiles in a second process meanwhile, where the
+    # run has more than one thread (a sweep's point on one does not)
+    _start_helper(stop)
     note = stop.on_abort(lambda urgent: "stopped while building the network; nothing was written")
     try:
         pause_point("build", stop)
@@ -462,7 +472,7 @@ def _resume(config, out, found, *, reporter, command, stop, threads_from=None):
 
     t0 = time.perf_counter()
     limits.check(config)
-    compilation.start_helper()
+    _start_helper(stop)
     meta = found.meta
     try:
         sim = Simulation.from_state(config, meta["sim"], found.sim_arrays())

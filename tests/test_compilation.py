@@ -109,7 +109,7 @@ def test_the_helpers_signatures_are_the_ones_the_step_loop_compiles(tiny_sim):
 
     from numba.core.types import Literal
 
-    for group in ("topology", "passes"):
+    for group in ("topology", "passes", "loop"):
         for dispatcher, sig in compilation.signatures(group):
             name = dispatcher.py_func.__name__
             assert sig in known(dispatcher), (group, name)
@@ -185,3 +185,48 @@ def test_a_hung_helper_is_given_up(monkeypatch):
     proc = _helper(monkeypatch, "import time; time.sleep(600)")
     compilation.before_first_steps()
     assert proc.poll() is not None and compilation._HELPER is None
+
+
+def test_a_hard_stop_kills_the_helper(monkeypatch):
+    """A hard stop ends the run with os._exit, which skips the exit handlers: the run
+    registers the helper's kill as one of the stop's abort actions."""
+    from fibernet import runner
+    from fibernet.guard import StopFlag
+
+    proc = _helper(monkeypatch, "import time; time.sleep(600)")
+    monkeypatch.setattr(compilation, "start_helper", lambda cores: True)
+    stop = StopFlag()
+    runner._start_helper(stop)
+    stop.abort(urgent=True)
+    assert proc.wait(timeout=60) is not None
+
+
+def test_the_helper_ends_when_its_run_is_killed(tmp_path):
+    """The run killed with -9 cannot stop its helper: the helper watches its parent."""
+    code = (
+        "import subprocess, sys, time\n"
+        "import os\n"
+        "p = subprocess.Popen([sys.executable, '-c', "
+        "'from fibernet import compilation as c; import time; "
+        "c._exit_with_parent(%d); time.sleep(600)' % os.getpid()])\n"
+        "print(p.pid, flush=True)\n"
+        "time.sleep(600)\n"
+    )
+    parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    child = int(parent.stdout.readline())
+    parent.kill()
+    parent.wait()
+    for _ in range(600):  # the watch looks twice a second; a minute at most
+        try:
+            os.kill(child, 0)
+        except ProcessLookupError:
+            return
+        # a zombie of init counts as gone
+        with open(f"/proc/{child}/stat") as fh:
+            if fh.read().split()[2] == "Z":
+                return
+        import time
+
+        time.sleep(0.1)
+    os.kill(child, 9)
+    pytest.fail("the helper outlived its run")

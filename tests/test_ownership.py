@@ -385,3 +385,18 @@ def test_sigterm_during_an_export_leaves_no_file(fmt, kill_setup, tmp_path):
         os.listdir(tmp_path)
     ) == ["src.h5"]
     assert digest(src) == before
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
+def test_a_new_output_has_the_mode_the_umask_gives(umask, tmp_path):
+    """The writer makes a new file under a private name (mkstemp: 0600) and renames it;
+    the result must still be as readable as any file the user makes."""
+    from fibernet.output import Writer
+
+    old = os.umask(umask)
+    try:
+        w = Writer(tmp_path / "m.h5", config_toml="", seed=0, versions={}, creator_version="t")
+        w.close()
+    finally:
+        os.umask(old)
+    assert os.stat(tmp_path / "m.h5").st_mode & 0o777 == 0o666 & ~umask

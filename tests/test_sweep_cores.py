@@ -107,3 +107,14 @@ def test_a_process_sweep_starts_its_longest_point_first(tmp_path):
     assert len(started) == 3
     for line, label in zip(started, labels):
         assert label in line, started
+
+
+def test_a_first_sweep_compiles_once_before_its_workers(tmp_path, monkeypatch):
+    from fibernet import compilation
+
+    calls = []
+    monkeypatch.setattr(compilation, "warm", lambda cores, say, stop: calls.append(cores))
+    plan = tiny_plan(tmp_path, values=(0.1, 0.2))
+    res = sw.execute(plan, executor="process", jobs=2)
+    assert all(r["status"] == "done" for r in res.values()), res
+    assert calls == [executors.available_cores()]

@@ -113,6 +113,9 @@ class Writer:
                 suffix=CREATING_SUFFIX,
             )
             os.close(fd)
+            # mkstemp makes it private (0600); a result is as readable as any other
+            # file the user makes (the umask's mode), as it was before the rename
+            os.chmod(tmp, 0o666 & ~_umask())
             # File format version 2 (HDF5 >= 1.8 superblock), as H5MD recommends.
             self._file = h5py.File(tmp, "w", libver=("v108", "latest"))
         except OSError as exc:
@@ -629,3 +632,18 @@ def _remove(path: str | None) -> None:
             os.remove(path)
         except OSError:
             pass
+
+
+def _umask() -> int:
+    """The process's umask: from /proc on Linux (reading it there changes nothing for
+    other threads), else by setting it and putting it back."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask

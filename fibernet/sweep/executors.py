@@ -413,6 +413,11 @@ def _execute_processes(
     # point starts or ends (shares): the points still running take over the cores of
     # one that finished, at their next chunk of steps.
     works = {p.index: work(p) for p in todo}
+    # a first sweep compiles the kernels once, here, for all its workers (each would
+    # compile them all at the same time, on the same cores)
+    from .. import compilation
+
+    compilation.warm(cores, say=lambda line: log.info(f"{line} (once, for every point)"), stop=stop)
     pending = deque(sorted(todo, key=lambda p: -works[p.index]))
     table = context.RawArray("i", len(todo))
     slot = {p.index: k for k, p in enumerate(todo)}
