@@ -31,13 +31,14 @@ import sys
 
 # seconds to compile the step loop and the sampling kernels over seconds to compile
 # the build's kernels (rods.close_pairs, greedy_contacts, segment_closest), both from an
-# empty cache: 22.5 s / 1.6 s on the development machine (numba 0.68, Python 3.11)
-STEP_OVER_BUILD = 14.0
+# empty cache, in one process: 22 s / 1.8 s on the development machine (numba 0.68,
+# Python 3.11)
+STEP_OVER_BUILD = 12.5
 # the estimate where the build's kernels came from the cache (nothing to scale)
 DEFAULT_SECONDS = 25.0
-# the compilation with the helper process over the compilation without it: 13.0-13.5 s
-# against 24.4 s (quickstart, 2 cores, docs/performance.md)
-WITH_HELPER = 0.55
+# the compilation with the helper process over the compilation without it: 9.8-10.5 s
+# against 21.7-22.2 s (quickstart, 2 cores, docs/performance.md)
+WITH_HELPER = 0.46
 
 
 def cached(dispatcher) -> bool | None:

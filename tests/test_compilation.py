@@ -61,8 +61,10 @@ def test_cached_tells_an_empty_cache_from_a_filled_one(tmp_path):
 
 def test_the_note_scales_the_builds_compilation(monkeypatch):
     monkeypatch.setattr(compilation, "step_loop_cold", lambda: True)
-    assert compilation.note(1.0) == "compiling kernels, first run only, about 14 s"
-    assert compilation.note(2.0) == "compiling kernels, first run only, about 30 s"
+    monkeypatch.setattr(compilation, "_HELPER", None)
+    assert compilation.note(1.0) == "compiling kernels, first run only, about 12 s"  # 12.5
+    assert compilation.note(2.0) == "compiling kernels, first run only, about 25 s"
+    assert compilation.note(2.8) == "compiling kernels, first run only, about 35 s"  # 5 s steps
     # the build's kernels came from the cache: nothing to scale
     assert compilation.note(0.0).endswith(f"about {compilation.DEFAULT_SECONDS:.0f} s")
     monkeypatch.setattr(compilation, "step_loop_cold", lambda: False)
