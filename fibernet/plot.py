@@ -173,6 +173,8 @@ def _runs(paths, quantity: str, units: str, stage: str = "compress") -> list[_Ru
         except Exception as e:
             raise PlotError(f"{f}: unreadable stored config ({one_line(e)})") from None
         obs = data["observables"]
+        if not any(len(el["step"]) for el in obs.values()):
+            raise PlotError(f"{f}: no sample yet (the run stopped or is still before its first)")
         if name not in obs:
             written = (
                 " (written by fibernet before the orientation tensor was sampled)"

@@ -180,3 +180,14 @@ def test_cli_plot_physical_units_axis(tmp_path):
     assert (tmp_path / "mpa.png").read_bytes()[:4] == b"\x89PNG"
     result = invoke("plot", f, "--quantity", "a_zz", "-o", tmp_path / "azz.png")
     assert result.exit_code == 0, all_text(result)
+
+
+def test_a_file_without_a_sample_says_so(tmp_path):
+    """A run stopped before its first sample: the file exists, nothing to draw."""
+    from fibernet import plot
+    from helpers import make_writer
+
+    path = tmp_path / "empty.h5"
+    make_writer(path).close()
+    with pytest.raises(plot.PlotError, match="no sample yet"):
+        plot.figure_data([str(path)], quantity="sigma_c")
