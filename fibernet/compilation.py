@@ -3,7 +3,7 @@
 that takes, and how long it took.
 
 The first run after an install (or after the kernels' source changed) compiles the
-step loop, tens of seconds on a laptop core (docs/performance.md, "Start-up"); every
+step loop, tens of seconds on a laptop core (docs/performance.md, "Performance II"); every
 later run loads it from the cache in well under a second. The estimate scales this
 machine's compilation of the network build's kernels, which a run compiles first, by
 :data:`STEP_OVER_BUILD`, the ratio of the two measured on the development machine:
