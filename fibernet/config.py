@@ -383,6 +383,18 @@ SCHEMA: tuple[Field, ...] = (
         Range(lo=1),
     ),
     Field(
+        "numerics.renumber_every",
+        INT,
+        0,
+        "steps",
+        "Steps between renumberings of the slip-link ids in the order of the fibers (0: "
+        "never). Slip-links made later take ids far from their fibers' others; in order "
+        "again the fiber pass runs ~30 % faster on a 64^3 box (docs/performance.md). "
+        "Changes no sigma_c, only the order of snapshot rows and, by round-off, the "
+        "press's work.",
+        _NONNEG,
+    ),
+    Field(
         "numerics.yield_cap",
         BOOL,
         True,
@@ -753,6 +765,7 @@ class NumericsConfig:
     dt: float
     n_min: float
     topology_every: int
+    renumber_every: int
     yield_cap: bool
     threads: int
     check_every: int

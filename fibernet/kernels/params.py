@@ -23,7 +23,8 @@ N0 = 13
 YIELD_CAP = 14  # 1: implicit steps stop at the yield surface (numerics.yield_cap)
 F_Y_END = 15  # yield force on sliding through a fiber's end slip-link
 BINGHAM = 16  # 1: drive reduced by the yield force (model.yield_rule = "bingham")
-SIZE = 17
+RENUMBER_EVERY = 17  # steps between renumberings of the node ids (0: never)
+SIZE = 18
 
 STRETCH_MODES = {"paper": 0, "hookean": 1}
 
@@ -49,4 +50,5 @@ def pack(config):
     p[YIELD_CAP] = 1.0 if config.numerics.yield_cap else 0.0
     p[F_Y_END] = m.F_y_end
     p[BINGHAM] = 1.0 if m.yield_rule == "bingham" else 0.0
+    p[RENUMBER_EVERY] = config.numerics.renumber_every
     return p

@@ -22,6 +22,7 @@ from numba import get_thread_id, njit, prange
 
 from .forces import fiber_columns, fiber_forces, fiber_images, node_force
 from .motion import move_node
+from .params import RENUMBER_EVERY as P_RENUMBER_EVERY
 from .sliding import slide_fiber
 from .state import (
     BY_FORCE,
@@ -48,7 +49,7 @@ from .state import (
     USED,
     WORK,
 )
-from .topology import topology_pass
+from .topology import renumber, topology_pass
 
 OK = 0
 NEED_CAPACITY = 1
@@ -234,7 +235,9 @@ def run_steps(net, ws, topo, p, press, drive, edges0, dt, tau0, step0, nsteps, t
     2 V sigma_c at the state the step starts from), and sigma_c to
     ``press[SMP_SUM]``/``press[SMP_N]``. ``step0`` is the
     global step count, which times the topology passes (every ``topology_every``
-    steps). Status NEED_CAPACITY means the next topology pass might need more node
+    steps) and the renumberings of the node ids in fiber order (every
+    ``p[RENUMBER_EVERY]`` steps, 0 never: :func:`~fibernet.kernels.topology.renumber`).
+    Status NEED_CAPACITY means the next topology pass might need more node
     ids or fiber slots than allocated: grow and call again from the returned step.
     """
     Z = net.Z
@@ -260,6 +263,7 @@ def run_steps(net, ws, topo, p, press, drive, edges0, dt, tau0, step0, nsteps, t
     # literal True or False it is called with (fibernet.compilation's signatures)
     every_fiber = np.bool_(True)
     changed_only = np.bool_(False)
+    renumber_every = int(p[P_RENUMBER_EVERY])
     if pressing:
         fiber_images(net.fib_nodes, Z, net.fimg, ws.fib_col, ws.nimg, topo.changed, every_fiber)
     for s in range(nsteps):
@@ -295,6 +299,15 @@ def run_steps(net, ws, topo, p, press, drive, edges0, dt, tau0, step0, nsteps, t
             if pressing:  # the fibers the pass changed (topo.changed)
                 fiber_images(
                     net.fib_nodes, Z, net.fimg, ws.fib_col, ws.nimg, topo.changed, changed_only
+                )
+        if renumber_every > 0 and (step0 + s) % renumber_every == 0:
+            # ids back in fiber order (numerics.renumber_every), at fixed global steps:
+            # where chunks end, checkpoints and thread counts change nothing
+            renumber(net)
+            fiber_columns(net.fib_nodes, Z, net.node_fib, ws.fib_col)
+            if pressing:
+                fiber_images(
+                    net.fib_nodes, Z, net.fimg, ws.fib_col, ws.nimg, topo.changed, every_fiber
                 )
         fiber_step(net, p, dt, ws)
         sig = 0.0

@@ -276,6 +276,66 @@ def creation_pass(net, p, topo, start, cg, cj, cx):
 
 
 @njit(cache=True, nogil=True)
+def renumber(net):
+    """Give the live slip-links the ids 0..N-1 in order of first appearance along the
+    fibers (fiber 0's slots, then fiber 1's not yet numbered, ...), the order the build
+    gives them (build.assemble), so that each fiber's nodes sit together in memory again.
+
+    Slip-links made by topology passes take freed ids or ids past the high-water mark,
+    far from their fibers' other nodes; the fiber pass then gathers positions and
+    scatters forces across memory (docs/performance.md, "node ids back in fiber
+    order"). Rewrites ``R``, ``node_alive``, ``node_fib``, ``node_slot``, ``node_tag``
+    (a slip-link keeps its tag) and ``fib_nodes``; the free list empties, ids from N up
+    are unused (``meta[USED] = N``). Every slip-link keeps its position, fibers, slots
+    and tag, every fiber its fractions and images: only the ids change.
+    """
+    R, alive, node_fib, node_slot, tag = (
+        net.R,
+        net.node_alive,
+        net.node_fib,
+        net.node_slot,
+        net.node_tag,
+    )
+    fib_nodes, Z, meta = net.fib_nodes, net.Z, net.meta
+    used = meta[USED]
+    new_of = np.full(used, -1, np.int64)
+    k = 0
+    for f in range(Z.shape[0]):
+        for s in range(Z[f]):
+            i = fib_nodes[f, s]
+            if new_of[i] < 0:
+                new_of[i] = k
+                k += 1
+    R0 = R[:used].copy()
+    fib0 = node_fib[:used].copy()
+    slot0 = node_slot[:used].copy()
+    tag0 = tag[:used].copy()
+    for i in range(used):
+        j = new_of[i]
+        if j >= 0:
+            for a in range(3):
+                R[j, a] = R0[i, a]
+            node_fib[j, 0] = fib0[i, 0]
+            node_fib[j, 1] = fib0[i, 1]
+            node_slot[j, 0] = slot0[i, 0]
+            node_slot[j, 1] = slot0[i, 1]
+            tag[j] = tag0[i]
+    for j in range(used):
+        alive[j] = j < k
+        if j >= k:
+            node_fib[j, 0] = -1
+            node_fib[j, 1] = -1
+            node_slot[j, 0] = -1
+            node_slot[j, 1] = -1
+            tag[j] = -1
+    for f in range(Z.shape[0]):
+        for s in range(Z[f]):
+            fib_nodes[f, s] = new_of[fib_nodes[f, s]]
+    meta[USED] = k
+    meta[FREE] = 0
+
+
+@njit(cache=True, nogil=True)
 def topology_pass(net, p, topo):
     """One pass: removals, then creations found by one sweep of the strands past the probes.
 
