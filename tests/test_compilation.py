@@ -223,10 +223,13 @@ def test_the_helper_ends_when_its_run_is_killed(tmp_path):
             os.kill(child, 0)
         except ProcessLookupError:
             return
-        # a zombie of init counts as gone
-        with open(f"/proc/{child}/stat") as fh:
-            if fh.read().split()[2] == "Z":
-                return
+        # a zombie of init counts as gone (and one reaped meanwhile is gone)
+        try:
+            with open(f"/proc/{child}/stat") as fh:
+                if fh.read().split()[2] == "Z":
+                    return
+        except FileNotFoundError:
+            return
         import time
 
         time.sleep(0.1)
