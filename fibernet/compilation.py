@@ -215,22 +215,6 @@ def stop_helper(urgent: bool = False) -> None:
         helper.wait()
 
 
-def _exit_with_parent(parent: int) -> None:
-    """In the helper: end when the run that started it (pid ``parent``, handed over
-    in FIBERNET_COMPILE_PARENT: it may be gone before the helper gets here) is gone
-    (killed with -9, where nothing in the run could stop the helper), looked at twice
-    a second."""
-    import threading
-    import time
-
-    def watch():
-        while os.getppid() == parent:
-            time.sleep(0.5)
-        os._exit(0)
-
-    threading.Thread(target=watch, daemon=True).start()
-
-
 def warm(cores: int, say=None, stop=None) -> bool:
     """Compile the whole step loop into the cache here, if it is not there, with the
     helper where ``cores`` > 1: what a sweep does once before its points start, so that
@@ -274,7 +258,9 @@ def _round(s: float) -> str:
 
 if __name__ == "__main__":  # the helper process: python -m fibernet.compilation topology
     if sys.argv[1:] == ["topology"]:
-        _exit_with_parent(int(os.environ.get("FIBERNET_COMPILE_PARENT", os.getppid())))
+        from .guard import exit_with_parent
+
+        exit_with_parent(int(os.environ.get("FIBERNET_COMPILE_PARENT", os.getppid())))
         compile_group("topology")
     else:
         sys.exit("usage: python -m fibernet.compilation topology")

@@ -280,6 +280,22 @@ class StopFlag:
         return notes
 
 
+def exit_with_parent(parent: int) -> None:
+    """In a process fibernet started (a first run's compile helper, a sweep's pool
+    worker): end it when the process that started it, pid ``parent``, is gone: killed
+    with -9, where nothing in it could stop its children, which would otherwise compile
+    for nobody or wait for points forever. A daemon thread looks twice a second; a
+    ``parent`` already gone ends it at once. A point cut off this way keeps its last
+    checkpoint, as on any kill."""
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(0)
+
+    threading.Thread(target=watch, daemon=True, name="fibernet-parent-watch").start()
+
+
 def signal_name(signum: int) -> str:
     try:
         return signal.Signals(signum).name

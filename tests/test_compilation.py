@@ -209,8 +209,8 @@ def test_the_helper_ends_when_its_run_is_killed(tmp_path):
         "import subprocess, sys, time\n"
         "import os\n"
         "p = subprocess.Popen([sys.executable, '-c', "
-        "'from fibernet import compilation as c; import time; "
-        "c._exit_with_parent(%d); time.sleep(600)' % os.getpid()])\n"
+        "'from fibernet import guard; import time; "
+        "guard.exit_with_parent(%d); time.sleep(600)' % os.getpid()])\n"
         "print(p.pid, flush=True)\n"
         "time.sleep(600)\n"
     )

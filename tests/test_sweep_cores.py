@@ -118,3 +118,47 @@ def test_a_first_sweep_compiles_once_before_its_workers(tmp_path, monkeypatch):
     res = sw.execute(plan, executor="process", jobs=2)
     assert all(r["status"] == "done" for r in res.values()), res
     assert calls == [executors.available_cores()]
+
+
+POOL_PARENT = """
+import os, sys, time
+import multiprocessing as mp
+from concurrent.futures import ProcessPoolExecutor
+from fibernet.sweep import executors
+
+if __name__ == "__main__":
+    pool = ProcessPoolExecutor(
+        1,
+        mp_context=mp.get_context("spawn"),
+        initializer=executors._init_worker,
+        initargs=(None, None, os.getpid()),
+    )
+    print(pool.submit(os.getpid).result(), flush=True)
+    time.sleep(600)
+"""
+
+
+def test_a_sweep_killed_with_minus_9_leaves_no_worker_behind(tmp_path):
+    """Nothing in a sweep killed with -9 can stop its pool; the workers watch it."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    script = tmp_path / "parent.py"
+    script.write_text(POOL_PARENT)
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    worker = int(parent.stdout.readline())
+    parent.kill()
+    parent.wait()
+    for _ in range(600):  # the watch looks twice a second; a minute at most
+        try:
+            os.kill(worker, 0)
+            with open(f"/proc/{worker}/stat") as fh:
+                if fh.read().split()[2] == "Z":
+                    return
+        except (ProcessLookupError, FileNotFoundError):
+            return
+        time.sleep(0.1)
+    os.kill(worker, 9)
+    pytest.fail("the pool worker outlived its sweep")

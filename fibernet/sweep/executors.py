@@ -156,13 +156,19 @@ _QUEUE_ECHO = None  # in a process-pool worker: puts a progress line on the swee
 _SHARES = None  # in a process-pool worker: the sweep's threads per running point
 
 
-def _init_worker(queue, shares=None) -> None:
+def _init_worker(queue, shares=None, parent=None) -> None:
     """A process-pool worker's initializer: its points' progress lines go to ``queue``
     (None: none are printed); ``shares`` is the sweep's table of threads per point
-    (a shared int array, written by the sweep's process, read by :func:`run_point`)."""
+    (a shared int array, written by the sweep's process, read by :func:`run_point`);
+    ``parent``, the sweep's pid: the worker ends when the sweep is gone
+    (:func:`fibernet.guard.exit_with_parent`)."""
     global _QUEUE_ECHO, _SHARES
     _QUEUE_ECHO = queue.put if queue is not None else None
     _SHARES = shares
+    if parent is not None:
+        from ..guard import exit_with_parent
+
+        exit_with_parent(parent)
 
 
 def _share_reader(share: int | None, cap: int):
@@ -455,7 +461,7 @@ def _execute_processes(
                     max_workers=workers,
                     mp_context=context,
                     initializer=_init_worker,
-                    initargs=(lines, table),
+                    initargs=(lines, table, os.getpid()),
                 )
             # At most one point per worker is handed out, so "started" is when a
             # point really starts and an interrupted sweep leaves nothing queued.
