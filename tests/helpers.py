@@ -410,3 +410,20 @@ def paused_process(args, cwd, pause: str, env=None, timeout=240.0, count=1, **kw
             pytest.fail(f"no pause at {pause} in {timeout} s")
         time.sleep(0.01)
     return proc, marker
+
+
+def gone_within(pid: int, seconds: float = 60.0) -> bool:
+    """Whether process ``pid`` ends within ``seconds`` (a zombie counts as ended: its
+    parent may be gone, and init reaps it when it gets to it). A bound, not a wait the
+    test's result depends on: a process that ends ends well inside it."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        try:
+            os.kill(pid, 0)
+            with open(f"/proc/{pid}/stat") as fh:
+                if fh.read().split()[2] == "Z":
+                    return True
+        except (ProcessLookupError, FileNotFoundError):
+            return True
+        time.sleep(0.1)
+    return False

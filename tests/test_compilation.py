@@ -16,6 +16,7 @@ import pytest
 
 from fibernet import compilation
 from fibernet.progress import Reporter
+from helpers import gone_within
 
 PROBE = """
 import sys
@@ -218,20 +219,6 @@ def test_the_helper_ends_when_its_run_is_killed(tmp_path):
     child = int(parent.stdout.readline())
     parent.kill()
     parent.wait()
-    for _ in range(600):  # the watch looks twice a second; a minute at most
-        try:
-            os.kill(child, 0)
-        except ProcessLookupError:
-            return
-        # a zombie of init counts as gone (and one reaped meanwhile is gone)
-        try:
-            with open(f"/proc/{child}/stat") as fh:
-                if fh.read().split()[2] == "Z":
-                    return
-        except FileNotFoundError:
-            return
-        import time
-
-        time.sleep(0.1)
-    os.kill(child, 9)
-    pytest.fail("the helper outlived its run")
+    if not gone_within(child):  # the watch looks twice a second
+        os.kill(child, 9)
+        pytest.fail("the helper outlived its run")

@@ -11,7 +11,7 @@ import pytest
 from fibernet import sweep as sw
 from fibernet.config import config_from_dict
 from fibernet.sweep import executors
-from helpers import TINY, assert_same_run, tomllib
+from helpers import TINY, assert_same_run, gone_within, tomllib
 
 
 def tiny_plan(tmp_path, parameter="compress.rate", values=(0.2, 0.05, 0.1), threads=1):
@@ -143,7 +143,6 @@ def test_a_sweep_killed_with_minus_9_leaves_no_worker_behind(tmp_path):
     import os
     import subprocess
     import sys
-    import time
 
     script = tmp_path / "parent.py"
     script.write_text(POOL_PARENT)
@@ -151,14 +150,6 @@ def test_a_sweep_killed_with_minus_9_leaves_no_worker_behind(tmp_path):
     worker = int(parent.stdout.readline())
     parent.kill()
     parent.wait()
-    for _ in range(600):  # the watch looks twice a second; a minute at most
-        try:
-            os.kill(worker, 0)
-            with open(f"/proc/{worker}/stat") as fh:
-                if fh.read().split()[2] == "Z":
-                    return
-        except (ProcessLookupError, FileNotFoundError):
-            return
-        time.sleep(0.1)
-    os.kill(worker, 9)
-    pytest.fail("the pool worker outlived its sweep")
+    if not gone_within(worker):  # the watch looks twice a second
+        os.kill(worker, 9)
+        pytest.fail("the pool worker outlived its sweep")
