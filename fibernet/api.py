@@ -283,11 +283,12 @@ class Run:
         labels = [s.label for s in self.snapshots]
         rows.append(("snapshots", f"{len(labels)}" + (f" ({', '.join(labels)})" if labels else "")))
         last = self._final()
+        which = "final" if self.complete else "last"  # an unfinished run has no final state
         if "d_over_d0" in last:
-            rows.append(("final d/d0", f"{last['d_over_d0']:.4g}"))
+            rows.append((f"{which} d/d0", f"{last['d_over_d0']:.4g}"))
         if "sigma_c" in last:
             unit = self.units.get("sigma_c", "")
-            rows.append(("final sigma_c", f"{last['sigma_c']:.5g} {unit}".rstrip()))
+            rows.append((f"{which} sigma_c", f"{last['sigma_c']:.5g} {unit}".rstrip()))
         if "nodes" in last:
             rows.append(("slip-links", str(int(last["nodes"]))))
         if "Z_mean" in last:
@@ -321,8 +322,10 @@ class Run:
                     f"d/d0 {self.observables['d_over_d0'][0]:.3g} -> {last['d_over_d0']:.3g}"
                 )
             if "sigma_c" in last:
+                # an unfinished run's last sample is not its final state
+                which = "final" if self.complete else "last"
                 parts.append(
-                    f"final sigma_c {last['sigma_c']:.4g} {self.units.get('sigma_c', '')}".rstrip()
+                    f"{which} sigma_c {last['sigma_c']:.4g} {self.units.get('sigma_c', '')}".rstrip()
                 )
             if "nodes" in last:
                 parts.append(f"{int(last['nodes'])} slip-links")

@@ -233,3 +233,6 @@ def test_run_html_summary_of_an_incomplete_file(tmp_path):
     rows = dict(fibernet.load(path).summary_rows())
     assert rows["file"] == "killed.h5: INCOMPLETE (running, killed or failed)"
     assert rows["snapshots"] == "0" and rows["samples"].startswith("1, ")
+    # its last sample is not a final state, and neither says so
+    assert "last sigma_c" in rows and "final sigma_c" not in rows
+    assert "last sigma_c" in repr(fibernet.load(path)) and "final" not in repr(fibernet.load(path))
