@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from fibernet import checkpoint, cli
+from fibernet import checkpoint, cli, engine
 from fibernet.build import build_network
 from fibernet.config import config_from_dict
 from fibernet.kernels import params as kparams
@@ -412,6 +412,19 @@ def paused_process(args, cwd, pause: str, env=None, timeout=240.0, count=1, **kw
     return proc, marker
 
 
+def assert_outlived_by_nothing(argv, what: str) -> None:
+    """Run ``argv``, a process that starts a child and prints the child's pid; kill it
+    with -9 (nothing in it can stop the child then) and check that the child ends by
+    itself, within a minute (it watches its parent twice a second)."""
+    parent = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
+    child = int(parent.stdout.readline())
+    parent.kill()
+    parent.wait()
+    if not gone_within(child):
+        os.kill(child, 9)
+        pytest.fail(f"{what} outlived the process that started it")
+
+
 def gone_within(pid: int, seconds: float = 60.0) -> bool:
     """Whether process ``pid`` ends within ``seconds`` (a zombie counts as ended: its
     parent may be gone, and init reaps it when it gets to it). A bound, not a wait the
@@ -427,3 +440,66 @@ def gone_within(pid: int, seconds: float = 60.0) -> bool:
             return True
         time.sleep(0.1)
     return False
+
+
+# --------------------------------------------------------------------------
+# resuming from every safe point
+# --------------------------------------------------------------------------
+
+
+class Capture(engine.NullSink):
+    """Samples and snapshots as they come, and the state at every safe point."""
+
+    def __init__(self):
+        self.samples, self.snaps, self.states = [], [], []
+
+    def on_sample(self, sim, s):
+        self.samples.append((sim.clock.step, sim.clock.time, s))
+
+    def on_snapshot(self, sim, label, snap):
+        self.snaps.append(snap)
+
+    def at_safe_point(self, sim, stage_end):
+        self.states.append((sim.state(), len(self.samples), len(self.snaps)))
+
+
+def assert_same_samples(a, b):
+    assert len(a) == len(b)
+    for (s1, t1, x), (s2, t2, y) in zip(a, b):
+        assert (s1, t1) == (s2, t2) and list(x) == list(y)
+        for k in x:
+            if k != "wall_time":
+                assert np.asarray(x[k]).dtype == np.asarray(y[k]).dtype, k
+                assert np.array_equal(x[k], y[k]), k
+
+
+def resumed_from_each_safe_point(cfg, ref, final, path):
+    """For each state ``ref`` (a :class:`Capture` of an uninterrupted run of ``cfg``
+    that ended in sample ``final``) kept at a safe point: the state through a
+    checkpoint file at ``path`` and back, run on to its end, checked to give exactly
+    the samples, snapshots and final sample of the run that never stopped. Yields
+    ``(meta, back)``, the state's metadata and the resumed Simulation, for the
+    caller's own checks."""
+    for (meta, arrays), n_samples, n_snaps in ref.states:
+        checkpoint.save(
+            path,
+            {
+                "config_toml": cfg.to_toml(),
+                "sim": meta,
+                "out": {},
+                "where": "",
+                "run_id": "x",
+                "data_file": "x.h5",
+            },
+            {f"sim/{k}": v for k, v in arrays.items()},
+        )
+        c = checkpoint.load(path)
+        back = engine.Simulation.from_state(cfg, c.meta["sim"], c.sim_arrays())
+        rest = Capture()
+        back.run(rest)
+        assert_same_samples(ref.samples[n_samples:], rest.samples)
+        assert len(rest.snaps) == len(ref.snaps) - n_snaps
+        for x, y in zip(ref.snaps[n_snaps:], rest.snaps):
+            assert all(np.array_equal(x[k], y[k]) for k in x)
+        assert_same_samples([(0, 0, final)], [(0, 0, back.final)])
+        yield meta, back

@@ -16,7 +16,7 @@ import pytest
 
 from fibernet import compilation
 from fibernet.progress import Reporter
-from helpers import gone_within
+from helpers import assert_outlived_by_nothing
 
 PROBE = """
 import sys
@@ -215,10 +215,4 @@ def test_the_helper_ends_when_its_run_is_killed(tmp_path):
         "print(p.pid, flush=True)\n"
         "time.sleep(600)\n"
     )
-    parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
-    child = int(parent.stdout.readline())
-    parent.kill()
-    parent.wait()
-    if not gone_within(child):  # the watch looks twice a second
-        os.kill(child, 9)
-        pytest.fail("the helper outlived its run")
+    assert_outlived_by_nothing([sys.executable, "-c", code], "the compile helper")

@@ -19,7 +19,16 @@ from fibernet import engine, runner
 from fibernet.config import load_config
 from fibernet.kernels import state as ks
 from fibernet.output import read
-from helpers import REPO, all_text, assert_one_line_error, invoke, small_config, write
+from helpers import (
+    REPO,
+    Capture,
+    all_text,
+    assert_one_line_error,
+    invoke,
+    resumed_from_each_safe_point,
+    small_config,
+    write,
+)
 
 
 class Recorder(engine.NullSink):
@@ -164,8 +173,6 @@ def test_snapshots_where_the_gap_passes_them():
 
 
 def test_resume_from_every_safe_point_of_a_force_press_is_bitwise(tmp_path, monkeypatch):
-    from fibernet import checkpoint
-    from test_reliability import Capture, assert_same_samples
 
     monkeypatch.setattr(engine, "MAX_CHUNK", 7)
     cfg = small_config(
@@ -188,30 +195,8 @@ def test_resume_from_every_safe_point_of_a_force_press_is_bitwise(tmp_path, monk
     final = sim.run(ref)
     assert any(np.any(s["d_over_d0"] < 0.97) for _, _, s in ref.samples)
     assert [s["label"] for s in ref.snaps] == ["relaxed", "d=0.97", "final"]
-    path = tmp_path / "s.ckpt"
     phases = set()
-    for (meta, arrays), n_samples, n_snaps in ref.states:
-        checkpoint.save(
-            path,
-            {
-                "config_toml": cfg.to_toml(),
-                "sim": meta,
-                "out": {},
-                "where": "",
-                "run_id": "x",
-                "data_file": "x.h5",
-            },
-            {f"sim/{k}": v for k, v in arrays.items()},
-        )
-        c = checkpoint.load(path)
-        back = engine.Simulation.from_state(cfg, c.meta["sim"], c.sim_arrays())
-        rest = Capture()
-        back.run(rest)
-        assert_same_samples(ref.samples[n_samples:], rest.samples)
-        assert len(rest.snaps) == len(ref.snaps) - n_snaps
-        for x, y in zip(ref.snaps[n_snaps:], rest.snaps):
-            assert all(np.array_equal(x[k], y[k]) for k in x)
-        assert_same_samples([(0, 0, final)], [(0, 0, back.final)])
+    for meta, back in resumed_from_each_safe_point(cfg, ref, final, tmp_path / "s.ckpt"):
         assert back.press_end == sim.press_end
         phases.add((meta["pos"]["phase"], meta["pos"]["done"] > 0))
     assert ("compress", True) in phases and ("hold", True) in phases

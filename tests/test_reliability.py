@@ -30,6 +30,7 @@ from fibernet.network import InvariantError, Network
 from fibernet.output import OutputError, is_complete, read
 from helpers import (
     REPO,
+    Capture,
     all_text,
     assert_one_line_error,
     assert_same_run,
@@ -37,6 +38,7 @@ from helpers import (
     invoke,
     lines_of,
     paused_process,
+    resumed_from_each_safe_point,
     small_config,
     tomllib,
 )
@@ -239,32 +241,6 @@ def stop_at(monkeypatch, k: int, stop: runner.StopFlag, signum=signal.SIGTERM) -
     return control
 
 
-class Capture(engine.NullSink):
-    """Samples and snapshots as they come, and the state at every safe point."""
-
-    def __init__(self):
-        self.samples, self.snaps, self.states = [], [], []
-
-    def on_sample(self, sim, s):
-        self.samples.append((sim.clock.step, sim.clock.time, s))
-
-    def on_snapshot(self, sim, label, snap):
-        self.snaps.append(snap)
-
-    def at_safe_point(self, sim, stage_end):
-        self.states.append((sim.state(), len(self.samples), len(self.snaps)))
-
-
-def assert_same_samples(a, b):
-    assert len(a) == len(b)
-    for (s1, t1, x), (s2, t2, y) in zip(a, b):
-        assert (s1, t1) == (s2, t2) and list(x) == list(y)
-        for k in x:
-            if k != "wall_time":
-                assert np.asarray(x[k]).dtype == np.asarray(y[k]).dtype, k
-                assert np.array_equal(x[k], y[k]), k
-
-
 def test_resume_from_every_safe_point_is_bitwise_identical(tmp_path, monkeypatch):
     """The state at each safe point, through a checkpoint file and back, runs on to
     exactly the samples, snapshots and final state of the run that never stopped."""
@@ -280,29 +256,7 @@ def test_resume_from_every_safe_point_is_bitwise_identical(tmp_path, monkeypatch
     final = sim.run(ref)
     assert len(ref.states) > 15
     phases = set()
-    path = tmp_path / "s.ckpt"
-    for (meta, arrays), n_samples, n_snaps in ref.states:
-        checkpoint.save(
-            path,
-            {
-                "config_toml": cfg.to_toml(),
-                "sim": meta,
-                "out": {},
-                "where": "",
-                "run_id": "x",
-                "data_file": "x.h5",
-            },
-            {f"sim/{k}": v for k, v in arrays.items()},
-        )
-        c = checkpoint.load(path)
-        back = engine.Simulation.from_state(cfg, c.meta["sim"], c.sim_arrays())
-        rest = Capture()
-        back.run(rest)
-        assert_same_samples(ref.samples[n_samples:], rest.samples)
-        assert len(rest.snaps) == len(ref.snaps) - n_snaps
-        for x, y in zip(ref.snaps[n_snaps:], rest.snaps):
-            assert all(np.array_equal(x[k], y[k]) for k in x)
-        assert_same_samples([(0, 0, final)], [(0, 0, back.final)])
+    for meta, back in resumed_from_each_safe_point(cfg, ref, final, tmp_path / "s.ckpt"):
         for name in ("R", "fn", "fib_nodes", "Z", "fimg", "free_nodes", "meta", "edges"):
             assert np.array_equal(getattr(sim.net, name), getattr(back.net, name)), name
         assert (back.relaxed["nodes"], back.relax_time, back.relax_settled) == (

@@ -11,7 +11,7 @@ import pytest
 from fibernet import sweep as sw
 from fibernet.config import config_from_dict
 from fibernet.sweep import executors
-from helpers import TINY, assert_same_run, gone_within, tomllib
+from helpers import TINY, assert_outlived_by_nothing, assert_same_run, tomllib
 
 
 def tiny_plan(tmp_path, parameter="compress.rate", values=(0.2, 0.05, 0.1), threads=1):
@@ -140,16 +140,8 @@ if __name__ == "__main__":
 
 def test_a_sweep_killed_with_minus_9_leaves_no_worker_behind(tmp_path):
     """Nothing in a sweep killed with -9 can stop its pool; the workers watch it."""
-    import os
-    import subprocess
     import sys
 
     script = tmp_path / "parent.py"
     script.write_text(POOL_PARENT)
-    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
-    worker = int(parent.stdout.readline())
-    parent.kill()
-    parent.wait()
-    if not gone_within(worker):  # the watch looks twice a second
-        os.kill(worker, 9)
-        pytest.fail("the pool worker outlived its sweep")
+    assert_outlived_by_nothing([sys.executable, str(script)], "a pool worker")
