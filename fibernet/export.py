@@ -61,6 +61,7 @@ files are complete (they are written under temporary names and then renamed).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import inspect
 import math
@@ -160,6 +161,27 @@ def _cleanup(*paths: str) -> None:
             os.remove(p)
         except OSError:
             pass
+
+
+@contextlib.contextmanager
+def _published(*targets: str, keep_suffix=False, pause="export", error=ExportError, name=None):
+    """Hidden names (:func:`_tmp_name`, ``keep_suffix`` as there) to write ``targets``
+    under: renamed onto them when the block ends (after the tests' pause point
+    ``pause``), removed when it fails, whatever the failure; an OSError becomes an
+    ``error`` naming ``name`` (default: the last target). So an export or a picture
+    stopped at any moment leaves no file, nor half of one."""
+    tmps = [_tmp_name(t, keep_suffix) for t in targets]
+    try:
+        yield tmps
+        pause_point(pause)
+        for tmp, target in zip(tmps, targets):
+            os.replace(tmp, target)
+    except OSError as exc:
+        _cleanup(*tmps)
+        raise error(f"{name or targets[-1]}: cannot write ({one_line(exc)})") from None
+    except BaseException:
+        _cleanup(*tmps)
+        raise
 
 
 def _check_input(path: str) -> None:
@@ -290,8 +312,7 @@ def export_xdmf(path, out=None, *, overwrite: bool = False) -> tuple[str, str]:
     series = ET.SubElement(
         domain, "Grid", Name="fibers", GridType="Collection", CollectionType="Temporal"
     )
-    tmp_h5, tmp_xmf = _tmp_name(h5_out), _tmp_name(out)
-    try:
+    with _published(h5_out, out) as (tmp_h5, tmp_xmf):
         with h5py.File(tmp_h5, "w") as h5:
             h5.attrs["description"] = _text_attr(
                 "unwrapped fiber polylines of each network snapshot, for the XDMF file "
@@ -358,15 +379,6 @@ def export_xdmf(path, out=None, *, overwrite: bool = False) -> tuple[str, str]:
             fh.write(b'<!DOCTYPE Xdmf SYSTEM "Xdmf.dtd" []>\n')
             fh.write(ET.tostring(root, encoding="utf-8"))
             fh.write(b"\n")
-        pause_point("export")
-        os.replace(tmp_h5, h5_out)
-        os.replace(tmp_xmf, out)
-    except OSError as exc:
-        _cleanup(tmp_h5, tmp_xmf)
-        raise ExportError(f"{out}: cannot write ({one_line(exc)})") from None
-    except BaseException:
-        _cleanup(tmp_h5, tmp_xmf)
-        raise
     return out, h5_out
 
 
@@ -493,19 +505,10 @@ def export_gsd(path, out=None, *, overwrite: bool = False) -> tuple[str, int]:
         if "precision" in inspect.signature(gsd.hoomd.open).parameters
         else {}
     )
-    tmp = _tmp_name(out)
-    try:
+    with _published(out) as (tmp,):
         with gsd.hoomd.open(tmp, "w", **kw) as traj:
             for frame in frames:
                 traj.append(frame)
-        pause_point("export")
-        os.replace(tmp, out)
-    except OSError as exc:
-        _cleanup(tmp)
-        raise ExportError(f"{out}: cannot write ({one_line(exc)})") from None
-    except BaseException:
-        _cleanup(tmp)
-        raise
     return out, len(frames)
 
 
@@ -593,19 +596,10 @@ def export_csv(path, out=None, *, overwrite: bool = False) -> tuple[str, int]:
     for name, values in _physical_columns(path, data, obs, time, rows):
         names.append(name)
         columns.append(values)
-    tmp = _tmp_name(out)
-    try:
+    with _published(out) as (tmp,):
         with open(tmp, "w", newline="", encoding="utf-8") as fh:
             w = csv.writer(fh, lineterminator="\n")
             w.writerow(names)
             for r in zip(*columns):
                 w.writerow([_cell(v) for v in r])
-        pause_point("export")
-        os.replace(tmp, out)
-    except OSError as exc:
-        _cleanup(tmp)
-        raise ExportError(f"{out}: cannot write ({one_line(exc)})") from None
-    except BaseException:
-        _cleanup(tmp)
-        raise
     return out, rows

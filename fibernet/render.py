@@ -25,17 +25,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import one_line
 from .export import (
     ExportError,
     _check_input,
     _check_targets,
-    _cleanup,
-    _tmp_name,
+    _published,
     default_output,
     fiber_polylines,
 )
-from .guard import pause_point
 from .output import OutputError
 
 __all__ = [
@@ -436,9 +433,8 @@ def render(
     pictures = []
     fig = _new_figure(mpl, view)
     gif = files[0].lower().endswith(".gif")
-    tmps = [_tmp_name(f, keep_suffix=True) for f in files]
     writer = None
-    try:
+    with _published(*files, keep_suffix=True, pause="render", error=RenderError, name=out) as tmps:
         if gif:
             from matplotlib import animation
 
@@ -466,13 +462,4 @@ def render(
             )
         if writer is not None:
             writer.finish()
-        pause_point("render")
-        for tmp, f in zip(tmps, files):
-            os.replace(tmp, f)
-    except OSError as exc:
-        _cleanup(*tmps)
-        raise RenderError(f"{out}: cannot write ({one_line(exc)})") from None
-    except BaseException:
-        _cleanup(*tmps)
-        raise
     return pictures
