@@ -503,3 +503,28 @@ def resumed_from_each_safe_point(cfg, ref, final, path):
             assert all(np.array_equal(x[k], y[k]) for k in x)
         assert_same_samples([(0, 0, final)], [(0, 0, back.final)])
         yield meta, back
+
+
+def run_summary(**over) -> dict:
+    """A run's summary dict (runner.run's keys) with plain made-up values, for tests of
+    the lines it is printed as (progress.format_summary)."""
+    s = {
+        "fibers": 10,
+        "initial_contacts": 20,
+        "D_c": 0.06,
+        "relaxed_nodes": 25,
+        "relaxed_Z_mean": 4.0,
+        "relaxed_sigma_c": 0.001,
+        "relax_time": 20.0,
+        "relax_settled": True,
+        "final_d_over_d0": 0.3,
+        "final_sigma_c": 0.7,
+        "final_nodes": 30,
+        "final_Z_mean": 5.0,
+        "steps": 100,
+        "samples": 10,
+        "snapshots": 3,
+        "wall_time": 1.0,
+    }
+    s.update(over)
+    return s

@@ -16,7 +16,7 @@ from fibernet.config import RESULT_NEUTRAL_KEYS, ConfigError, config_from_dict, 
 from fibernet.export import csv_columns, export_csv
 from fibernet.output import read
 from fibernet.progress import format_summary
-from helpers import make_writer, tomllib
+from helpers import make_writer, run_summary, tomllib
 
 # D = 10 um, phi = 0.1, isotropic (f = pi/4): b = pi D/(4 phi f) = D/phi = 100 um exactly
 HAND = {
@@ -239,24 +239,7 @@ def test_inspect_adds_one_physical_line_only_with_material(tmp_path):
 
 
 def test_run_summary_adds_the_physical_line(tmp_path):
-    s = {
-        "fibers": 10,
-        "initial_contacts": 20,
-        "D_c": 0.06,
-        "relaxed_nodes": 25,
-        "relaxed_Z_mean": 4.0,
-        "relaxed_sigma_c": 0.001,
-        "relax_time": 20.0,
-        "relax_settled": True,
-        "final_d_over_d0": 0.3,
-        "final_sigma_c": 0.7,
-        "final_nodes": 30,
-        "final_Z_mean": 5.0,
-        "steps": 100,
-        "samples": 10,
-        "snapshots": 3,
-        "wall_time": 1.0,
-    }
+    s = run_summary(wall_time=1.0)
     plain = format_summary(s)
     assert format_summary(s, load_config(None)) == plain
     lines = format_summary(s, with_material()).splitlines()

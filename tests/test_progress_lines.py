@@ -15,7 +15,7 @@ from fibernet import progress, runner
 from fibernet import sweep as sw
 from fibernet.config import load_config
 from fibernet.sweep import executors
-from helpers import TINY, all_text, invoke, write
+from helpers import TINY, all_text, invoke, run_summary, write
 
 
 class FakeClock:
@@ -113,24 +113,7 @@ def test_the_summary_separates_compile_time_from_run_time():
     clock.t = 130.5
     rep.finish(sim, {})
     assert rep.timing == (8.0, 22.5)
-    s = {
-        "fibers": 10,
-        "initial_contacts": 20,
-        "D_c": 0.06,
-        "relaxed_nodes": 25,
-        "relaxed_Z_mean": 4.0,
-        "relaxed_sigma_c": 0.001,
-        "relax_time": 20.0,
-        "relax_settled": True,
-        "final_d_over_d0": 0.3,
-        "final_sigma_c": 0.7,
-        "final_nodes": 30,
-        "final_Z_mean": 5.0,
-        "steps": 100,
-        "samples": 10,
-        "snapshots": 3,
-        "wall_time": 31.0,
-    }
+    s = run_summary(wall_time=31.0)
     assert "wall time 31.0 s\n" in progress.format_summary(s) + "\n"
     text = progress.format_summary(dict(s, timing=rep.timing))
     assert "wall time 31.0 s (compile and first steps: 8.0 s, run: 22.5 s)" in text
