@@ -30,26 +30,35 @@ from fibernet.kernels.forces import compute_forces, fiber_columns
 from fibernet.kernels.sliding import slide
 from fibernet.kernels.state import USED
 from fibernet.kernels.step import _total, fiber_step, node_step
+from fibernet.kernels.workspace import Workspace
 
 PHASES = ["forces", "sliding", "fibers", "nodes", "pressing", "removal", "search", "creation"]
 
 
 def phases(sim, steps):
-    net, ws, p = sim.net, sim.ws, sim.p
+    p = sim.p
     dt = sim.config.numerics.dt
     aff = np.ones(3)
     t = dict.fromkeys(PHASES, 0.0)
-    w = net.copy()  # on a copy: the state stays that of the total run
-    topo = ws.topo_scratch(np.zeros(T.N_COUNTERS, np.int64))._replace(
-        changed=np.zeros(net.n_fibers, np.bool_)
-    )
+    w = sim.net.copy()  # on a copy, with its own workspace: the state stays that of the total run
+    ws = Workspace(w)
+
+    def scratch():
+        fiber_columns(w.fib_nodes, w.Z, w.node_fib, ws.fib_col)
+        topo = ws.topo_scratch(np.zeros(T.N_COUNTERS, np.int64))
+        return topo, ws.step_scratch(by_thread=False), ws.step_scratch()
+
+    topo, per_fiber, per_thread = scratch()
     every = sim.config.numerics.topology_every
     rc = p[P.CUTOFF]
     ncell = np.empty(3, np.int64)
     fn = w.fn.copy()
-    fiber_columns(w.fib_nodes, w.Z, w.node_fib, ws.fib_col)
-    per_fiber, per_thread = ws.step_scratch(by_thread=False), ws.step_scratch()
     for s in range(steps):
+        if w.reserve(spare_nodes=2 * w.n_fibers, z_headroom=2):
+            # as the step loop grows between chunks (Simulation._ensure_capacity)
+            ws.fit(w)
+            topo, per_fiber, per_thread = scratch()
+            fn = w.fn.copy()
         wa = w.arrays()
         t0 = time.perf_counter()
         compute_forces(wa, p, per_fiber, False)
@@ -81,16 +90,14 @@ def phases(sim, steps):
             cs = np.empty(cells + 1, np.int64)
             S.bin_probes(topo, nq, w.edges, ncell, cs)
             S.strand_hits(wa, topo, rc, ncell, cs)
-            start, cg, cj, cx = S.group_candidates(nq, wa, topo, rc, ncell, cs)
+            cands = S.group_candidates(nq, wa, topo, rc, ncell, cs)
             c = time.perf_counter()
-            T.creation_pass(wa, p, topo, start, cg, cj, cx)
+            T.creation_pass(wa, p, topo, *cands)
             fiber_columns(w.fib_nodes, w.Z, w.node_fib, ws.fib_col)
             d = time.perf_counter()
             t["removal"] += b - a
             t["search"] += c - b
             t["creation"] += d - c
-        if w.spare_nodes < 2 * w.n_fibers:
-            break
     return t
 
 

@@ -267,8 +267,16 @@ def assemble(centers, dirs, length, edges, pairs, arcs, n_t, c0) -> Network:
     node = np.concatenate([np.arange(nc), np.arange(nc)])
     frame = np.concatenate([mid_i, mid_j])
     col = np.concatenate([np.zeros(nc, np.int64), np.ones(nc, np.int64)])
+    # the build's peak memory is here, at ~200 B per strand beside the network: free
+    # what is copied into the per-rod rows before the network's arrays are made
+    del shift, p_i, p_j, mid_i, mid_j
     order = np.lexsort((arc, rod))
-    rod, arc, node, frame, col = rod[order], arc[order], node[order], frame[order], col[order]
+    # one at a time: each old row is freed as its sorted copy replaces it
+    rod = rod[order]
+    arc = arc[order]
+    node = node[order]
+    frame = frame[order]
+    col = col[order]
     # number the nodes in order of first appearance walking the fibers, so that each
     # fiber's nodes are contiguous in memory (the force loop walks fibers)
     _, first = np.unique(node, return_index=True)
@@ -278,9 +286,12 @@ def assemble(centers, dirs, length, edges, pairs, arcs, n_t, c0) -> Network:
     R_new[new_id] = R
     R = R_new
     node = new_id[node]
+    del R_new, new_id, first, order
     Z = np.bincount(rod, minlength=n_rods).astype(np.int32)
     zcap = int(Z.max()) + 4
-    net = Network.empty(n_rods, node_capacity=2 * nc + 64, z_capacity=zcap, edges=edges, n_t=n_t)
+    # room for one topology pass's creations (two ends per fiber, Simulation._ensure_capacity)
+    cap = nc + 2 * n_rods + 64
+    net = Network.empty(n_rods, node_capacity=cap, z_capacity=zcap, edges=edges, n_t=n_t)
     first = np.concatenate([[0], np.cumsum(Z)])
     slot = np.arange(rod.size) - first[rod]
     net.Z[:] = Z

@@ -247,12 +247,20 @@ def test_contact_search_finds_exactly_the_strands_within_the_cutoff(rows, press)
     cell_start = np.empty(cells + 1, np.int64)
     S.bin_probes(topo, nq, net.edges, ncell, cell_start)
     S.strand_hits(arrays, topo, rc, ncell, cell_start)
-    start, cg, cj, cx = S.group_candidates(nq, arrays, topo, rc, ncell, cell_start)
+    start, cg, cj, cd, cref, ov_x = S.group_candidates(nq, arrays, topo, rc, ncell, cell_start)
+    # each candidate's numbers where group_candidates refers to them
+    cx = np.array(
+        [
+            [S.candidate_x.py_func(topo.hit_x, ov_x, g, r, a) for a in range(5)]
+            for g, r in zip(cg, cref)
+        ]
+    ).reshape(-1, 5)
     found = {}
     for q in range(nq):
         for m in range(start[q], start[q + 1]):
             key = (q, int(cg[m]), int(cj[m]))
             found[key] = min(found.get(key, np.inf), cx[m, 1])
+            assert cd[m] == cx[m, 1]
             # the stored closest point Q - P has the stored distance
             assert np.linalg.norm(cx[m, 2:5]) == pytest.approx(cx[m, 1], abs=1e-12)
     expect = brute_force_candidates(net, q_P[:nq], q_f[:nq], rc)

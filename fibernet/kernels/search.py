@@ -287,15 +287,28 @@ def _overflow_hits(over, off, net, topo, rc, ncell, cell_start, ov_i, ov_x):
         )
 
 
+@njit(cache=True, inline="always")
+def candidate_x(hit_x, ov_x, g, ref, a):
+    """Number ``a`` (0..4, as in :func:`_fiber_hits`) of a candidate of fiber ``g``
+    whose hit is at ``ref`` (:func:`group_candidates`)."""
+    if ref >= 0:
+        return hit_x[g, ref, a]
+    return ov_x[-1 - ref, a]
+
+
 @njit(cache=True, nogil=True)
 def group_candidates(nq, net, topo, rc, ncell, cell_start):
     """Hits of :func:`strand_hits` (in ``topo``) grouped by probe, each group in
     (fiber, strand) order.
 
-    Returns ``(start, cg, cj, cx)``: probe q's candidates are rows
-    ``start[q]:start[q+1]`` with fiber ``cg``, strand ``cj`` and ``cx`` as in
-    :func:`_fiber_hits`. Fibers whose hits overflowed their rows are searched again
-    (in parallel) into scratch of the right size.
+    Returns ``(start, cg, cj, cd, cref, ov_x)``: probe q's candidates are rows
+    ``start[q]:start[q+1]`` with fiber ``cg``, strand ``cj``, distance ``cd`` and,
+    where its five numbers of :func:`_fiber_hits` are, ``cref``: ``topo.hit_x[cg,
+    cref]`` for ``cref >= 0``, else ``ov_x[-1 - cref]`` (:func:`candidate_x`). Fibers
+    whose hits overflowed their rows are searched again (in parallel) into ``ov_x``,
+    sized to them. Only the distance, which the creation pass reads for every
+    candidate, is copied: early in a relaxation a pass has ~50 hits per probe, and a
+    copy of all five numbers was the largest array of the run at 64^3.
     """
     nf = net.Z.shape[0]
     hit_i, hit_x, hit_n = topo.hit_i, topo.hit_x, topo.hit_n
@@ -331,7 +344,8 @@ def group_candidates(nq, net, topo, rc, ncell, cell_start):
     total = start[nq]
     cg = np.empty(total, np.int32)
     cj = np.empty(total, np.int32)
-    cx = np.empty((total, 5))
+    cd = np.empty(total)
+    cref = np.empty(total, np.int64)
     cur = start[:nq].copy()
     for g in range(nf):
         w = where[g]
@@ -340,13 +354,15 @@ def group_candidates(nq, net, topo, rc, ncell, cell_start):
             if w >= 0:
                 q = ov_i[off[w] + k, 0]
                 j = ov_i[off[w] + k, 1]
+                ref = -1 - (off[w] + k)
             else:
                 q = hit_i[g, k, 0]
                 j = hit_i[g, k, 1]
+                ref = k
             r = cur[q]
             cur[q] = r + 1
             cg[r] = g
             cj[r] = j
-            for a in range(5):
-                cx[r, a] = ov_x[off[w] + k, a] if w >= 0 else hit_x[g, k, a]
-    return start, cg, cj, cx
+            cd[r] = candidate_x(hit_x, ov_x, g, ref, 1)
+            cref[r] = ref
+    return start, cg, cj, cd, cref, ov_x

@@ -30,7 +30,15 @@ from numba import njit
 
 from . import params as P
 from .geometry import image_of, strand_vector, wrap_component
-from .search import PROBE_CELL, bin_probes, cell_grid, collect_probes, group_candidates, strand_hits
+from .search import (
+    PROBE_CELL,
+    bin_probes,
+    candidate_x,
+    cell_grid,
+    collect_probes,
+    group_candidates,
+    strand_hits,
+)
 from .state import FREE, NEXT_TAG, USED
 
 # counters[...] indices
@@ -174,19 +182,21 @@ def removal_pass(net, p, topo):
 
 
 @njit(cache=True, nogil=True)
-def creation_pass(net, p, topo, start, cg, cj, cx):
+def creation_pass(net, p, topo, start, cg, cj, cd, cref, ov_x):
     """Create slip-links at dangling ends whose n exceeds the window (see module doc).
 
     Fibers are taken in order; each probe takes its nearest candidate strand that is
     still valid now: on a fiber not changed in this pass (so its strand index and
     geometry are those of the search) and not beside the end link. Ties go to the
-    first candidate in (fiber, strand) order. Candidates ``(start, cg, cj, cx)`` as
-    :func:`group_candidates` returns them; ``net`` read and written; ``topo``:
-    probes read, ``changed`` and ``counters`` read and written.
+    first candidate in (fiber, strand) order. Candidates ``(start, cg, cj, cd,
+    cref, ov_x)`` as :func:`group_candidates` returns them, their numbers in ``topo.hit_x``
+    or ``ov_x``; ``net`` read and written; ``topo``: probes and hits read, ``changed``
+    and ``counters`` read and written.
     """
     R, edges, fib_nodes, Z, fn, fimg = net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg
     node_slot, node_fib = net.node_slot, net.node_fib
     changed, counters, q_of, q_P = topo.changed, topo.counters, topo.q_of, topo.q_P
+    hit_x = topo.hit_x
     lo = p[P.END_LO]
     hi = p[P.END_HI]
     n_min = p[P.N_MIN]
@@ -221,17 +231,17 @@ def creation_pass(net, p, topo, start, cg, cj, cx):
                 jm = cj[m]
                 if changed[gm] or (gm == g_ex and (jm == s_ex or jm == s_ex + 1)):
                     continue
-                if best < 0 or cx[m, 1] < cx[best, 1]:
+                if best < 0 or cd[m] < cd[best]:
                     best = m
             if best < 0:
                 counters[UNMATCHED] += 1
                 continue
             g = cg[best]
             j = cj[best]
-            tau = cx[best, 0]
+            tau = candidate_x(hit_x, ov_x, g, cref[best], 0)
             for a in range(3):
                 # Q in the frame of P = R_i + r0 t, so Q - R_i needs no image
-                Q[a] = q_P[q, a] + cx[best, 2 + a]
+                Q[a] = q_P[q, a] + candidate_x(hit_x, ov_x, g, cref[best], 2 + a)
             ll = 0.0
             for a in range(3):
                 x = Q[a] - R[i, a]
@@ -363,5 +373,5 @@ def topology_pass(net, p, topo):
     cell_start = np.empty(ncells + 1, np.int64)
     bin_probes(topo, nq, net.edges, ncell, cell_start)
     strand_hits(net, topo, rc, ncell, cell_start)
-    start, cg, cj, cx = group_candidates(nq, net, topo, rc, ncell, cell_start)
-    creation_pass(net, p, topo, start, cg, cj, cx)
+    cands = group_candidates(nq, net, topo, rc, ncell, cell_start)
+    creation_pass(net, p, topo, *cands)
