@@ -24,11 +24,14 @@ def tiny_plan(tmp_path, parameter="compress.rate", values=(0.2, 0.05, 0.1), thre
 # --------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("cores", [1, 2, 3, 7, 16])
-@pytest.mark.parametrize("works", [[5.0], [1.0, 9.0], [3.0, 3.0, 1.0], [4.0, 2.0, 8.0, 1.0]])
+WORKS = [[5.0], [1.0, 9.0], [3.0, 3.0, 1.0], [4.0, 2.0, 8.0, 1.0]]
+
+
+# only the cases that occur: a pool never runs more points than cores
+@pytest.mark.parametrize(
+    "works, cores", [(w, c) for w in WORKS for c in (1, 2, 3, 7, 16) if len(w) <= c]
+)
 def test_shares_use_every_core_and_favour_the_most_work(works, cores):
-    if len(works) > cores:
-        pytest.skip("a pool never runs more points than cores")
     got = executors.shares(works, cores)
     assert sum(got) == cores
     assert min(got) >= 1
