@@ -42,16 +42,16 @@ FORMAT_VERSION = 1
 SUFFIX = ".ckpt"
 _META = "meta.json"
 
-# The workspace arrays saved (``sim/ws/<name>``): all the kernels' scratch, since a
-# kernel may carry some of it from one step to the next (the yield flags ``moved``
-# that the next sample reads, the search's hit rows) and a resumed run must then
-# start from the same bits. A new workspace array is added here, or stated below as
-# not saved; a test compares this list with the workspace. Left out: the per-thread
-# rows ``thread_rows`` (mu, dmu, sliding scratch; rewritten before every use, and
-# their number is the thread count, which a resume may change), the press's slot images
-# ``smask``/``simg`` (made afresh by each step loop that presses) and the parts of its
-# virial ``w_fib``/``w_node`` (written and summed within one step), and the arrays made
-# on demand for diagnostics.
+# The workspace arrays saved (``sim/ws/<name>``): the kernels' scratch that a kernel
+# may carry from one step to the next (the yield flags ``moved`` that the next sample
+# reads, the slide counts), so that a resumed run starts from the same bits. A new
+# workspace array is added here, or stated below as not saved; a test compares this
+# list with the workspace. Left out: the per-thread rows ``thread_rows`` (mu, dmu,
+# sliding scratch; rewritten before every use, and their number is the thread count,
+# which a resume may change), the press's slot images ``nimg`` (made afresh by each
+# step loop that presses) and the parts of its virial ``w_node`` (written and summed
+# within one step), the contact search's probes and hits (:data:`SEARCH_FIELDS`), and
+# the arrays made on demand for diagnostics.
 WORKSPACE_FIELDS = (
     "fib_col",
     "fnode",
@@ -60,16 +60,13 @@ WORKSPACE_FIELDS = (
     "slide_count",
     "moved",
     "changed",
-    "q_f",
-    "q_P",
-    "q_w",
-    "q_order",
-    "q_of",
-    "hit_n",
-    "hit_i",
-    "hit_x",
 )
-WORKSPACE_NOT_SAVED = ("thread_rows", "nimg", "w_node")
+# written before they are read in every topology pass (collect_probes, bin_probes,
+# strand_hits): not state. Checkpoints before 2026-12-17 hold them; a resume ignores
+# them. They are the largest part of the workspace (~90 B per strand at 64^3), which
+# a run also holds once more as its last safe point's copy (runner.Checkpointer).
+SEARCH_FIELDS = ("q_f", "q_P", "q_w", "q_order", "q_of", "hit_n", "hit_i", "hit_x")
+WORKSPACE_NOT_SAVED = ("thread_rows", "nimg", "w_node") + SEARCH_FIELDS
 # the samples a simulation keeps between safe points (``sim/<key>/<observable>``)
 SAMPLE_FIELDS = ("prev", "relaxed", "final")
 
@@ -345,11 +342,10 @@ def restore(cls, config, meta: dict, arrays):
     net = Network(**kw)
     sim = cls(config, net=net)
     saved = {k.partition("/")[2] for k in arrays if k.startswith("ws/")}
-    if saved != set(WORKSPACE_FIELDS):
-        raise ValueError(
-            "workspace arrays differ from this version's "
-            f"({', '.join(sorted(saved ^ set(WORKSPACE_FIELDS)))})"
-        )
+    # an older checkpoint's search arrays are ignored (SEARCH_FIELDS)
+    odd = (saved - set(SEARCH_FIELDS)) ^ set(WORKSPACE_FIELDS)
+    if odd:
+        raise ValueError(f"workspace arrays differ from this version's ({', '.join(sorted(odd))})")
     for name in WORKSPACE_FIELDS:
         a, v = getattr(sim.ws, name), get(f"ws/{name}")
         if v.dtype != a.dtype or v.ndim != a.ndim:

@@ -326,6 +326,32 @@ def test_checkpoint_round_trip_restores_every_array(quick_ref, tmp_path):
     back.net.check()
 
 
+def test_a_checkpoint_with_the_search_arrays_resumes_to_the_same_bits(quick_ref):
+    """Checkpoints written before the search's probes and hits were left out
+    (checkpoint.SEARCH_FIELDS) still resume, and every later step is the same: those
+    arrays are rewritten before they are read in every topology pass."""
+    cfg = quick_ref["config"]
+    every = cfg.numerics.topology_every
+    sim = engine.Simulation(cfg)
+    sim.relax(engine.NullSink())
+    sim.advance(every + 3, cfg.numerics.dt, 0.0)  # mid-way between two passes
+    meta, arrays = sim.state()
+    assert not set(checkpoint.SEARCH_FIELDS) & {k.partition("/")[2] for k in arrays}
+    old = dict(arrays)
+    for name in checkpoint.SEARCH_FIELDS:
+        # as an older version saved them, with this run's own numbers
+        old[f"ws/{name}"] = getattr(sim.ws, name).copy()
+    runs = [engine.Simulation.from_state(cfg, meta, a) for a in (arrays, old)]
+    for s in (sim, *runs):
+        s.advance(3 * every, cfg.numerics.dt, cfg.compress.rate)
+    ref = sim.state()[1]
+    for back in runs:
+        got = back.state()[1]
+        assert got.keys() == ref.keys()
+        for k in ref:
+            assert np.array_equal(got[k], ref[k]), k
+
+
 def test_every_workspace_array_is_saved_or_stated_as_not_saved():
     """Checkpoints save the workspace by an explicit list (checkpoint.WORKSPACE_FIELDS):
     an array added to the workspace must join it, or be stated as not saved."""
