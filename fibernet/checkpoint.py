@@ -135,11 +135,15 @@ def save(path, meta: dict, arrays: dict[str, np.ndarray]) -> None:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
         _sync_directory(os.path.dirname(os.path.abspath(path)))
-    except OSError as e:
+    except BaseException as e:
+        # a failed write, a snapshot that no longer reads back (OutputError), a stop:
+        # the half-written file goes, the previous checkpoint stays
         try:
             os.remove(tmp)
         except OSError:
             pass
+        if not isinstance(e, OSError):
+            raise
         why = e.strerror or one_line(e)
         raise CheckpointError(f"{path}: cannot write checkpoint ({why})") from None
 
@@ -415,7 +419,10 @@ def pack(
     for i, snap in enumerate(snapshots):
         attrs = {}
         for k, v in snap.items():
-            if isinstance(v, np.ndarray):
+            # arrays, or what numpy converts to one when it writes it (StoredArray)
+            if isinstance(v, np.ndarray) or (
+                hasattr(v, "__array__") and not isinstance(v, np.generic)
+            ):
                 arrays[f"out/snap/{i}/{k}"] = v
             else:
                 attrs[k] = v.item() if isinstance(v, np.generic) else v

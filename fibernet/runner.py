@@ -80,8 +80,9 @@ class Aborted(Exception):
 
 class WriterSink:
     """Forwards samples and snapshots to the writer, progress to the reporter, safe
-    points to the checkpoint keeper; keeps what was written while there is a keeper
-    (a checkpoint carries it, so the file can be rebuilt to match)."""
+    points to the checkpoint keeper; keeps the samples written while there is a keeper
+    (a checkpoint carries them and the snapshots, read back from the file when it is
+    written: :meth:`snapshots`, so that the file can be rebuilt to match)."""
 
     def __init__(
         self, writer: Writer | None, reporter=None, keeper=None, stop=None, threads_from=None
@@ -95,7 +96,6 @@ class WriterSink:
         # numba's thread count may change without changing a bit of the results
         self.threads_from = threads_from
         self.samples: list[tuple[int, float, dict]] = []
-        self.snaps: list[dict] = []
         self.n_samples = 0
         self.n_snapshots = 0
 
@@ -111,9 +111,11 @@ class WriterSink:
     def on_snapshot(self, sim, label, snap):
         if self.writer is not None:
             self.writer.write_snapshot(**snap)
-        if self.keeper is not None:
-            self.snaps.append(snap)
         self.n_snapshots += 1
+
+    def snapshots(self, n: int) -> list[dict]:
+        """The first ``n`` snapshots written, as the file holds them (read when used)."""
+        return [self.writer.stored_snapshot(k) for k in range(n)]
 
     def on_progress(self, sim, fraction):
         if self.reporter:
@@ -214,7 +216,7 @@ class _Keeper:
             self.base,
             state,
             sink.samples[:n_samples],
-            sink.snaps[:n_snaps],
+            sink.snapshots(n_snaps),
             reason=reason,
             created=ckpt.now_text(),
             where=where,
@@ -534,7 +536,6 @@ def _resume(config, out, found, *, reporter, command, stop, threads_from=None):
         keeper.written_at = found.where
         sink = WriterSink(writer, reporter, keeper, threads_from=threads_from)
         sink.samples = list(samples)
-        sink.snaps = list(snaps)
         sink.n_samples, sink.n_snapshots = len(samples), len(snaps)
         if reporter:
             reporter.start(

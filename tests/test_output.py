@@ -429,3 +429,34 @@ def test_docs_output_md_tables_are_generated():
             f"python -m fibernet.vocabulary docs/output.md"
         )
     assert vocabulary.regenerate(page) == page
+
+
+def test_a_checkpoint_carries_the_snapshots_as_the_file_holds_them(tmp_path):
+    """Checkpoints read the snapshots back from the output when they are written
+    (Writer.stored_snapshot), instead of a copy of each held in memory: what they carry
+    is what was written, and a snapshot that no longer matches its CRC fails the
+    checkpoint with the previous one kept and no half-written file left."""
+    from fibernet import checkpoint
+
+    rng = np.random.default_rng(7)
+    given = [snapshot_arrays(n, rng) for n in (5, 8)]
+    ck = tmp_path / "r.h5.ckpt"
+    base = dict(config_toml="", run_id="x", data_file="r.h5", where="")
+    with make_writer(str(tmp_path / "r.h5")) as w:
+        for k, arrays in enumerate(given):
+            write_snapshot(w, k, arrays, label="relaxed" if k == 0 else None)
+        snaps = [w.stored_snapshot(k) for k in range(2)]
+        checkpoint.save(ck, *checkpoint.pack(base, ({}, {}), [], snaps))
+        back = checkpoint.load(ck).snapshots()
+        for k, arrays in enumerate(given):
+            assert back[k]["label"] == ("relaxed" if k == 0 else "d=0.90")
+            assert back[k]["step"] == 10 * k and back[k]["time"] == 0.5 * k
+            for name, a in arrays.items():
+                assert np.array_equal(back[k][name], a), name
+        before = ck.read_bytes()
+        # the file's data changed under the run (its CRC attribute did not)
+        w._file["fibernet/snapshots/001/position"][0, 0] += 1.0
+        with pytest.raises(OutputError, match="001/position does not match its checksum"):
+            checkpoint.save(ck, *checkpoint.pack(base, ({}, {}), [], snaps))
+    assert ck.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.h5", "r.h5.ckpt"]

@@ -35,10 +35,31 @@ from .layout import (
     sample_crc,
     set_units,
     text_attr,
+    to_python,
 )
 
 # h5py objects of files whose writes failed, kept until the process ends (Writer._broke)
 _WRECKS: list = []
+
+
+class StoredArray:
+    """A dataset of an open output file that numpy reads when it converts it
+    (``np.asarray``): ``np.savez`` then reads and writes one at a time. Raises
+    :class:`OutputError` where the data no longer matches the CRC it was written with."""
+
+    def __init__(self, ds: h5py.Dataset, path: str):
+        self.ds, self.path = ds, path
+        self.shape, self.dtype = ds.shape, ds.dtype
+
+    def __array__(self, dtype=None, copy=None):
+        a = self.ds[()]
+        crc = self.ds.attrs.get("crc32")
+        if crc is not None and int(crc) != zlib.crc32(np.ascontiguousarray(a).tobytes()):
+            raise OutputError(
+                f"{self.path}: damaged fibernet output file ({self.ds.name} does not "
+                "match its checksum)"
+            )
+        return a if dtype is None else a.astype(dtype)
 
 
 class Writer:
@@ -482,6 +503,20 @@ class Writer:
                 f"cannot write snapshot {final} ({one_line(exc)})", locals()
             ) from None
         self._n_snapshots = k + 1
+
+    def stored_snapshot(self, k: int) -> dict:
+        """Snapshot ``k`` as :meth:`write_snapshot` took it (the same keys), its arrays
+        as :class:`StoredArray` s of this file: read, and checked against their CRC,
+        when numpy converts them. What a checkpoint carries of the snapshots, without
+        a copy of each held in memory for the whole run (~108 B per strand each)."""
+        f = self._check_open()
+        if self._broken:
+            raise WriteError(f"{self.path}: cannot read back snapshot {k} after a failed write")
+        g = f["fibernet/snapshots"][f"{k:03d}"]
+        snap = {name: to_python(g.attrs[name]) for name in ("step", "time", "d_over_d0", "stage")}
+        snap["label"] = to_python(g.attrs["label"])
+        snap.update({name: StoredArray(g[name], self.path) for name in SNAPSHOT_ARRAYS})
+        return snap
 
     def _check_snapshot_arrays(self, given: dict) -> dict:
         sizes: dict[str, tuple[int, str]] = {}
