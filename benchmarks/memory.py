@@ -1,6 +1,6 @@
 """Peak memory of a run against its strand count: the constants of fibernet.limits.
 
-    python benchmarks/memory.py [--sizes 8,16,32,48,64] [--threads 0]
+    python benchmarks/memory.py [--sizes 8,16,32,48,64] [--threads 0] [--set KEY=VALUE]
 
 Each size is one ``fibernet run configs/paper.toml --set box.L=L`` in its own process,
 shortened (relax.t_max = 0.2, a fast press) but with everything a full run does: the
@@ -22,8 +22,9 @@ import tempfile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # A full run in what it holds, in few steps: the default compression to d/d0 = 0.3 with
-# the default snapshots (relaxed, 0.9, 0.7, 0.5, final: the run keeps every snapshot it
-# wrote until it ends, for its checkpoints), pressed fast (rate 1, dt 2e-3: 301 steps).
+# the default snapshots (relaxed, 0.9, 0.7, 0.5, final; checkpoints read them back from
+# the output, so a run no longer holds them), pressed fast (rate 1, dt 2e-3: 301 steps).
+# `--set compress.d_final=0.98` leaves only the relaxed and final snapshots.
 SHORT = [
     "relax.t_max=0.2",
     "relax.t_min=0.1",
@@ -58,6 +59,7 @@ def main():
     )
     ap.add_argument("--sizes", default="8,16,32,48,64")
     ap.add_argument("--threads", type=int, default=0)
+    ap.add_argument("--set", dest="extra", action="append", default=[], help="KEY=VALUE")
     a = ap.parse_args()
     sys.path.insert(0, ROOT)
     from fibernet.config import load_config
@@ -67,7 +69,7 @@ def main():
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for L in a.sizes.split(","):
-            sets = [f"box.L={L}", f"numerics.threads={a.threads}"] + SHORT
+            sets = [f"box.L={L}", f"numerics.threads={a.threads}"] + SHORT + a.extra
             strands = estimate(load_config(paper, sets)).strands
             out = os.path.join(tmp, f"L{L}.h5")
             run = peak_rss(

@@ -43,18 +43,19 @@ class LimitError(ConfigError):
 
 # Peak resident memory of a run = BASE_BYTES + strands x (BYTES_PER_STRAND + snapshots x
 # BYTES_PER_STRAND_SNAPSHOT), strands = F + 2 N_c (= strand_density L^3) and snapshots
-# the ones the run writes (relaxed, final and those of the compression): a run keeps
-# every snapshot it wrote until it ends, for its checkpoints. Measured with `python
-# benchmarks/memory.py --sizes 16,32,48,64` (one `fibernet run configs/paper.toml --set
+# the ones the run writes (relaxed, final and those of the compression). Measured with
+# `python benchmarks/memory.py --sizes 32,64` (one `fibernet run configs/paper.toml --set
 # box.L=L` per process, in few steps but holding what a full run holds; peak RSS from
-# os.wait4's ru_maxrss; 2 threads, 2026-12): with the 5 default snapshots the peak is
-# 258 MB + 1304 B/strand (281 / 656 / 1645 / 3497 MiB), with 2 snapshots 238 MB + 980
-# B/strand, so ~108 B/strand per snapshot and ~764 B/strand for the rest; each size is
-# within 6 % of the line. The build's contact search is not the peak (1115 MiB at 64^3,
-# a third of the run's). docs/performance.md ("Memory") has the table.
+# os.wait4's ru_maxrss; 2 threads, 2026-12-16, after checkpoints stopped holding the
+# snapshots): with the 5 default snapshots the peak is 219 MB + 880 B/strand (484 / 2409
+# MiB), with 2 (`--set compress.d_final=0.98`, which also compresses less, so fewer
+# slip-links are made) 221 MB + 650. The difference, 77 B/strand a snapshot, is taken
+# as the snapshot term: 880 - 5 x 77 = 495 for the rest. The base is kept at 240 MiB
+# (the fits give 209-211 MiB). The build's contact search is not the peak (896 MiB at
+# 64^3). docs/performance.md ("Memory") has the tables.
 BASE_BYTES = 240 * 2**20
-BYTES_PER_STRAND = 764
-BYTES_PER_STRAND_SNAPSHOT = 108
+BYTES_PER_STRAND = 495
+BYTES_PER_STRAND_SNAPSHOT = 77
 # The run keeps every sample too (18 observables, ~2.8 kB each as Python objects; counted
 # with sys.getsizeof and nbytes, not measured as RSS): negligible at the defaults (~160
 # samples), gigabytes at compress.sample_dlnd = 1e-6.
