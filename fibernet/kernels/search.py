@@ -145,16 +145,18 @@ def _fold(i, n, L):
 
 
 @njit(cache=True, nogil=True)
-def _fiber_hits(g, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order, q_w, out_i, out_x):
+def _fiber_hits(
+    g, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order, q_w, skip, out_i, out_x
+):
     """Every (probe, strand of fiber g) pair closer than rc; returns how many.
 
     The strand's bounding box, grown by rc, is walked cell by cell of the probe grid
     (``ncell``, ``cell_start`` and the sorted probes ``q_w``/``q_order`` of
     :func:`bin_probes`) in the unfolded frame, so each probe is met in the image next
-    to the strand and no minimum image is needed. Hit h (stored while it fits the
-    rows of ``out_i``) is ``out_i[h] = (probe, strand j)``, ``out_x[h] = (tau,
-    distance, Q - P)`` with Q the closest point of the strand, tau its parameter
-    along it. The network arrays come one by one, not as a record: this runs once per
+    to the strand and no minimum image is needed. Hit h (stored from the ``skip``-th
+    on, while it fits the rows of ``out_i``) is ``out_i[h - skip] = (probe, strand
+    j)``, ``out_x[h - skip] = (tau, distance, Q - P)`` with Q the closest point of the
+    strand, tau its parameter along it. The network arrays come one by one, not as a record: this runs once per
     fiber inside parallel loops, where each field taken from a record would cost an
     atomic reference count (:mod:`~fibernet.kernels.state`).
     """
@@ -221,14 +223,15 @@ def _fiber_hits(g, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order,
                         v2 = r2_ + tau * d2
                         dist = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
                         if dist < rc:
-                            if h < cap:
-                                out_i[h, 0] = q_order[e]
-                                out_i[h, 1] = j
-                                out_x[h, 0] = tau
-                                out_x[h, 1] = dist
-                                out_x[h, 2] = v0
-                                out_x[h, 3] = v1
-                                out_x[h, 4] = v2
+                            r = h - skip
+                            if r >= 0 and r < cap:
+                                out_i[r, 0] = q_order[e]
+                                out_i[r, 1] = j
+                                out_x[r, 0] = tau
+                                out_x[r, 1] = dist
+                                out_x[r, 2] = v0
+                                out_x[r, 3] = v1
+                                out_x[r, 4] = v2
                             h += 1
                     iz += run + 1
     return h
@@ -258,6 +261,7 @@ def strand_hits(net, topo, rc, ncell, cell_start):
             cell_start,
             q_order,
             q_w,
+            np.int64(0),
             hit_i[g],
             hit_x[g],
         )
@@ -265,10 +269,12 @@ def strand_hits(net, topo, rc, ncell, cell_start):
 
 @njit(cache=True, parallel=True, nogil=True)
 def _overflow_hits(over, off, net, topo, rc, ncell, cell_start, ov_i, ov_x):
-    """Hits of the fibers ``over`` (those with more hits than their rows), fiber
-    ``over[m]`` into rows ``off[m]:off[m+1]`` of ``ov_i``/``ov_x``."""
+    """Hits of the fibers ``over`` (those with more hits than their rows) past the
+    ones their rows hold, fiber ``over[m]`` into rows ``off[m]:off[m+1]`` of
+    ``ov_i``/``ov_x``."""
     R, edges, fib_nodes, Z, fimg = net.R, net.edges, net.fib_nodes, net.Z, net.fimg
     q_order, q_w = topo.q_order, topo.q_w
+    cap = np.int64(topo.hit_i.shape[1])
     for m in prange(over.shape[0]):
         _fiber_hits(
             over[m],
@@ -282,6 +288,7 @@ def _overflow_hits(over, off, net, topo, rc, ncell, cell_start, ov_i, ov_x):
             cell_start,
             q_order,
             q_w,
+            cap,
             ov_i[off[m] : off[m + 1]],
             ov_x[off[m] : off[m + 1]],
         )
@@ -305,10 +312,11 @@ def group_candidates(nq, net, topo, rc, ncell, cell_start):
     ``start[q]:start[q+1]`` with fiber ``cg``, strand ``cj``, distance ``cd`` and,
     where its five numbers of :func:`_fiber_hits` are, ``cref``: ``topo.hit_x[cg,
     cref]`` for ``cref >= 0``, else ``ov_x[-1 - cref]`` (:func:`candidate_x`). Fibers
-    whose hits overflowed their rows are searched again (in parallel) into ``ov_x``,
-    sized to them. Only the distance, which the creation pass reads for every
-    candidate, is copied: early in a relaxation a pass has ~50 hits per probe, and a
-    copy of all five numbers was the largest array of the run at 64^3.
+    whose hits overflowed their rows are searched again (in parallel), their hits past
+    the rows' into ``ov_x``. Only the distance, which the creation pass reads for every
+    candidate, is copied: early in a relaxation a pass has ~50 hits per probe, most of
+    its fibers overflow, and a copy of all five numbers of every hit was the largest
+    array of the run at 64^3.
     """
     nf = net.Z.shape[0]
     hit_i, hit_x, hit_n = topo.hit_i, topo.hit_x, topo.hit_n
@@ -325,7 +333,7 @@ def group_candidates(nq, net, topo, rc, ncell, cell_start):
         if hit_n[g] > cap:
             over[m] = g
             where[g] = m
-            off[m + 1] = off[m] + hit_n[g]
+            off[m + 1] = off[m] + hit_n[g] - cap
             m += 1
     ov_i = np.empty((off[n_over], 2), np.int32)
     ov_x = np.empty((off[n_over], 5))
@@ -333,12 +341,11 @@ def group_candidates(nq, net, topo, rc, ncell, cell_start):
         _overflow_hits(over, off, net, topo, rc, ncell, cell_start, ov_i, ov_x)
     start = np.zeros(nq + 1, np.int64)
     for g in range(nf):
+        for k in range(min(hit_n[g], cap)):
+            start[hit_i[g, k, 0] + 1] += 1
         if where[g] >= 0:
             for k in range(off[where[g]], off[where[g] + 1]):
                 start[ov_i[k, 0] + 1] += 1
-        else:
-            for k in range(hit_n[g]):
-                start[hit_i[g, k, 0] + 1] += 1
     for q in range(nq):
         start[q + 1] += start[q]
     total = start[nq]
@@ -351,10 +358,10 @@ def group_candidates(nq, net, topo, rc, ncell, cell_start):
         w = where[g]
         n = hit_n[g]
         for k in range(n):
-            if w >= 0:
-                q = ov_i[off[w] + k, 0]
-                j = ov_i[off[w] + k, 1]
-                ref = -1 - (off[w] + k)
+            if k >= cap:
+                q = ov_i[off[w] + k - cap, 0]
+                j = ov_i[off[w] + k - cap, 1]
+                ref = -1 - (off[w] + k - cap)
             else:
                 q = hit_i[g, k, 0]
                 j = hit_i[g, k, 1]
