@@ -153,6 +153,7 @@ def energy(net, p):
 def topology_pass(net, p, changed=None, counters=None, hit_rows=4):
     """One topology pass on ``net`` with fresh contact-search scratch of ``hit_rows``
     hit rows per fiber; returns counters."""
+    from fibernet.kernels import search as S
     from fibernet.kernels import topology as T
 
     nf = net.n_fibers
@@ -161,7 +162,10 @@ def topology_pass(net, p, changed=None, counters=None, hit_rows=4):
     topo = (
         Workspace(net)
         .topo_scratch(counters)
-        ._replace(hit_i=np.zeros((nf, hit_rows, 2), np.int32), hit_x=np.zeros((nf, hit_rows, 5)))
+        ._replace(
+            hit_i=np.zeros((nf, hit_rows, S.HIT_INTS), np.int32),
+            hit_x=np.zeros((nf, hit_rows, S.HIT_FLOATS)),
+        )
     )
     if changed is not None:
         topo = topo._replace(changed=changed)

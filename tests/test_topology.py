@@ -232,8 +232,8 @@ def test_contact_search_finds_exactly_the_strands_within_the_cutoff(rows, press)
     arrays = net.arrays()
     topo = sim.ws.topo_scratch(np.zeros(T.N_COUNTERS, np.int64))._replace(
         changed=np.zeros(nf, np.bool_),
-        hit_i=np.zeros((nf, rows, 2), np.int32),
-        hit_x=np.zeros((nf, rows, 5)),
+        hit_i=np.zeros((nf, rows, S.HIT_INTS), np.int32),
+        hit_x=np.zeros((nf, rows, S.HIT_FLOATS)),
     )
     # ask every end with a direction for a probe, so the test sees many probes
     p_all = p.copy()
@@ -247,22 +247,27 @@ def test_contact_search_finds_exactly_the_strands_within_the_cutoff(rows, press)
     cell_start = np.empty(cells + 1, np.int64)
     S.bin_probes(topo, nq, net.edges, ncell, cell_start)
     S.strand_hits(arrays, topo, rc, ncell, cell_start)
-    start, cg, cj, cd, cref, ov_x = S.group_candidates(nq, arrays, topo, rc, ncell, cell_start)
-    # each candidate's numbers where group_candidates refers to them
-    cx = np.array(
-        [
-            [S.candidate_x.py_func(topo.hit_x, ov_x, g, r, a) for a in range(5)]
-            for g, r in zip(cg, cref)
-        ]
-    ).reshape(-1, 5)
+    start, cg, cj, cd, cref, ov_i, ov_x = S.group_candidates(
+        nq, arrays, topo, rc, ncell, cell_start
+    )
     found = {}
     for q in range(nq):
         for m in range(start[q], start[q + 1]):
-            key = (q, int(cg[m]), int(cj[m]))
-            found[key] = min(found.get(key, np.inf), cx[m, 1])
-            assert cd[m] == cx[m, 1]
-            # the stored closest point Q - P has the stored distance
-            assert np.linalg.norm(cx[m, 2:5]) == pytest.approx(cx[m, 1], abs=1e-12)
+            g, r = int(cg[m]), int(cref[m])
+            key = (q, g, int(cj[m]))
+            # each candidate's numbers where group_candidates refers to them
+            tau, dist = (S.candidate_x.py_func(topo.hit_x, ov_x, g, r, a) for a in (0, 1))
+            i = [S.candidate_i.py_func(topo.hit_i, ov_i, g, r, a) for a in range(5)]
+            assert i[0] == q and i[1] == cj[m] and cd[m] == dist
+            found[key] = min(found.get(key, np.inf), dist)
+            # Q - P made again from the stored image has the stored distance
+            v = [
+                S.closest_offset.py_func(
+                    net.R, net.edges, net.fib_nodes, net.fimg, g, i[1], q_P[q], i[2 + a], tau, a
+                )
+                for a in range(3)
+            ]
+            assert np.linalg.norm(v) == pytest.approx(dist, abs=1e-12)
     expect = brute_force_candidates(net, q_P[:nq], q_f[:nq], rc)
     assert len(expect) > 100
     # a probe sits exactly r0 = cutoff from its end link, so the strands at that link

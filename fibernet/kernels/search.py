@@ -33,6 +33,10 @@ from numba import njit, prange
 from . import params as P
 from .geometry import cell_component, strand_vector, wrap_component
 
+# a hit's numbers: (probe, strand, image k of the probe) and (tau, distance)
+HIT_INTS = 5
+HIT_FLOATS = 2
+
 # probe-grid cell width, in units of the cutoff: wide enough that a strand's grown
 # bounding box meets few cells, narrow enough that a cell holds few probes
 PROBE_CELL = 3.0
@@ -154,9 +158,10 @@ def _fiber_hits(
     (``ncell``, ``cell_start`` and the sorted probes ``q_w``/``q_order`` of
     :func:`bin_probes`) in the unfolded frame, so each probe is met in the image next
     to the strand and no minimum image is needed. Hit h (stored from the ``skip``-th
-    on, while it fits the rows of ``out_i``) is ``out_i[h - skip] = (probe, strand
-    j)``, ``out_x[h - skip] = (tau, distance, Q - P)`` with Q the closest point of the
-    strand, tau its parameter along it. The network arrays come one by one, not as a record: this runs once per
+    on, while it fits the rows of ``out_i``) is ``out_i[h - skip] = (probe, strand j,
+    k)`` with k (3 ints) the box image of the probe met, and ``out_x[h - skip] =
+    (tau, distance)`` with tau the parameter of the strand's closest point Q: Q - P
+    is :func:`closest_offset` of these, not stored (24 bytes of each row). The network arrays come one by one, not as a record: this runs once per
     fiber inside parallel loops, where each field taken from a record would cost an
     atomic reference count (:mod:`~fibernet.kernels.state`).
     """
@@ -191,14 +196,17 @@ def _fiber_hits(
         nz = ncell[2]
         for ix in range(x0, x1 + 1):
             cx, sx = _fold(ix, ncell[0], edges[0])
+            kx = (ix - cx) // ncell[0]
             for iy in range(y0, y1 + 1):
                 cy, sy = _fold(iy, ncell[1], edges[1])
+                ky = (iy - cy) // ncell[1]
                 col = (cx * ncell[1] + cy) * nz
                 # the z cells of one column are consecutive in cell order: walk the
                 # strand's z range as runs that do not cross the box, one probe range each
                 iz = z0
                 while iz <= z1:
                     cz, sz = _fold(iz, nz, edges[2])
+                    kz = (iz - cz) // nz
                     run = min(z1 - iz, nz - 1 - cz)
                     for e in range(cell_start[col + cz], cell_start[col + cz + run + 1]):
                         p0 = q_w[e, 0] + sx
@@ -227,11 +235,11 @@ def _fiber_hits(
                             if r >= 0 and r < cap:
                                 out_i[r, 0] = q_order[e]
                                 out_i[r, 1] = j
+                                out_i[r, 2] = kx
+                                out_i[r, 3] = ky
+                                out_i[r, 4] = kz
                                 out_x[r, 0] = tau
                                 out_x[r, 1] = dist
-                                out_x[r, 2] = v0
-                                out_x[r, 3] = v1
-                                out_x[r, 4] = v2
                             h += 1
                     iz += run + 1
     return h
@@ -296,11 +304,34 @@ def _overflow_hits(over, off, net, topo, rc, ncell, cell_start, ov_i, ov_x):
 
 @njit(cache=True, inline="always")
 def candidate_x(hit_x, ov_x, g, ref, a):
-    """Number ``a`` (0..4, as in :func:`_fiber_hits`) of a candidate of fiber ``g``
-    whose hit is at ``ref`` (:func:`group_candidates`)."""
+    """Number ``a`` (0: tau, 1: distance, as in :func:`_fiber_hits`) of a candidate of
+    fiber ``g`` whose hit is at ``ref`` (:func:`group_candidates`)."""
     if ref >= 0:
         return hit_x[g, ref, a]
     return ov_x[-1 - ref, a]
+
+
+@njit(cache=True, inline="always")
+def candidate_i(hit_i, ov_i, g, ref, a):
+    """Integer ``a`` (0: probe, 1: strand, 2-4: image, as in :func:`_fiber_hits`) of a
+    candidate of fiber ``g`` whose hit is at ``ref`` (:func:`group_candidates`)."""
+    if ref >= 0:
+        return hit_i[g, ref, a]
+    return ov_i[-1 - ref, a]
+
+
+@njit(cache=True, inline="always")
+def closest_offset(R, edges, fib_nodes, fimg, g, j, P, k, tau, a):
+    """Component ``a`` of Q - P for probe position ``P`` (3,) and strand j of fiber g,
+    Q its point at ``tau``, the probe met in box image ``k`` (3 ints) of its wrapped
+    position: the arithmetic of :func:`_fiber_hits`, operation for operation, so the
+    value is the one that found the hit, to the bit."""
+    ia = fib_nodes[g, j - 1]
+    ib = fib_nodes[g, j]
+    a_w = wrap_component(R[ia, a], edges[a])
+    d = strand_vector(R[ia, a], R[ib, a], fimg[g, j, a], edges[a])
+    p = wrap_component(P[a], edges[a]) + k * edges[a]
+    return (a_w - p) + tau * d
 
 
 @njit(cache=True, nogil=True)
@@ -308,15 +339,16 @@ def group_candidates(nq, net, topo, rc, ncell, cell_start):
     """Hits of :func:`strand_hits` (in ``topo``) grouped by probe, each group in
     (fiber, strand) order.
 
-    Returns ``(start, cg, cj, cd, cref, ov_x)``: probe q's candidates are rows
+    Returns ``(start, cg, cj, cd, cref, ov_i, ov_x)``: probe q's candidates are rows
     ``start[q]:start[q+1]`` with fiber ``cg``, strand ``cj``, distance ``cd`` and,
-    where its five numbers of :func:`_fiber_hits` are, ``cref``: ``topo.hit_x[cg,
-    cref]`` for ``cref >= 0``, else ``ov_x[-1 - cref]`` (:func:`candidate_x`). Fibers
+    where its numbers of :func:`_fiber_hits` are, ``cref``: row ``cref`` of fiber
+    ``cg``'s ``topo.hit_i``/``hit_x`` for ``cref >= 0``, else ``ov_i``/``ov_x[-1 -
+    cref]`` (:func:`candidate_i`, :func:`candidate_x`). Fibers
     whose hits overflowed their rows are searched again (in parallel), their hits past
     the rows' into ``ov_x``. Only the distance, which the creation pass reads for every
     candidate, is copied: early in a relaxation a pass has ~50 hits per probe, most of
-    its fibers overflow, and a copy of all five numbers of every hit was the largest
-    array of the run at 64^3.
+    its fibers overflow, and a copy of every hit's numbers was the largest array of
+    the run at 64^3.
     """
     nf = net.Z.shape[0]
     hit_i, hit_x, hit_n = topo.hit_i, topo.hit_x, topo.hit_n
@@ -335,8 +367,8 @@ def group_candidates(nq, net, topo, rc, ncell, cell_start):
             where[g] = m
             off[m + 1] = off[m] + hit_n[g] - cap
             m += 1
-    ov_i = np.empty((off[n_over], 2), np.int32)
-    ov_x = np.empty((off[n_over], 5))
+    ov_i = np.empty((off[n_over], HIT_INTS), np.int32)
+    ov_x = np.empty((off[n_over], HIT_FLOATS))
     if n_over > 0:
         _overflow_hits(over, off, net, topo, rc, ncell, cell_start, ov_i, ov_x)
     start = np.zeros(nq + 1, np.int64)
@@ -372,4 +404,4 @@ def group_candidates(nq, net, topo, rc, ncell, cell_start):
             cj[r] = j
             cd[r] = candidate_x(hit_x, ov_x, g, ref, 1)
             cref[r] = ref
-    return start, cg, cj, cd, cref, ov_x
+    return start, cg, cj, cd, cref, ov_i, ov_x

@@ -118,8 +118,8 @@ TopoScratch = namedtuple(
         "q_w",  # (2F, 4) float64, probes wrapped and sorted by cell: position, fiber
         "q_order",  # (2F,) int64, probe id of each sorted row
         "q_of",  # (F, 2) int64, probe of each fiber end (-1: none, -2: no direction)
-        "hit_i",  # (F, rows, 2) int32, hits per fiber: (probe, strand)
-        "hit_x",  # (F, rows, 5) float64, hits per fiber: (tau, distance, Q - P)
+        "hit_i",  # (F, rows, 5) int32, hits per fiber: (probe, strand, image k of the probe)
+        "hit_x",  # (F, rows, 2) float64, hits per fiber: (tau, distance)
         "hit_n",  # (F,) int64, hits per fiber (more than rows: counted, not stored)
     ],
 )

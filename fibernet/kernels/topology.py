@@ -33,8 +33,10 @@ from .geometry import image_of, strand_vector, wrap_component
 from .search import (
     PROBE_CELL,
     bin_probes,
+    candidate_i,
     candidate_x,
     cell_grid,
+    closest_offset,
     collect_probes,
     group_candidates,
     strand_hits,
@@ -182,21 +184,21 @@ def removal_pass(net, p, topo):
 
 
 @njit(cache=True, nogil=True)
-def creation_pass(net, p, topo, start, cg, cj, cd, cref, ov_x):
+def creation_pass(net, p, topo, start, cg, cj, cd, cref, ov_i, ov_x):
     """Create slip-links at dangling ends whose n exceeds the window (see module doc).
 
     Fibers are taken in order; each probe takes its nearest candidate strand that is
     still valid now: on a fiber not changed in this pass (so its strand index and
     geometry are those of the search) and not beside the end link. Ties go to the
     first candidate in (fiber, strand) order. Candidates ``(start, cg, cj, cd,
-    cref, ov_x)`` as :func:`group_candidates` returns them, their numbers in ``topo.hit_x``
+    cref, ov_i, ov_x)`` as :func:`group_candidates` returns them, their numbers in ``topo.hit_x``
     or ``ov_x``; ``net`` read and written; ``topo``: probes and hits read, ``changed``
     and ``counters`` read and written.
     """
     R, edges, fib_nodes, Z, fn, fimg = net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg
     node_slot, node_fib = net.node_slot, net.node_fib
     changed, counters, q_of, q_P = topo.changed, topo.counters, topo.q_of, topo.q_P
-    hit_x = topo.hit_x
+    hit_i, hit_x = topo.hit_i, topo.hit_x
     lo = p[P.END_LO]
     hi = p[P.END_HI]
     n_min = p[P.N_MIN]
@@ -238,10 +240,14 @@ def creation_pass(net, p, topo, start, cg, cj, cd, cref, ov_x):
                 continue
             g = cg[best]
             j = cj[best]
-            tau = candidate_x(hit_x, ov_x, g, cref[best], 0)
+            ref = cref[best]
+            tau = candidate_x(hit_x, ov_x, g, ref, 0)
             for a in range(3):
                 # Q in the frame of P = R_i + r0 t, so Q - R_i needs no image
-                Q[a] = q_P[q, a] + candidate_x(hit_x, ov_x, g, cref[best], 2 + a)
+                k = candidate_i(hit_i, ov_i, g, ref, 2 + a)
+                Q[a] = q_P[q, a] + closest_offset(
+                    R, edges, fib_nodes, fimg, g, j, q_P[q], k, tau, a
+                )
             ll = 0.0
             for a in range(3):
                 x = Q[a] - R[i, a]

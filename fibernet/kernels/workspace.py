@@ -13,14 +13,15 @@ from typing import TYPE_CHECKING
 import numba
 import numpy as np
 
+from .search import HIT_FLOATS, HIT_INTS
 from .state import StepScratch, TopoScratch
 
 if TYPE_CHECKING:
     from ..network import Network
 
 # contact-search hits stored per fiber; a fiber with more is searched again (in
-# parallel). 16 rows hold 99.6 % of the fibers on the paper system at
-# ~45 B per strand; rows grown to the largest count would cost ~300 B per strand.
+# parallel). 16 rows (36 B each) hold 99.6 % of the fibers on the paper system at
+# ~55 B per strand; rows grown to the largest count would cost ~220 B per strand.
 HIT_ROWS = 16
 
 
@@ -73,8 +74,8 @@ class Workspace:
         self.q_order = np.zeros(2 * nf, np.int64)
         self.q_of = np.zeros((nf, 2), np.int64)
         self.hit_n = np.zeros(nf, np.int64)
-        self.hit_i = np.zeros((nf, HIT_ROWS, 2), np.int32)
-        self.hit_x = np.zeros((nf, HIT_ROWS, 5))
+        self.hit_i = np.zeros((nf, HIT_ROWS, HIT_INTS), np.int32)
+        self.hit_x = np.zeros((nf, HIT_ROWS, HIT_FLOATS))
 
     def __getattr__(self, name):
         # arrays the step loop never holds (it keeps mu in per-thread rows and gathers
