@@ -342,10 +342,10 @@ def group_candidates(nq, net, topo, rc, ncell, cell_start):
     Returns ``(start, cg, cj, cd, cref, ov_i, ov_x)``: probe q's candidates are rows
     ``start[q]:start[q+1]`` with fiber ``cg``, strand ``cj``, distance ``cd`` and,
     where its numbers of :func:`_fiber_hits` are, ``cref``: row ``cref`` of fiber
-    ``cg``'s ``topo.hit_i``/``hit_x`` for ``cref >= 0``, else ``ov_i``/``ov_x[-1 -
-    cref]`` (:func:`candidate_i`, :func:`candidate_x`). Fibers
-    whose hits overflowed their rows are searched again (in parallel), their hits past
-    the rows' into ``ov_x``. Only the distance, which the creation pass reads for every
+    ``cg``'s ``topo.hit_i``/``hit_x`` for ``cref >= 0``, else row ``-1 - cref`` of
+    ``ov_i``/``ov_x`` (:func:`candidate_i`, :func:`candidate_x`). Fibers whose hits
+    overflowed their rows are searched again (in parallel) for the hits past them, into
+    ``ov_i``/``ov_x``. Only the distance, which the creation pass reads for every
     candidate, is copied: early in a relaxation a pass has ~50 hits per probe, most of
     its fibers overflow, and a copy of every hit's numbers was the largest array of
     the run at 64^3.
