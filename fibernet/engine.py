@@ -293,7 +293,10 @@ class Simulation:
     def evaluate(self):
         """Energies and virial at the current state: (e_stretch, e_bend, stress 3x3)."""
         net, ws = self.net, self.ws
-        self._ensure_capacity()
+        # no growth here: a refit zeroes the last step's slide counts and yield flags,
+        # which the sample reads (the step loop grows before its next chunk)
+        if ws.shape != (net.n_fibers, net.z_capacity, net.node_capacity):
+            ws.fit(net)
         fiber_columns(net.fib_nodes, net.Z, net.node_fib, ws.fib_col)
         compute_forces(net.arrays(), self.p, ws.step_scratch(by_thread=True), True, True)
         V = float(np.prod(net.edges))

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from fibernet.engine import NullSink, Simulation
+from fibernet.kernels.state import USED
 from helpers import small_config
 
 
@@ -202,3 +203,28 @@ def test_step_loop_equals_the_plain_kernels_to_the_bit():
     alive = np.nonzero(net.node_alive)[0]
     np.testing.assert_array_equal(net.R[alive], ref.R[alive])
     np.testing.assert_array_equal(net.edges, ref.edges)
+
+
+def test_growth_at_a_sample_does_not_change_it(base_run):
+    """The node ids a network has room for are not physics: a run whose network must
+    grow gives every sample to the bit of one that never needs to. (Growth refits the
+    workspace, which holds the last step's slide counts and yield flags that a sample
+    reads: a sample that grew the network read them as zeros.)"""
+    _, ref = base_run
+    sim = Simulation(small_config())
+    # as little room as the step loop accepts (Simulation._ensure_capacity): growth
+    # comes at once and often
+    net = sim.net
+    tight = net.copy()
+    n = int(net.meta[USED]) + 2 * net.n_fibers
+    for name in ("R", "node_alive", "node_fib", "node_slot", "node_tag", "free_nodes"):
+        setattr(tight, name, getattr(net, name)[:n].copy())
+    sim.net = tight
+    sim.ws.fit(tight)
+    rec = Recorder()
+    sim.run(rec)
+    assert sim.net.node_capacity > n  # it grew
+    assert len(rec.samples) == len(ref.samples)
+    for a, b in zip(ref.samples, rec.samples):
+        for k in a.keys() - {"wall_time"}:
+            assert np.array_equal(a[k], b[k]), k

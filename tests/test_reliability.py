@@ -523,7 +523,7 @@ def _memory(monkeypatch):
 
     def reserve(self, *a, **k):
         calls["n"] += 1
-        if calls["n"] == 15:
+        if calls["n"] == 8:  # mid-run: the run asks 14 times (before each chunk)
             raise MemoryError()
         return real(self, *a, **k)
 
