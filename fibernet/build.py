@@ -289,10 +289,10 @@ def assemble(centers, dirs, length, edges, pairs, arcs, n_t, c0) -> Network:
     del R_new, new_id, first, order
     Z = np.bincount(rod, minlength=n_rods).astype(np.int32)
     zcap = int(Z.max()) + 4
-    # twice the ids: growth refits the workspace, which zeroes the yield flags and slide
-    # counts that the next sample reads (docs/performance.md, "Memory at 64^3"), so the
-    # capacity is part of every output and stays as it was
-    net = Network.empty(n_rods, node_capacity=2 * nc + 64, z_capacity=zcap, edges=edges, n_t=n_t)
+    # room for one topology pass's creations (two ends per fiber, Simulation._ensure_capacity);
+    # more comes as it is needed, and when it comes changes no result (tests/test_engine.py)
+    cap = nc + 2 * n_rods + 64
+    net = Network.empty(n_rods, node_capacity=cap, z_capacity=zcap, edges=edges, n_t=n_t)
     first = np.concatenate([[0], np.cumsum(Z)])
     slot = np.arange(rod.size) - first[rod]
     net.Z[:] = Z

@@ -154,7 +154,8 @@ class Network:
         grown = False
         if self.spare_nodes < spare_nodes:
             need = self.node_capacity + spare_nodes - self.spare_nodes
-            new = max(need, 2 * self.node_capacity)
+            # grow by a quarter: per node id the run holds ~140 B (network and workspace)
+            new = max(need, int(1.25 * self.node_capacity) + 1)
             old = self.node_capacity
             self.R = _grow(self.R, new, 0.0)
             self.node_alive = _grow(self.node_alive, new, False)
