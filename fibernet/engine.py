@@ -202,11 +202,12 @@ class Simulation:
     # ---- the compiled loop -------------------------------------------------------
     def _ensure_capacity(self) -> None:
         net = self.net
-        if net.reserve(spare_nodes=2 * net.n_fibers, z_headroom=2) or self.ws.shape != (
-            net.n_fibers,
-            net.z_capacity,
-            net.node_capacity,
-        ):
+        self._fit_workspace(net.reserve(spare_nodes=2 * net.n_fibers, z_headroom=2))
+
+    def _fit_workspace(self, grown: bool = False) -> None:
+        """Refit the workspace where the network grew or it does not fit the network."""
+        net = self.net
+        if grown or self.ws.shape != (net.n_fibers, net.z_capacity, net.node_capacity):
             self.ws.fit(net)
 
     def advance(self, nsteps: int, dt: float, rate: float, speed: float = 0.0, drive=None) -> bool:
@@ -295,8 +296,7 @@ class Simulation:
         net, ws = self.net, self.ws
         # no growth here: a refit zeroes the last step's slide counts and yield flags,
         # which the sample reads (the step loop grows before its next chunk)
-        if ws.shape != (net.n_fibers, net.z_capacity, net.node_capacity):
-            ws.fit(net)
+        self._fit_workspace()
         fiber_columns(net.fib_nodes, net.Z, net.node_fib, ws.fib_col)
         compute_forces(net.arrays(), self.p, ws.step_scratch(by_thread=True), True, True)
         V = float(np.prod(net.edges))

@@ -477,6 +477,25 @@ def assert_same_samples(a, b):
                 assert np.array_equal(x[k], y[k]), k
 
 
+def through_checkpoint(cfg, meta, arrays, path):
+    """The Simulation of state ``(meta, arrays)`` (``Simulation.state()``) written to a
+    checkpoint file at ``path`` and read back."""
+    checkpoint.save(
+        path,
+        {
+            "config_toml": cfg.to_toml(),
+            "sim": meta,
+            "out": {},
+            "where": "",
+            "run_id": "x",
+            "data_file": "x.h5",
+        },
+        {f"sim/{k}": v for k, v in arrays.items()},
+    )
+    c = checkpoint.load(path)
+    return engine.Simulation.from_state(cfg, c.meta["sim"], c.sim_arrays())
+
+
 def resumed_from_each_safe_point(cfg, ref, final, path):
     """For each state ``ref`` (a :class:`Capture` of an uninterrupted run of ``cfg``
     that ended in sample ``final``) kept at a safe point: the state through a
@@ -485,20 +504,7 @@ def resumed_from_each_safe_point(cfg, ref, final, path):
     ``(meta, back)``, the state's metadata and the resumed Simulation, for the
     caller's own checks."""
     for (meta, arrays), n_samples, n_snaps in ref.states:
-        checkpoint.save(
-            path,
-            {
-                "config_toml": cfg.to_toml(),
-                "sim": meta,
-                "out": {},
-                "where": "",
-                "run_id": "x",
-                "data_file": "x.h5",
-            },
-            {f"sim/{k}": v for k, v in arrays.items()},
-        )
-        c = checkpoint.load(path)
-        back = engine.Simulation.from_state(cfg, c.meta["sim"], c.sim_arrays())
+        back = through_checkpoint(cfg, meta, arrays, path)
         rest = Capture()
         back.run(rest)
         assert_same_samples(ref.samples[n_samples:], rest.samples)

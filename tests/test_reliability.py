@@ -40,6 +40,7 @@ from helpers import (
     paused_process,
     resumed_from_each_safe_point,
     small_config,
+    through_checkpoint,
     tomllib,
 )
 
@@ -302,21 +303,7 @@ def test_checkpoint_round_trip_restores_every_array(quick_ref, tmp_path):
     sim.relax(engine.NullSink())
     sim.advance(7, cfg.numerics.dt, 0.0)
     meta, arrays = sim.state()
-    path = tmp_path / "s.ckpt"
-    checkpoint.save(
-        path,
-        {
-            "config_toml": cfg.to_toml(),
-            "sim": meta,
-            "out": {},
-            "where": "",
-            "run_id": "x",
-            "data_file": "x.h5",
-        },
-        {f"sim/{k}": v for k, v in arrays.items()},
-    )
-    c = checkpoint.load(path)
-    back = engine.Simulation.from_state(cfg, c.meta["sim"], c.sim_arrays())
+    back = through_checkpoint(cfg, meta, arrays, tmp_path / "s.ckpt")
     meta2, arrays2 = back.state()
     assert arrays.keys() == arrays2.keys()
     for k in arrays:

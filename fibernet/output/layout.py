@@ -156,6 +156,19 @@ class WriteError(OutputError):
     """
 
 
+def checked_array(ds: h5py.Dataset, path: str, what: str) -> np.ndarray:
+    """The data of a snapshot dataset, checked against the CRC it was written with
+    (its ``crc32`` attribute, where it has one); :class:`OutputError` naming ``what``
+    where they differ."""
+    a = ds[()]
+    crc = ds.attrs.get("crc32")
+    if crc is not None and int(crc) != zlib.crc32(np.ascontiguousarray(a).tobytes()):
+        raise OutputError(
+            f"{path}: damaged fibernet output file ({what} does not match its checksum)"
+        )
+    return a
+
+
 def sample_crc(step: int, time: float, values: dict) -> int:
     c = zlib.crc32(np.int64(step).tobytes())
     c = zlib.crc32(np.float64(time).tobytes(), c)

@@ -12,7 +12,6 @@ from __future__ import annotations
 import itertools
 import json
 import os
-import zlib
 
 import h5py
 import numpy as np
@@ -24,6 +23,7 @@ from .layout import (
     SAMPLE_CRC,
     SNAPSHOT_ARRAYS,
     OutputError,
+    checked_array,
     sample_crc,
     stored_unit,
     to_python,
@@ -201,14 +201,7 @@ def _read_file(f: h5py.File, path: str) -> dict:
         for key in SNAPSHOT_ARRAYS:
             ds = g[key]
             _check_chunks(ds, path)
-            snap[key] = ds[()]
-            if "crc32" in ds.attrs and int(ds.attrs["crc32"]) != zlib.crc32(
-                np.ascontiguousarray(snap[key]).tobytes()
-            ):
-                raise OutputError(
-                    f"{path}: damaged fibernet output file (snapshot {name} "
-                    f"{key} does not match its checksum)"
-                )
+            snap[key] = checked_array(ds, path, f"snapshot {name} {key}")
         snapshots.append(snap)
     _check_samples(fib, observables, path)
     _check_trajectory(nodes, trajectory, snapshots, path)

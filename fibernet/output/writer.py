@@ -30,6 +30,7 @@ from .layout import (
     SNAPSHOT_FRAME_CHUNK,
     OutputError,
     WriteError,
+    checked_array,
     creating_prefix,
     json_default,
     sample_crc,
@@ -52,13 +53,7 @@ class StoredArray:
         self.shape, self.dtype = ds.shape, ds.dtype
 
     def __array__(self, dtype=None, copy=None):
-        a = self.ds[()]
-        crc = self.ds.attrs.get("crc32")
-        if crc is not None and int(crc) != zlib.crc32(np.ascontiguousarray(a).tobytes()):
-            raise OutputError(
-                f"{self.path}: damaged fibernet output file ({self.ds.name} does not "
-                "match its checksum)"
-            )
+        a = checked_array(self.ds, self.path, self.ds.name)
         return a if dtype is None else a.astype(dtype)
 
 
