@@ -4,7 +4,7 @@ measured in the same run, and the step as a multiple of each floor.
     python benchmarks/limits.py [--threads 1,2] [--steps 300] [--repeats 5] [--json PATH]
 
 * **step**: the full model step on the paper system (``configs/paper.toml``, 16^3,
-  n_t = 10), compression at the config's rate, timed through the compiled step loop
+  n_t = 10), compression at the config's rate, timed through the step loop
   (``Simulation.advance``) as in ``benchmarks/step.py``, in ns per node-step; and
   ``passes``, the fiber and node passes alone (``fibers`` + ``nodes`` of
   ``benchmarks/step.py``'s ``phases``: no topology pass).
@@ -239,7 +239,7 @@ def force_floor(sim, strands, repeats, calls=20):
 def measure_step(cfg, steps, segments, phase_steps):
     """The step as benchmarks/step.py times it: build, warm up (two topology passes, no
     deformation, the phase kernels compiled), ``steps`` compression steps through the
-    compiled loop (in ``segments`` consecutive parts, timed apart), per node alive after
+    step loop (in ``segments`` consecutive parts, timed apart), per node alive after
     the warm-up; then the fiber and node passes alone over ``phase_steps`` steps.
     Returns a dict: nodes, strands and the :func:`step_bytes` rows at the start of the
     timed steps; ns/node-step of the step (``step``: over all the steps, as step.py;

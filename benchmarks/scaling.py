@@ -3,7 +3,7 @@
     python benchmarks/scaling.py [--sizes 16,24,32,48,64] [--steps 100] [--threads 1]
 
 Each size runs in its own process (so peak memory is its own): build, a short
-warm-up, then ``--steps`` compression steps timed through the compiled loop.
+warm-up, then ``--steps`` compression steps timed through the step loop.
 Columns: strands (with dangling ends), ms/step, ns per node-step and its ratio to
 the smallest size measured in this run, bytes per strand of the run's arrays
 (network + kernel workspace + contact cell list) and the process's peak RSS per

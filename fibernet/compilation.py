@@ -1,22 +1,24 @@
-"""Numba's compilation as a run meets it: whether this run compiles the step loop
-(numba's on-disk cache holds none for this code and this machine), about how long
-that takes, and how long it took.
+"""Numba's compilation as a run meets it: whether this run compiles the step's
+kernels (numba's on-disk cache holds them not for this code and this machine), about
+how long that takes, and how long it took.
 
 The first run after an install (or after the kernels' source changed) compiles the
-step loop, tens of seconds on a laptop core (docs/performance.md, "Performance II"); every
-later run loads it from the cache in well under a second. The estimate scales this
-machine's compilation of the network build's kernels, which a run compiles first, by
+step's kernels, ten seconds and more on a laptop core (docs/performance.md,
+"Performance II"); every later run loads them from the cache in well under a second.
+The step loop itself is Python (``kernels.step.run_steps``): nothing compiles it.
+The estimate scales this machine's compilation of the network build's kernels, which a
+run compiles first, by
 :data:`STEP_OVER_BUILD`, the ratio of the two measured on the development machine:
 compile speed differs between machines far more than that ratio does.
 
 A first run on more than one core compiles in two processes at once
 (:func:`start_helper`, :func:`before_first_steps`): numba compiles one function at a
-time under a global lock, and the topology pass is about half of the step loop's
+time under a global lock, and the topology pass is about half of the step's
 compilation. A helper process (``python -m fibernet.compilation topology``) compiles it
 into numba's on-disk cache while the run builds its network and compiles the fiber and
-node passes; the step loop then finds the topology pass in the cache and compiles only
-itself. The kernels are compiled for explicit signatures, the types of the records a
-run passes, taken from a network of two free fibers: nothing is executed. Whatever
+node passes; the step loop then finds the topology pass in the cache. The kernels are
+compiled for explicit signatures, the types of the records a run passes, taken from a
+network of two free fibers: nothing is executed. Whatever
 becomes of the helper (killed, failed, slow), the run compiles what is not in the cache
 itself: the helper can only save time.
 """
@@ -29,16 +31,17 @@ import os
 import subprocess
 import sys
 
-# seconds to compile the step loop and the sampling kernels over seconds to compile
-# the build's kernels (rods.close_pairs, greedy_contacts, segment_closest), both from an
-# empty cache, in one process: 22 s / 1.8 s on the development machine (numba 0.68,
-# Python 3.11)
-STEP_OVER_BUILD = 12.5
+# seconds a first run spends compiling and taking its first steps, without the helper,
+# over seconds to compile the build's kernels (rods.close_pairs, greedy_contacts,
+# segment_closest), both from an empty cache, in one process: 28.4 s / 2.8-3.3 s
+# (quickstart, numba 0.68, Python 3.11, 2026-12-17; 12.5 while the step loop was
+# compiled too)
+STEP_OVER_BUILD = 9.5
 # the estimate where the build's kernels came from the cache (nothing to scale)
 DEFAULT_SECONDS = 25.0
-# the compilation with the helper process over the compilation without it: 9.8-10.5 s
-# against 21.7-22.2 s (quickstart, 2 cores, docs/performance.md)
-WITH_HELPER = 0.46
+# the compilation with the helper process over the compilation without it: 14.5-19.9 s
+# against 28.4 s (quickstart, 2 cores, the same session; docs/performance.md)
+WITH_HELPER = 0.6
 
 
 def cached(dispatcher) -> bool | None:
@@ -54,10 +57,9 @@ def cached(dispatcher) -> bool | None:
 
 
 def step_loop_cold() -> bool:
-    """True when the next run compiles the step loop (``kernels.step.run_steps``)."""
-    from .kernels.step import run_steps
-
-    return cached(run_steps) is False
+    """True when the next run compiles one of the kernels the step loop calls (the
+    groups "topology" and "passes" of :func:`signatures`)."""
+    return any(cached(d) is False for g in GROUPS for d, _ in signatures(g))
 
 
 @contextlib.contextmanager
@@ -109,18 +111,23 @@ def _signature_types():
         "topo": typeof(ws.topo_scratch(np.zeros(ktopo.N_COUNTERS, np.int64))),
         "p": typeof(np.zeros(kparams.SIZE)),
         "vec": typeof(np.zeros(3)),
+        "w": typeof(ws.w_node),
         "f8": types.float64,
         "i8": types.int64,
         "b1": types.boolean,
     }
 
 
+GROUPS = ("topology", "passes")
+
+
 def signatures(group: str) -> list:
     """``[(dispatcher, signature), ...]`` of ``group``: "topology" (the helper's: the
-    topology pass, with the search and creation it calls), "passes" (the run's own
-    share: the fiber and node passes as the step loop calls them, the sampling force
-    pass as the engine calls it) or "loop" (the step loop as ``Simulation.advance``
-    calls it, compiled last: it finds the other two in the cache)."""
+    topology pass, with the search and creation it calls) or "passes" (the run's own
+    share: the fiber and node passes and the press's sum as the step loop calls them,
+    the sampling force pass as the engine calls it). Together they are every compiled
+    kernel a run calls from the step loop except ``topology.renumber``
+    (``numerics.renumber_every``, off by default), compiled where first used."""
     t = _signature_types()
     if group == "topology":
         from .kernels.topology import topology_pass
@@ -128,27 +135,17 @@ def signatures(group: str) -> list:
         return [(topology_pass, (t["net"], t["p"], t["topo"]))]
     if group == "passes":
         from .kernels.forces import compute_forces, fiber_columns, fiber_images
-        from .kernels.step import fiber_step, node_step
+        from .kernels.step import _total, fiber_step, node_step
 
         return [
             (fiber_step, (t["net"], t["p"], t["f8"], t["ws"])),
             (node_step, (t["net"], t["ws"], t["p"], t["f8"], t["vec"], t["b1"])),
+            (_total, (t["w"], t["i8"])),
             (compute_forces, (t["net"], t["p"], t["ws"], t["b1"], t["b1"])),
             (fiber_images, (*t["images"], t["b1"])),
             (fiber_columns, t["columns"]),
         ]
-    if group == "loop":
-        from .kernels.step import run_steps
-
-        i8 = t["i8"]
-        return [
-            (
-                run_steps,
-                (t["net"], t["ws"], t["topo"], t["p"], t["vec"], t["vec"], t["vec"])
-                + (t["f8"], t["f8"], i8, i8, i8),
-            )
-        ]
-    raise ValueError(f"unknown group {group!r}; expected topology, passes or loop")
+    raise ValueError(f"unknown group {group!r}; expected topology or passes")
 
 
 def compile_group(group: str) -> None:
@@ -158,8 +155,8 @@ def compile_group(group: str) -> None:
 
 
 def start_helper(cores: int | None = None) -> bool:
-    """Start the helper process that compiles the topology pass, where the step loop
-    is not in the cache and there is more than one core; True when started."""
+    """Start the helper process that compiles the topology pass, where the step's
+    kernels are not in the cache and there is more than one core; True when started."""
     global _HELPER
     if _HELPER is not None or os.environ.get("FIBERNET_COMPILE_HELPER") == "0":
         return False
@@ -216,7 +213,7 @@ def stop_helper(urgent: bool = False) -> None:
 
 
 def warm(cores: int, say=None, stop=None) -> bool:
-    """Compile the whole step loop into the cache here, if it is not there, with the
+    """Compile the step's kernels into the cache here, if they are not there, with the
     helper where ``cores`` > 1: what a sweep does once before its points start, so that
     its workers load the kernels instead of each compiling them. ``say`` gets the
     :func:`note` line; ``stop`` (a StopFlag) kills the helper with the sweep. True if
@@ -229,13 +226,14 @@ def warm(cores: int, say=None, stop=None) -> bool:
     if line and say is not None:
         say(line)
     before_first_steps()
-    compile_group("loop")
+    for group in GROUPS:  # what the helper and before_first_steps did not
+        compile_group(group)
     return True
 
 
 def note(build_compile_seconds: float) -> str | None:
-    """The line a run prints before its first steps when they compile the step loop
-    (None when they do not): ``compiling kernels, first run only, about N s``."""
+    """The line a run prints before its first steps when they compile the step's
+    kernels (None when they do not): ``compiling kernels, first run only, about N s``."""
     if not step_loop_cold():
         return None
     if build_compile_seconds > 0.2:

@@ -1,4 +1,4 @@
-"""Stages (relax, compress, hold) stepped by the compiled loop, with samples on triggers.
+"""Stages (relax, compress, hold) stepped by the step loop, with samples on triggers.
 
 The engine owns the network, its scratch arrays and the box clock; it calls
 ``kernels.step.run_steps`` for runs of steps between triggers (samples, snapshots,
@@ -199,7 +199,7 @@ class Simulation:
     def d_over_d0(self) -> float:
         return float(self.net.edges[2] / self.L0)
 
-    # ---- the compiled loop -------------------------------------------------------
+    # ---- the step loop -------------------------------------------------------
     def _ensure_capacity(self) -> None:
         net = self.net
         self._fit_workspace(net.reserve(spare_nodes=2 * net.n_fibers, z_headroom=2))

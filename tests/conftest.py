@@ -15,7 +15,7 @@ from helpers import KILL_TOML, small_config  # noqa: E402
 
 @pytest.fixture(scope="session", autouse=True)
 def _step_loop_compiled():
-    """The step loop compiled, or loaded from numba's cache, before the first test: no
+    """The step's kernels compiled, or loaded from numba's cache, before the first test: no
     run a test starts (here or in a subprocess) meets a cold cache, so none prints the
     first run's "compiling kernels" line (fibernet.compilation), in any test order."""
     from fibernet import compilation
@@ -29,10 +29,10 @@ def _step_loop_compiled():
 
 
 def _share_the_first_compilation(compilation, timeout=600.0):
-    """Under pytest-xdist with a cold cache (CI): the first two workers split the step
-    loop's kernels between them as a first run and its helper process do
+    """Under pytest-xdist with a cold cache (CI): the first two workers split the step's
+    kernels between them as a first run and its helper process do
     (fibernet.compilation), and every worker waits until both halves are in numba's
-    cache before compiling the step loop itself, instead of each compiling it all.
+    cache, instead of each compiling it all.
     Waiting only saves time: past ``timeout`` a worker compiles what is missing."""
     import time
 

@@ -63,9 +63,9 @@ def test_cached_tells_an_empty_cache_from_a_filled_one(tmp_path):
 def test_the_note_scales_the_builds_compilation(monkeypatch):
     monkeypatch.setattr(compilation, "step_loop_cold", lambda: True)
     monkeypatch.setattr(compilation, "_HELPER", None)
-    assert compilation.note(1.0) == "compiling kernels, first run only, about 12 s"  # 12.5
-    assert compilation.note(2.0) == "compiling kernels, first run only, about 25 s"
-    assert compilation.note(2.8) == "compiling kernels, first run only, about 35 s"  # 5 s steps
+    assert compilation.note(1.0) == "compiling kernels, first run only, about 10 s"  # 9.5
+    assert compilation.note(2.0) == "compiling kernels, first run only, about 19 s"
+    assert compilation.note(2.8) == "compiling kernels, first run only, about 25 s"  # 5 s steps
     # the build's kernels came from the cache: nothing to scale
     assert compilation.note(0.0).endswith(f"about {compilation.DEFAULT_SECONDS:.0f} s")
     monkeypatch.setattr(compilation, "step_loop_cold", lambda: False)
@@ -112,7 +112,7 @@ def test_the_helpers_signatures_are_the_ones_the_step_loop_compiles(tiny_sim):
 
     from numba.core.types import Literal
 
-    for group in ("topology", "passes", "loop"):
+    for group in compilation.GROUPS:
         for dispatcher, sig in compilation.signatures(group):
             name = dispatcher.py_func.__name__
             assert sig in known(dispatcher), (group, name)
@@ -120,6 +120,45 @@ def test_the_helpers_signatures_are_the_ones_the_step_loop_compiles(tiny_sim):
             # literal and compiled apart from the helper's (and once per value)
             for other in known(dispatcher):
                 assert not any(isinstance(t, Literal) for t in other), (name, other)
+
+
+RUN_IN_EVERY_MODE = """
+import numpy as np
+from fibernet import compilation
+from fibernet.engine import Simulation
+from fibernet.kernels import forces, step, topology
+from helpers import small_config
+
+cfg = small_config(compress={"mode": "force", "sigma": 0.5, "rate": 0.2, "d_final": 0.5})
+sim = Simulation(cfg)
+dt = cfg.numerics.dt
+sim.advance(12, dt, 0.0)
+sim.advance(12, dt, 0.1)
+sim.advance(12, dt, 0.0, speed=0.01)
+sim.advance(12, dt, 0.0, drive=sim.force_drive(0.0))
+sim.sample()
+listed = {d: s for g in compilation.GROUPS for d, s in compilation.signatures(g)}
+for d in (step.fiber_step, step.node_step, step._total, forces.fiber_images,
+          forces.fiber_columns, forces.compute_forces, topology.topology_pass):
+    print(d.py_func.__name__, d.signatures == [listed[d]])
+"""
+
+
+def test_a_run_compiles_only_the_signatures_listed():
+    """The kernels the step loop (Python) and a sample call, in a fresh process,
+    relaxing and pressing in every press mode: each is compiled or loaded for one
+    signature, the one compilation.signatures gives the helper and the run (a second
+    one would compile the kernel again on every first run)."""
+    folder = os.path.dirname(__file__)
+    out = subprocess.run(
+        [sys.executable, "-c", f"import sys; sys.path.insert(0, {folder!r})\n" + RUN_IN_EVERY_MODE],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr
+    rows = [line.split() for line in out.stdout.splitlines()]
+    assert len(rows) == 7 and all(ok == "True" for _, ok in rows), out.stdout
 
 
 def _helper(monkeypatch, code):

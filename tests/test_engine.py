@@ -184,7 +184,7 @@ def test_step_loop_equals_the_plain_kernels_to_the_bit():
         gather_nodes(ref.node_alive, ws.fnode, ws.Fn, ws.Kn)
         slide(ref.Z, ref.fn, ws.mu, ws.dmu, p, dt, ws.delta, ws.slide_count)
         move_nodes(ref.R, ref.node_alive, ws.Fn, ws.Kn, p, dt, aff, ws.moved)
-        # math.exp, as the compiled loop (libm); numpy's vector exp may differ by an ulp
+        # math.exp, as the step loop (libm); numpy's vector exp may differ by an ulp
         tau = tau0 + (s + 1) * dt
         ref.edges[:] = [
             edges0[0] * math.exp(rate * tau),

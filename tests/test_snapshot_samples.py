@@ -127,7 +127,7 @@ def test_added_samples_leave_the_other_samples_bit_for_bit(runs):
 def test_the_sample_grid_is_that_of_a_run_without_snapshots(runs):
     # the rows of a run with no snapshots are on the same steps; their values are not
     # compared bit for bit: stopping the loop at a snapshot's step (as before the added
-    # samples) splits the compiled loop's calls there, which moves the last bits
+    # samples) splits the step loop's calls there, which moves the last bits
     name, rec, _, plain = runs
     snap_steps = {snap["step"] for snap in rec.snaps}
     steps = {step for step, _, _ in rec.samples}

@@ -5,8 +5,9 @@ gather-style, so its result does not depend on the number of threads. The scratc
 arrays they take are allocated by :class:`~fibernet.kernels.workspace.Workspace`.
 
 Numba's on-disk cache (``cache=True``) keys a function on its own source file
-only: a kernel that calls into another file (``step.run_steps`` calls every other
-kernel) would keep running a stale copy of its callees after they change. So the
+only: a kernel that calls into another file (``topology.topology_pass`` calls the
+search's and the creation's) would keep running a stale copy of its callees after they
+change. So the
 kernels are compiled into a cache directory named after a hash of all kernel
 sources, below
 ``$NUMBA_CACHE_DIR`` if set, else ``~/.cache/fibernet/numba``.

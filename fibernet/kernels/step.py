@@ -1,11 +1,22 @@
-"""The time-step loop, entirely in compiled code.
+"""The time-step loop: Python, calling the compiled passes.
 
 One step (docs/model.md): [topology pass when due] -> forces and chemical potentials ->
 yield-gated sliding -> yield-gated node motion plus the affine box deformation.
-The loop runs ``nsteps`` steps and returns to Python only for sampling, output
-and capacity growth (and, in force mode, where the gap reaches a snapshot or the end).
-The box's motion in every press mode, the press's work and the force mode's controller
-(:func:`press_rate`) are here.
+:func:`run_steps` runs ``nsteps`` steps and returns to the engine only for sampling,
+output and capacity growth (and, in force mode, where the gap reaches a snapshot or the
+end). The box's motion in every press mode, the press's work and the force mode's
+controller (:func:`press_rate`) are here.
+
+The loop itself is Python, not compiled: each step costs three calls into compiled
+code (fiber pass, node pass, the press's sum), about 20 us in all (5 us a call, most of
+it numba unboxing the records), against 0.35 ms a step on the quickstart and 2 ms on
+the paper system. Compiled, the loop made numba link and optimise every kernel it calls
+into one module a second time: 4.3 s of a first run's compilation, after everything
+else (docs/performance.md). Its arithmetic (the box, the press's work, the controller)
+is the same to the bit as the compiled loop's was: ``math.exp``/``log``/``sqrt`` are
+the C library's, which is what numba's ``np.exp`` on a float calls, and Python's float
+operations are the same IEEE operations in the same order (whole outputs of runs in
+every press mode compared with the compiled loop's, docs/performance.md).
 
 Two fused passes do the work of four kernels: :func:`fiber_step` (forces, then that
 fiber's sliding) and :func:`node_step` (force gather, then motion, and while the
@@ -16,6 +27,8 @@ tests/test_dynamics.py): ``forces.compute_forces`` then ``sliding.slide``, and
 ``compute_forces`` (for samples, with the virial); ``slide``, ``gather_nodes`` and
 ``move_nodes`` are kept as the reference implementations.
 """
+
+import math
 
 import numpy as np
 from numba import get_thread_id, njit, prange
@@ -168,15 +181,13 @@ def _total(w, n):
     return (s0 + s1) + (s2 + s3)
 
 
-@njit(cache=True, inline="always")
 def _box_at_gap(edges, edges0, z):
     """The box at gap L_z = z, the volume of ``edges0`` kept: L_x = L_x0 sqrt(L_z0/z)."""
     edges[2] = z
-    edges[0] = edges0[0] * np.sqrt(edges0[2] / edges[2])
-    edges[1] = edges0[1] * np.sqrt(edges0[2] / edges[2])
+    edges[0] = edges0[0] * math.sqrt(edges0[2] / edges[2])
+    edges[1] = edges0[1] * math.sqrt(edges0[2] / edges[2])
 
 
-@njit(cache=True, nogil=True)
 def press_target(t, drive):
     """The force mode's target compressive stress at stage time t: sigma t / ramp
     during the ramp, sigma after it (``drive``: :mod:`~fibernet.kernels.state`'s slots)."""
@@ -187,7 +198,6 @@ def press_target(t, drive):
     return sigma
 
 
-@njit(cache=True, nogil=True)
 def press_rate(sigma_c, t, drive):
     """The force mode's controller: the box's Hencky biaxial rate for the next interval,
 
@@ -205,7 +215,6 @@ def press_rate(sigma_c, t, drive):
     return r
 
 
-@njit(cache=True, nogil=True)
 def run_steps(net, ws, topo, p, press, drive, edges0, dt, tau0, step0, nsteps, topology_every):
     """Advance up to ``nsteps`` steps of size dt; returns ``(steps_done, status)``.
 
@@ -251,64 +260,53 @@ def run_steps(net, ws, topo, p, press, drive, edges0, dt, tau0, step0, nsteps, t
     rate = drive[D_RATE] if mode != BY_SPEED and mode != BY_FORCE else 0.0
     speed = drive[D_SPEED] if mode == BY_SPEED else 0.0
     aff = np.empty(3)
-    aff[0] = np.exp(rate * dt)
+    aff[0] = math.exp(rate * dt)
     aff[1] = aff[0]
-    aff[2] = np.exp(-2.0 * rate * dt)
+    aff[2] = math.exp(-2.0 * rate * dt)
     eps = rate * dt  # Hencky biaxial strain of one step
     # the state may come from Python (build, restore, growth): columns (and, while
     # pressing, the nodes' images along their fibers) afresh
     fiber_columns(net.fib_nodes, Z, net.node_fib, ws.fib_col)
     pressing = mode != FIXED
-    # flags passed as values, not constants: numba compiles a callee once for each
-    # literal True or False it is called with (fibernet.compilation's signatures)
-    every_fiber = np.bool_(True)
-    changed_only = np.bool_(False)
     renumber_every = int(p[P_RENUMBER_EVERY])
     if pressing:
-        fiber_images(net.fib_nodes, Z, net.fimg, ws.fib_col, ws.nimg, topo.changed, every_fiber)
+        fiber_images(net.fib_nodes, Z, net.fimg, ws.fib_col, ws.nimg, topo.changed, True)
     for s in range(nsteps):
         last = False
         if mode == BY_SPEED:
             za = edges0[2] - speed * (tau0 + s * dt)
             zb = edges0[2] - speed * (tau0 + (s + 1) * dt)
             aff[2] = zb / za
-            aff[0] = np.sqrt(za / zb)
+            aff[0] = math.sqrt(za / zb)
             aff[1] = aff[0]
-            eps = 0.5 * np.log(za / zb)
+            eps = 0.5 * math.log(za / zb)
         elif mode == BY_FORCE:
             strain = press[STRAIN]
             eps = press[RATE] * dt
             if strain + eps < 0.0:
                 eps = -strain  # the press does not open past where the stage began
-            if edges0[2] * np.exp(-2.0 * (strain + eps)) <= drive[D_Z_FINAL]:
+            if edges0[2] * math.exp(-2.0 * (strain + eps)) <= drive[D_Z_FINAL]:
                 last = True
                 eps = drive[D_EPS_FINAL] - strain
-            aff[0] = np.exp(eps)
+            aff[0] = math.exp(eps)
             aff[1] = aff[0]
-            aff[2] = np.exp(-2.0 * eps)
+            aff[2] = math.exp(-2.0 * eps)
         if (step0 + s) % topology_every == 0:
-            zmax = 0
-            for f in range(nf):
-                if Z[f] > zmax:
-                    zmax = Z[f]
+            zmax = int(Z.max()) if nf else 0
             # each fiber changes at most once per pass: one more slot, at most nf new ids
             if zmax + 1 > zcap or meta[FREE] + cap - meta[USED] < nf:
                 return s, NEED_CAPACITY
             topology_pass(net, p, topo)
             fiber_columns(net.fib_nodes, Z, net.node_fib, ws.fib_col)
             if pressing:  # the fibers the pass changed (topo.changed)
-                fiber_images(
-                    net.fib_nodes, Z, net.fimg, ws.fib_col, ws.nimg, topo.changed, changed_only
-                )
+                fiber_images(net.fib_nodes, Z, net.fimg, ws.fib_col, ws.nimg, topo.changed, False)
         if renumber_every > 0 and (step0 + s) % renumber_every == 0:
             # ids back in fiber order (numerics.renumber_every), at fixed global steps:
             # where chunks end, checkpoints and thread counts change nothing
             renumber(net)
             fiber_columns(net.fib_nodes, Z, net.node_fib, ws.fib_col)
             if pressing:
-                fiber_images(
-                    net.fib_nodes, Z, net.fimg, ws.fib_col, ws.nimg, topo.changed, every_fiber
-                )
+                fiber_images(net.fib_nodes, Z, net.fimg, ws.fib_col, ws.nimg, topo.changed, True)
         fiber_step(net, p, dt, ws)
         sig = 0.0
         if pressing:
@@ -330,9 +328,9 @@ def run_steps(net, ws, topo, p, press, drive, edges0, dt, tau0, step0, nsteps, t
                 _box_at_gap(edges, edges0, drive[D_Z_FINAL])
             else:
                 press[STRAIN] += eps
-                edges[0] = edges0[0] * np.exp(press[STRAIN])
-                edges[1] = edges0[1] * np.exp(press[STRAIN])
-                edges[2] = edges0[2] * np.exp(-2.0 * press[STRAIN])
+                edges[0] = edges0[0] * math.exp(press[STRAIN])
+                edges[1] = edges0[1] * math.exp(press[STRAIN])
+                edges[2] = edges0[2] * math.exp(-2.0 * press[STRAIN])
             press[CTL_SUM] += sig
             press[CTL_N] += 1.0
             if press[CTL_N] >= drive[D_EVERY]:
@@ -344,7 +342,7 @@ def run_steps(net, ws, topo, p, press, drive, edges0, dt, tau0, step0, nsteps, t
             if edges[2] <= drive[D_Z_STOP]:
                 return s + 1, STOPPED
         else:
-            edges[0] = edges0[0] * np.exp(rate * tau)
-            edges[1] = edges0[1] * np.exp(rate * tau)
-            edges[2] = edges0[2] * np.exp(-2.0 * rate * tau)
+            edges[0] = edges0[0] * math.exp(rate * tau)
+            edges[1] = edges0[1] * math.exp(rate * tau)
+            edges[2] = edges0[2] * math.exp(-2.0 * rate * tau)
     return nsteps, OK
