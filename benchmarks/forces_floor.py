@@ -18,7 +18,7 @@ import numpy as np
 from fibernet.config import load_config
 from fibernet.engine import Simulation
 from fibernet.kernels import params as P
-from fibernet.kernels.forces import compute_forces, fiber_columns
+from fibernet.kernels.forces import compute_forces, fiber_columns  # serial: 1 thread here
 
 
 def main():

@@ -14,7 +14,7 @@ measured in the same run, and the step as a multiple of each floor.
   write-allocate) on this machine, twice: over arrays four times the last-level cache
   (``DRAM``), and over arrays as large as the passes' footprint, each array counted
   once (``at footprint``: the cache level the step's data really lives in).
-* **force floor**: the force pass alone (``forces.compute_forces``, no virial, the
+* **force floor**: the force pass alone (``step.parallel_forces``, no virial, the
   step loop's per-thread rows) on an L = 8 box whose arrays stay in L2, best of
   ``--repeats`` x 20 calls, per strand, times the paper system's strands per node.
 
@@ -35,11 +35,11 @@ import time
 import numba
 import numpy as np
 from numba import njit, prange
-from step import phases  # benchmarks/step.py, next to this file
+from step import parallel_forces, phases  # benchmarks/step.py, next to this file
 
 from fibernet.config import load_config
 from fibernet.engine import Simulation
-from fibernet.kernels.forces import compute_forces, fiber_columns
+from fibernet.kernels.forces import fiber_columns
 from fibernet.kernels.state import USED
 
 CONFIG = "configs/paper.toml"
@@ -223,12 +223,12 @@ def force_setup(overrides=()):
 def force_floor(sim, strands, repeats, calls=20):
     """Seconds of one force pass (best of ``repeats`` x ``calls``), per node and per
     strand, at the current thread count."""
-    args = (sim.net.arrays(), sim.p, sim.ws.step_scratch(), False, True)
-    compute_forces(*args)
+    args = (sim.net.arrays(), sim.p, sim.ws.step_scratch(), True)
+    parallel_forces(*args)
     best = np.inf
     for _ in range(repeats * calls):
         t0 = time.perf_counter()
-        compute_forces(*args)
+        parallel_forces(*args)
         best = min(best, time.perf_counter() - t0)
     return best / sim.net.n_nodes, best / strands
 

@@ -205,7 +205,7 @@ def fiber_forces(
         vir_fib[f, 2, 2] = v22
 
 
-@njit(cache=True, parallel=True, nogil=True)
+@njit(cache=True, nogil=True)
 def compute_forces(net, p, ws, virial=True, by_thread=False):
     """Per-fiber pass: forces and stiffness of each node from each of its fibers, mu per entry.
 
@@ -220,13 +220,16 @@ def compute_forces(net, p, ws, virial=True, by_thread=False):
       ``e_fib[f, 0:2]``: stretch and bend energy of fiber f;
       ``vir_fib[f, 3, 3]``: sum of (dU/dd) outer d over fiber f's interactions
       (only when ``virial``; the step loop skips it, samples ask for it).
-    Each fiber is handled by one thread, so results are independent of thread count.
+    Serial, on the calling thread (``by_thread``: its row, 0): the step loop's fiber pass
+    is ``step.fiber_step``, and what calls this (a sample, the reference the fused pass
+    is tested against) runs a few times per run, where a parallel kernel costs a first
+    run 2-3 s more of compilation (docs/performance.md). Each fiber's numbers are those
+    of the fused pass to the bit.
     """
-    # every array the loop uses taken out of the records before it (kernels/state.py)
     R, edges, fib_nodes, Z, fn, fimg = net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg
     fib_col, fnode, mu, dmu = ws.fib_col, ws.fnode, ws.mu, ws.dmu
     e_fib, vir_fib = ws.e_fib, ws.vir_fib
-    for f in prange(Z.shape[0]):
+    for f in range(Z.shape[0]):
         # (int64 both ways: numba would unify the unsigned thread id and f to float)
         row = np.int64(get_thread_id()) if by_thread else np.int64(f)
         fiber_forces(

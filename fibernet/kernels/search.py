@@ -246,19 +246,19 @@ def _fiber_hits(
 
 
 @njit(cache=True, parallel=True, nogil=True)
-def strand_hits(net, topo, rc, ncell, cell_start):
-    """Probe hits of every fiber, one fiber per thread into its own rows of
-    ``topo.hit_i[g]``/``hit_x[g]`` (``hit_n[g]`` counts them; more than the row holds
-    are counted, not stored). Independent of the thread count."""
+def fiber_hits(fibers, skip, off, out_i, out_x, counts, net, topo, rc, ncell, cell_start):
+    """Hits of the fibers ``fibers``, one fiber per thread: fiber ``fibers[m]``'s from
+    its ``skip``-th on into rows ``off[m]:off[m+1]`` of ``out_i``/``out_x`` (more than
+    those rows hold are counted, not stored), and ``counts[m]`` = all its hits.
+    Independent of the thread count. One parallel kernel for the first search and the
+    overflow's (:func:`strand_hits`, :func:`group_candidates`): each parallel kernel
+    costs a first run 1.5-2 s of compilation (docs/performance.md)."""
     # every array the loop uses taken out of the records before it (kernels/state.py)
     R, edges, fib_nodes, Z, fimg = net.R, net.edges, net.fib_nodes, net.Z, net.fimg
     q_order, q_w = topo.q_order, topo.q_w
-    hit_i, hit_x, hit_n = topo.hit_i, topo.hit_x, topo.hit_n
-    for g in prange(Z.shape[0]):
-        # (int64 g: numba types the loop index both signed and unsigned, and would
-        # compile the callee for each)
-        hit_n[g] = _fiber_hits(
-            np.int64(g),
+    for m in prange(fibers.shape[0]):
+        counts[m] = _fiber_hits(
+            fibers[m],
             R,
             edges,
             fib_nodes,
@@ -269,37 +269,31 @@ def strand_hits(net, topo, rc, ncell, cell_start):
             cell_start,
             q_order,
             q_w,
-            np.int64(0),
-            hit_i[g],
-            hit_x[g],
+            skip,
+            out_i[off[m] : off[m + 1]],
+            out_x[off[m] : off[m + 1]],
         )
 
 
-@njit(cache=True, parallel=True, nogil=True)
-def _overflow_hits(over, off, net, topo, rc, ncell, cell_start, ov_i, ov_x):
-    """Hits of the fibers ``over`` (those with more hits than their rows) past the
-    ones their rows hold, fiber ``over[m]`` into rows ``off[m]:off[m+1]`` of
-    ``ov_i``/``ov_x``."""
-    R, edges, fib_nodes, Z, fimg = net.R, net.edges, net.fib_nodes, net.Z, net.fimg
-    q_order, q_w = topo.q_order, topo.q_w
-    cap = np.int64(topo.hit_i.shape[1])
-    for m in prange(over.shape[0]):
-        _fiber_hits(
-            over[m],
-            R,
-            edges,
-            fib_nodes,
-            Z,
-            fimg,
-            rc,
-            ncell,
-            cell_start,
-            q_order,
-            q_w,
-            cap,
-            ov_i[off[m] : off[m + 1]],
-            ov_x[off[m] : off[m + 1]],
-        )
+@njit(cache=True, nogil=True)
+def strand_hits(net, topo, rc, ncell, cell_start):
+    """Probe hits of every fiber g into its own rows ``topo.hit_i[g]``/``hit_x[g]``
+    (``hit_n[g]`` counts them; more than the rows hold are counted, not stored)."""
+    nf = net.Z.shape[0]
+    rows = topo.hit_i.shape[1]
+    fiber_hits(
+        np.arange(nf),
+        np.int64(0),
+        np.arange(nf + 1) * rows,
+        topo.hit_i.reshape((nf * rows, HIT_INTS)),
+        topo.hit_x.reshape((nf * rows, HIT_FLOATS)),
+        topo.hit_n,
+        net,
+        topo,
+        rc,
+        ncell,
+        cell_start,
+    )
 
 
 @njit(cache=True, inline="always")
@@ -370,7 +364,8 @@ def group_candidates(nq, net, topo, rc, ncell, cell_start):
     ov_i = np.empty((off[n_over], HIT_INTS), np.int32)
     ov_x = np.empty((off[n_over], HIT_FLOATS))
     if n_over > 0:
-        _overflow_hits(over, off, net, topo, rc, ncell, cell_start, ov_i, ov_x)
+        counts = np.empty(n_over, np.int64)  # hit_n's again
+        fiber_hits(over, np.int64(cap), off, ov_i, ov_x, counts, net, topo, rc, ncell, cell_start)
     start = np.zeros(nq + 1, np.int64)
     for g in range(nf):
         for k in range(min(hit_n[g], cap)):
