@@ -223,7 +223,7 @@ def force_setup(overrides=()):
 def force_floor(sim, strands, repeats, calls=20):
     """Seconds of one force pass (best of ``repeats`` x ``calls``), per node and per
     strand, at the current thread count."""
-    args = (sim.net.arrays(), sim.p, sim.ws.step_scratch(), True)
+    args = (sim.net.arrays(), sim.p, sim.ws.step_scratch(), False, True)
     parallel_forces(*args)
     best = np.inf
     for _ in range(repeats * calls):

@@ -20,49 +20,23 @@ import time
 
 import numba
 import numpy as np
-from numba import get_thread_id, njit, prange
+from numba import njit
 
 from fibernet.config import load_config
 from fibernet.engine import Simulation
 from fibernet.kernels import params as P
 from fibernet.kernels import search as S
 from fibernet.kernels import topology as T
-from fibernet.kernels.forces import fiber_columns, fiber_forces
+from fibernet.kernels.forces import compute_forces, fiber_columns
 from fibernet.kernels.sliding import slide
 from fibernet.kernels.state import USED
 from fibernet.kernels.step import _total, fiber_step, node_step
 from fibernet.kernels.workspace import Workspace
 
-
-@njit(parallel=True, nogil=True)
-def parallel_forces(net, p, ws, by_thread):
-    """``forces.compute_forces`` without the virial, over the threads as the step's fiber
-    pass runs (``fiber_forces`` inlined into a ``prange``): the force pass alone, timed
-    on every thread count. The package's ``compute_forces`` is serial (samples only)."""
-    R, edges, fib_nodes, Z, fn, fimg = net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg
-    fib_col, fnode, mu, dmu = ws.fib_col, ws.fnode, ws.mu, ws.dmu
-    e_fib, vir_fib = ws.e_fib, ws.vir_fib
-    for f in prange(Z.shape[0]):
-        row = np.int64(get_thread_id()) if by_thread else np.int64(f)
-        fiber_forces(
-            f,
-            row,
-            R,
-            edges,
-            fib_nodes,
-            Z,
-            fn,
-            fimg,
-            p,
-            fib_col,
-            fnode,
-            mu,
-            dmu,
-            e_fib,
-            vir_fib,
-            False,
-        )
-
+# forces.compute_forces (serial in the package: samples only) compiled over the threads
+# from its own source, as the step's fiber pass runs: the force pass alone, timed on
+# every thread count
+parallel_forces = njit(parallel=True, nogil=True)(compute_forces.py_func)
 
 PHASES = ["forces", "sliding", "fibers", "nodes", "pressing", "removal", "search", "creation"]
 
@@ -93,7 +67,7 @@ def phases(sim, steps):
             fn = w.fn.copy()
         wa = w.arrays()
         t0 = time.perf_counter()
-        parallel_forces(wa, p, per_fiber, False)
+        parallel_forces(wa, p, per_fiber, False, False)
         t1 = time.perf_counter()
         fn[:] = w.fn
         t2 = time.perf_counter()

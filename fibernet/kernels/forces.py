@@ -229,7 +229,9 @@ def compute_forces(net, p, ws, virial=True, by_thread=False):
     R, edges, fib_nodes, Z, fn, fimg = net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg
     fib_col, fnode, mu, dmu = ws.fib_col, ws.fnode, ws.mu, ws.dmu
     e_fib, vir_fib = ws.e_fib, ws.vir_fib
-    for f in range(Z.shape[0]):
+    # prange, run as range here: benchmarks/step.py compiles this source parallel
+    # (``parallel_forces``) to time the force pass alone on every thread count
+    for f in prange(Z.shape[0]):
         # (int64 both ways: numba would unify the unsigned thread id and f to float)
         row = np.int64(get_thread_id()) if by_thread else np.int64(f)
         fiber_forces(
