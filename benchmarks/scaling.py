@@ -25,7 +25,9 @@ def one(L, steps, threads):
 
     from fibernet.config import load_config
     from fibernet.engine import Simulation
+    from fibernet.limits import return_freed_memory
 
+    return_freed_memory()  # the allocator policy of fibernet's own processes (fibernet run)
     numba.set_num_threads(threads)
     cfg = load_config("configs/paper.toml", [f"box.L={L}"])
     t0 = time.perf_counter()

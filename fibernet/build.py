@@ -30,6 +30,9 @@ from .kernels.geometry import images_of
 from .kernels.state import NEXT_TAG, USED
 from .network import Network
 
+# strands per block of the images' computation in ``assemble`` (~1.5 MB of temporaries)
+IMAGE_BLOCK = 1 << 16
+
 
 class BuildError(ValueError):
     """The requested network cannot be built (one-line message naming the key)."""
@@ -315,12 +318,16 @@ def assemble(centers, dirs, length, edges, pairs, arcs, n_t, c0) -> Network:
     net.fn[right, Z[has]] = (half[right] - arc[last[has]]) / c0
     inner = slot > 0
     net.fn[rod[inner], slot[inner]] = (arc[inner] - arc[np.nonzero(inner)[0] - 1]) / c0
-    # image vectors of the strands from the true (rod-frame) vectors
-    prev = np.nonzero(inner)[0] - 1
+    # image vectors of the strands from the true (rod-frame) vectors, in blocks of rows:
+    # at once, the vectors and their temporaries (~8 arrays of 24 B per strand) were the
+    # build's peak memory (docs/performance.md, "Memory at 64^3")
     cur = np.nonzero(inner)[0]
-    d_true = frame[cur] - frame[prev]
-    img = images_of(d_true, R[node[prev]], R[node[cur]], edges)
-    net.fimg[rod[cur], slot[cur]] = img.astype(np.int32)
+    img = np.empty((cur.size, 3), np.int32)
+    for a in range(0, cur.size, IMAGE_BLOCK):
+        c = cur[a : a + IMAGE_BLOCK]
+        d_true = frame[c] - frame[c - 1]
+        img[a : a + IMAGE_BLOCK] = images_of(d_true, R[node[c - 1]], R[node[c]], edges)
+    net.fimg[rod[cur], slot[cur]] = img
     # n of each strand is its arc gap; fix the round-off so that sum(n) = n_t per fiber
     s = net.fiber_n_sum()
     net.fn[np.arange(n_rods), net.Z] += n_t - s

@@ -14,6 +14,9 @@ owns those judgements:
   that must not run and returns one-line warnings for one that runs with a known cost
   in accuracy. The command line calls it before it creates any file (``fibernet run``,
   ``resume``, ``validate`` and every point of a sweep, up front).
+* :func:`return_freed_memory`: the allocator policy of fibernet's own processes (the
+  command line, a sweep's workers), under which the peak memory the constants below
+  describe was measured.
 
 Thresholds and where they come from are in the comments next to each constant and in
 ``docs/model.md`` ("Limits checked before a run").
@@ -28,7 +31,16 @@ from dataclasses import dataclass
 
 from .config import ConfigError
 
-__all__ = ["Estimate", "LimitError", "available_memory", "check", "estimate", "report", "warnings"]
+__all__ = [
+    "Estimate",
+    "LimitError",
+    "available_memory",
+    "check",
+    "estimate",
+    "report",
+    "return_freed_memory",
+    "warnings",
+]
 
 
 class LimitError(ConfigError):
@@ -227,6 +239,40 @@ def estimate(config) -> Estimate:
         steps=steps,
         node_steps=float(slip_links) * steps,
     )
+
+
+# glibc's mallopt parameters, and the size from which allocations are mapped, not taken
+# from the heap (glibc's own starting value, kept fixed)
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_THRESHOLD = -3
+MMAP_FROM_BYTES = 128 * 1024
+
+
+def return_freed_memory() -> bool:
+    """Make glibc give freed memory back to the system: allocations from
+    :data:`MMAP_FROM_BYTES` up mapped and unmapped by themselves, and the heap's free top
+    trimmed from that size. True where set (glibc), False elsewhere (nothing changes).
+
+    By default glibc raises its mapping threshold after each large block is freed (up
+    to 32 MiB), so the temporaries of the build and of the first topology passes come
+    from the heap and stay in the process when freed; the next ones are placed beside
+    them, not in them. Measured at 64^3 (paper.toml, build, 40 relaxation and 60
+    compression steps): peak RSS 344 -> 319 B per strand, resident after the first
+    passes 303 -> 263 (docs/performance.md, "Memory"). Numbers are unchanged: this is
+    where memory comes from, not what is computed. For fibernet's own processes only (the
+    command line, sweep workers): a library import changes no allocator of its caller.
+    """
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):  # not glibc (macOS, musl builds without mallopt)
+        return False
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    mallopt.restype = ctypes.c_int
+    ok = mallopt(_M_MMAP_THRESHOLD, MMAP_FROM_BYTES) == 1
+    return bool(mallopt(_M_TRIM_THRESHOLD, MMAP_FROM_BYTES) == 1 and ok)
 
 
 def available_memory() -> int | None:

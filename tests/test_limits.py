@@ -481,3 +481,61 @@ def test_any_valid_config_gives_warnings_or_one_refusal(doc):
         return
     assert all("\n" not in w for w in notes)
     assert all("\n" not in line for line in limits.report(cfg))
+
+
+# --------------------------------------------------------------------------
+# the allocator policy of fibernet's own processes
+# --------------------------------------------------------------------------
+
+FREED = """
+import sys
+import numpy as np
+from fibernet.limits import return_freed_memory
+
+def resident():
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * 4096
+
+if sys.argv[1] == "on" and not return_freed_memory():
+    print("unsupported")
+    sys.exit()
+big = np.ones(20 * 2**20 // 8)  # mapped; freeing it raises glibc's threshold to 20 MiB
+del big
+a = np.ones(10 * 2**20 // 8)
+before = resident()
+del a
+print(before - resident())
+"""
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/statm"), reason="Linux only")
+def test_freed_temporaries_go_back_to_the_system():
+    """After a large block is freed, a 10 MiB temporary comes from glibc's heap by
+    default and stays resident when freed (the first topology passes' temporaries at
+    64^3 held ~40 B per strand so); with limits.return_freed_memory it is mapped and
+    given back. In a fresh process each: the setting is process-wide."""
+
+    def freed(setting):
+        out = subprocess.run(
+            [sys.executable, "-c", FREED, setting], capture_output=True, text=True, timeout=120
+        )
+        assert out.returncode == 0, out.stderr
+        return out.stdout.strip()
+
+    on = freed("on")
+    if on == "unsupported":
+        pytest.skip("not glibc: return_freed_memory changes nothing")
+    assert int(on) >= 9 * 2**20
+    # the default it changes: the same block stays in the process (glibc)
+    assert int(freed("off")) < 2**20
+
+
+def test_the_command_line_sets_the_policy_before_anything_runs(monkeypatch):
+    from fibernet import cli
+
+    calls = []
+    monkeypatch.setattr(limits, "return_freed_memory", lambda: calls.append("policy"))
+    monkeypatch.setattr(cli, "main", lambda: calls.append("main"))
+    monkeypatch.setattr(cli, "HARD_STOP", False)
+    cli.entry()
+    assert calls == ["policy", "main"]

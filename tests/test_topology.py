@@ -247,18 +247,16 @@ def test_contact_search_finds_exactly_the_strands_within_the_cutoff(rows, press)
     cell_start = np.empty(cells + 1, np.int64)
     S.bin_probes(topo, nq, net.edges, ncell, cell_start)
     S.strand_hits(arrays, topo, rc, ncell, cell_start)
-    start, cg, cj, cd, cref, ov_i, ov_x = S.group_candidates(
-        nq, arrays, topo, rc, ncell, cell_start
-    )
+    start, cg, cd, cref, ov_i, ov_x = S.group_candidates(nq, arrays, topo, rc, ncell, cell_start)
     found = {}
     for q in range(nq):
         for m in range(start[q], start[q + 1]):
             g, r = int(cg[m]), int(cref[m])
-            key = (q, g, int(cj[m]))
             # each candidate's numbers where group_candidates refers to them
             tau, dist = (S.candidate_x.py_func(topo.hit_x, ov_x, g, r, a) for a in (0, 1))
             i = [S.candidate_i.py_func(topo.hit_i, ov_i, g, r, a) for a in range(5)]
-            assert i[0] == q and i[1] == cj[m] and cd[m] == dist
+            key = (q, g, int(i[1]))
+            assert i[0] == q and cd[m] == dist
             found[key] = min(found.get(key, np.inf), dist)
             # Q - P made again from the stored image has the stored distance
             v = [

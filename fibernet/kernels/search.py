@@ -333,16 +333,17 @@ def group_candidates(nq, net, topo, rc, ncell, cell_start):
     """Hits of :func:`strand_hits` (in ``topo``) grouped by probe, each group in
     (fiber, strand) order.
 
-    Returns ``(start, cg, cj, cd, cref, ov_i, ov_x)``: probe q's candidates are rows
-    ``start[q]:start[q+1]`` with fiber ``cg``, strand ``cj``, distance ``cd`` and,
-    where its numbers of :func:`_fiber_hits` are, ``cref``: row ``cref`` of fiber
+    Returns ``(start, cg, cd, cref, ov_i, ov_x)``: probe q's candidates are rows
+    ``start[q]:start[q+1]`` with fiber ``cg``, distance ``cd`` and, where its numbers
+    of :func:`_fiber_hits` are (its strand among them), ``cref``: row ``cref`` of fiber
     ``cg``'s ``topo.hit_i``/``hit_x`` for ``cref >= 0``, else row ``-1 - cref`` of
     ``ov_i``/``ov_x`` (:func:`candidate_i`, :func:`candidate_x`). Fibers whose hits
     overflowed their rows are searched again (in parallel) for the hits past them, into
     ``ov_i``/``ov_x``. Only the distance, which the creation pass reads for every
     candidate, is copied: early in a relaxation a pass has ~50 hits per probe, most of
     its fibers overflow, and a copy of every hit's numbers was the largest array of
-    the run at 64^3.
+    the run at 64^3. 16 bytes a candidate (int32 fiber and reference, float distance):
+    these are the peak memory of a run's first topology passes (docs/performance.md).
     """
     nf = net.Z.shape[0]
     hit_i, hit_x, hit_n = topo.hit_i, topo.hit_x, topo.hit_n
@@ -377,9 +378,8 @@ def group_candidates(nq, net, topo, rc, ncell, cell_start):
         start[q + 1] += start[q]
     total = start[nq]
     cg = np.empty(total, np.int32)
-    cj = np.empty(total, np.int32)
     cd = np.empty(total)
-    cref = np.empty(total, np.int64)
+    cref = np.empty(total, np.int32)
     cur = start[:nq].copy()
     for g in range(nf):
         w = where[g]
@@ -387,16 +387,13 @@ def group_candidates(nq, net, topo, rc, ncell, cell_start):
         for k in range(n):
             if k >= cap:
                 q = ov_i[off[w] + k - cap, 0]
-                j = ov_i[off[w] + k - cap, 1]
                 ref = -1 - (off[w] + k - cap)
             else:
                 q = hit_i[g, k, 0]
-                j = hit_i[g, k, 1]
                 ref = k
             r = cur[q]
             cur[q] = r + 1
             cg[r] = g
-            cj[r] = j
             cd[r] = candidate_x(hit_x, ov_x, g, ref, 1)
             cref[r] = ref
-    return start, cg, cj, cd, cref, ov_i, ov_x
+    return start, cg, cd, cref, ov_i, ov_x

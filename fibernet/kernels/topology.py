@@ -184,15 +184,15 @@ def removal_pass(net, p, topo):
 
 
 @njit(cache=True, nogil=True)
-def creation_pass(net, p, topo, start, cg, cj, cd, cref, ov_i, ov_x):
+def creation_pass(net, p, topo, start, cg, cd, cref, ov_i, ov_x):
     """Create slip-links at dangling ends whose n exceeds the window (see module doc).
 
     Fibers are taken in order; each probe takes its nearest candidate strand that is
     still valid now: on a fiber not changed in this pass (so its strand index and
     geometry are those of the search) and not beside the end link. Ties go to the
-    first candidate in (fiber, strand) order. Candidates ``(start, cg, cj, cd,
-    cref, ov_i, ov_x)`` as :func:`group_candidates` returns them, their numbers in ``topo.hit_x``
-    or ``ov_x``; ``net`` read and written; ``topo``: probes and hits read, ``changed``
+    first candidate in (fiber, strand) order. Candidates ``(start, cg, cd, cref,
+    ov_i, ov_x)`` as :func:`group_candidates` returns them, their numbers (the strand's
+    index among them) in ``topo.hit_i``/``hit_x`` or ``ov_i``/``ov_x``; ``net`` read and written; ``topo``: probes and hits read, ``changed``
     and ``counters`` read and written.
     """
     R, edges, fib_nodes, Z, fn, fimg = net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg
@@ -230,17 +230,20 @@ def creation_pass(net, p, topo, start, cg, cj, cd, cref, ov_i, ov_x):
             best = -1
             for m in range(start[q], start[q + 1]):
                 gm = cg[m]
-                jm = cj[m]
-                if changed[gm] or (gm == g_ex and (jm == s_ex or jm == s_ex + 1)):
+                if changed[gm]:
                     continue
+                if gm == g_ex:  # the strand read from its hit only here: rare
+                    jm = candidate_i(hit_i, ov_i, gm, cref[m], 1)
+                    if jm == s_ex or jm == s_ex + 1:
+                        continue
                 if best < 0 or cd[m] < cd[best]:
                     best = m
             if best < 0:
                 counters[UNMATCHED] += 1
                 continue
             g = cg[best]
-            j = cj[best]
             ref = cref[best]
+            j = candidate_i(hit_i, ov_i, g, ref, 1)
             tau = candidate_x(hit_x, ov_x, g, ref, 0)
             for a in range(3):
                 # Q in the frame of P = R_i + r0 t, so Q - R_i needs no image

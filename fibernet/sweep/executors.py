@@ -163,6 +163,9 @@ def _init_worker(queue, shares=None, parent=None) -> None:
     ``parent``, the sweep's pid: the worker ends when the sweep is gone
     (:func:`fibernet.guard.exit_with_parent`)."""
     global _QUEUE_ECHO, _SHARES
+    from ..limits import return_freed_memory
+
+    return_freed_memory()  # as the command line's own process (fibernet.cli.entry)
     _QUEUE_ECHO = queue.put if queue is not None else None
     _SHARES = shares
     if parent is not None:
