@@ -24,6 +24,7 @@ from numba import njit
 
 from fibernet.config import load_config
 from fibernet.engine import Simulation
+from fibernet.kernels import from_python
 from fibernet.kernels import params as P
 from fibernet.kernels import search as S
 from fibernet.kernels import topology as T
@@ -37,6 +38,14 @@ from fibernet.kernels.workspace import Workspace
 # from its own source, as the step's fiber pass runs: the force pass alone, timed on
 # every thread count
 parallel_forces = njit(parallel=True, nogil=True)(compute_forces.py_func)
+
+# the topology pass's stages, each on its own (compiled without a CPython wrapper)
+removal_pass = from_python(T.removal_pass)
+collect_probes = from_python(S.collect_probes)
+bin_probes = from_python(S.bin_probes)
+strand_hits = from_python(S.strand_hits)
+group_candidates = from_python(S.group_candidates)
+creation_pass = from_python(T.creation_pass)
 
 PHASES = ["forces", "sliding", "fibers", "nodes", "pressing", "removal", "search", "creation"]
 
@@ -89,16 +98,16 @@ def phases(sim, steps):
             # the pass of topology_pass, phase by phase
             topo.changed[:] = False
             a = time.perf_counter()
-            T.removal_pass(wa, p, topo)
+            removal_pass(wa, p, topo)
             b = time.perf_counter()
-            nq = S.collect_probes(wa, p, topo)
+            nq = collect_probes(wa, p, topo)
             cells = S.cell_grid(w.edges, S.PROBE_CELL * rc, ncell)
             cs = np.empty(cells + 1, np.int64)
-            S.bin_probes(topo, nq, w.edges, ncell, cs)
-            S.strand_hits(wa, topo, rc, ncell, cs)
-            cands = S.group_candidates(nq, wa, topo, rc, ncell, cs)
+            bin_probes(topo, nq, w.edges, ncell, cs)
+            strand_hits(wa, topo, rc, ncell, cs)
+            cands = group_candidates(nq, wa, topo, rc, ncell, cs)
             c = time.perf_counter()
-            T.creation_pass(wa, p, topo, *cands)
+            creation_pass(wa, p, topo, *cands)
             fiber_columns(w.fib_nodes, w.Z, w.node_fib, ws.fib_col)
             d = time.perf_counter()
             t["removal"] += b - a

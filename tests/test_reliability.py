@@ -1021,6 +1021,7 @@ _ops = st.lists(
 @settings(max_examples=60, deadline=None)
 @given(ops=_ops)
 def test_random_removals_and_creations_keep_invariants(small_network, ops):
+    from fibernet.kernels import from_python
     from fibernet.kernels import topology as T
     from helpers import params_for, topology_pass
 
@@ -1035,7 +1036,7 @@ def test_random_removals_and_creations_keep_invariants(small_network, ops):
             alive = np.nonzero(net.node_alive)[0]
             if alive.size:
                 i = int(alive[int(op[1] * (alive.size - 1))])
-                T.remove_node(net.arrays(), i)
+                from_python(T.remove_node)(net.arrays(), i)
         elif op[0] == "create":
             # a new slip-link joining two entries of two different fibers, each split at tau
             _, f_frac, g_frac, tau = op
@@ -1051,7 +1052,7 @@ def test_random_removals_and_creations_keep_invariants(small_network, ops):
             zero = np.zeros(3, np.int32)
             for h, j, side in ((f, jf, 0), (g, jg, 1)):
                 n = net.fn[h, j]
-                T.insert_slot(
+                from_python(T.insert_slot)(
                     net.arrays(), h, j, m, tau * n, n - tau * n, net.fimg[h, j].copy(), zero, side
                 )
         else:

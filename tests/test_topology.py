@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from fibernet.kernels import from_python
 from fibernet.kernels import params as P
 from fibernet.kernels import search as S
 from fibernet.kernels import topology as T
@@ -238,16 +239,18 @@ def test_contact_search_finds_exactly_the_strands_within_the_cutoff(rows, press)
     # ask every end with a direction for a probe, so the test sees many probes
     p_all = p.copy()
     p_all[P.END_HI] = -1.0
-    nq = S.collect_probes(arrays, p_all, topo)
+    nq = from_python(S.collect_probes)(arrays, p_all, topo)
     assert nq > 50
     q_f, q_P = topo.q_f, topo.q_P
     rc = p[P.CUTOFF]
     ncell = np.empty(3, np.int64)
     cells = S.cell_grid(net.edges, S.PROBE_CELL * rc, ncell)
     cell_start = np.empty(cells + 1, np.int64)
-    S.bin_probes(topo, nq, net.edges, ncell, cell_start)
-    S.strand_hits(arrays, topo, rc, ncell, cell_start)
-    start, cg, cd, cref, ov_i, ov_x = S.group_candidates(nq, arrays, topo, rc, ncell, cell_start)
+    from_python(S.bin_probes)(topo, nq, net.edges, ncell, cell_start)
+    from_python(S.strand_hits)(arrays, topo, rc, ncell, cell_start)
+    start, cg, cd, cref, ov_i, ov_x = from_python(S.group_candidates)(
+        nq, arrays, topo, rc, ncell, cell_start
+    )
     found = {}
     for q in range(nq):
         for m in range(start[q], start[q + 1]):

@@ -7,17 +7,41 @@ arrays they take are allocated by :class:`~fibernet.kernels.workspace.Workspace`
 Numba's on-disk cache (``cache=True``) keys a function on its own source file
 only: a kernel that calls into another file (``topology.topology_pass`` calls the
 search's and the creation's) would keep running a stale copy of its callees after they
-change. So the
-kernels are compiled into a cache directory named after a hash of all kernel
-sources, below
-``$NUMBA_CACHE_DIR`` if set, else ``~/.cache/fibernet/numba``.
+change. So the kernels are compiled into a cache directory named after a hash of all
+kernel sources, below ``$NUMBA_CACHE_DIR`` if set, else ``~/.cache/fibernet/numba``.
+
+The stages of the topology pass (the removal and creation passes, the search's steps,
+the slot and node edits) are compiled without numba's CPython wrapper
+(``no_cpython_wrapper=True``): only compiled code calls them in a run, and their
+wrappers, which unbox every array of the records they take, were a sixth of the
+topology pass's compilation (15.0 -> 12.2 s, docs/performance.md). Tests and
+benchmarks that call one on its own go through :func:`from_python`.
 """
 
 import hashlib
 import os
 import pathlib
 
+from numba import njit
 from numba.core import config as _numba_config
+
+_ENTRIES = {}
+
+
+def from_python(kernel):
+    """A Python-callable entry to ``kernel``, one of the kernels compiled without
+    numba's CPython wrapper: a compiled function that calls it with the arguments it
+    is given, one per kernel and process. For tests and benchmarks: compiled where
+    first called (not cached), so a run never pays for it."""
+    call = _ENTRIES.get(kernel)
+    if call is None:
+
+        @njit(nogil=True)
+        def call(*args):
+            return kernel(*args)
+
+        _ENTRIES[kernel] = call
+    return call
 
 
 def _cache_dir() -> str:

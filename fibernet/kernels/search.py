@@ -50,7 +50,7 @@ def cell_grid(edges, width, ncell):
     return ncell[0] * ncell[1] * ncell[2]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def collect_probes(net, p, topo):
     """Probe points of every dangling end that asks for a new slip-link; returns their count.
 
@@ -100,7 +100,7 @@ def collect_probes(net, p, topo):
     return nq
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def bin_probes(topo, nq, edges, ncell, cell_start):
     """Probes wrapped into the box and sorted by cell: the probes of cell c are rows
     ``cell_start[c]:cell_start[c+1]`` of ``topo.q_w`` (wrapped position, then the
@@ -148,7 +148,7 @@ def _fold(i, n, L):
     return c, ((i - c) // n) * L
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def _fiber_hits(
     g, R, edges, fib_nodes, Z, fimg, rc, ncell, cell_start, q_order, q_w, skip, out_i, out_x
 ):
@@ -245,7 +245,7 @@ def _fiber_hits(
     return h
 
 
-@njit(cache=True, parallel=True, nogil=True)
+@njit(cache=True, parallel=True, nogil=True, no_cpython_wrapper=True)
 def fiber_hits(fibers, skip, off, out_i, out_x, counts, net, topo, rc, ncell, cell_start):
     """Hits of the fibers ``fibers``, one fiber per thread: fiber ``fibers[m]``'s from
     its ``skip``-th on into rows ``off[m]:off[m+1]`` of ``out_i``/``out_x`` (more than
@@ -275,7 +275,7 @@ def fiber_hits(fibers, skip, off, out_i, out_x, counts, net, topo, rc, ncell, ce
         )
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def strand_hits(net, topo, rc, ncell, cell_start):
     """Probe hits of every fiber g into its own rows ``topo.hit_i[g]``/``hit_x[g]``
     (``hit_n[g]`` counts them; more than the rows hold are counted, not stored)."""
@@ -328,7 +328,7 @@ def closest_offset(R, edges, fib_nodes, fimg, g, j, P, k, tau, a):
     return (a_w - p) + tau * d
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def group_candidates(nq, net, topo, rc, ncell, cell_start):
     """Hits of :func:`strand_hits` (in ``topo``) grouped by probe, each group in
     (fiber, strand) order.

@@ -51,7 +51,7 @@ UNMATCHED = 3  # creation attempts that found no strand within the cutoff
 N_COUNTERS = 4
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def remove_slot(net, f, k):
     """Take slot k out of fiber f: entries k and k+1 merge, later slots shift left.
 
@@ -84,7 +84,7 @@ def remove_slot(net, f, k):
         fimg[f, z, a] = 0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def insert_slot(net, f, k, node, n_left, n_right, img_left, img_right, side):
     """Put ``node`` at slot k of fiber f, splitting entry k into (n_left, n_right).
 
@@ -119,7 +119,7 @@ def insert_slot(net, f, k, node, n_left, n_right, img_left, img_right, side):
     Z[f] = z + 1
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def remove_node(net, i):
     """Remove slip-link i from both its fibers and put its id on the free list."""
     node_fib = net.node_fib
@@ -152,7 +152,7 @@ def new_node(net):
     return m
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def removal_pass(net, p, topo):
     """Remove end slip-links whose dangling end n fell below the window.
 
@@ -183,7 +183,7 @@ def removal_pass(net, p, topo):
         topo.counters[REMOVED] += 1
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def creation_pass(net, p, topo, start, cg, cd, cref, ov_i, ov_x):
     """Create slip-links at dangling ends whose n exceeds the window (see module doc).
 
