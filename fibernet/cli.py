@@ -31,7 +31,7 @@ def _load(config_path, overrides, check=True):
         cfg = load_config(config_path, list(overrides))
         return _checked(cfg) if check else cfg
     except ConfigError as e:
-        raise UserError(str(e)) from None
+        raise _user_error(e) from None
 
 
 def _checked(cfg):
@@ -41,8 +41,16 @@ def _checked(cfg):
     try:
         check(cfg)
     except ConfigError as e:
-        raise UserError(str(e)) from None
+        raise _user_error(e) from None
     return cfg
+
+
+def _user_error(e: ConfigError) -> UserError:
+    """The one-line error of a config error; the embedded quickstart named as the user
+    knows it (``fibernet run`` without CONFIG), not by its path inside the install."""
+    if e.source == default_config_path():
+        e = ConfigError("the built-in quickstart config", e.key, e.message)
+    return UserError(str(e))
 
 
 def default_config_path():

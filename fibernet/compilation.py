@@ -34,14 +34,15 @@ import sys
 # seconds a first run spends compiling and taking its first steps, without the helper,
 # over seconds to compile the build's kernels (rods.close_pairs, greedy_contacts,
 # segment_closest), both from an empty cache, in one process: 28.4 s / 2.8-3.3 s
-# (quickstart, numba 0.68, Python 3.11, 2026-12-17; 12.5 while the step loop was
-# compiled too)
-STEP_OVER_BUILD = 9.5
+# (quickstart, numba 0.68, Python 3.11, 2026-12-17), less the 2.6 s the topology
+# pass's stages lost with their CPython wrappers (12.5 while the step loop was compiled)
+STEP_OVER_BUILD = 9.0
 # the estimate where the build's kernels came from the cache (nothing to scale)
 DEFAULT_SECONDS = 25.0
-# the compilation with the helper process over the compilation without it: 14.5-19.9 s
-# against 28.4 s (quickstart, 2 cores, the same session; docs/performance.md)
-WITH_HELPER = 0.6
+# the compilation with the helper process over the compilation without it: a new
+# user's first quickstart on a fresh install took 10.5 s where the build's kernels
+# took ~2.8 s (2026-12-17, ceddbdd; the estimate with 0.6 said 16 s)
+WITH_HELPER = 0.45
 
 
 def cached(dispatcher) -> bool | None:

@@ -479,3 +479,11 @@ def test_python_dash_m_bad_config_exit_2(tmp_path):
     lines = proc.stderr.splitlines()
     assert len(lines) == 1 and lines[0].startswith("fibernet: error:"), proc.stderr
     assert "compress.d_final" in lines[0] and str(cfg) in lines[0]
+
+
+def test_an_error_in_the_built_in_config_names_it_not_its_install_path():
+    """``fibernet run --set box.L=-3`` without CONFIG: the error says which config it
+    is the way the user knows it (a new user's report showed the site-packages path)."""
+    result = invoke("run", "--set", "box.L=-3")
+    msg = assert_user_error(result, "the built-in quickstart config", "box.L", "> 0")
+    assert "site-packages" not in msg and "quickstart.toml" not in msg

@@ -63,8 +63,8 @@ def test_cached_tells_an_empty_cache_from_a_filled_one(tmp_path):
 def test_the_note_scales_the_builds_compilation(monkeypatch):
     monkeypatch.setattr(compilation, "step_loop_cold", lambda: True)
     monkeypatch.setattr(compilation, "_HELPER", None)
-    assert compilation.note(1.0) == "compiling kernels, first run only, about 10 s"  # 9.5
-    assert compilation.note(2.0) == "compiling kernels, first run only, about 19 s"
+    assert compilation.note(1.0) == "compiling kernels, first run only, about 9 s"  # 9.0
+    assert compilation.note(2.0) == "compiling kernels, first run only, about 18 s"
     assert compilation.note(2.8) == "compiling kernels, first run only, about 25 s"  # 5 s steps
     # the build's kernels came from the cache: nothing to scale
     assert compilation.note(0.0).endswith(f"about {compilation.DEFAULT_SECONDS:.0f} s")
