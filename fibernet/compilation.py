@@ -1,5 +1,5 @@
 """Numba's compilation as a run meets it: whether this run compiles the step's
-kernels (numba's on-disk cache holds them not for this code and this machine), about
+kernels (numba's on-disk cache does not hold them for this code and machine), about
 how long that takes, and how long it took.
 
 The first run after an install (or after the kernels' source changed) compiles the
@@ -7,9 +7,9 @@ step's kernels, ten seconds and more on a laptop core (docs/performance.md,
 "Performance II"); every later run loads them from the cache in well under a second.
 The step loop itself is Python (``kernels.step.run_steps``): nothing compiles it.
 The estimate scales this machine's compilation of the network build's kernels, which a
-run compiles first, by
-:data:`STEP_OVER_BUILD`, the ratio of the two measured on the development machine:
-compile speed differs between machines far more than that ratio does.
+run compiles first, by :data:`STEP_OVER_BUILD`, the ratio of the two measured on the
+development machine: compile speed differs between machines far more than that ratio
+does.
 
 A first run on more than one core compiles in two processes at once
 (:func:`start_helper`, :func:`before_first_steps`): numba compiles one function at a
@@ -18,15 +18,16 @@ compilation. A helper process (``python -m fibernet.compilation topology``) comp
 into numba's on-disk cache while the run builds its network and compiles the fiber and
 node passes; the step loop then finds the topology pass in the cache. The kernels are
 compiled for explicit signatures, the types of the records a run passes, taken from a
-network of two free fibers: nothing is executed. Whatever
-becomes of the helper (killed, failed, slow), the run compiles what is not in the cache
-itself: the helper can only save time.
+network of two free fibers: nothing is executed. Whatever becomes of the helper
+(killed, failed, slow), the run compiles what is not in the cache itself: the helper
+can only save time.
 """
 
 from __future__ import annotations
 
 import atexit
 import contextlib
+import functools
 import os
 import subprocess
 import sys
@@ -82,6 +83,7 @@ _HELPER: subprocess.Popen | None = None
 HELPER_TIMEOUT = 600.0  # seconds a run waits for its helper at most
 
 
+@functools.lru_cache(maxsize=1)
 def _signature_types():
     """numba types of what a run passes the step's kernels, from a network of two free
     fibers (the records' types do not depend on their sizes)."""

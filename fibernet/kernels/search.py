@@ -22,9 +22,10 @@ Images: no minimum image is taken. A strand runs from its first node, wrapped in
 the box, along its true vector (``strand_vector`` with the strand's stored image,
 :mod:`~fibernet.kernels.geometry`), and the probe grid is walked in the unfolded
 frame of that strand (:func:`_fold`: an unfolded cell index as a cell of the box
-and the box shift of that image), so each probe is met in the image next to the
-strand. A hit stores ``Q - P`` in that frame, so the creation places Q from the
-unwrapped probe without an image either.
+and the box image it lies in), so each probe is met in the image next to the strand.
+A hit stores that image; the creation makes ``Q - P`` in that frame again from it
+(:func:`closest_offset`, the search's own arithmetic) and places Q from the unwrapped
+probe without an image either.
 """
 
 import numpy as np
@@ -136,16 +137,16 @@ def bin_probes(topo, nq, edges, ncell, cell_start):
 
 
 @njit(cache=True, inline="always")
-def _fold(i, n, L):
-    """Unfolded cell index i as (cell 0..n-1, box shift of that image)."""
+def _fold(i, n):
+    """Unfolded cell index i as (cell c in 0..n-1, box image k): i = c + k n."""
     if i >= 0 and i < n:
-        return i, 0.0
+        return i, 0
     if i < 0 and i >= -n:
-        return i + n, -L
+        return i + n, -1
     if i >= n and i < 2 * n:
-        return i - n, L
+        return i - n, 1
     c = i % n
-    return c, ((i - c) // n) * L
+    return c, (i - c) // n
 
 
 @njit(cache=True, nogil=True, no_cpython_wrapper=True)
@@ -161,9 +162,10 @@ def _fiber_hits(
     on, while it fits the rows of ``out_i``) is ``out_i[h - skip] = (probe, strand j,
     k)`` with k (3 ints) the box image of the probe met, and ``out_x[h - skip] =
     (tau, distance)`` with tau the parameter of the strand's closest point Q: Q - P
-    is :func:`closest_offset` of these, not stored (24 bytes of each row). The network arrays come one by one, not as a record: this runs once per
-    fiber inside parallel loops, where each field taken from a record would cost an
-    atomic reference count (:mod:`~fibernet.kernels.state`).
+    is :func:`closest_offset` of these, not stored (24 bytes of each row). The network
+    arrays come one by one, not as a record: this runs once per fiber inside parallel
+    loops, where each field taken from a record would cost an atomic reference count
+    (:mod:`~fibernet.kernels.state`).
     """
     cap = out_i.shape[0]
     w0 = edges[0] / ncell[0]
@@ -195,18 +197,18 @@ def _fiber_hits(
         z1 = int(np.floor((max(a2, a2 + d2) + rc) / w2))
         nz = ncell[2]
         for ix in range(x0, x1 + 1):
-            cx, sx = _fold(ix, ncell[0], edges[0])
-            kx = (ix - cx) // ncell[0]
+            cx, kx = _fold(ix, ncell[0])
+            sx = kx * edges[0]  # the box shift of that image
             for iy in range(y0, y1 + 1):
-                cy, sy = _fold(iy, ncell[1], edges[1])
-                ky = (iy - cy) // ncell[1]
+                cy, ky = _fold(iy, ncell[1])
+                sy = ky * edges[1]
                 col = (cx * ncell[1] + cy) * nz
                 # the z cells of one column are consecutive in cell order: walk the
                 # strand's z range as runs that do not cross the box, one probe range each
                 iz = z0
                 while iz <= z1:
-                    cz, sz = _fold(iz, nz, edges[2])
-                    kz = (iz - cz) // nz
+                    cz, kz = _fold(iz, nz)
+                    sz = kz * edges[2]
                     run = min(z1 - iz, nz - 1 - cz)
                     for e in range(cell_start[col + cz], cell_start[col + cz + run + 1]):
                         p0 = q_w[e, 0] + sx

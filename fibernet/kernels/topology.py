@@ -192,8 +192,9 @@ def creation_pass(net, p, topo, start, cg, cd, cref, ov_i, ov_x):
     geometry are those of the search) and not beside the end link. Ties go to the
     first candidate in (fiber, strand) order. Candidates ``(start, cg, cd, cref,
     ov_i, ov_x)`` as :func:`group_candidates` returns them, their numbers (the strand's
-    index among them) in ``topo.hit_i``/``hit_x`` or ``ov_i``/``ov_x``; ``net`` read and written; ``topo``: probes and hits read, ``changed``
-    and ``counters`` read and written.
+    index among them) in ``topo.hit_i``/``hit_x`` or ``ov_i``/``ov_x``; ``net`` read
+    and written; ``topo``: probes and hits read, ``changed`` and ``counters`` read and
+    written.
     """
     R, edges, fib_nodes, Z, fn, fimg = net.R, net.edges, net.fib_nodes, net.Z, net.fn, net.fimg
     node_slot, node_fib = net.node_slot, net.node_fib
