@@ -101,7 +101,7 @@ def code_digest() -> str:
     here = pathlib.Path(__file__).parent
     h = hashlib.sha1()
     for p in sorted(here.glob("kernels/*.py")) + [
-        here / n for n in ("engine.py", "network.py", "observables.py", "checkpoint.py")
+        here / n for n in ("engine.py", "plan.py", "network.py", "observables.py", "checkpoint.py")
     ]:
         h.update(p.name.encode())
         h.update(p.read_bytes())

@@ -190,7 +190,7 @@ def _cube(x: float) -> float:
 def estimate(config) -> Estimate:
     """Counts, memory and work of ``config`` (a resolved Config), without building."""
     from .build import contact_count, fiber_count, mean_length
-    from .engine import compress_steps, force_plan, snapshot_plan, time_at
+    from .plan import compress_steps, force_plan, snapshot_plan, time_at
 
     net, m, num = config.network, config.model, config.numerics
     n_mean = mean_length(config)
@@ -437,7 +437,7 @@ def _dt_warnings(config, refuse) -> list[str]:
     """A step longer than a sample spacing cannot place the samples (several fall on
     one step and the d/d0 grid is lost); otherwise dt is judged by the measured errors
     above: the strain per step for the literal reading, dt itself for soft sliding."""
-    from .engine import peak_rate
+    from .plan import peak_rate
 
     dt = config.numerics.dt
     # at constant closing speed the rate grows as the gap closes: judged at its end
@@ -552,7 +552,7 @@ def _interpolate(points, x: float) -> str:
 
 def _snapshot_warnings(config) -> list[str]:
     """One warning per requested snapshot the compression will not write."""
-    from .engine import compress_steps, snapshot_plan
+    from .plan import compress_steps, snapshot_plan
 
     dt, _ = compress_steps(config)
     _, dropped = snapshot_plan(config, dt)

@@ -24,7 +24,7 @@ def planned_steps(config) -> dict:
     hold ``hold.t``; {} where the plan cannot be computed."""
     import math
 
-    from .engine import compress_steps
+    from .plan import compress_steps
 
     try:
         dt = config.numerics.dt

@@ -27,8 +27,8 @@ from fibernet import limits
 from fibernet import sweep as sw
 from fibernet.build import build_network
 from fibernet.config import ConfigError, load_config
-from fibernet.engine import compress_plan, compress_steps, snapshot_plan
 from fibernet.output import is_complete, read
+from fibernet.plan import compress_plan, compress_steps, snapshot_plan
 from helpers import (
     REPO,
     TINY,

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from fibernet import api, runner
-from fibernet.engine import compress_plan, peak_rate, time_at
+from fibernet.plan import compress_plan, peak_rate, time_at
 from helpers import assert_one_line_error, invoke, small_config, write
 
 

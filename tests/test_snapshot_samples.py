@@ -6,7 +6,7 @@ and the added rows leave every other sample's values as they were without the sn
 import numpy as np
 import pytest
 
-from fibernet import engine
+from fibernet import engine, plan
 from helpers import small_config
 
 SNAPS = (0.9, 0.7, 0.5)  # the quickstart's (the default)
@@ -138,6 +138,6 @@ def test_the_sample_grid_is_that_of_a_run_without_snapshots(runs):
 def test_the_quickstart_plan_puts_three_snapshots_off_the_grid():
     # the case the issue names: d = 0.9, 0.7, 0.5 fall between the quickstart's samples
     cfg = small_config(**CONFIGS["quickstart-sized"])
-    _, _, _, events, sample_steps, snaps = engine.compress_plan(cfg)
+    _, _, _, events, sample_steps, snaps = plan.compress_plan(cfg)
     assert len(snaps) == 3 and not set(snaps) & sample_steps
     assert set(events) == sample_steps | set(snaps) | {events[-1]}
