@@ -23,7 +23,7 @@ from . import __version__, compilation, guard
 from . import checkpoint as ckpt
 from .engine import Simulation, SimulationError
 from .errors import one_line
-from .guard import LockedError, StopFlag, pause_point  # noqa: F401 (StopFlag: part of the API)
+from .guard import LockedError, StopFlag, pause_point, signal_name  # noqa: F401 (StopFlag: API)
 from .output import OutputError, Writer, read
 from .ownership import check_names, is_empty_start, partial_path, remove_stale, resume_state
 
@@ -63,7 +63,7 @@ class Interrupted(Exception):
         self.checkpoint = checkpoint
         self.where = where
         super().__init__(
-            f"{_signal_name(signum)} at {where}"
+            f"{signal_name(signum)} at {where}"
             + (f"; checkpoint in {checkpoint}" if checkpoint else "")
         )
 
@@ -75,7 +75,7 @@ class Aborted(Exception):
     def __init__(self, signum: int, checkpoint: str | None):
         self.signum = signum
         self.checkpoint = checkpoint
-        super().__init__(f"stopped by a second {_signal_name(signum)}")
+        super().__init__(f"stopped by a second {signal_name(signum)}")
 
 
 class WriterSink:
@@ -173,7 +173,7 @@ class _Keeper:
             now = time.monotonic()
             reason = None
             if self.stop:
-                reason = f"stop ({_signal_name(self.stop.signum)})"
+                reason = f"stop ({signal_name(self.stop.signum)})"
             elif self.last is None:
                 reason = "start" if not self.base["resumes"] else "resume"
             elif stage_end:
@@ -199,7 +199,7 @@ class _Keeper:
             ):
                 try:
                     self.write(
-                        f"stop ({_signal_name(self.stop.signum or signal.SIGTERM)})", self.sink
+                        f"stop ({signal_name(self.stop.signum or signal.SIGTERM)})", self.sink
                     )
                 except (ckpt.CheckpointError, OutputError) as e:
                     return f"{e}; {self.kept()}; {again}"
@@ -258,13 +258,6 @@ class _Keeper:
         if not self.written_at:
             return "no checkpoint was written"
         return f"checkpoint at {self.written_at} kept in {self.path}"
-
-
-def _signal_name(signum: int) -> str:
-    try:
-        return signal.Signals(signum).name
-    except ValueError:
-        return f"signal {signum}"
 
 
 # --------------------------------------------------------------------------
