@@ -383,19 +383,23 @@ def group_candidates(nq, net, topo, rc, ncell, cell_start):
     cd = np.empty(total)
     cref = np.empty(total, np.int32)
     cur = start[:nq].copy()
+    # a fiber's hits in its rows, then those past them: two loops without a branch per
+    # hit (one loop with the branch took 0.59 ms on the paper system, these 0.16)
     for g in range(nf):
-        w = where[g]
-        n = hit_n[g]
-        for k in range(n):
-            if k >= cap:
-                q = ov_i[off[w] + k - cap, 0]
-                ref = -1 - (off[w] + k - cap)
-            else:
-                q = hit_i[g, k, 0]
-                ref = k
+        for k in range(min(hit_n[g], cap)):
+            q = hit_i[g, k, 0]
             r = cur[q]
             cur[q] = r + 1
             cg[r] = g
-            cd[r] = candidate_x(hit_x, ov_x, g, ref, 1)
-            cref[r] = ref
+            cd[r] = hit_x[g, k, 1]
+            cref[r] = k
+        w = where[g]
+        for k in range(cap, hit_n[g]):
+            e = off[w] + k - cap
+            q = ov_i[e, 0]
+            r = cur[q]
+            cur[q] = r + 1
+            cg[r] = g
+            cd[r] = ov_x[e, 1]
+            cref[r] = -1 - e
     return start, cg, cd, cref, ov_i, ov_x
