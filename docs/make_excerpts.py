@@ -39,8 +39,9 @@ page states.
 code is replaced by ``…`` (:func:`mask`), so that a page only changes when the code
 does:
 
-- wall-clock durations: ``wall time … s`` and its split ``(compile and first steps: … s,
-  run: … s)``, the elapsed ``[…]`` of a progress log line
+- wall-clock durations: ``wall time … s`` and its split ``(build: … s, compile and first
+  steps: … s, run: … s)`` (``resume: … s`` and ``earlier pieces: … s`` for a resumed
+  run), the elapsed ``[…]`` of a progress log line
   and an ``ETA`` that is not ``--:--``;
 - dates and times: ``written …`` of a checkpoint;
 - the machine's memory: ``of … GiB available`` in ``fibernet validate``'s estimate;
@@ -104,9 +105,10 @@ _FIRST_RUN = "compiling kernels, first run only, about "  # fibernet.compilation
 _RULES = [
     (re.compile(r"wall time [\d.]+ s"), f"wall time {MASK} s"),
     (
-        re.compile(r"\(compile and first steps: [\d.]+ s, run: [\d.]+ s\)"),
-        f"(compile and first steps: {MASK} s, run: {MASK} s)",
+        re.compile(r"\((build|resume): [\d.]+ s, compile and first steps: [\d.]+ s, run: [\d.]+ s"),
+        rf"(\1: {MASK} s, compile and first steps: {MASK} s, run: {MASK} s",
     ),
+    (re.compile(r", earlier pieces: [\d.]+ s\)"), f", earlier pieces: {MASK} s)"),
     (re.compile(r"written \d{4}-\d\d-\d\dT[\d:.]+(?:[+-]\d\d:\d\d|Z)?"), f"written {MASK}"),
     (re.compile(r"of [\d.]+ [KMGTP]?i?B available"), f"of {MASK} GiB available"),
     (re.compile(r"ETA (?!--:--)[\d:]+"), f"ETA {MASK}"),

@@ -203,7 +203,8 @@ def run(config, out, overrides, overwrite, resume, quiet, progress_every):
     minute). Progress goes to stderr: a live bar on a terminal, a log line every
     output.progress_every seconds (or --progress-every S) otherwise, with the
     stage, d/d0, sigma_c and the run's ETA. The summary splits the wall time into
-    compile and first steps (to the end of the first chunk) and the run after it.
+    the build, compile and first steps (to the end of the first chunk) and the run
+    after it.
 
     The run checkpoints to OUT.ckpt every output.checkpoint_every seconds and at
     the end of each stage. SIGINT (Ctrl-C) or SIGTERM stops it at the next safe

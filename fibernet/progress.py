@@ -78,12 +78,18 @@ class Reporter:
         self.stage = None
         self.plan: dict = {}
         self.t0 = self.clock()
+        self.made = self.t0  # the command's start, near enough: it makes its reporter first
+        self.setup = None  # seconds from then to start(): the build, or reading a checkpoint
+        self.resumed = False
         self.first = None  # (wall, step) at the end of the first chunk
-        self.timing = None  # (compile and first steps, run) in seconds, set by finish
+        # (set-up, compile and first steps, run) in seconds, set by finish
+        self.timing = None
 
     def start(self, sim, resumed: str = ""):
         """``resumed``: the line to show instead of the network's, for a resumed run."""
         self.t0 = self.clock()
+        self.setup = self.t0 - self.made
+        self.resumed = bool(resumed)
         self.first = None
         self.plan = planned_steps(getattr(sim, "config", None))
         if self.mode in ("quiet", "lines"):
@@ -166,7 +172,7 @@ class Reporter:
     def finish(self, sim, summary):
         now = self.clock()
         if self.first is not None:
-            self.timing = (self.first[0] - self.t0, now - self.first[0])
+            self.timing = (self.setup or 0.0, self.first[0] - self.t0, now - self.first[0])
         if self.mode in ("quiet", "lines"):
             return
         if self.mode == "bar":
@@ -174,6 +180,7 @@ class Reporter:
         s = dict(summary)
         if self.timing is not None:
             s["timing"] = self.timing
+            s["resumed"] = self.resumed
         self._line(format_summary(s, sim.config), final=True)
 
     def _line(self, text: str, final: bool = False):
@@ -214,16 +221,26 @@ def _physical_lines(s: dict, config) -> list[str]:
     return [f"  physical  : {text}"] if text else []
 
 
-def _timing(s: dict) -> str:
-    """The wall time split (:class:`Reporter`, this process only): from the start of
-    stepping to the end of the first chunk of steps (numba's compilation or cache
-    load, the first sample and checkpoint, the first steps), and the rest of the run
-    to its end (the last sample, the file closed and verified). The wall time also
-    counts the network's build (and, for a resumed run, the earlier pieces)."""
-    t = s.get("timing")
-    if not t:
+def timing_text(timing, resumed: bool = False, wall: float = 0.0) -> str:
+    """The wall time split of :attr:`Reporter.timing` (this process only) as
+    ``" (build: B s, compile and first steps: C s, run: R s)"``, or ``""`` without one:
+    the set-up (the network's build, or for a resumed run, ``"resume"``: reading its
+    checkpoint and output), from the start of stepping to the end of the first chunk of
+    steps (numba's compilation or cache load, the first sample and checkpoint, the first
+    steps), and the rest of the run to its end (the last sample, the file closed and
+    verified). A resumed run's wall time ``wall`` also counts its earlier pieces, whose
+    split is not kept: they are the rest."""
+    if not timing:
         return ""
-    return f" (compile and first steps: {t[0]:.1f} s, run: {t[1]:.1f} s)"
+    t = timing
+    parts = [
+        f"{'resume' if resumed else 'build'}: {t[0]:.1f} s",
+        f"compile and first steps: {t[1]:.1f} s",
+        f"run: {t[2]:.1f} s",
+    ]
+    if resumed and wall - sum(t) >= 0.05:
+        parts.append(f"earlier pieces: {wall - sum(t):.1f} s")
+    return f" ({', '.join(parts)})"
 
 
 def format_summary(s: dict, config=None) -> str:
@@ -241,7 +258,8 @@ def format_summary(s: dict, config=None) -> str:
         *([f"  press     : {s['compress_end']}"] if s.get("compress_end") else []),
         *_physical_lines(s, config),
         f"  run       : {s['steps']} steps, {s['samples']} samples, {s['snapshots']} snapshots, "
-        f"wall time {s['wall_time']:.1f} s{_timing(s)}",
+        f"wall time {s['wall_time']:.1f} s"
+        f"{timing_text(s.get('timing'), s.get('resumed', False), s['wall_time'])}",
     ]
     if s.get("path"):
         lines.append(f"  output    : {s['path']}")

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import io
 import multiprocessing
+import re
 from types import SimpleNamespace
 
 import pytest
@@ -112,11 +113,32 @@ def test_the_summary_separates_compile_time_from_run_time():
     rep.progress(sim, 0.2)
     clock.t = 130.5
     rep.finish(sim, {})
-    assert rep.timing == (8.0, 22.5)
+    assert rep.timing == (0.0, 8.0, 22.5)
     s = run_summary(wall_time=31.0)
     assert "wall time 31.0 s\n" in progress.format_summary(s) + "\n"
     text = progress.format_summary(dict(s, timing=rep.timing))
-    assert "wall time 31.0 s (compile and first steps: 8.0 s, run: 22.5 s)" in text
+    assert "wall time 31.0 s (build: 0.0 s, compile and first steps: 8.0 s, run: 22.5 s)" in text
+
+
+def test_the_summary_counts_the_build_and_a_resumes_earlier_pieces():
+    clock = FakeClock(100.0)
+    sim = fake_sim()
+    rep = progress.Reporter("quiet", clock=clock)
+    clock.t = 100.5  # the network built
+    started(rep, sim)
+    clock.t, sim.clock.step = 108.5, 200
+    rep.progress(sim, 0.2)
+    clock.t = 131.0
+    rep.finish(sim, {})
+    assert rep.timing == (0.5, 8.0, 22.5) and not rep.resumed
+    text = progress.format_summary(dict(run_summary(wall_time=31.0), timing=rep.timing))
+    assert "wall time 31.0 s (build: 0.5 s, compile and first steps: 8.0 s, run: 22.5 s)" in text
+    # a resumed piece: its set-up is the resume, and the wall time's rest its earlier pieces
+    resumed = dict(run_summary(wall_time=100.0), timing=(0.5, 8.0, 22.5), resumed=True)
+    assert (
+        "wall time 100.0 s (resume: 0.5 s, compile and first steps: 8.0 s, run: 22.5 s, "
+        "earlier pieces: 69.0 s)"
+    ) in progress.format_summary(resumed)
 
 
 class _Drive:
@@ -203,7 +225,15 @@ def test_run_prints_lines_and_the_split_summary(tmp_path):
     assert result.exit_code == 0, text
     progress_lines = [line for line in text.splitlines() if line.startswith("[")]
     assert len(progress_lines) == 1, text  # the first chunk's, then none for 1000 s
-    assert "(compile and first steps: " in text and " s, run: " in text
+    split = re.search(
+        r"wall time ([\d.]+) s \(build: ([\d.]+) s, compile and first steps: ([\d.]+) s, "
+        r"run: ([\d.]+) s\)",
+        text,
+    )
+    assert split, text
+    # the three parts are the command's whole wall time, to the summary's rounding
+    wall, *parts = (float(x) for x in split.groups())
+    assert abs(sum(parts) - wall) <= 0.25, text
 
 
 def test_progress_every_must_be_positive(tmp_path):

@@ -18,6 +18,7 @@ from .. import ownership, runner
 from ..checkpoint import ResumeError
 from ..config import Config
 from ..errors import one_line
+from ..progress import timing_text
 from .plans import Point, SweepError, point_status, short_name
 
 _DASK_HINT = "install it with: pip install 'fibernet[dask]'"
@@ -121,6 +122,7 @@ def run_point(
         timing = getattr(reporter, "timing", None)
         return {
             **({"timing": list(timing)} if timing else {}),
+            "resumed": bool(getattr(reporter, "resumed", False)),
             "status": "done",
             "path": path,
             "final_sigma_c": summary["final_sigma_c"],
@@ -250,8 +252,8 @@ class _Log:
 
     def finish(self, p: Point, res: dict) -> None:
         if res["status"] == "done":
-            t = res.get("timing")
-            split = f" (compile and first steps: {t[0]:.1f} s, run: {t[1]:.1f} s)" if t else ""
+            # this piece's time only (res["wall_time"] is this process's): no earlier pieces
+            split = timing_text(res.get("timing"), res.get("resumed", False))
             self.info(
                 f"{self._tag(p)}: done in {res['wall_time']:.1f} s{split}, "
                 f"sigma_c = {res['final_sigma_c']:.5g} at d/d0 = {res['final_d_over_d0']:.4g}"
