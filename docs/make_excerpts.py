@@ -40,7 +40,7 @@ code is replaced by ``…`` (:func:`mask`), so that a page only changes when the
 does:
 
 - wall-clock durations: ``wall time … s`` and its split ``(build: … s, compile and first
-  steps: … s, run: … s)`` (``resume: … s`` and ``earlier pieces: … s`` for a resumed
+  steps: … s, run: … s)`` (``resume: … s`` and ``earlier pieces to the checkpoint: … s`` for a resumed
   run), the elapsed ``[…]`` of a progress log line
   and an ``ETA`` that is not ``--:--``;
 - dates and times: ``written …`` of a checkpoint;
@@ -108,7 +108,10 @@ _RULES = [
         re.compile(r"\((build|resume): [\d.]+ s, compile and first steps: [\d.]+ s, run: [\d.]+ s"),
         rf"(\1: {MASK} s, compile and first steps: {MASK} s, run: {MASK} s",
     ),
-    (re.compile(r", earlier pieces: [\d.]+ s\)"), f", earlier pieces: {MASK} s)"),
+    (
+        re.compile(r", earlier pieces to the checkpoint: [\d.]+ s\)"),
+        f", earlier pieces to the checkpoint: {MASK} s)",
+    ),
     (re.compile(r"written \d{4}-\d\d-\d\dT[\d:.]+(?:[+-]\d\d:\d\d|Z)?"), f"written {MASK}"),
     (re.compile(r"of [\d.]+ [KMGTP]?i?B available"), f"of {MASK} GiB available"),
     (re.compile(r"ETA (?!--:--)[\d:]+"), f"ETA {MASK}"),

@@ -593,6 +593,7 @@ def inspect_command(file):
     help="A matplotlib style file (.mplstyle), or a style name, for fonts, line widths and "
     "the figure size.",
 )
+@click.option("--overwrite", is_flag=True, help="Replace an existing picture file.")
 def plot_command(
     inputs,
     out,
@@ -612,6 +613,7 @@ def plot_command(
     ylim,
     markers,
     style,
+    overwrite,
 ):
     """Plot QUANTITY against d/d0 during compression, one curve per config.
 
@@ -674,6 +676,14 @@ def plot_command(
             else f"{quantity}-{stage}"
         )
         out = os.path.join(where, f"{name}.png")
+    from .export import ExportError, _check_targets
+
+    try:
+        # an existing picture only with --overwrite, and never an input itself
+        for src in inputs:
+            _check_targets(src, [out], overwrite, what="picture")
+    except ExportError as e:
+        raise UserError(str(e)) from None
     try:
         if power_law:
             from .plot import plot_power_law

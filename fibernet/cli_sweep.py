@@ -192,6 +192,8 @@ def _sweep(
                 f"(0..{len(plan) - 1})"
             )
 
+    if not force:
+        _refuse_other_configs(sw, plan if task is None or summarize else [plan[task]], out_dir)
     try:
         os.makedirs(out_dir, exist_ok=True)
         sw.write_manifest(plan, out_dir, cfg, replicas)
@@ -255,6 +257,26 @@ def _sweep(
             err=True,
         )
         sys.exit(1)
+
+
+def _refuse_other_configs(sw, points, out_dir):
+    """Refuse, before anything is written, a sweep whose folder holds points finished
+    with another config (another base config, ``--set`` or seed): its sweep.json and
+    summary describe those results, and a new manifest and summary would put the plan
+    of a sweep that cannot run over them (the points would fail one by one)."""
+    clashes = []
+    for p in points:
+        state, detail = sw.point_status(p.config, p.path)
+        if state == "conflict":
+            clashes.append((p, detail))
+    if clashes:
+        p, detail = clashes[0]
+        n = len(clashes) - 1
+        more = f" (and {n} more point{'s' if n > 1 else ''})" if n else ""
+        raise UserError(
+            f"{out_dir} holds another sweep's results, nothing was changed: point {p.index} "
+            f"({p.label}): {detail}{more}"
+        )
 
 
 def _write_summary(sw, plan, out_dir, echo, report=True, unfinished=None):

@@ -662,21 +662,23 @@ def _figure(styled: bool = False):
 
 
 def _save(fig, ax, title, out) -> None:
-    """Title, then save; text that is no valid math text (``$\\foo$`` in a --label
-    or --title) is a PlotError, and leaves no file it began."""
+    """Title, then save under a hidden name renamed onto ``out`` when complete
+    (``export._published``: a plot stopped at any moment leaves no file, nor half of
+    one, and an old ``out`` stays whole until then); text that is no valid math text
+    (``$\\foo$`` in a --label or --title) is a PlotError."""
+    from .export import _published
+
     if title:
         ax.set_title(title)
-    existed = os.path.exists(out)
-    try:
-        fig.savefig(out)
-    except ValueError as e:
-        if not existed and os.path.exists(out):
-            os.remove(out)
-        why = one_line(e).rpartition("ParseFatalException: ")[2] or one_line(e)
-        raise PlotError(
-            f"{out}: cannot draw the figure ({why}); check the math text ($...$) of "
-            f"--label and --title"
-        ) from None
+    with _published(out, keep_suffix=True, pause="plot", error=PlotError, name=out) as (tmp,):
+        try:
+            fig.savefig(tmp)
+        except ValueError as e:
+            why = one_line(e).rpartition("ParseFatalException: ")[2] or one_line(e)
+            raise PlotError(
+                f"{out}: cannot draw the figure ({why}); check the math text ($...$) of "
+                f"--label and --title"
+            ) from None
 
 
 # FigureData.note_corner -> (x, y, ha, va) in axes fractions

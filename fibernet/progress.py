@@ -228,8 +228,10 @@ def timing_text(timing, resumed: bool = False, wall: float = 0.0) -> str:
     checkpoint and output), from the start of stepping to the end of the first chunk of
     steps (numba's compilation or cache load, the first sample and checkpoint, the first
     steps), and the rest of the run to its end (the last sample, the file closed and
-    verified). A resumed run's wall time ``wall`` also counts its earlier pieces, whose
-    split is not kept: they are the rest."""
+    verified). A resumed run's wall time ``wall`` also counts its earlier pieces from
+    the end of their build to the checkpoint it resumed from (the checkpoint's
+    ``wall_elapsed``; their split is not kept, and work past that checkpoint was done
+    again): they are the rest."""
     if not timing:
         return ""
     t = timing
@@ -239,7 +241,7 @@ def timing_text(timing, resumed: bool = False, wall: float = 0.0) -> str:
         f"run: {t[2]:.1f} s",
     ]
     if resumed and wall - sum(t) >= 0.05:
-        parts.append(f"earlier pieces: {wall - sum(t):.1f} s")
+        parts.append(f"earlier pieces to the checkpoint: {wall - sum(t):.1f} s")
     return f" ({', '.join(parts)})"
 
 

@@ -398,3 +398,24 @@ def test_no_short_help_is_cut(width):
     rows = _command_rows(result.stdout)
     assert rows["length"].endswith("(the paper's Fig. 2).")
     assert rows["rate"].endswith("(the paper's Fig. 3).")
+
+
+def test_an_existing_picture_is_replaced_only_with_overwrite(replicas, tmp_path):
+    """The rule of every output: an existing file is kept unless --overwrite asks, and a
+    plot that fails leaves the old picture whole and no half-written file beside it."""
+    pytest.importorskip("matplotlib")
+    files, _ = replicas
+    out = tmp_path / "x.png"
+    out.write_bytes(b"my precious data")
+    assert_user_error(invoke("plot", *files, "-o", out), f"picture {out} exists", "--overwrite")
+    assert out.read_bytes() == b"my precious data"
+    # the input itself is never a picture's name, --overwrite or not
+    assert_user_error(invoke("plot", files[0], "-o", files[0], "--overwrite"), "input file itself")
+    # a failing plot with --overwrite: the old file stays as it was, nothing else is left
+    res = invoke("plot", *files, "-o", out, "--overwrite", "--title", r"$\foo$")
+    assert_user_error(res, "cannot draw the figure")
+    assert out.read_bytes() == b"my precious data"
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []
+    res = invoke("plot", *files, "-o", out, "--overwrite")
+    assert res.exit_code == 0, all_text(res)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -137,7 +137,7 @@ def test_the_summary_counts_the_build_and_a_resumes_earlier_pieces():
     resumed = dict(run_summary(wall_time=100.0), timing=(0.5, 8.0, 22.5), resumed=True)
     assert (
         "wall time 100.0 s (resume: 0.5 s, compile and first steps: 8.0 s, run: 22.5 s, "
-        "earlier pieces: 69.0 s)"
+        "earlier pieces to the checkpoint: 69.0 s)"
     ) in progress.format_summary(resumed)
 
 

@@ -396,11 +396,21 @@ def test_finished_file_of_another_config_is_not_passed_off(serial_copy, base):
         "--set",
         "compress.d_final=0.6",
     ]
+    # what describes the finished sweep: refused before any of it is written
+    kept = ["sweep.json", "summary.csv", "summary_stats.csv", "summary.h5"]
+    described = {n: (serial_copy / n).read_bytes() for n in kept}
     result = invoke(*args)
-    assert result.exit_code == 1, all_text(result)
-    assert "different config" in all_text(result) and "compress.d_final" in all_text(result)
-    assert "--force" in all_text(result)
+    assert result.exit_code == 2, all_text(result)
+    text = all_text(result)
+    assert (
+        "different config" in text and "compress.d_final" in text and "nothing was changed" in text
+    )
+    assert "--force" in text and "Traceback" not in text
     assert mtimes(serial_copy, FILES) == before
+    assert {n: (serial_copy / n).read_bytes() for n in kept} == described
+    # so the finished sweep still summarizes, from its folder alone
+    result = invoke("sweep", "summarize", serial_copy, "-q")
+    assert result.exit_code == 0, all_text(result)
     result = invoke(*args, "--force")
     assert result.exit_code == 0, all_text(result)
     assert stored_config(serial_copy / "n_t-3.h5").compress.d_final == 0.6
