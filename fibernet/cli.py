@@ -104,6 +104,16 @@ def check_thread_env() -> None:
         )
 
 
+class OutPath(click.Path):
+    """An output path that is not empty: ``-o ""`` would name no file, and the hidden
+    name a file is written under until complete would be made from the directory's."""
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, str) and not value.strip():
+            self.fail("expected a file name, got an empty one", param, ctx)
+        return super().convert(value, param, ctx)
+
+
 _NO_ARGS_IS_HELP = getattr(click.exceptions, "NoArgsIsHelpError", ())  # click >= 8.2
 
 
@@ -182,7 +192,7 @@ progress_every_option = click.option(
     "-o",
     "--output",
     "out",
-    type=click.Path(),
+    type=OutPath(),
     help="Output HDF5 file (default: CONFIG's name with .h5, in the current directory).",
 )
 @set_option
@@ -313,7 +323,9 @@ def _run(cfg, out, *, overwrite, resume, quiet, every=None):
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(UserError.exit_code)
-    except (OutputError, BuildError, ConfigError) as e:
+    except ConfigError as e:
+        raise _user_error(e) from None
+    except (OutputError, BuildError) as e:
         raise UserError(str(e)) from None
     except SimulationError as e:
         click.echo(f"fibernet: run failed: {e}", err=True)
@@ -435,7 +447,7 @@ def validate(config, overrides):
     try:
         notes = limits.check(cfg)
     except ConfigError as e:
-        raise UserError(str(e)) from None
+        raise _user_error(e) from None
     for note in notes:
         click.echo(f"fibernet: warning: {note}", err=True)
     click.echo(cfg.to_toml(), nl=False)
@@ -500,7 +512,7 @@ def inspect_command(file):
     "-o",
     "--output",
     "out",
-    type=click.Path(),
+    type=OutPath(),
     help="Figure file, .png, .pdf or .svg (default: QUANTITY.png, QUANTITY-hold.png with "
     "--stage hold, inside the sweep directory when one directory is given).",
 )
@@ -739,7 +751,7 @@ def plot_command(
     "-o",
     "--output",
     "out",
-    type=click.Path(),
+    type=OutPath(),
     help="Export file OUT: .xmf/.xdmf for xdmf (its data go beside it, in OUT "
     "plus .h5), .gsd for gsd, any name for csv (default: FILE's name with .xmf, "
     ".gsd or .csv, beside FILE; a directory puts that name inside it).",
@@ -812,7 +824,7 @@ def export_command(file, fmt, out, overwrite):
     "-o",
     "--output",
     "out",
-    type=click.Path(),
+    type=OutPath(),
     help="Picture file, .png, .pdf or .svg; with --movie also .gif (default: FILE's name "
     "with .png, .gif with --movie, beside FILE; a directory puts that name inside it).",
 )

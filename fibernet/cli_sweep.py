@@ -14,7 +14,7 @@ import sys
 import click
 
 from . import cli as _cli  # HARD_STOP is read where a sweep starts: the console script sets it
-from .cli import FibernetGroup, UserError, _echo_err, _load, _signal_name, set_option
+from .cli import FibernetGroup, OutPath, UserError, _echo_err, _load, _signal_name, set_option
 from .errors import one_line
 
 
@@ -48,7 +48,7 @@ def _sweep_options(f):
         click.option(
             "--out",
             "out_dir",
-            type=click.Path(),
+            type=OutPath(),
             help="Sweep directory (default: BASE's name and the sweep kind, e.g. paper-length).",
         ),
         click.option(

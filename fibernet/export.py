@@ -75,6 +75,7 @@ from .api import fiber_order
 from .errors import one_line
 from .guard import pause_point
 from .output import OutputError, read
+from .output.writer import new_file_mode
 from .vocabulary import column_names, ordered
 
 __all__ = [
@@ -175,6 +176,9 @@ def _published(*targets: str, keep_suffix=False, pause="export", error=ExportErr
         yield tmps
         pause_point(pause)
         for tmp, target in zip(tmps, targets):
+            # the mode of a file the user makes, whatever the writer gave it (the gsd
+            # library makes its files 0640)
+            os.chmod(tmp, new_file_mode())
             os.replace(tmp, target)
     except OSError as exc:
         _cleanup(*tmps)

@@ -376,13 +376,22 @@ def check(config, *, available: float | None = None) -> list[str]:
             f"(relax.t_max + compression + hold.t over numerics.dt), more than 2^53",
         )
     if est.fibers < MIN_FIBERS:
-        need = (MIN_FIBERS * config.network.n_t / (config.network.strand_density * m.n0)) ** (1 / 3)
+        from .build import mean_length
+
+        # the count before the build's floor of 2 fibers, from the lengths it is made
+        # for: n_t, or the mean of network.n_t_file's (which replaces n_t)
+        n_mean = mean_length(config)
+        rho = config.network.strand_density
+        rods = rho * _cube(config.box.L) * m.n0 / n_mean
+        need = (MIN_FIBERS * n_mean / (rho * m.n0)) ** (1 / 3)
+        lengths = "network.n_t_file" if config.network.n_t_file else "network.n_t"
+        per = "the file's mean length" if config.network.n_t_file else "n_t"
         raise refuse(
-            "box.L, network.strand_density, network.n_t",
-            f"the box holds only {_count(est.fibers)} fiber"
-            f"{'' if est.fibers == 1 else 's'} (strand_density x L^3 / n_t); at "
+            f"box.L, network.strand_density, {lengths}",
+            f"the box holds only {_count(round(rods)) if rods >= 0.5 else f'{rods:.2g}'} "
+            f"fiber{'' if round(rods) == 1 else 's'} (strand_density x L^3 / {per}); at "
             f"least {MIN_FIBERS} make a network: use box.L >= {_round_up(need)} at "
-            f"this density and n_t",
+            f"this density and {per}",
         )
     dt_notes = _dt_warnings(config, refuse)  # its refusals before memory: they name the cause
     if available is not None:

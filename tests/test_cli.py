@@ -487,3 +487,22 @@ def test_an_error_in_the_built_in_config_names_it_not_its_install_path():
     result = invoke("run", "--set", "box.L=-3")
     msg = assert_user_error(result, "the built-in quickstart config", "box.L", "> 0")
     assert "site-packages" not in msg and "quickstart.toml" not in msg
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["run", "-o", ""],
+        ["export", "q.h5", "-o", " "],
+        ["plot", "q.h5", "-o", ""],
+        ["render", "q.h5", "-o", ""],
+        ["sweep", "rate", "q.toml", "--values", "0.1", "--out", ""],
+    ],
+)
+def test_an_empty_output_name_is_a_one_line_error(args, tmp_path, monkeypatch):
+    """-o "" names no file (and the hidden name a file is made under would be made from
+    the directory's): refused before anything is read, made or written."""
+    monkeypatch.chdir(tmp_path)
+    assert_user_error(invoke(*args), "expected a file name, got an empty one")
+    assert os.listdir(tmp_path) == []
+    assert not [n for n in os.listdir(tmp_path.parent) if n.startswith(f".{tmp_path.name}")]

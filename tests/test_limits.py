@@ -70,8 +70,15 @@ REFUSED = [
         "network.n_t",
         ["only 8 fibers", "at least 10"],
     ),
-    # issue 11 item 4's endless build: 2 fibers of 10^6 n0 each
-    ("fibers-longer-than-everything", ["network.n_t=1e6"], "network.n_t", ["only 2 fibers"]),
+    # issue 11 item 4's endless build: fibers of 10^6 n0 each; the 16^3 box holds
+    # 4096 x 10 / 10^6 = 0.041 of one (the build would make its floor of 2), and 10
+    # fibers need L = (10 x 10^6 / 10)^(1/3) = 100
+    (
+        "fibers-longer-than-everything",
+        ["network.n_t=1e6"],
+        "network.n_t",
+        ["only 0.041 fibers", "box.L >= 100 "],
+    ),
     (
         "dt-over-compression-spacing",
         ["numerics.dt=1"],
@@ -163,7 +170,7 @@ def test_sweep_checks_every_point_before_writing(tmp_path):
             invoke("sweep", "length", base, "--values", "5,1e6", "--out", out, *extra),
             "point 1 (n_t = 1000000)",
             "network.n_t",
-            "only 2 fibers",
+            "only 0.0022 fibers",
         )
         assert "Traceback" not in msg
         assert not out.exists()
@@ -539,3 +546,31 @@ def test_the_command_line_sets_the_policy_before_anything_runs(monkeypatch):
     monkeypatch.setattr(cli, "HARD_STOP", False)
     cli.entry()
     assert calls == ["policy", "main"]
+
+
+def test_too_few_fibers_are_counted_from_the_lengths_the_build_uses(tmp_path):
+    """The quickstart's box (L = 10) holds 1000 fibers of n_t = 10; with one length of
+    1e9 in a length file it holds 1e-5 of one, and 10 fibers need L = (10 1e9 / 10)^(1/3)
+    = 1000: the count, the keys and the advice follow the file, not n_t (which it
+    replaces), and not the build's floor of 2 fibers."""
+    f = tmp_path / "long.txt"
+    f.write_text("1e9\n")
+    msg = assert_user_error(
+        invoke("validate", "--set", f"network.n_t_file={f}"),
+        "network.n_t_file",
+        "holds only 1e-05 fibers",
+        "the file's mean length",
+        "box.L >= 1000 ",
+    )
+    assert "network.n_t," not in msg
+    # 1e-9 of the density: 1e-7 fibers, and L >= (10 10 / 1e-9)^(1/3) = 4642 -> 4700
+    msg = assert_user_error(
+        invoke("validate", "--set", "network.strand_density=1e-9"),
+        "holds only 1e-07 fibers",
+        "box.L >= 4700 ",
+    )
+    # the embedded quickstart named as the user knows it, in validate and in run
+    assert msg.startswith("fibernet: error: the built-in quickstart config: ")
+    msg = assert_user_error(invoke("run", "-o", tmp_path / "x.h5", "--set", "box.L=2"))
+    assert msg.startswith("fibernet: error: the built-in quickstart config: ") and "8 fibers" in msg
+    assert not (tmp_path / "x.h5").exists()

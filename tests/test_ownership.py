@@ -400,3 +400,37 @@ def test_a_new_output_has_the_mode_the_umask_gives(umask, tmp_path):
     finally:
         os.umask(old)
     assert os.stat(tmp_path / "m.h5").st_mode & 0o777 == 0o666 & ~umask
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077])
+def test_exports_and_pictures_have_the_mode_the_umask_gives(umask, quickstart_h5, tmp_path):
+    """Exports and pictures are written under hidden names too, by libraries with their
+    own modes (the gsd library makes its files 0640): each published file gets the mode
+    of a file the user makes."""
+    src = tmp_path / "q.h5"
+    shutil.copy(quickstart_h5, src)
+    commands = [["export", src, "--format", "csv"], ["export", src, "--format", "xdmf"]]
+    try:
+        import gsd  # noqa: F401
+
+        commands.append(["export", src, "--format", "gsd"])
+    except ImportError:
+        pass
+    try:
+        import matplotlib  # noqa: F401
+
+        commands.append(["plot", src, "-o", tmp_path / "q.png"])
+    except ImportError:
+        pass
+    before = set(os.listdir(tmp_path))
+    old = os.umask(umask)
+    try:
+        for args in commands:
+            res = invoke(*args)
+            assert res.exit_code == 0, all_text(res)
+    finally:
+        os.umask(old)
+    made = set(os.listdir(tmp_path)) - before
+    assert len(made) >= len(commands)
+    for name in made:
+        assert os.stat(tmp_path / name).st_mode & 0o777 == 0o666 & ~umask, name

@@ -131,7 +131,7 @@ class Writer:
             os.close(fd)
             # mkstemp makes it private (0600); a result is as readable as any other
             # file the user makes (the umask's mode), as it was before the rename
-            os.chmod(tmp, 0o666 & ~_umask())
+            os.chmod(tmp, new_file_mode())
             # File format version 2 (HDF5 >= 1.8 superblock), as H5MD recommends.
             self._file = h5py.File(tmp, "w", libver=("v108", "latest"))
         except OSError as exc:
@@ -662,6 +662,13 @@ def _remove(path: str | None) -> None:
             os.remove(path)
         except OSError:
             pass
+
+
+def new_file_mode() -> int:
+    """The mode a file the user makes gets (0o666 under the umask): what every file
+    fibernet writes under a private name (mkstemp's 0600, or a library's own) is given
+    before it is renamed onto its name."""
+    return 0o666 & ~_umask()
 
 
 def _umask() -> int:
