@@ -240,12 +240,13 @@ def run(config, out, overrides, overwrite, resume, quiet, progress_every):
         raise UserError("--resume and --overwrite exclude each other")
     if not resume and not overwrite:
         from .checkpoint import CheckpointError
+        from .guard import LockedError
         from .output import OutputError
         from .ownership import check_new_run
 
         try:
             note = check_new_run(out)
-        except (CheckpointError, OutputError) as e:
+        except (CheckpointError, OutputError, LockedError) as e:
             raise UserError(str(e)) from None
         if note and not quiet:
             click.echo(f"fibernet: {note}", err=True)
@@ -390,6 +391,12 @@ def resume_command(output, overrides, quiet, progress_every):
 
     if os.path.isdir(output):
         raise UserError(f"{output}: is a directory")
+    if str(output).lower().endswith(".toml") and not os.path.lexists(checkpoint.path_for(output)):
+        # a config, not an output: no hint at --overwrite near the user's own file
+        raise UserError(
+            f"{output}: is a config, not a run's output; resume takes the output file "
+            f"(run it with: fibernet run {shlex.quote(str(output))})"
+        )
     try:
         state, found = resume_state(output)
     except (checkpoint.CheckpointError, OutputError) as e:
@@ -402,6 +409,11 @@ def resume_command(output, overrides, quiet, progress_every):
     if state == "missing":
         raise UserError(f"{output}: no such file, and no checkpoint {checkpoint.path_for(output)}")
     if state == "complete":
+        try:
+            # its --set checked all the same: a mistyped key is said, not passed over
+            load_config(None).with_neutral_overrides(overrides)
+        except ConfigError as e:
+            raise UserError(str(e)) from None
         if not quiet:
             click.echo(f"{output} is already complete; nothing to do", err=True)
         return

@@ -270,8 +270,9 @@ SCHEMA: tuple[Field, ...] = (
         FRACTION,
         "Measured fiber lengths instead of a distribution: a file with one length (in n0) "
         "per line, or `length,count` rows (a histogram), sampled with replacement; the path "
-        "relative to the config file. The fiber count then follows from its number-average "
-        '(`n_t` is not used). `""`: none.',
+        "relative to the config file. Blank lines, `#` comments and a first line of words "
+        "(a header such as `length,count`) are skipped. The fiber count then follows from "
+        'its number-average (`n_t` is not used). `""`: none.',
     ),
     Field(
         "model.k_e",
@@ -929,6 +930,12 @@ class Config:
         must be one that does not change results (``Field.neutral``): what ``resume``
         may change. Any other key, or a bad value, raises a one-line ``ConfigError``
         (the value's naming ``source``)."""
+        if overrides:
+            try:
+                # an unknown key or a bad value first, as a run's --set says it
+                load_config(None, list(overrides))
+            except ConfigError as e:
+                raise ConfigError(source, e.key, e.message) from None
         keys = []
         for item in overrides:
             key = item.partition("=")[0].strip()

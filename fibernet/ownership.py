@@ -153,12 +153,21 @@ def is_empty_start(out: str, *, owned: bool = False) -> bool:
 def check_new_run(out: str) -> str | None:
     """What a run of ``out`` that neither resumes nor overwrites finds there.
 
-    Refuses, before anything is built, an ``out`` beside a checkpoint of an unfinished
-    run (:class:`checkpoint.CheckpointError`) and an ``out`` that holds anything to
+    Refuses, before anything is built, an ``out`` another live process is writing
+    (:class:`guard.LockedError`), an ``out`` beside a checkpoint of an unfinished run
+    (:class:`checkpoint.CheckpointError`) and an ``out`` that holds anything to
     keep (:class:`OutputError`), each in one line naming the option that does what the
     user may have meant. Returns a note to show when ``out`` is an empty start
     (:func:`is_empty_start`), which the run replaces; None when there is no ``out``.
     """
+    owner = guard.owner_of(out)
+    if owner:
+        # said first: the checkpoint beside it is that live run's, and --resume would
+        # only be refused for the same reason
+        raise guard.LockedError(
+            f"{out} is being written by another fibernet process, {owner} (lock "
+            f"{guard.lock_path(out)}); wait for it to finish or stop it first"
+        )
     cpath = ckpt.path_for(out)
     if os.path.lexists(cpath) and not is_complete(out):
         raise ckpt.CheckpointError(

@@ -506,3 +506,27 @@ def test_an_empty_output_name_is_a_one_line_error(args, tmp_path, monkeypatch):
     assert_user_error(invoke(*args), "expected a file name, got an empty one")
     assert os.listdir(tmp_path) == []
     assert not [n for n in os.listdir(tmp_path.parent) if n.startswith(f".{tmp_path.name}")]
+
+
+def test_resume_of_a_config_says_what_it_is_and_points_to_run(tmp_path):
+    cfg = tmp_path / "mine.toml"
+    cfg.write_text("seed = 1\n")
+    msg = assert_user_error(
+        invoke("resume", cfg), "is a config, not a run's output", "fibernet run"
+    )
+    assert "--overwrite" not in msg
+    assert cfg.read_text() == "seed = 1\n" and os.listdir(tmp_path) == ["mine.toml"]
+
+
+def test_resume_checks_its_set_keys_even_when_nothing_is_left_to_do(quickstart_h5, tmp_path):
+    out = tmp_path / "q.h5"
+    shutil.copy(quickstart_h5, out)
+    assert_user_error(
+        invoke("resume", out, "--set", "compress.ratee=0.1"),
+        "compress.ratee",
+        "unknown key",
+        "did you mean compress.rate",
+    )
+    assert_user_error(invoke("resume", out, "--set", "compress.rate=0.1"), "resume can change only")
+    res = invoke("resume", out, "--set", "numerics.threads=1")
+    assert res.exit_code == 0 and "nothing to do" in all_text(res)

@@ -77,9 +77,11 @@ def test_a_second_process_is_refused_and_the_first_finishes_a_correct_file(kill_
         ["resume", out],
         ["run", kill_setup["config"], "-o", out, "--resume"],
         ["run", kill_setup["config"], "-o", out, "--overwrite"],
+        # neither: the live run is said first, not its checkpoint's "use --resume"
+        ["run", kill_setup["config"], "-o", out],
     ):
         line = assert_one_line_error(invoke(*args), 2, str(out), f"pid {proc.pid}")
-        assert "being written by another fibernet process" in line
+        assert "being written by another fibernet process" in line and "--resume" not in line
     # the same from another process, as the issue ran it
     second = fibernet_process(["resume", out], tmp_path)
     _, err = second.communicate(timeout=240)
