@@ -686,6 +686,13 @@ def describe(path, data: dict, cfg) -> list[str]:
                     f"checkpoint : {cpath}, {c.where}, {c.meta['sim']['pos']['phase']} "
                     f"({c.meta.get('reason', '?')}, written {c.meta.get('created', '?')})"
                 )
+                if complete:
+                    # another run's: an --overwrite of this file, stopped; resumed, it
+                    # replaces this finished run when it ends (ownership.overwriting)
+                    lines.append(
+                        "             of another run, which replaces this finished one "
+                        "when it is resumed to its end"
+                    )
                 lines.append(f"resume with: fibernet resume {shlex.quote(path)}")
     elif isinstance(note, dict):
         lines.append(

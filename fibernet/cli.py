@@ -200,9 +200,10 @@ progress_every_option = click.option(
 @click.option(
     "--resume",
     is_flag=True,
-    help="Continue OUT from its checkpoint (OUT.ckpt) if it has one; a finished OUT "
-    "is left as it is; otherwise the run starts. Refused if the config differs "
-    "in anything but threads, check_every and output cadence.",
+    help="Continue OUT from its checkpoint (OUT.ckpt) if it has one (that of a stopped "
+    "--overwrite of a finished OUT continues it, and it replaces OUT when it ends); a "
+    "finished OUT without one is left as it is; otherwise the run starts. Refused if "
+    "the config differs in anything but threads, check_every and output cadence.",
 )
 @click.option("-q", "--quiet", is_flag=True, help="No progress output, no warnings and no summary.")
 @progress_every_option

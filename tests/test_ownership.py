@@ -261,6 +261,9 @@ def test_an_overwrite_run_resumes_into_its_partial_file(kill_setup, tmp_path, mo
     assert os.path.exists(ownership.partial_path(out))
     state, _ = ownership.resume_state(out)
     assert state == "checkpoint"
+    # inspect says whose the checkpoint is: not the finished file's own run
+    ins = invoke("inspect", out)
+    assert ins.exit_code == 0 and "of another run, which replaces this finished one" in ins.stdout
     ref = tmp_path / "ref5.h5"
     runner.run(cfg, ref)
     runner.run(cfg, out, resume=True)
