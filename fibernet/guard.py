@@ -224,6 +224,33 @@ def owner_of(out_path) -> str | None:
         os.close(fd)
 
 
+def remove_dead_lock(out_path, pids) -> bool:
+    """Remove ``out_path``'s lock file if it is a fibernet lock of this host written by
+    one of ``pids``, processes known to be dead (a sweep's workers it stopped with
+    SIGTERM, which runs no handler to release it), and nobody holds it now. Returns
+    whether it was removed. Any other lock file, or a lock some process holds, stays."""
+    path = lock_path(out_path)
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_CLOEXEC", 0))
+    except OSError:
+        return False
+    try:
+        rec = _read_record(fd)
+        if not rec or rec.get("host") != socket.gethostname() or rec.get("pid") not in pids:
+            return False
+        if fcntl is not None:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                return False
+        os.unlink(path)
+        return True
+    except OSError:
+        return False
+    finally:
+        os.close(fd)
+
+
 # --------------------------------------------------------------------------
 # stopping
 # --------------------------------------------------------------------------

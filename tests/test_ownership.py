@@ -333,6 +333,8 @@ def test_sigterm_stops_a_process_sweep_and_its_workers(kill_setup, tmp_path):
     assert len(points) == 2
     for name in points:
         assert guard.owner_of(d / name) is None, name
+        # and no lock file is left behind by the workers the sweep stopped
+        assert not os.path.lexists(guard.lock_path(d / name)), name
     marker.unlink()
     res = invoke(*args)
     assert res.exit_code == 0, all_text(res)

@@ -442,12 +442,15 @@ def _execute_processes(
     pool = None
     clean = False
 
+    stopped: dict = {}  # pid -> process, of the workers terminated below
+
     def terminate(urgent=False):
         # SIGTERM ends a worker at once (it has no handler): its point keeps its last
         # checkpoint and continues from it when the sweep is run again
         n = 0
         for proc in list((getattr(pool, "_processes", None) or {}).values()):
             proc.terminate()
+            stopped[proc.pid] = proc
             n += 1
         return (
             f"{n} running point{'s' if n != 1 else ''} stopped; run the same command again "
@@ -542,6 +545,15 @@ def _execute_processes(
                 # (_processes is private, hence the guard.)
                 terminate()
             pool.shutdown(wait=clean, cancel_futures=True)
+        if stopped:
+            # the stopped workers' locks: no handler of theirs released them (a rerun
+            # would take them over; removed here, nothing is left for it to explain)
+            from ..guard import remove_dead_lock
+
+            for proc in stopped.values():
+                proc.join(timeout=10.0)
+            for p in todo:
+                remove_dead_lock(p.path, set(stopped))
         if lines is not None:
             _drain(lines, log.echo)
             lines.close()
