@@ -260,10 +260,20 @@ def _sweep(
 
 
 def _refuse_other_configs(sw, points, out_dir):
-    """Refuse, before anything is written, a sweep whose folder holds points finished
-    with another config (another base config, ``--set`` or seed): its sweep.json and
-    summary describe those results, and a new manifest and summary would put the plan
-    of a sweep that cannot run over them (the points would fail one by one)."""
+    """Refuse, before anything is written, a sweep whose folder holds another sweep (of
+    another parameter: its sweep.json) or points finished with another config (another
+    base config, ``--set`` or seed): its sweep.json and summary describe those results,
+    and a new manifest and summary would put another plan over them."""
+    try:
+        made = sw.read_manifest(out_dir)
+    except sw.SweepError:
+        made = None  # no sweep there yet (or a folder of runs made by hand)
+    if made is not None and points and made.get("parameter") != points[0].parameter:
+        raise UserError(
+            f"{out_dir} holds a sweep of {made.get('parameter')} (its {sw.MANIFEST}), "
+            f"nothing was changed: a sweep of {points[0].parameter} goes in another folder "
+            f"(--out), or --force replaces that sweep"
+        )
     clashes = []
     for p in points:
         state, detail = sw.point_status(p.config, p.path)

@@ -100,8 +100,13 @@ def expand(paths) -> list[str]:
     """Files to plot: files as given, a sweep directory as its points in sweep order.
 
     A directory without ``sweep.json`` gives its fibernet files ordered by n_t, then
-    rate, then name.
+    rate, then name. ``paths``: a list of paths, or one path (a string or path-like).
     """
+    if isinstance(paths, (str, bytes, os.PathLike)):
+        paths = [paths]  # one file or folder, not the characters of its name
+    paths = list(paths)
+    if not paths:
+        raise PlotError("nothing to plot: no output files or sweep directories given")
     out: list[str] = []
     for path in map(os.fspath, paths):
         if not os.path.isdir(path):

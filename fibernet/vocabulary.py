@@ -178,7 +178,6 @@ OBSERVABLES: dict[str, Observable] = {
         "step (eps_b the Hencky biaxial strain ln L_x; 0 in relaxation and hold)",
     ),
     "wall_time": Observable(WALL, "wall-clock seconds since the start of the run"),
-    "dt": Observable(TIME, "integration time step in use at this sample"),
 }
 
 # Diagnostics of the dynamics that the engine writes with every sample: known (so

@@ -220,3 +220,14 @@ def test_plot_help():
     assert result.exit_code == 0 and "Example" in result.stdout
     for opt in ("--output", "--quantity", "--van-wyk"):
         assert opt in result.stdout
+
+
+def test_inputs_are_a_list_of_paths_or_one_path(runs):
+    """figure_data([]) was a bare IndexError, and one path as a string was walked as its
+    characters ("h: no such file or directory")."""
+    path = runs["length_files"][0]
+    assert fplot.expand(str(path)) == fplot.expand([path]) == [os.fspath(path)]
+    # a sweep directory given alone is its points, as in a list
+    assert fplot.expand(runs["lengths"]) == fplot.expand([runs["lengths"]])
+    with pytest.raises(fplot.PlotError, match="nothing to plot"):
+        fplot.figure_data([])

@@ -677,3 +677,30 @@ def test_paper_configs():
     assert soft.model.F_y_slide == 1e-3 and soft.model.F_y == 0.1
     assert len(sw.make_plan(fig2, "network.n_t", [3, 5, 10, 20], "x")) == 4
     assert len(sw.make_plan(fig3, "compress.rate", [1e-3, 3e-3, 1e-2, 3e-2, 1e-1], "x")) == 5
+
+
+def test_a_sweep_of_another_parameter_is_refused_in_a_sweeps_folder(serial_copy, base):
+    """A length sweep's folder is its sweep.json and summary: a rate sweep started there
+    changes nothing (exit 2); with --force it replaces that sweep, and no power_law.csv
+    of another sweep is left beside a summary it does not belong to."""
+    kept = ["sweep.json", "summary.csv", "summary_stats.csv", "summary.h5"]
+    described = {n: (serial_copy / n).read_bytes() for n in kept}
+    args = ["sweep", "rate", base, "--values", "0.2", "--out", serial_copy, "-q"]
+    msg = assert_user_error(invoke(*args), "holds a sweep of network.n_t", "--force")
+    assert "nothing was changed" in msg
+    assert {n: (serial_copy / n).read_bytes() for n in kept} == described
+    assert not list(serial_copy.glob("compress.rate*")) and not list(serial_copy.glob("rate-*"))
+    # a rate sweep's power law there, as a rate sweep made with --force would leave it
+    res = invoke(*args, "--force")
+    assert res.exit_code == 0, all_text(res)
+    assert (serial_copy / "power_law.csv").exists()
+    # and back to a length sweep: the rate sweep's power law goes with its summary
+    res = invoke(
+        "sweep", "length", base, "--values", LENGTHS, "--out", serial_copy, "-q", "--force"
+    )
+    assert res.exit_code == 0, all_text(res)
+    assert not (serial_copy / "power_law.csv").exists()
+    # a file of the user's own under that name is theirs: kept
+    (serial_copy / "power_law.csv").write_text("my notes\n")
+    res = invoke("sweep", "summarize", serial_copy, "-q")
+    assert res.exit_code == 0 and (serial_copy / "power_law.csv").read_text() == "my notes\n"

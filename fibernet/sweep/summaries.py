@@ -373,10 +373,25 @@ def write_summary(out_dir: str, plan: list[Point], rows: list[dict]) -> list[str
         _h5_table(f.create_group("stats"), st, STATS_COLUMNS + ("at_end",))
     os.replace(tmp, h5_path)
     paths = [csv_path, stats_path, h5_path]
+    power_path = os.path.join(out_dir, POWER_LAW_CSV)
     if parameter in POWER_LAW_PARAMETERS:
-        paths.append(os.path.join(out_dir, POWER_LAW_CSV))
+        paths.append(power_path)
         _write_atomic(paths[-1], _csv_text(power_law(rows), POWER_LAW_COLUMNS))
+    elif _is_power_law_csv(power_path):
+        # an earlier sweep's, of a rate or a speed, that this one replaced (--force):
+        # left beside this summary it would be read as this sweep's
+        os.remove(power_path)
     return paths
+
+
+def _is_power_law_csv(path: str) -> bool:
+    """Whether ``path`` is a power_law.csv as :func:`write_summary` writes it."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            head = f.readline()
+    except (OSError, UnicodeDecodeError):
+        return False
+    return head == _csv_text([], POWER_LAW_COLUMNS).splitlines(keepends=True)[0]
 
 
 def read_summary(out_dir: str) -> dict:
