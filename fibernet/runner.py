@@ -265,6 +265,22 @@ class _Keeper:
 # --------------------------------------------------------------------------
 
 
+def _as_config(config):
+    """``config`` as a :class:`~fibernet.config.Config` (see :func:`run`)."""
+    from .config import Config, config_from_dict, load_config
+
+    if isinstance(config, Config):
+        return config
+    if isinstance(config, (str, os.PathLike)):
+        return load_config(config)
+    if isinstance(config, dict):
+        return config_from_dict(config)
+    raise TypeError(
+        f"config: expected a Config, a TOML file's path or a dict of sections, "
+        f"got {type(config).__name__}"
+    )
+
+
 def run(
     config,
     out_path: str | os.PathLike | None = None,
@@ -276,7 +292,9 @@ def run(
     stop: StopFlag | None = None,
     threads_from=None,
 ) -> dict:
-    """Run ``config`` (a resolved :class:`fibernet.config.Config`) and write ``out_path``.
+    """Run ``config`` and write ``out_path``. ``config``: a resolved
+    :class:`fibernet.config.Config`, or a TOML file's path (``load_config``), or a dict
+    of sections (``config_from_dict``); anything else is a TypeError.
 
     Returns a summary: counts after relaxation, the final sample, wall time, path.
     ``out_path=None`` runs without writing a file (tests, benchmarks).
@@ -297,6 +315,7 @@ def run(
     asked between chunks of steps (:class:`WriterSink`): a sweep's point takes over the
     cores of points that finished.
     """
+    config = _as_config(config)
     used = set_threads(config.numerics.threads)
     if config.numerics.threads > used and reporter is not None and hasattr(reporter, "warn"):
         reporter.warn(

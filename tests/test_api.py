@@ -222,3 +222,22 @@ def test_a_file_without_samples_or_snapshots_loads(tmp_path):
     assert r.step.dtype == np.int64 and len(r.time) == 0
     assert "INCOMPLETE" in repr(r)
     assert r.config.seed == 3
+
+
+def test_run_takes_a_config_a_toml_path_or_a_dict(tmp_path):
+    """fibernet.run("cfg.toml", ...) was AttributeError: 'str' object has no attribute
+    'numerics'. The three forms of one config give the same run, to the bit."""
+    from helpers import TINY, assert_same_run
+
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY)
+    cfg = fibernet.load_config(path)
+    outs = [tmp_path / f"{k}.h5" for k in ("config", "path", "dict")]
+    fibernet.run(cfg, outs[0])
+    fibernet.run(str(path), outs[1])
+    fibernet.run(tomllib.loads(TINY), outs[2])
+    for out in outs[1:]:
+        assert_same_run(outs[0], out)
+    with pytest.raises(TypeError, match="expected a Config, a TOML file's path or a dict"):
+        fibernet.run(42, tmp_path / "x.h5")
+    assert not (tmp_path / "x.h5").exists()
