@@ -241,3 +241,8 @@ def test_run_takes_a_config_a_toml_path_or_a_dict(tmp_path):
     with pytest.raises(TypeError, match="expected a Config, a TOML file's path or a dict"):
         fibernet.run(42, tmp_path / "x.h5")
     assert not (tmp_path / "x.h5").exists()
+
+
+def test_load_of_an_empty_name_says_so():
+    with pytest.raises(OutputError, match="expected a file name, got an empty one"):
+        fibernet.load("")

@@ -31,6 +31,8 @@ from .layout import (
 
 
 def _open(path: str) -> h5py.File:
+    if not str(path).strip():
+        raise OutputError(f"{path!r}: expected a file name, got an empty one")
     if not os.path.exists(path):
         raise OutputError(f"{path}: no such file")
     if os.path.isdir(path):
