@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from .output import observable_attrs, read
-from .vocabulary import Stage, column_names, ordered
+from .vocabulary import TIME, Stage, column_names, ordered
 
 __all__ = ["Run", "Snapshot", "load", "fiber_order", "describe", "describe_checkpoint"]
 
@@ -81,7 +81,8 @@ class Run:
         sample; also ``res["step"]``, ``res["time"]`` (:meth:`keys` lists them).
     units, descriptions : dict[str, str]
         The unit (``fibernet_unit``, docs/output.md#units) and description stored
-        with each observable.
+        with each observable, and those of ``step`` and ``time``: one for each name
+        :meth:`keys` lists.
     snapshots : list[Snapshot]
         The network at each snapshot, in order.
     trajectory : dict
@@ -107,8 +108,14 @@ class Run:
             self.step, self.time = first["step"], first["time"]
         else:
             self.step, self.time = np.zeros(0, np.int64), np.zeros(0)
-        self.units = {name: units.get(name, "") for name in self.observables}
-        self.descriptions = {name: descriptions.get(name, "") for name in self.observables}
+        # every name keys() lists: the sample's step and time, then the observables
+        self.units = {"step": "", "time": TIME}
+        self.units |= {name: units.get(name, "") for name in self.observables}
+        self.descriptions = {
+            "step": "integration step of the sample",
+            "time": "simulation time of the sample",
+        }
+        self.descriptions |= {name: descriptions.get(name, "") for name in self.observables}
         self.snapshots = [Snapshot(s, run=self) for s in data["snapshots"]]
         self.trajectory: dict = data["trajectory"]
         self.config_toml: str = data["config_toml"]

@@ -246,3 +246,10 @@ def test_run_takes_a_config_a_toml_path_or_a_dict(tmp_path):
 def test_load_of_an_empty_name_says_so():
     with pytest.raises(OutputError, match="expected a file name, got an empty one"):
         fibernet.load("")
+
+
+def test_units_and_descriptions_cover_every_key(quickstart_h5):
+    res = fibernet.load(quickstart_h5)
+    assert list(res.units) == res.keys() == list(res.descriptions)
+    assert res.units["time"] == "zeta n0/k_e" and res.units["step"] == ""
+    assert res.units["sigma_c"] == "k_e/(n0 r0)"
