@@ -930,17 +930,18 @@ class Config:
         must be one that does not change results (``Field.neutral``): what ``resume``
         may change. Any other key, or a bad value, raises a one-line ``ConfigError``
         (the value's naming ``source``)."""
-        if overrides:
-            try:
-                # an unknown key or a bad value first, as a run's --set says it
-                load_config(None, list(overrides))
-            except ConfigError as e:
-                raise ConfigError(source, e.key, e.message) from None
+        if not overrides:
+            return self
+        try:
+            # an unknown key or a bad value first, as a run's --set says it
+            given = load_config(None, list(overrides))
+        except ConfigError as e:
+            # its source would read <defaults>: the values came from the caller
+            raise ConfigError(source, e.key, e.message) from None
         keys = []
         for item in overrides:
             key = item.partition("=")[0].strip()
-            # an empty key is left to load_config, which names it as such
-            if key and key not in RESULT_NEUTRAL_KEYS:
+            if key not in RESULT_NEUTRAL_KEYS:
                 raise ConfigError(
                     f"--set {key}",
                     None,
@@ -948,13 +949,10 @@ class Config:
                     f"other keys change the results (start a new run for them)",
                 )
             keys.append(key)
-        if not keys:
-            return self
         try:
-            given = load_config(None, list(overrides))
             return self.replace(**{k: given.get(k) for k in keys})
         except ConfigError as e:
-            # its source would read <defaults> or <replace>: the values came from the caller
+            # its source would read <replace>: the values came from the caller
             raise ConfigError(source, e.key, e.message) from None
 
     def replace(self, **changes: Any) -> Config:

@@ -84,6 +84,14 @@ def _pid_alive(pid) -> bool:
     return True
 
 
+def busy(out_path, owner: str) -> LockedError:
+    """The error for ``out_path`` held by a live process, ``owner`` ("pid N on HOST")."""
+    return LockedError(
+        f"{os.fspath(out_path)} is being written by another fibernet process, {owner} "
+        f"(lock {lock_path(out_path)}); wait for it to finish or stop it first"
+    )
+
+
 class OutputLock:
     """Exclusive ownership of one output file, for one process, for one run.
 
@@ -122,11 +130,7 @@ class OutputLock:
             if not locked:
                 rec = _read_record(fd) or {}
                 os.close(fd)
-                raise LockedError(
-                    f"{self.out} is being written by another fibernet process, "
-                    f"{_owner_text(rec)} (lock {self.path}); wait for it to finish "
-                    f"or stop it first"
-                )
+                raise busy(self.out, _owner_text(rec))
             try:
                 same = os.path.samestat(os.fstat(fd), os.stat(self.path))
             except FileNotFoundError:

@@ -164,10 +164,7 @@ def check_new_run(out: str) -> str | None:
     if owner:
         # said first: the checkpoint beside it is that live run's, and --resume would
         # only be refused for the same reason
-        raise guard.LockedError(
-            f"{out} is being written by another fibernet process, {owner} (lock "
-            f"{guard.lock_path(out)}); wait for it to finish or stop it first"
-        )
+        raise guard.busy(out, owner)
     cpath = ckpt.path_for(out)
     if os.path.lexists(cpath) and not is_complete(out):
         raise ckpt.CheckpointError(
