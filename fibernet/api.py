@@ -244,19 +244,31 @@ class Run:
 
     # -- figures --------------------------------------------------------
 
-    def plot(self, quantity: str = "sigma_c", out=None, *, style=None, markers=False, **options):
+    def plot(
+        self,
+        quantity: str = "sigma_c",
+        out=None,
+        *,
+        style=None,
+        markers=False,
+        overwrite: bool = False,
+        **options,
+    ):
         """This run's curve as ``fibernet plot FILE`` draws it, as a matplotlib Figure
         (a notebook shows it): :func:`fibernet.plot.figure_data` of this file, drawn
         by :func:`fibernet.plot.draw`. ``quantity``: ``sigma_c``, ``Z``, ``nodes``,
         ``a_zz``, ...; ``options``: figure_data's (``units``, ``stage``, ``van_wyk``,
         ``toll``, ``labels``, ``title``, ``xscale``, ``yscale``, ``xlim``, ``ylim``);
-        ``out``: also save it there (.png, .pdf, .svg). Needs matplotlib; raises
-        :class:`fibernet.plot.PlotError` with a one-line message.
+        ``out``: also save it there (.png, .pdf, .svg), an existing file only with
+        ``overwrite``. Needs matplotlib; raises :class:`fibernet.plot.PlotError` with a
+        one-line message.
         """
         from . import plot
 
+        if out is not None:  # refused before anything is drawn
+            out = plot._checked_out(out, overwrite, [self.path])
         data = plot.figure_data([self.path], quantity, **options)
-        return plot.draw(data, out, style=style, markers=markers)
+        return plot.draw(data, out, style=style, markers=markers, overwrite=True)
 
     # -- summary --------------------------------------------------------
 

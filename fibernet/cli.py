@@ -701,24 +701,18 @@ def plot_command(
             else f"{quantity}-{stage}"
         )
         out = os.path.join(where, f"{name}.png")
-    from .export import ExportError, _check_targets
-
-    try:
-        # an existing picture only with --overwrite, and never an input itself
-        for src in inputs:
-            _check_targets(src, [out], overwrite, what="picture")
-    except ExportError as e:
-        raise UserError(str(e)) from None
     try:
         if power_law:
             from .plot import plot_power_law
 
-            plot_power_law(inputs[0], out, title=title, style=style)
+            plot_power_law(inputs[0], out, title=title, style=style, overwrite=overwrite)
         elif summary:
             from .plot import parse_at, plot_versus
 
             at_values = None if at is None else parse_at(at)
-            plot_versus(inputs[0], out, versus, at_values, title=title, style=style)
+            plot_versus(
+                inputs[0], out, versus, at_values, title=title, style=style, overwrite=overwrite
+            )
         else:
             make_plot(
                 list(inputs),
@@ -736,6 +730,7 @@ def plot_command(
                 ylim=ylim,
                 style=style,
                 markers=markers,
+                overwrite=overwrite,
             )
     except (PlotError, OutputError) as e:
         raise UserError(str(e)) from None

@@ -131,11 +131,14 @@ def _same_file(a: str, b: str) -> bool:
         return os.path.abspath(a) == os.path.abspath(b)
 
 
-def _check_targets(
-    source: str, targets: list[str], overwrite: bool, what: str = "export file"
-) -> None:
+def _check_targets(sources, targets: list[str], overwrite: bool, what: str = "export file") -> None:
+    """ExportError unless every target may be written: none is one of ``sources``
+    (a path or a list of them: the files read), a directory, or in a folder that does
+    not exist, and none exists unless ``overwrite`` (``--overwrite`` on the command
+    line)."""
+    sources = [sources] if isinstance(sources, (str, os.PathLike)) else list(sources)
     for t in targets:
-        if _same_file(source, t):
+        if any(_same_file(os.fspath(s), t) for s in sources):
             raise ExportError(f"{t}: is the input file itself; choose another output name")
         if os.path.isdir(t):
             raise ExportError(f"{t}: is a directory")
@@ -144,7 +147,9 @@ def _check_targets(
             raise ExportError(f"{t}: directory {directory} does not exist")
     existing = [t for t in targets if os.path.lexists(t)]
     if existing and not overwrite:
-        raise ExportError(f"{what} {existing[0]} exists; use --overwrite to replace it")
+        raise ExportError(
+            f"{what} {existing[0]} exists; use --overwrite (overwrite=True in Python) to replace it"
+        )
 
 
 def _tmp_name(path: str, keep_suffix: bool = False) -> str:

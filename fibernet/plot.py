@@ -602,9 +602,18 @@ def toll_exponent_of(path) -> int:
     return theory.toll_exponent(getattr(cfg.network, "orientation", None))
 
 
-def _checked_out(out) -> str:
-    """``out`` as a str, or PlotError for a format that cannot be written."""
+def _checked_out(out, overwrite: bool, sources=()) -> str:
+    """``out`` as a str, or PlotError for a format that cannot be written, for an
+    existing file without ``overwrite`` and for one of the ``sources`` (the files
+    or folders drawn) itself: :func:`fibernet.export._check_targets`, the rule
+    every file fibernet publishes follows."""
+    from .export import ExportError, _check_targets
+
     out = os.fspath(out)
+    try:
+        _check_targets(sources, [out], overwrite, what="picture")
+    except ExportError as e:
+        raise PlotError(str(e)) from None
     ext = os.path.splitext(out)[1].lower()
     if ext not in FORMATS:
         raise PlotError(
@@ -693,16 +702,17 @@ _CORNERS = {
 }
 
 
-def draw(data: FigureData, out=None, style=None, markers: bool = False):
+def draw(data: FigureData, out=None, style=None, markers: bool = False, *, overwrite: bool = False):
     """Draw ``data`` (:func:`figure_data`) and save it to ``out``; returns the Figure.
-    ``out`` None: nothing is saved (``Run.plot()`` in a notebook, which shows it).
+    ``out`` None: nothing is saved (``Run.plot()`` in a notebook, which shows it); an
+    existing ``out`` is replaced only with ``overwrite``.
 
     Each series a line through its samples (a marker at each with ``markers``), its
     replicas' ±1 s.d. as a band of the line's colour; the overlays in black; the
     note in its corner. ``style``: a matplotlib style file (or style name) for
     everything it sets, the figure size and line widths included.
     """
-    out = None if out is None else _checked_out(out)
+    out = None if out is None else _checked_out(out, overwrite)
     with _styled(style):
         fig, ax = _figure(styled=style is not None)
         line_kw = {} if style is not None else {"linewidth": 1.2}
@@ -751,12 +761,14 @@ def plot(
     ylim=None,
     style=None,
     markers: bool = False,
+    overwrite: bool = False,
 ):
     """Draw the curves of ``paths`` and save to ``out`` (.png, .pdf or .svg); returns the
     Figure: :func:`draw` of :func:`figure_data` (the other arguments are theirs).
     ``van_wyk``, ``toll``: overlays scaled to the first curve at d/d0 = 0.9 (sigma_c
-    only); ``units``: ``"reduced"`` or ``"physical"`` (sigma_c in MPa)."""
-    out = _checked_out(out)
+    only); ``units``: ``"reduced"`` or ``"physical"`` (sigma_c in MPa); an existing
+    ``out`` is replaced only with ``overwrite``, and never one of ``paths``."""
+    out = _checked_out(out, overwrite, paths)
     check_style(style)
     data = figure_data(
         paths,
@@ -772,7 +784,7 @@ def plot(
         xlim=xlim,
         ylim=ylim,
     )
-    return draw(data, out, style=style, markers=markers)
+    return draw(data, out, style=style, markers=markers, overwrite=True)
 
 
 # --------------------------------------------------------------------------
@@ -936,12 +948,14 @@ def _errors(err):
     return np.where(np.isfinite(err), err, 0.0)
 
 
-def plot_power_law(directory, out, *, title: str | None = None, style=None):
+def plot_power_law(
+    directory, out, *, title: str | None = None, style=None, overwrite: bool = False
+):
     """Draw :func:`power_law_curves` of ``directory`` and save to ``out``; returns the
     Figure: the least-squares m with error bars (its standard error), the local
-    indices as thin lines, against d/d0 (1 on the left). ``title``, ``style``: as
-    :func:`plot`'s."""
-    out = _checked_out(out)
+    indices as thin lines, against d/d0 (1 on the left). ``title``, ``style``,
+    ``overwrite``: as :func:`plot`'s."""
+    out = _checked_out(out, overwrite, [directory])
     check_style(style)
     parameter, data = power_law_curves(directory)
     with _styled(style):
@@ -963,12 +977,21 @@ def _draw_power_law(parameter, data, out, title, styled):
     return fig
 
 
-def plot_versus(directory, out, versus: str, at=None, *, title: str | None = None, style=None):
+def plot_versus(
+    directory,
+    out,
+    versus: str,
+    at=None,
+    *,
+    title: str | None = None,
+    style=None,
+    overwrite: bool = False,
+):
     """Draw :func:`versus_curves` of ``directory`` and save to ``out``; returns the
     Figure: sigma_c against the swept value on log-log axes, one curve per d/d0,
     error bars the spread over replicas where there are replicas. ``title``,
-    ``style``: as :func:`plot`'s."""
-    out = _checked_out(out)
+    ``style``, ``overwrite``: as :func:`plot`'s."""
+    out = _checked_out(out, overwrite, [directory])
     check_style(style)
     parameter, data = versus_curves(directory, versus, at)
     with _styled(style):

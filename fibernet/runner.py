@@ -412,7 +412,7 @@ def _run_owned(
             )
     empty = os.path.lexists(out) and is_empty_start(out, owned=True)
     if os.path.lexists(out) and not overwrite and state != "restart" and not empty:
-        raise OutputError(f"output file {out} exists; use --overwrite")
+        raise OutputError(f"output file {out} exists; use --overwrite (overwrite=True in Python)")
     write_path = out
     if os.path.lexists(out) and overwrite and state is None and not empty:
         write_path = partial_path(out)  # keep the old result until the new one is complete

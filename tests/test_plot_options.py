@@ -419,3 +419,27 @@ def test_an_existing_picture_is_replaced_only_with_overwrite(replicas, tmp_path)
     res = invoke("plot", *files, "-o", out, "--overwrite")
     assert res.exit_code == 0, all_text(res)
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_python_plots_keep_an_existing_picture_unless_asked(replicas, tmp_path):
+    """The same rule from Python: fibernet.plot.plot and Run.plot refuse an existing
+    picture, and one of their inputs, before they draw; overwrite=True replaces it."""
+    pytest.importorskip("matplotlib")
+    import fibernet
+
+    files, _ = replicas
+    out = tmp_path / "x.png"
+    out.write_bytes(b"my precious data")
+    for draw in (
+        lambda **kw: fplot.plot(files, out, **kw),
+        lambda **kw: fibernet.load(files[0]).plot(out=out, **kw),
+    ):
+        with pytest.raises(fplot.PlotError, match="overwrite=True"):
+            draw()
+        assert out.read_bytes() == b"my precious data"
+    with pytest.raises(fplot.PlotError, match="input file itself"):
+        fibernet.load(files[0]).plot(out=files[0], overwrite=True)
+    with pytest.raises(fplot.PlotError, match="input file itself"):
+        fplot.plot(str(files[1]), files[1], overwrite=True)
+    fibernet.load(files[0]).plot(out=out, overwrite=True)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

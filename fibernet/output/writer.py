@@ -169,7 +169,9 @@ class Writer:
         if os.path.isdir(self.path):
             raise OutputError(f"{self.path}: is a directory")
         if os.path.lexists(self.path) and not overwrite:
-            raise OutputError(f"output file {self.path} exists; use --overwrite")
+            raise OutputError(
+                f"output file {self.path} exists; use --overwrite (overwrite=True in Python)"
+            )
         if os.path.lexists(self.path) and not os.access(self.path, os.W_OK):
             raise OutputError(f"{self.path}: existing file is not writable")
 
