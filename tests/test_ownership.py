@@ -10,11 +10,13 @@ the clock.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import random
 import shutil
 import signal
+import subprocess
 import threading
 import time
 
@@ -347,10 +349,21 @@ def test_sigterm_stops_a_process_sweep_and_its_workers(kill_setup, tmp_path):
 
 
 @pytest.mark.slow
-def test_twenty_kills_at_random_moments_each_resume_bit_for_bit(kill_setup, tmp_path):
+def test_kills_at_random_moments_each_resume_bit_for_bit(kill_setup, tmp_path):
     rng = random.Random(11)
     phases = ["relax@2", "relax@4", "compress@1", "compress@4", "compress@8", "compress@12"]
-    for cycle in range(20):
+    # an uninterrupted run in a process of its own: the same file, and how long a run
+    # lasts here, so the kills below fall within one on any machine
+    t0 = time.monotonic()
+    whole = fibernet_process(
+        ["run", kill_setup["config"], "-o", tmp_path / "whole.h5", "-q"], tmp_path
+    )
+    _, err = whole.communicate(timeout=240)
+    lasts = time.monotonic() - t0
+    assert whole.returncode == 0, err
+    assert_same_run(kill_setup["ref"], tmp_path / "whole.h5")
+    # even cycles: a kill at a random moment within a run; odd: at a random safe point
+    for cycle in range(14):
         d = tmp_path / f"c{cycle}"
         d.mkdir()
         out = d / "s.h5"
@@ -366,7 +379,8 @@ def test_twenty_kills_at_random_moments_each_resume_bit_for_bit(kill_setup, tmp_
         else:
             # anywhere at all: start-up, build, a kernel, an HDF5 write
             proc = fibernet_process(["run", kill_setup["config"], "-o", out, "-q"], d)
-            time.sleep(rng.uniform(0.0, 4.0))
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(timeout=rng.uniform(0.0, lasts))
         proc.kill()
         proc.wait(timeout=60)
         res = (

@@ -209,10 +209,17 @@ def brute_force_candidates(net, P_, q_f, rc):
     # a point closer than rc to a segment is within rc + half its length of its
     # midpoint (a margin for rounding): only those (strand, image) pairs are measured
     M = A + 0.5 * D
-    reach2 = (rc + 0.5 * np.sqrt(dd) + 1e-6) ** 2
+    reach = rc + 0.5 * np.sqrt(dd) + 1e-6
+    reach2 = reach**2
+    offsets = np.arange(-2, 3)[:, None] * E  # (5, 3): the images along each axis
     for q in range(len(P_)):
-        near = (P_[q] + shifts[None, :, :] - M[:, None, :]) ** 2
-        s, i = np.nonzero(near.sum(axis=2) <= reach2[:, None])
+        # within reach on all three axes, for some image along each, is necessary: only
+        # those strands get the test of all 125 images
+        axis_near = np.abs(P_[q] + offsets[None] - M[:, None, :]) <= reach[:, None, None]
+        c = np.flatnonzero(axis_near.any(axis=1).all(axis=1))
+        near = (P_[q] + shifts[None, :, :] - M[c, None, :]) ** 2
+        sc, i = np.nonzero(near.sum(axis=2) <= reach2[c, None])
+        s = c[sc]
         rel = P_[q] + shifts[i] - A[s]  # probe images relative to A
         tau = np.clip(np.einsum("nk,nk->n", rel, D[s]) / dd[s], 0.0, 1.0)
         dist = np.linalg.norm(rel - tau[:, None] * D[s], axis=1)
@@ -268,7 +275,7 @@ def test_contact_search_finds_exactly_the_strands_within_the_cutoff(rows, press)
                 )
                 for a in range(3)
             ]
-            assert np.linalg.norm(v) == pytest.approx(dist, abs=1e-12)
+            assert abs(np.linalg.norm(v) - dist) <= 1e-12, (key, v, dist)
     expect = brute_force_candidates(net, q_P[:nq], q_f[:nq], rc)
     assert len(expect) > 100
     # a probe sits exactly r0 = cutoff from its end link, so the strands at that link
