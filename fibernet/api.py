@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from .output import observable_attrs, read
+from .output import OutputError, observable_attrs, read
 from .vocabulary import TIME, Stage, column_names, ordered
 
 __all__ = ["Run", "Snapshot", "load", "fiber_order", "describe", "describe_checkpoint"]
@@ -83,8 +83,9 @@ class Run:
         The unit (``fibernet_unit``, docs/output.md#units) and description stored
         with each observable, and those of ``step`` and ``time``: one for each name
         :meth:`keys` lists.
-    snapshots : list[Snapshot]
-        The network at each snapshot, in order.
+    snapshots : Snapshots
+        The network at each snapshot, in order: a list, also indexed by label
+        (``res.snapshots["final"]``, ``res.snapshots["d=0.7"]``).
     trajectory : dict
         The H5MD node trajectory as stored (``step``, ``time``, ``edges``,
         ``position``, ``id``; padded with NaN / -1 to the largest node count).
@@ -116,7 +117,7 @@ class Run:
             "time": "simulation time of the sample",
         }
         self.descriptions |= {name: descriptions.get(name, "") for name in self.observables}
-        self.snapshots = [Snapshot(s, run=self) for s in data["snapshots"]]
+        self.snapshots = Snapshots(Snapshot(s, run=self) for s in data["snapshots"])
         self.trajectory: dict = data["trajectory"]
         self.config_toml: str = data["config_toml"]
         self.seed: int = data["seed"]
@@ -236,6 +237,10 @@ class Run:
                 "`pip install MDAnalysis`"
             ) from None
         n_atoms = int(self.trajectory["position"].shape[1])
+        if not len(self.trajectory["step"]) or not n_atoms:
+            raise OutputError(
+                f"{self.path}: has no network snapshot, so no node trajectory for Run.universe()"
+            )
         u = mda.Universe.empty(n_atoms, trajectory=False)
         from .mdanalysis import FibernetH5MDReader
 
@@ -299,7 +304,7 @@ class Run:
         if self.n_samples:
             samples += f", t = {self.time[0]:.4g}..{self.time[-1]:.4g} zeta n0/k_e"
         rows.append(("samples", samples))
-        labels = [s.label for s in self.snapshots]
+        labels = self.snapshots.labels()
         rows.append(("snapshots", f"{len(labels)}" + (f" ({', '.join(labels)})" if labels else "")))
         last = self._final()
         which = "final" if self.complete else "last"  # an unfinished run has no final state
@@ -331,7 +336,7 @@ class Run:
         parts = [f"{self.n_samples} samples"]
         if self.n_samples:
             parts[0] += f", t = {self.time[0]:.4g}..{self.time[-1]:.4g} zeta n0/k_e"
-        labels = [s.label for s in self.snapshots]
+        labels = self.snapshots.labels()
         noun = "snapshot" if len(labels) == 1 else "snapshots"
         parts.append(f"{len(labels)} {noun}" + (f" ({', '.join(labels)})" if labels else ""))
         if self.n_samples:
@@ -397,6 +402,28 @@ def fiber_order(fiber, a, b) -> np.ndarray:
             raise ValueError(f"the strands of fiber {int(f[s])} do not form a chain")
         out.append(np.array(chain, dtype=order.dtype))
     return np.concatenate(out) if out else order
+
+
+class Snapshots(list):
+    """:attr:`Run.snapshots`: the :class:`Snapshot` list in file order, also indexed
+    by label: ``snaps["final"]``, ``snaps["d=0.7"]`` (KeyError naming the labels there
+    are, where none has it)."""
+
+    def __getitem__(self, key):
+        if isinstance(key, str):
+            found = self.labelled(key)
+            if found is None:
+                labels = ", ".join(s.label for s in self) or "none"
+                raise KeyError(f"no snapshot labelled {key!r}; the labels are {labels}")
+            return found
+        return super().__getitem__(key)
+
+    def labelled(self, label: str):
+        """The first snapshot labelled ``label``, or None."""
+        return next((s for s in self if s.label == label), None)
+
+    def labels(self) -> list[str]:
+        return [s.label for s in self]
 
 
 class Snapshot:
@@ -563,7 +590,7 @@ class Snapshot:
     def plot(self, *, highlight=(), view: str = "y", color: str = "n"):
         """This network as ``fibernet render FILE --snapshot INDEX`` draws it, as a
         matplotlib Figure (a notebook shows it): :func:`fibernet.render.figure`.
-        ``highlight``: fibers drawn bold with their slip-links (default one of the
+        ``highlight``: a fiber or a list of fibers drawn bold with their slip-links (default one of the
         longest-connected); ``view``: ``x``, ``y``, ``z`` or ``3d``; ``color``: ``n``,
         ``stretch`` or ``fiber``. Needs matplotlib; raises
         :class:`fibernet.render.RenderError` with a one-line message.

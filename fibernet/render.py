@@ -96,9 +96,11 @@ def select_snapshot(snapshots, which, path: str = ""):
     if which is None:
         return snapshots[-1]
     text = str(which).strip()
-    for s in snapshots:
-        if s.label == text:
-            return s
+    from .api import Snapshots
+
+    found = Snapshots.labelled(snapshots, text)
+    if found is not None:
+        return found
     try:
         k = int(text)
     except ValueError:
@@ -120,6 +122,8 @@ def default_highlight(snap) -> int:
 
 
 def _check_fibers(fibers, snapshots, path: str) -> list[int]:
+    if isinstance(fibers, (int, np.integer)):  # one fiber: highlight=5
+        fibers = [fibers]
     out = []
     for f in fibers:
         f = int(f)

@@ -222,6 +222,9 @@ def test_a_file_without_samples_or_snapshots_loads(tmp_path):
     assert r.step.dtype == np.int64 and len(r.time) == 0
     assert "INCOMPLETE" in repr(r)
     assert r.config.seed == 3
+    pytest.importorskip("MDAnalysis")
+    with pytest.raises(OutputError, match="has no network snapshot"):
+        r.universe()
 
 
 def test_run_takes_a_config_a_toml_path_or_a_dict(tmp_path):

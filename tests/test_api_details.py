@@ -200,6 +200,19 @@ def test_snapshot_plot_draws_what_fibernet_render_draws(real, tmp_path):
         snap.plot(view="w")
     with pytest.raises(RenderError, match="needs the run"):
         Snapshot(snap.data).plot()
+    # one fiber as a plain int draws what a list of it draws
+    one = snap.plot(highlight=3, view="z", color="fiber").axes[0]
+    assert [ln.get_label() for ln in one.get_lines()] == [ln.get_label() for ln in ax.get_lines()]
+
+
+def test_snapshots_by_label_and_by_index(real):
+    snaps = real.snapshots
+    assert snaps.labels() == [s.label for s in snaps] and len(snaps.labels()) > 2
+    for k, label in enumerate(snaps.labels()):
+        assert snaps[label] is snaps[k]
+    assert snaps["final"] is snaps[-1] and snaps[1:] == list(snaps)[1:]
+    with pytest.raises(KeyError, match="no snapshot labelled 'd=0.65'; the labels are relaxed"):
+        snaps["d=0.65"]
 
 
 def test_run_html_summary_is_a_table_of_what_inspect_says(real):
