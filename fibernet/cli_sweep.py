@@ -84,7 +84,8 @@ def _sweep_options(f):
             "--list",
             "list_points",
             is_flag=True,
-            help="Print the points (index, value, output file) and exit.",
+            help="Print the points (index, value, output file) and exit; with a task id, "
+            "that point's line only.",
         ),
         click.option("--count", is_flag=True, help="Print the number of points and exit."),
         click.option(
@@ -128,6 +129,26 @@ def _report_problems(problems, total, unfinished=0, what="points"):
         click.echo(f"fibernet: sweep: summary covers {total - missing} of {total} {what}", err=True)
 
 
+def _task(task_id, n_points: int) -> tuple[int | None, str]:
+    """(the point ``--task-id`` or ``$SLURM_ARRAY_TASK_ID`` names, or None for every
+    point; which of the two gave it, as its messages name it)."""
+    source = click.get_current_context().get_parameter_source("task_id")
+    name = (
+        "$SLURM_ARRAY_TASK_ID" if source is click.core.ParameterSource.ENVIRONMENT else "--task-id"
+    )
+    if task_id is None or task_id.strip().lower() in ("", "all"):
+        return None, name
+    try:
+        task = int(task_id)
+    except ValueError:
+        raise UserError(f"{name}: expected a point index or 'all', got {task_id!r}") from None
+    if not 0 <= task < n_points:
+        raise UserError(
+            f"{name} {task} is out of range: the sweep has {n_points} points (0..{n_points - 1})"
+        )
+    return task, name
+
+
 def _sweep(
     parameter,
     kind,
@@ -167,33 +188,30 @@ def _sweep(
 
     if sum(map(bool, (list_points, count, summarize))) > 1:
         raise UserError("--list, --count and --summarize exclude each other")
+    # a summary covers every point, in an array job too
+    task, task_name = (None, "") if summarize else _task(task_id, len(plan))
+    if task is not None and count and task_name == "--task-id":
+        raise UserError("--count counts every point; it takes no --task-id")
     if count:
         click.echo(len(plan))
         return
-    if list_points:
-        for p in plan:
+    if list_points:  # in an array job: the one line of this task's point
+        for p in plan if task is None else [plan[task]]:
             click.echo(f"{p.index}\t{sw.format_value(parameter, p.value)}\t{p.path}")
         return
+    if task is not None and (executor == "dask" or scheduler is not None):
+        raise UserError(
+            f"{task_name} runs point {task} in this process; it takes no --executor dask "
+            f"or --scheduler (--task-id all runs every point there)"
+        )
 
     try:
         executor, scheduler = sw.choose_executor(executor, jobs, scheduler)
     except sw.SweepError as e:
         raise UserError(str(e)) from None
 
-    task = None
-    if task_id is not None and task_id.strip().lower() not in ("", "all") and not summarize:
-        try:
-            task = int(task_id)
-        except ValueError:
-            raise UserError(f"--task-id: expected a point index, got {task_id!r}") from None
-        if not 0 <= task < len(plan):
-            raise UserError(
-                f"--task-id {task} is out of range: the sweep has {len(plan)} points "
-                f"(0..{len(plan) - 1})"
-            )
-
     if not force:
-        _refuse_other_configs(sw, plan if task is None or summarize else [plan[task]], out_dir)
+        _refuse_other_configs(sw, plan if task is None else [plan[task]], out_dir)
     try:
         os.makedirs(out_dir, exist_ok=True)
         sw.write_manifest(plan, out_dir, cfg, replicas)

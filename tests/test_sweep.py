@@ -536,7 +536,27 @@ def test_task_id_errors(base, tmp_path):
     common = ["sweep", "length", base, "--values", LENGTHS, "--out", tmp_path / "t"]
     assert_user_error(invoke(*common, "--task-id", "2"), "--task-id 2 is out of range", "2 points")
     assert_user_error(invoke(*common, "--task-id", "x"), "--task-id")
-    assert_user_error(invoke_env({"SLURM_ARRAY_TASK_ID": "7"}, *common), "out of range")
+    # a task id from the batch system is named as such
+    assert_user_error(
+        invoke_env({"SLURM_ARRAY_TASK_ID": "7"}, *common), "$SLURM_ARRAY_TASK_ID 7 is out of range"
+    )
+    # one point runs here: not on a Dask cluster, and --count counts them all
+    assert_user_error(
+        invoke(*common, "--task-id", "1", "--executor", "dask"), "--task-id runs point 1 in"
+    )
+    assert_user_error(
+        invoke_env({"SLURM_ARRAY_TASK_ID": "0"}, *common, "--scheduler", "local"),
+        "$SLURM_ARRAY_TASK_ID runs point 0 in this process",
+        "--task-id all",
+    )
+    assert_user_error(invoke(*common, "--count", "--task-id", "1"), "--count counts every point")
+    assert not (tmp_path / "t").exists()
+    # in an array job, --count still counts every point and --list names the task's own
+    count = invoke_env({"SLURM_ARRAY_TASK_ID": "1"}, *common, "--count")
+    assert count.exit_code == 0 and count.stdout.strip() == "2"
+    listing = invoke_env({"SLURM_ARRAY_TASK_ID": "1"}, *common, "--list")
+    assert listing.exit_code == 0
+    assert listing.stdout.splitlines() == [f"1\t5\t{tmp_path / 't' / 'n_t-5.h5'}"]
     assert not (tmp_path / "t").exists()
 
 
