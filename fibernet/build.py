@@ -52,11 +52,39 @@ class BuildInfo:
 
 
 def length_file(config):
-    """(values, counts) of ``network.n_t_file``; :class:`BuildError` naming the key."""
+    """(values, counts) of ``network.n_t_file``. A file that cannot be read (moved,
+    deleted or edited since the config was loaded) is a
+    :class:`~fibernet.config.ConfigError` naming the config and the key, as when the
+    config is loaded."""
+    from .config import ConfigError
+
     try:
         return charges.read_length_file(config.network.n_t_file)
     except ValueError as e:
-        raise BuildError(f"network.n_t_file: {e}") from None
+        raise ConfigError(config.source, "network.n_t_file", str(e)) from None
+
+
+def file_digest(path) -> str | None:
+    """SHA-256 of the file at ``path`` (hex), or None where it cannot be read."""
+    try:
+        with open(path, "rb") as fh:
+            return hashlib.sha256(fh.read()).hexdigest()
+    except OSError:
+        return None
+
+
+def lengths_changed(config, attrs: dict) -> str | None:
+    """Why a result with the stored ``attrs`` (``/fibernet``'s, holding the build's
+    ``lengths``) is not one of ``config`` although their configs are equal: its
+    ``network.n_t_file`` now holds other lengths than the run was built from (the same
+    name, edited or replaced). None where it is the same file, or nothing tells."""
+    name = config.network.n_t_file
+    if not name:
+        return None
+    was = (attrs.get("lengths") or {}).get("file_sha256")
+    if was is None or was == file_digest(name):
+        return None
+    return f"the content of network.n_t_file {name}"
 
 
 def mean_length(config) -> float:
@@ -223,8 +251,7 @@ def build_network(config, rng: np.random.Generator | None = None) -> tuple[Netwo
     stats = charges.length_stats(n_t / m.n0)
     if config.network.n_t_file:
         # the file's content, so that a result can be told from one of an edited file
-        with open(config.network.n_t_file, "rb") as fh:
-            stats["file_sha256"] = hashlib.sha256(fh.read()).hexdigest()
+        stats["file_sha256"] = file_digest(config.network.n_t_file)
     a2 = charges.rod_orientation(dirs, n_t)
     return net, BuildInfo(n_rods, n_target, D_c, stats, a2.tolist())
 

@@ -428,7 +428,10 @@ def resume_command(output, overrides, quiet, progress_every):
         cfg = cfg.with_neutral_overrides(overrides)
     except ConfigError as e:
         raise UserError(str(e)) from None
-    cfg = _checked(cfg)
+    from .limits import lengths_gone
+
+    if not (state == "checkpoint" and lengths_gone(cfg)):  # the run says it goes on without
+        cfg = _checked(cfg)
     if state == "checkpoint" and found.meta.get("code") != checkpoint.code_digest() and not quiet:
         click.echo(
             f"fibernet: warning: {found.path} was written by other fibernet code; the "

@@ -932,15 +932,9 @@ class Config:
         (the value's naming ``source``)."""
         if not overrides:
             return self
-        try:
-            # an unknown key or a bad value first, as a run's --set says it
-            given = load_config(None, list(overrides))
-        except ConfigError as e:
-            # its source would read <defaults>: the values came from the caller
-            raise ConfigError(source, e.key, e.message) from None
-        keys = []
+        changes: dict[str, Any] = {}
         for item in overrides:
-            key = item.partition("=")[0].strip()
+            key, value = _parse_override(item, source)  # an unknown key is said first
             if key not in RESULT_NEUTRAL_KEYS:
                 raise ConfigError(
                     f"--set {key}",
@@ -948,12 +942,15 @@ class Config:
                     f"resume can change only {', '.join(RESULT_NEUTRAL_KEYS)}; "
                     f"other keys change the results (start a new run for them)",
                 )
-            keys.append(key)
+            changes[key] = value
         try:
-            return self.replace(**{k: given.get(k) for k in keys})
+            # checked on this config with the changes, not on the defaults: one key of
+            # [material] is a whole [material] here
+            return self.replace(**changes)
         except ConfigError as e:
             # its source would read <replace>: the values came from the caller
-            raise ConfigError(source, e.key, e.message) from None
+            key = f"--set {e.key}" if e.key in changes else e.key
+            raise ConfigError(source, key, e.message) from None
 
     def replace(self, **changes: Any) -> Config:
         """Validated copy with dotted keys changed: ``cfg.replace(**{"network.n_t": 20.0})``.

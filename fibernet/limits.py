@@ -427,9 +427,29 @@ def check(config, *, available: float | None = None) -> list[str]:
     return notes
 
 
+def lengths_gone(config) -> str | None:
+    """The warning for a run resumed from its checkpoint whose ``network.n_t_file``
+    cannot be read any more (moved with the project, or deleted), else None. The
+    lengths are needed only to build the network, which the checkpoint holds, and the
+    run was checked when it began: it goes on, without :func:`check`."""
+    from .build import file_digest
+
+    name = config.network.n_t_file
+    if not name or file_digest(name) is not None:
+        return None
+    return (
+        f"network.n_t_file: {name} cannot be read; the run goes on from its "
+        f"checkpoint, which holds the network built from it"
+    )
+
+
 def warnings(config) -> list[str]:
     """:func:`check`'s warnings for a run already under way (its reporter shows them):
-    no memory test (the network already holds its memory) and no refusal."""
+    no memory test (the network already holds its memory) and no refusal; for a resumed
+    run whose length file is gone, :func:`lengths_gone`'s."""
+    gone = lengths_gone(config)
+    if gone:
+        return [gone]
     try:
         return check(config, available=math.inf)
     except LimitError:

@@ -59,7 +59,7 @@ def resume_state(out_path, config=None):
     if found is not None and data is not None and data["complete"] and overwriting(found, out):
         data = None  # X is the old result that `--overwrite` keeps until the new one ends
     if data is not None and data["complete"]:
-        same_config(data["config_toml"], config, out, out)
+        same_config(data["config_toml"], config, out, out, data["attrs"])
         if found is not None and data["attrs"].get("run_id") == found.meta["run_id"]:
             try:
                 os.remove(cpath)  # this run's own, left over from the moment it finished
@@ -68,11 +68,11 @@ def resume_state(out_path, config=None):
         return "complete", data
     if found is not None:
         check_belongs(found, out, data)
-        same_config(found.config_toml, config, out, cpath)
+        same_config(found.config_toml, config, out, cpath, data and data["attrs"])
         return "checkpoint", found
     if data is None:
         return "missing", None
-    same_config(data["config_toml"], config, out, out)
+    same_config(data["config_toml"], config, out, out, data["attrs"])
     return "restart", data
 
 
@@ -122,11 +122,18 @@ def check_belongs(found, out: str, data: dict | None) -> None:
         )
 
 
-def same_config(stored_toml: str, config, out: str, source: str) -> None:
+def same_config(stored_toml: str, config, out: str, source: str, attrs=None) -> None:
+    """ResumeError unless ``config`` (None: nothing to compare) is the stored one up to
+    the keys that do not change results, and, where the output's ``attrs`` are at hand,
+    its length file still holds the lengths the run was built from."""
     if config is None:
         return
+    from .build import lengths_changed
+
     stored = ckpt.stored_config(stored_toml, source)
     changes = ckpt.config_changes(stored, config)
+    if not changes and attrs is not None:
+        changes = [why] if (why := lengths_changed(config, attrs)) else []
     if changes:
         shown = "; ".join(changes[:5]) + ("; ..." if len(changes) > 5 else "")
         raise ckpt.ResumeError(

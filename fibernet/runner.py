@@ -485,7 +485,8 @@ def _resume(config, out, found, *, reporter, command, stop, threads_from=None):
     from . import limits
 
     t0 = time.perf_counter()
-    limits.check(config)
+    if not limits.lengths_gone(config):  # the reporter says it goes on without the file
+        limits.check(config)
     _start_helper(stop)
     meta = found.meta
     try:

@@ -218,3 +218,58 @@ def test_a_sweep_point_of_an_edited_length_file_is_not_passed_off_as_done(tmp_pa
     write(tmp_path / "lengths.csv", "3\n3\n3\n")
     state, why = point_status(cfg, str(out))
     assert state == "conflict" and "n_t_file" in why
+
+
+def _length_file_run(tmp_path):
+    write(tmp_path / "lengths.csv", "4\n6\n8\n")
+    return write(
+        tmp_path / "c.toml",
+        small_config().to_toml().replace('n_t_file = ""', 'n_t_file = "lengths.csv"'),
+    )
+
+
+def test_run_resume_of_an_edited_length_file_is_refused(tmp_path):
+    """`run --resume` of a finished output whose length file now holds other lengths
+    said "already complete" (exit 0): a requeued job kept the old material's result."""
+    toml = _length_file_run(tmp_path)
+    out = tmp_path / "r.h5"
+    assert invoke("run", toml, "-o", out, "-q").exit_code == 0
+    assert invoke("run", toml, "-o", out, "--resume", "-q").exit_code == 0  # same file
+    write(tmp_path / "lengths.csv", "3\n3\n3\n")
+    res = invoke("run", toml, "-o", out, "--resume")
+    assert_one_line_error(res, 2, "cannot resume", "the content of network.n_t_file")
+
+
+def test_resume_from_a_checkpoint_needs_no_length_file(tmp_path):
+    """The checkpoint holds the network built from the lengths: a project moved without
+    its length file resumes (it was a traceback, exit 1), to the same bits, and says so."""
+    import signal
+
+    from helpers import assert_same_run, lines_of, paused_process
+
+    toml = _length_file_run(tmp_path)
+    ref = tmp_path / "ref.h5"
+    assert invoke("run", toml, "-o", ref, "-q").exit_code == 0
+    out = tmp_path / "k.h5"
+    proc, _ = paused_process(["run", toml, "-o", out, "-q"], tmp_path, "compress@3")
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    (tmp_path / "lengths.csv").rename(tmp_path / "moved.csv")
+    res = invoke("resume", out)
+    assert res.exit_code == 0, res.output
+    warned = [ln for ln in lines_of(res.output) if "cannot be read" in ln]
+    assert len(warned) == 1 and "goes on from its checkpoint" in warned[0]
+    assert_same_run(ref, out)
+    # with no checkpoint the network has to be built again: a one-line error then
+    res = invoke("run", toml, "-o", tmp_path / "new.h5")
+    assert_one_line_error(res, 2, "network.n_t_file", "cannot read the length file")
+
+
+def test_a_missing_length_file_is_a_config_error_from_python(tmp_path):
+    """fibernet.run() of a dict or a Config whose length file cannot be read raises
+    ConfigError, as api.md says of a bad config (it was BuildError)."""
+    from fibernet.config import ConfigError
+
+    with pytest.raises(ConfigError, match="network.n_t_file.*cannot read the length file"):
+        runner.run({"network": {"n_t_file": str(tmp_path / "none.csv")}}, None)

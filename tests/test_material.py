@@ -159,6 +159,14 @@ def test_material_keys_are_neutral():
     assert with_material().changes(plain) == {}
     sets = [f"material.{k}={v}" for k, v in HAND.items()]
     assert plain.with_neutral_overrides(sets) == with_material()
+    # one key of a run that has [material]: checked on the whole config, as units.md
+    # promises (it was refused as missing the other three)
+    thinner = with_material().with_neutral_overrides(["material.fiber_diameter=10"])
+    assert thinner.material.fiber_diameter == 10
+    assert thinner.material.fiber_modulus == with_material().material.fiber_modulus
+    # on a run without [material], one key alone still is no [material]
+    with pytest.raises(ConfigError, match="needs all of its 4 keys"):
+        plain.with_neutral_overrides(["material.fiber_diameter=10"])
 
 
 # --------------------------------------------------------------------------

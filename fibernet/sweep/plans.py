@@ -15,7 +15,6 @@ Any numeric key that changes results can be swept (:func:`sweepable`); ``length`
 from __future__ import annotations
 
 import glob
-import hashlib
 import json
 import math
 import os
@@ -413,26 +412,18 @@ def point_status(config: Config, path: str) -> tuple[str, str]:
     # a file that differs from its point only in keys that do not change results
     # (threads, cadences: Config.changes) is still that point's result
     diff = list(config.changes(stored))
-    if not diff and config.network.n_t_file:
+    if not diff:
+        from ..build import lengths_changed
+
         # the same file name may now hold other lengths: the run stored their digest
-        was = (data["attrs"].get("lengths") or {}).get("file_sha256")
-        if was is not None and was != _sha256(config.network.n_t_file):
-            diff = [f"the content of network.n_t_file {config.network.n_t_file}"]
+        diff = [why] if (why := lengths_changed(config, data["attrs"])) else []
     if diff:
         return "conflict", (
             f"{path} was finished with a different config ({', '.join(diff[:3])}"
-            f"{', ...' if len(diff) > 3 else ''} differ); use --force to redo it "
+            f"{', ...' if len(diff) > 3 else ''} {'differs' if len(diff) == 1 else 'differ'}); use --force to redo it "
             f"or --out to choose another directory"
         )
     return "complete", ""
-
-
-def _sha256(path: str) -> str | None:
-    try:
-        with open(path, "rb") as fh:
-            return hashlib.sha256(fh.read()).hexdigest()
-    except OSError:
-        return None
 
 
 def _write_atomic(path: str, text: str) -> None:
