@@ -395,17 +395,17 @@ def check(config, *, available: float | None = None) -> list[str]:
         )
     dt_notes = _dt_warnings(config, refuse)  # its refusals before memory: they name the cause
     if available is not None:
+        keys, what = _memory_cause(config, est)
         if est.peak_bytes > available:
             raise refuse(
-                "box.L, network.strand_density",
-                f"the run would need ~{_bytes(est.peak_bytes)} of memory "
-                f"({_count(est.fibers)} fibers, {_count(est.strands)} strands) and "
+                keys,
+                f"the run would need ~{_bytes(est.peak_bytes)} of memory ({what}) and "
                 f"{_bytes(available)} is available",
             )
         if est.peak_bytes > MEMORY_MARGIN * available:
             notes.append(
-                f"box.L, network.strand_density: the run needs ~{_bytes(est.peak_bytes)} "
-                f"of the {_bytes(available)} of memory available; it may not fit"
+                f"{keys}: the run needs ~{_bytes(est.peak_bytes)} of the "
+                f"{_bytes(available)} of memory available ({what}); it may not fit"
             )
     notes += dt_notes
     notes += _press_warnings(config)
@@ -425,6 +425,35 @@ def check(config, *, available: float | None = None) -> list[str]:
         )
     notes += _snapshot_warnings(config)
     return notes
+
+
+def _memory_cause(config, est: Estimate) -> tuple[str, str]:
+    """(keys, what) of the larger part of :func:`estimate`'s memory: the network (box
+    and density) or the samples, kept in memory until the run ends (the stage whose
+    time over sample spacing makes the most of them)."""
+    network = float(est.strands) * BYTES_PER_STRAND
+    if est.samples * BYTES_PER_SAMPLE <= network:
+        return (
+            "box.L, network.strand_density",
+            f"{_count(est.fibers)} fibers, {_count(est.strands)} strands",
+        )
+    c = config.compress
+    stages = [
+        (config.relax.t_max / config.relax.sample_dt, "relax.t_max", "relax.sample_dt"),
+        (config.hold.t / config.hold.sample_dt, "hold.t", "hold.sample_dt"),
+    ]
+    if c.mode == "force":
+        stages.append((c.t_max / c.sample_dt, "compress.t_max", "compress.sample_dt"))
+    else:
+        stages.append(
+            (-math.log(c.d_final) / c.sample_dlnd, "compress.d_final", "compress.sample_dlnd")
+        )
+    n, span, spacing = max(stages)
+    return (
+        f"{span}, {spacing}",
+        f"{_count(round(est.samples))} samples kept to the end, {_count(round(n))} of them "
+        f"from {span}; a longer {spacing} makes fewer",
+    )
 
 
 def lengths_gone(config) -> str | None:

@@ -197,6 +197,29 @@ def test_memory_test_against_the_given_memory():
     assert room is not None and room > 0
 
 
+@pytest.mark.parametrize(
+    "sets,keys",
+    [
+        ([], "box.L, network.strand_density"),
+        (["hold.t=1e7"], "hold.t, hold.sample_dt"),
+        (["compress.mode=force", "compress.t_max=1e7"], "compress.t_max, compress.sample_dt"),
+    ],
+)
+def test_a_memory_refusal_names_what_takes_the_memory(sets, keys):
+    """A long hold or force press keeps millions of samples: the refusal named the box
+    and density and said to shrink a small box."""
+    cfg = load_config(QUICKSTART, sets)
+    est = limits.estimate(cfg)
+    with pytest.raises(limits.LimitError) as e:
+        limits.check(cfg, available=est.peak_bytes * 0.99)
+    assert e.value.key == keys
+    if sets:
+        spacing = keys.split(", ")[1]
+        assert f"a longer {spacing} makes fewer" in e.value.message
+        # the samples are the larger part: a network of this box takes far less
+        assert est.samples * limits.BYTES_PER_SAMPLE > est.strands * limits.BYTES_PER_STRAND
+
+
 # --------------------------------------------------------------------------
 # the thresholds of dt
 # --------------------------------------------------------------------------
