@@ -131,6 +131,17 @@ def fixed_length(config) -> bool:
     return config.network.n_t_dist == "fixed" and not config.network.n_t_file
 
 
+def length_law(config):
+    """The :class:`fibernet.charges.LengthLaw` the build draws lengths from, None for
+    the fixed length (a ConfigError for a length file that cannot be read)."""
+    net = config.network
+    if net.n_t_file:
+        return charges.LengthLaw("file", 0.0, file_lengths=length_file(config))
+    if fixed_length(config) or net.n_t_cv == 0:
+        return None
+    return charges.LengthLaw(net.n_t_dist, net.n_t, net.n_t_cv)
+
+
 def _sample(config, rng, n: int) -> np.ndarray:
     net = config.network
     try:

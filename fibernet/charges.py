@@ -363,6 +363,52 @@ def _length_table(file_lengths) -> tuple[np.ndarray, np.ndarray]:
     return values, counts
 
 
+class LengthLaw:
+    """The untruncated length distribution ``dist`` of :func:`sample_lengths` (n0):
+    ``"weibull"`` or ``"lognormal"`` of ``mean`` and ``cv`` > 0, or ``"file"`` (the
+    weights of ``file_lengths``). What a build draws from, for the checks made before
+    it (:mod:`fibernet.limits`) and for the draw itself."""
+
+    def __init__(self, dist: str, mean: float, cv: float = 0.0, file_lengths=None):
+        self.dist = dist
+        if dist == "file":
+            if file_lengths is None:
+                raise ValueError('network.n_t_file: n_t_dist "file" needs the measured lengths')
+            self.values, counts = _length_table(file_lengths)
+            self.p = counts / counts.sum()
+            self.key, self.what = "network.n_t_file", f"the {self.values.size} measured lengths"
+            return
+        if not (mean > 0 and math.isfinite(mean)):
+            raise ValueError(f"network.n_t: expected a positive mean length, got {mean}")
+        if not (cv > 0 and math.isfinite(cv)):
+            raise ValueError(f"network.n_t_cv: expected a finite cv >= 0, got {cv}")
+        self.key, self.what = "network.n_t_cv", f"{dist} with mean {mean:g} and cv {cv:g}"
+        if dist == "weibull":
+            self.k = weibull_shape(cv)
+            self.scale = mean / math.gamma(1 + 1 / self.k)
+        else:
+            self.sigma = math.sqrt(math.log1p(cv * cv))
+            self.mu = math.log(mean) - 0.5 * self.sigma * self.sigma
+
+    def above(self, x: float) -> float:
+        """P(l >= x); 1 for x <= 0."""
+        if self.dist == "file":
+            return float(self.p[self.values >= x].sum())
+        if self.dist == "weibull":
+            return math.exp(-((x / self.scale) ** self.k)) if x > 0 else 1.0
+        z = (math.log(x) - self.mu) / self.sigma if x > 0 else -math.inf
+        return 0.5 * math.erfc(z / math.sqrt(2.0))
+
+    def too_short(self, minimum: float) -> str:
+        """Why the lengths cannot be drawn where under MIN_ACCEPTANCE of them reach
+        ``minimum`` (the message of :attr:`key`)."""
+        return (
+            f"more than 99.9% of the lengths fall below the minimum {minimum:g} n0 "
+            f"({self.what}: a fraction {self.above(minimum):.3g} reaches it); a fiber "
+            f"needs that length to keep a slip-link"
+        )
+
+
 def sample_lengths(
     rng: np.random.Generator,
     n: int,
@@ -400,44 +446,27 @@ def sample_lengths(
     n = int(n)
     if dist == "fixed" or (dist != "file" and cv == 0):
         return np.full(n, float(mean))
+    law = LengthLaw(dist, mean, cv, file_lengths)
+    accept = law.above(minimum)
     if dist == "file":
-        if file_lengths is None:
-            raise ValueError('network.n_t_file: n_t_dist "file" needs the measured lengths')
-        values, counts = _length_table(file_lengths)
-        p = counts / counts.sum()
-        accept = float(p[values >= minimum].sum())
-        key, what = "network.n_t_file", f"the {values.size} measured lengths"
+        values, p = law.values, law.p
 
         def draw(m):
             return values[rng.choice(values.size, size=m, p=p)]
 
+    elif dist == "weibull":
+        k, scale = law.k, law.scale
+
+        def draw(m):
+            return scale * rng.weibull(k, size=m)
+
     else:
-        if not (mean > 0 and math.isfinite(mean)):
-            raise ValueError(f"network.n_t: expected a positive mean length, got {mean}")
-        if not (cv > 0 and math.isfinite(cv)):
-            raise ValueError(f"network.n_t_cv: expected a finite cv >= 0, got {cv}")
-        key, what = "network.n_t_cv", f"{dist} with mean {mean:g} and cv {cv:g}"
-        if dist == "weibull":
-            k = weibull_shape(cv)
-            scale = mean / math.gamma(1 + 1 / k)
-            accept = math.exp(-((minimum / scale) ** k)) if minimum > 0 else 1.0
+        mu, sigma = law.mu, law.sigma
 
-            def draw(m):
-                return scale * rng.weibull(k, size=m)
+        def draw(m):
+            return rng.lognormal(mu, sigma, size=m)
 
-        else:
-            sigma = math.sqrt(math.log1p(cv * cv))
-            mu = math.log(mean) - 0.5 * sigma * sigma
-            z = (math.log(minimum) - mu) / sigma if minimum > 0 else -math.inf
-            accept = 0.5 * math.erfc(z / math.sqrt(2.0))
-
-            def draw(m):
-                return rng.lognormal(mu, sigma, size=m)
-
-    too_few = ValueError(
-        f"{key}: more than 99.9% of the lengths fall below the minimum {minimum:g} n0 "
-        f"({what} keeps a fraction {accept:.3g}); a fiber needs that length to keep a slip-link"
-    )
+    too_few = ValueError(f"{law.key}: {law.too_short(minimum)}")
     if accept < MIN_ACCEPTANCE:
         raise too_few
     out = np.empty(n)

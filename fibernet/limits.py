@@ -72,6 +72,9 @@ BYTES_PER_STRAND_SNAPSHOT = 77
 # with sys.getsizeof and nbytes, not measured as RSS): negligible at the defaults (~160
 # samples), gigabytes at compress.sample_dlnd = 1e-6.
 BYTES_PER_SAMPLE = 3000
+# the fraction of a length distribution's fibers longer than the box edge above which a
+# run is warned of fibers that meet their own images
+LONGER_THAN_BOX = 0.01
 # Memory the estimate may use: a run whose estimate exceeds the available memory is
 # refused; within 10 % of it, it gets a warning (the estimate is a fit, not a bound).
 MEMORY_MARGIN = 0.9
@@ -393,6 +396,12 @@ def check(config, *, available: float | None = None) -> list[str]:
             f"least {MIN_FIBERS} make a network: use box.L >= {_round_up(need)} at "
             f"this density and {per}",
         )
+    from .build import length_law, min_length
+    from .charges import MIN_ACCEPTANCE
+
+    law = length_law(config)
+    if law is not None and law.above(min_length(config)) < MIN_ACCEPTANCE:
+        raise refuse(law.key, law.too_short(min_length(config)))
     dt_notes = _dt_warnings(config, refuse)  # its refusals before memory: they name the cause
     if available is not None:
         keys, what = _memory_cause(config, est)
@@ -415,7 +424,16 @@ def check(config, *, available: float | None = None) -> list[str]:
             f"~{_duration(est.cpu_seconds)} on one core"
         )
     contour = _contour(config)
-    if L < contour:
+    if law is not None:
+        # the drawn lengths, truncated at the minimum as the build draws them
+        longer = law.above(L / m.r0) / law.above(min_length(config))
+        if longer > LONGER_THAN_BOX:
+            notes.append(
+                f"{law.key}: {longer:.0%} of the fibers (by number) are longer than the "
+                f"box edge (box.L = {L:g}): such a fiber meets its own periodic images, "
+                f"and no slip-link forms there (a fiber never links to itself)"
+            )
+    elif L < contour:
         # neither the build nor the topology pass links a fiber to itself (build.py,
         # kernels/search.py), so where a fiber crosses its own image nothing holds it
         notes.append(

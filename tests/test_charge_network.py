@@ -7,6 +7,8 @@ here: what the build and the run make of it.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -273,3 +275,41 @@ def test_a_missing_length_file_is_a_config_error_from_python(tmp_path):
 
     with pytest.raises(ConfigError, match="network.n_t_file.*cannot read the length file"):
         runner.run({"network": {"n_t_file": str(tmp_path / "none.csv")}}, None)
+
+
+def test_validate_refuses_the_lengths_a_build_cannot_draw(tmp_path):
+    """A length file (or distribution) almost all below the minimum passed validate and
+    failed in the run; both refuse it now, with the config's name and the key."""
+    write(tmp_path / "short.csv", "0.5\n0.8\n")
+    toml = write(
+        tmp_path / "c.toml",
+        small_config().to_toml().replace('n_t_file = ""', 'n_t_file = "short.csv"'),
+    )
+    for cmd in ("validate", "run"):
+        args = [cmd, toml] + (["-o", tmp_path / "x.h5"] if cmd == "run" else [])
+        assert_one_line_error(invoke(*args), 2, "c.toml: network.n_t_file: more than 99.9%")
+    narrow = ["--set", "network.n_t_dist=weibull", "--set", "network.n_t_cv=0.01"]
+    narrow += ["--set", "network.n_t=1.2", "--set", "model.end_window=[0.9,1.5]"]
+    res = invoke("validate", toml, "--set", "network.n_t_file=", *narrow)
+    assert_one_line_error(res, 2, "network.n_t_cv: more than 99.9%", "minimum 1.8 n0")
+
+
+def test_a_wide_length_distribution_is_warned_of_fibers_longer_than_the_box():
+    """The warning compared the box with the mean length only: a lognormal cv 1.5 of
+    mean 5 in a 7 r0 box (a quarter of its fibers longer than the box) got none."""
+    from fibernet import limits
+
+    def longer(**over):
+        notes = limits.check(small_config(**over), available=float("inf"))
+        return [w for w in notes if "longer than the box edge" in w]
+
+    assert longer(box={"L": 7.0}) == []  # n_t = 5 fixed
+    (note,) = longer(box={"L": 7.0}, network={"n_t": 5.0, "n_t_dist": "lognormal", "n_t_cv": 1.5})
+    # by hand: ln l ~ N(mu, s^2) of mean 5, cv 1.5; drawn again below 2 end_window[0] = 1
+    s = math.sqrt(math.log(1 + 1.5**2))
+    mu = math.log(5.0) - s * s / 2
+    above = lambda x: 0.5 * math.erfc((math.log(x) - mu) / (s * math.sqrt(2)))  # noqa: E731
+    expect = above(7.0) / above(1.0)
+    assert note.startswith(f"network.n_t_cv: {expect:.0%} of the fibers")
+    assert 0.15 < expect < 0.35
+    assert longer(box={"L": 7.0}, network={"n_t": 5.0, "n_t_dist": "weibull", "n_t_cv": 0.1}) == []
