@@ -674,7 +674,9 @@ def _stages(data: dict, cfg) -> str:
         f"relax {relax} ({_count(n[Stage.RELAX], 'sample')})",
         f"compress {comp} ({_count(n[Stage.COMPRESS], 'sample')})",
     ]
-    if cfg.hold.t > 0:
+    if cfg.hold.t > 0 and str(attrs.get("compress_end", "")).endswith("(no hold)"):
+        parts.append("hold skipped (the network could not carry the press's force)")
+    elif cfg.hold.t > 0:
         hold = "done" if complete else ("in progress" if n[Stage.HOLD] else "not started")
         parts.append(f"hold {hold} ({_count(n[Stage.HOLD], 'sample')})")
     return "; ".join(parts)

@@ -480,6 +480,8 @@ class Simulation:
         """The one line that says how a force-mode compression ended."""
         cfg = self.config.compress
         t = self.clock.stage_time
+        # run time, as every other line and the samples give it, and the press's own
+        when = f"t = {self.clock.time:.4g} ({t:.4g} into the press)"
         seen = float(self.press[kstate.CTL_MEAN])
         target = float(press_target(t, self.force_drive(0.0)))
         state = f"sigma_c = {seen:.4g} (mean of the last control interval), target {target:.4g}"
@@ -491,11 +493,11 @@ class Simulation:
         if self.press[kstate.RATE] >= cfg.rate * (1.0 - 1e-12):
             return (
                 f"the network could not carry sigma = {cfg.sigma:g}: the gap reached "
-                f"d_final = {cfg.d_final:g} at t = {t:.4g} closing at the fastest allowed rate "
+                f"d_final = {cfg.d_final:g} at {when} closing at the fastest allowed rate "
                 f"(compress.rate = {cfg.rate:g}), {state}; the run stops there"
                 + (" (no hold)" if self.config.hold.t > 0 else "")
             )
-        return f"force press reached d_final = {cfg.d_final:g} at t = {t:.4g}, {state}"
+        return f"force press reached d_final = {cfg.d_final:g} at {when}, {state}"
 
     def hold(self, sink) -> None:
         """Box fixed after pressing: stress relaxation."""

@@ -399,9 +399,16 @@ def check(config, *, available: float | None = None) -> list[str]:
     from .build import length_law, min_length
     from .charges import MIN_ACCEPTANCE
 
-    law = length_law(config)
-    if law is not None and law.above(min_length(config)) < MIN_ACCEPTANCE:
-        raise refuse(law.key, law.too_short(min_length(config)))
+    law, minimum = length_law(config), min_length(config)
+    if law is not None and law.above(minimum) < MIN_ACCEPTANCE:
+        raise refuse(law.key, law.too_short(minimum))
+    if law is None and config.network.n_t < minimum:
+        raise refuse(
+            "network.n_t, model.end_window",
+            f"fibers of n_t = {config.network.n_t:g} n0 are shorter than 2 end_window[0] = "
+            f"{minimum:g} n0, the length a fiber needs to keep a slip-link (both dangling "
+            f"ends at least end_window[0]): no network would form",
+        )
     dt_notes = _dt_warnings(config, refuse)  # its refusals before memory: they name the cause
     if available is not None:
         keys, what = _memory_cause(config, est)
@@ -426,7 +433,7 @@ def check(config, *, available: float | None = None) -> list[str]:
     contour = _contour(config)
     if law is not None:
         # the drawn lengths, truncated at the minimum as the build draws them
-        longer = law.above(L / m.r0) / law.above(min_length(config))
+        longer = law.above(L / m.r0) / law.above(minimum)
         if longer > LONGER_THAN_BOX:
             notes.append(
                 f"{law.key}: {longer:.0%} of the fibers (by number) are longer than the "

@@ -292,6 +292,10 @@ def test_validate_refuses_the_lengths_a_build_cannot_draw(tmp_path):
     narrow += ["--set", "network.n_t=1.2", "--set", "model.end_window=[0.9,1.5]"]
     res = invoke("validate", toml, "--set", "network.n_t_file=", *narrow)
     assert_one_line_error(res, 2, "network.n_t_cv: more than 99.9%", "minimum 1.8 n0")
+    # the fixed length of the same mean: every fiber below the minimum (it ran to a
+    # network of no slip-link, exit 0)
+    res = invoke("validate", toml, "--set", "network.n_t_file=", *narrow[4:])
+    assert_one_line_error(res, 2, "network.n_t, model.end_window", "shorter than 2 end_window[0]")
 
 
 def test_a_wide_length_distribution_is_warned_of_fibers_longer_than_the_box():

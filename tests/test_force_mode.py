@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fibernet import engine, runner
+from fibernet import api, engine, runner
 from fibernet.config import load_config
 from fibernet.kernels import state as ks
 from fibernet.output import read
@@ -131,6 +131,12 @@ def test_a_network_that_cannot_carry_the_force_stops_cleanly(tmp_path):
     rate = data["observables"]["strain_rate"]["value"][stage == 1]
     assert rate[-1] == cfg.compress.rate
     assert data["observables"]["d_over_d0"]["value"][-1] == pytest.approx(0.5, abs=1e-13)
+    # the line's t is the run's time, as the samples give it (it was the press's own)
+    t_end = data["observables"]["d_over_d0"]["step"][-1] * cfg.numerics.dt
+    assert f"at t = {t_end:.4g} (" in line[0] and "into the press)" in line[0], line[0]
+    # inspect says the hold was skipped, not "done (0 samples)"
+    stages = dict(api.load(out).summary_rows())["stages"]
+    assert stages.endswith("hold skipped (the network could not carry the press's force)")
 
 
 def test_t_max_ends_the_stage_in_the_summary_and_the_file(tmp_path):
