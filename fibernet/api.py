@@ -169,7 +169,8 @@ class Run:
 
         Columns: ``step``, ``time``, then each observable; vectors and tensors
         are split into named columns (``edges_x``, ``stress_xy`` for row x,
-        column y, ``Z_hist_3``), as in ``fibernet export --format csv``.
+        column y, ``Z_hist_3``), then, for a run with ``[material]``, ``sigma_c_MPa``
+        and ``time_s``: the columns of ``fibernet export --format csv``.
         Integer observables keep an integer dtype. Needs pandas
         (``pip install pandas``).
         """
@@ -181,6 +182,13 @@ class Run:
             flat = value.reshape(len(value), -1)
             for j, col in enumerate(column_names(name, shape)):
                 columns[col] = flat[:, j]
+        from .export import _physical_columns
+
+        obs = self._data["observables"]
+        for name, values in _physical_columns(
+            self.path, self._data, obs, self.time, self.n_samples
+        ):
+            columns[name] = np.asarray(values)
         df = pd.DataFrame(columns)
         df.index.name = "sample"
         return df

@@ -270,9 +270,12 @@ SCHEMA: tuple[Field, ...] = (
         FRACTION,
         "Measured fiber lengths instead of a distribution: a file with one length (in n0) "
         "per line, or `length,count` rows (a histogram), sampled with replacement; the path "
-        "relative to the config file. Blank lines, `#` comments and a first line of words "
-        "(a header such as `length,count`) are skipped. The fiber count then follows from "
-        'its number-average (`n_t` is not used). `""`: none.',
+        "relative to the config file (given with `--set`, or in a dict from Python, "
+        "relative to the working directory). Blank lines, `#` comments and a first line "
+        "of words (a header such as `length,count`) are skipped. The fiber count then "
+        "follows from the number-average of the lengths drawn (`n_t` is not used). "
+        'The run stores the file\'s digest: a result of an edited file is not taken for '
+        'one of the new lengths by `--resume` or a sweep. `""`: none.',
     ),
     Field(
         "model.k_e",

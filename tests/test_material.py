@@ -219,6 +219,14 @@ def test_csv_without_material_is_unchanged_and_with_it_adds_two_columns(tmp_path
         mpa, sec = (float(x) for x in m[len(p) + 1 :].split(","))
         assert mpa == pytest.approx(0.1 * i * i * 7.5 * math.pi, rel=1e-13, abs=1e-300)
         assert sec == pytest.approx(0.5 * i * s["time_s"], rel=1e-13, abs=1e-300)
+    # Run.to_pandas has the CSV's columns, the physical two included, and its numbers
+    pytest.importorskip("pandas")
+    import pandas as pd
+
+    for path, out in ((plain, p_out), (mat, m_out)):
+        df, csv = api.load(path).to_pandas(), pd.read_csv(out)
+        assert list(df.columns) == list(csv.columns)
+        np.testing.assert_array_equal(df.to_numpy(float), csv.to_numpy(float))
 
 
 def describe(path):
