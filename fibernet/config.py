@@ -274,7 +274,7 @@ SCHEMA: tuple[Field, ...] = (
         "relative to the working directory). Blank lines, `#` comments and a first line "
         "of words (a header such as `length,count`) are skipped. The fiber count then "
         "follows from the number-average of the lengths drawn (`n_t` is not used). "
-        'The run stores the file\'s digest: a result of an edited file is not taken for '
+        "The run stores the file's digest: a result of an edited file is not taken for "
         'one of the new lengths by `--resume` or a sweep. `""`: none.',
     ),
     Field(
