@@ -556,7 +556,9 @@ SCHEMA: tuple[Field, ...] = (
         (0.9, 0.7, 0.5),
         "-",
         "Values of d/d0 at which network snapshots are written; a snapshot is also always "
-        "written after relaxation and at the end.",
+        "written after relaxation and at the end. `compress.d_final` in the list is the "
+        "end, or, with a hold, the end of pressing (the final snapshot then follows the "
+        "hold).",
         Range(0, 1, lo_open=True),
     ),
     Field(

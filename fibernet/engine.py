@@ -27,7 +27,7 @@ from .kernels.state import USED
 from .kernels.step import NEED_CAPACITY, STOPPED, press_target, run_steps
 from .kernels.workspace import Workspace
 from .network import Network
-from .plan import compress_plan, force_plan
+from .plan import compress_plan, force_plan, press_end_snapshot
 from .vocabulary import STAGES
 
 PHASES = STAGES + ("final", "done")  # final: the closing sample and snapshot
@@ -474,6 +474,9 @@ class Simulation:
                 break
             self._safe_point(sink)
         collapsed = self.press_end.startswith("the network could not carry")
+        if at_end and not collapsed and press_end_snapshot(self.config) is not None:
+            label = f"d={self.config.compress.d_final:.3g}"  # the hold's final comes later
+            sink.on_snapshot(self, label, self.snapshot(label))
         self._next(sink, "hold" if self.config.hold.t > 0 and not collapsed else "final")
 
     def _force_end(self, at_d_final: bool) -> str:

@@ -193,7 +193,7 @@ def _cube(x: float) -> float:
 def estimate(config) -> Estimate:
     """Counts, memory and work of ``config`` (a resolved Config), without building."""
     from .build import contact_count, fiber_count, mean_length
-    from .plan import compress_steps, force_plan, snapshot_plan, time_at
+    from .plan import compress_steps, force_plan, press_end_snapshot, snapshot_plan, time_at
 
     net, m, num = config.network, config.model, config.numerics
     n_mean = mean_length(config)
@@ -209,7 +209,7 @@ def estimate(config) -> Estimate:
     if steps <= MAX_STEPS:  # else the run is refused and no plan can be made
         dt, n_compress = compress_steps(config)
         if config.compress.mode == "force":  # at most one per requested gap
-            snapshots += len(force_plan(config)[3])
+            snapshots += len(force_plan(config)[3]) + (press_end_snapshot(config) is not None)
         else:
             snapshots += len(snapshot_plan(config, dt)[0])
         steps = math.ceil(config.relax.t_max / num.dt - 1e-9) + n_compress

@@ -64,13 +64,24 @@ def force_plan(config) -> tuple[float, int, int, list]:
     return dt, n_max, every, [(d, d * config.box.L) for d in snaps]
 
 
+def press_end_snapshot(config) -> float | None:
+    """``compress.d_final`` where ``output.snapshots`` asks for it and a hold follows:
+    the network at the end of pressing is then written there (labelled ``d=...``), the
+    final snapshot after the hold. None otherwise: without a hold the final snapshot is
+    that state."""
+    d = config.compress.d_final
+    asked = any(math.isclose(x, d, rel_tol=1e-9) for x in config.output.snapshots)
+    return d if asked and config.hold.t > 0 else None
+
+
 def snapshot_plan(config, dt: float) -> tuple[dict, list]:
     """({step: d/d0} of the snapshots written during compression, [(d, why, other d)] of
     the requested ones that are not).
 
     Each ``output.snapshots`` value d in (d_final, 1) goes to its nearest step,
-    round(time_at(d)/dt). ``why`` says why one is not written: "outside" (d is not
-    in (d_final, 1); d = d_final or 1 is the final or the relaxed snapshot), "start"
+    round(time_at(d)/dt), and d_final to the last step where a hold follows
+    (:func:`press_end_snapshot`). ``why`` says why one is not written: "outside" (d is
+    not in (d_final, 1); d = d_final or 1 is the final or the relaxed snapshot), "start"
     (its nearest step is the compression's step 0, which is the relaxed state) or "same
     step" (``other`` is a later value on the same step, which replaces it).
     """
@@ -90,6 +101,13 @@ def snapshot_plan(config, dt: float) -> tuple[dict, list]:
         if step in snaps:
             dropped.append((snaps[step], "same step", d))
         snaps[step] = d
+    end = press_end_snapshot(config)
+    if end is not None and cfg.mode != "force":  # force_plan's gaps: compress_force's
+        dropped = [x for x in dropped if not (x[1] == "outside" and math.isclose(x[0], end))]
+        last = compress_steps(config)[1]
+        if last in snaps:
+            dropped.append((snaps[last], "same step", end))
+        snaps[last] = end
     return snaps, dropped
 
 

@@ -141,3 +141,43 @@ def test_the_quickstart_plan_puts_three_snapshots_off_the_grid():
     _, _, _, events, sample_steps, snaps = plan.compress_plan(cfg)
     assert len(snaps) == 3 and not set(snaps) & sample_steps
     assert set(events) == sample_steps | set(snaps) | {events[-1]}
+
+
+@pytest.mark.parametrize("mode", ["rate", "force"])
+def test_with_a_hold_d_final_is_the_press_end_and_final_comes_after_the_hold(mode, tmp_path):
+    """With a hold, d_final in output.snapshots was folded into "final", written after
+    the hold: the network at the end of pressing could not be kept. It is the press's
+    last state: the final snapshot of the same run without the hold, to the bit; and a
+    resume from every safe point writes it exactly once."""
+    from helpers import Capture, resumed_from_each_safe_point
+
+    press = {"d_final": 0.5}
+    if mode == "force":  # a force the network carries, reaching d_final below the cap
+        press = {
+            "mode": "force",
+            "rate": 0.5,
+            "sigma": 0.3,
+            "ramp": 1.0,
+            "t_max": 100.0,
+            "sample_dt": 0.5,
+            "d_final": 0.5,
+        }
+    over = dict(compress=press, output={"snapshots": [0.9, 0.5]}, numerics={"dt": 0.005})
+    held = small_config(hold={"t": 0.5, "sample_dt": 0.1}, **over)
+    rec = Capture()
+    sim = engine.Simulation(held)
+    sim.run(rec)
+    labels = [(s["label"], int(s["stage"])) for s in rec.snaps]
+    assert labels == [("relaxed", 0), ("d=0.9", 1), ("d=0.5", 1), ("final", 2)]
+    plain = _run(over)  # no hold: its final snapshot is the end of pressing
+    end, last = rec.snaps[2], plain.snaps[-1]
+    assert [s["label"] for s in plain.snaps] == ["relaxed", "d=0.9", "final"]
+    for k in ("step", "position", "node_id", "edges", "strand_n", "end_n"):
+        assert np.array_equal(end[k], last[k]), k
+    # resumed from the safe points on either side of the press's end (each resume runs
+    # to the end: all of them would take a minute)
+    before = [x for x in rec.states if x[2] == 2][-2:]
+    after = [x for x in rec.states if x[2] == 3][:2]
+    assert len(before) == len(after) == 2
+    rec.states = before + after
+    assert len(list(resumed_from_each_safe_point(held, rec, sim.final, tmp_path / "c"))) == 4
