@@ -445,7 +445,9 @@ def resume_command(output, overrides, quiet, progress_every):
 @click.argument("config", required=False, type=click.Path())
 @set_option
 def validate(config, overrides):
-    """Check CONFIG and print the fully resolved config (all defaults filled in).
+    """Check CONFIG and print the fully resolved config (all defaults filled in; a
+    derived key left unset, such as model.F_y_slide, as a comment, so that an edited copy
+    keeps deriving it).
 
     The config is also checked as a run would check it before building: refused
     (exit 2) when it cannot fit in this machine's memory, when its box is degenerate
@@ -466,7 +468,7 @@ def validate(config, overrides):
         raise _user_error(e) from None
     for note in notes:
         click.echo(f"fibernet: warning: {note}", err=True)
-    click.echo(cfg.to_toml(), nl=False)
+    click.echo(cfg.to_toml(template=True), nl=False)
     click.echo("\n".join(f"# {line}" for line in limits.report(cfg)))
 
 

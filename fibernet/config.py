@@ -914,9 +914,20 @@ class Config:
         a, b = self.flat(), other.flat()
         return {k: (a[k], b.get(k)) for k in a if not FIELDS[k].neutral and a[k] != b.get(k)}
 
-    def to_toml(self) -> str:
-        """Fully resolved TOML text; loading it gives an equal ``Config``."""
-        return _dict_to_toml(self.to_dict())
+    def to_toml(self, template: bool = False) -> str:
+        """Fully resolved TOML text; loading it gives an equal ``Config``.
+
+        ``template`` (``fibernet validate``'s output, which users edit into their own
+        configs): each derived key not set (``model.F_y_slide`` = ``model.F_y``, ...) is
+        a comment, so that it still follows its key when that is edited, and
+        ``network.n_t`` beside a length file says it is not used."""
+        notes: dict[str, str] = {}
+        if template:
+            for key in self.derived:
+                notes[key] = f"follows {FIELDS[key].default_from} unless set"
+            if self.network.n_t_file:
+                notes["network.n_t"] = "not used: network.n_t_file gives the lengths"
+        return _dict_to_toml(self.to_dict(), notes, commented=self.derived if template else ())
 
     @classmethod
     def from_toml(cls, text: str, source: str = "<toml>") -> Config:
@@ -1345,20 +1356,28 @@ def _toml_value(value: Any) -> str:
     raise TypeError(f"cannot write {type(value).__name__} as a TOML value")
 
 
-def _dict_to_toml(d: Mapping[str, Any]) -> str:
+def _dict_to_toml(d: Mapping[str, Any], notes=None, commented=()) -> str:
+    """TOML of a config dict; ``notes``: {dotted key: text} written after the value as a
+    comment, ``commented``: dotted keys written as comments (loading leaves them out)."""
+    notes = notes or {}
     lines = ["# fibernet run configuration (fully resolved)"]
     tables = [(k, v) for k, v in d.items() if isinstance(v, Mapping)]
+
+    def line(key: str, k: str, v) -> str:
+        text = f"{'# ' if key in commented else ''}{k} = {_toml_value(v)}"
+        return f"{text}  # {notes[key]}" if key in notes else text
+
     # Top-level keys must precede the first table header in TOML.
     for k, v in d.items():
         if not isinstance(v, Mapping):
-            lines.append(f"{k} = {_toml_value(v)}")
+            lines.append(line(k, k, v))
     for name, table in tables:
         if not table:
             continue  # no header for an absent optional section ([material])
         lines.append("")
         lines.append(f"[{name}]")
         for k, v in table.items():
-            lines.append(f"{k} = {_toml_value(v)}")
+            lines.append(line(f"{name}.{k}", k, v))
     return "\n".join(lines) + "\n"
 
 

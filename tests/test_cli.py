@@ -270,12 +270,18 @@ def test_validate_prints_resolved_toml(tiny_config):
     parsed = tomllib.loads(result.stdout)
     # every section, every key, defaults filled in; the optional [material] only when given
     assert set(parsed) == {s for s in SECTIONS if s and s != "material"} | {"seed"}
-    assert parsed["model"]["F_y_slide"] == parsed["model"]["F_y"] == 0.1
+    assert parsed["model"]["F_y"] == 0.1
+    # a derived key left unset is a comment: an edited copy keeps deriving it (a copy
+    # with F_y_slide = 0.1 written out, then F_y = 0.3, was the soft-slide reading)
+    assert "F_y_slide" not in parsed["model"]
+    assert "# F_y_slide = 0.1  # follows model.F_y unless set" in result.stdout.splitlines()
+    edited = tomllib.loads(result.stdout.replace("F_y = 0.1", "F_y = 0.3"))
+    assert config_from_dict(edited).model.F_y_slide == 0.3
     assert parsed["box"]["L"] == 6.0
     assert parsed["hold"]["t"] == 0.0  # a default, not in the file
     assert config_from_dict(parsed) == load_config(tiny_config)
     # the resolved config, then the run's estimate as TOML comments (fibernet.limits)
-    text = load_config(tiny_config).to_toml()
+    text = load_config(tiny_config).to_toml(template=True)
     assert result.stdout.startswith(text)
     assert all(line.startswith("# estimate: ") for line in result.stdout[len(text) :].splitlines())
 
@@ -285,7 +291,7 @@ def test_validate_set_override(tiny_config):
     assert result.exit_code == 0, all_text(result)
     parsed = tomllib.loads(result.stdout)
     assert parsed["model"]["F_y"] == 0.2
-    assert parsed["model"]["F_y_slide"] == 0.2  # derived default follows F_y
+    assert config_from_dict(parsed).model.F_y_slide == 0.2  # derived default follows F_y
     assert "F_y = 0.2" in result.stdout
 
     result = invoke(
