@@ -592,15 +592,22 @@ def _dt_warnings(config, refuse) -> list[str]:
 
 
 def _press_warnings(config) -> list[str]:
-    """The force controller's gain per control interval against where it was measured to
-    oscillate (CONTROL_GAIN_LIMIT)."""
+    """A force ramp longer than the press may last; the force controller's gain per
+    control interval against where it was measured to oscillate (CONTROL_GAIN_LIMIT)."""
     cfg = config.compress
     if cfg.mode != "force":
         return []
+    notes = []
+    if cfg.ramp > cfg.t_max:
+        notes.append(
+            f"compress.ramp: the ramp ({cfg.ramp:g}) is longer than compress.t_max = "
+            f"{cfg.t_max:g}: the press stops at {cfg.t_max / cfg.ramp:.3g} of sigma = "
+            f"{cfg.sigma:g} unless the gap reaches d_final first"
+        )
     per_interval = cfg.gain * cfg.control_every * config.numerics.dt
     if per_interval <= CONTROL_GAIN_LIMIT * (1 + 1e-9):
-        return []
-    return [
+        return notes
+    return notes + [
         f"compress.gain: gain x control_every x numerics.dt = {per_interval:.3g} is above "
         f"{CONTROL_GAIN_LIMIT:g}, where the force controller was measured to oscillate "
         f"(sigma = 0.1 on the quickstart system; higher targets tolerate up to ~3x more, "

@@ -238,3 +238,16 @@ def test_force_is_a_documented_mode():
 
     assert "force" in FIELDS["compress.mode"].choices
     assert force_config().compress.mode == "force"
+
+
+def test_a_ramp_longer_than_the_press_may_last_is_warned():
+    """compress.ramp = 100 with t_max = 10 ended at a target of sigma / 10, silently."""
+    from fibernet import limits
+
+    def ramp_notes(**over):
+        notes = limits.check(force_config(sigma=0.2, **over), available=float("inf"))
+        return [w for w in notes if w.startswith("compress.ramp")]
+
+    (note,) = ramp_notes(ramp=100.0, t_max=10.0)
+    assert "stops at 0.1 of sigma = 0.2" in note
+    assert ramp_notes(ramp=5.0, t_max=10.0) == []

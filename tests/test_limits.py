@@ -277,8 +277,8 @@ def test_validate_warns_and_ends_with_the_estimate_as_comments():
         (w,) = stderr_of(result).splitlines()
         assert w.startswith("fibernet: warning: numerics.dt: ") and "about 3.7 % high" in w
     cfg = load_config(QUICKSTART)
-    assert tomllib.loads(result.stdout) == tomllib.loads(cfg.to_toml())
-    tail = result.stdout[len(cfg.to_toml()) :].splitlines()
+    assert tomllib.loads(result.stdout) == tomllib.loads(cfg.to_toml(template=True))
+    tail = result.stdout[len(cfg.to_toml(template=True)) :].splitlines()
     assert tail and all(line.startswith("# estimate: ") for line in tail), tail
     assert "1000 fibers, 4500 slip-links, 10000 strands" in tail[0]
     assert "peak memory" in tail[1] and "available" in tail[1]
