@@ -182,12 +182,17 @@ class Run:
             flat = value.reshape(len(value), -1)
             for j, col in enumerate(column_names(name, shape)):
                 columns[col] = flat[:, j]
-        from .export import _physical_columns
+        from .export import ExportError, _physical_columns
 
         obs = self._data["observables"]
-        for name, values in _physical_columns(
-            self.path, self._data, obs, self.time, self.n_samples
-        ):
+        try:
+            physical = _physical_columns(self.path, self._data, obs, self.time, self.n_samples)
+        except ExportError as e:  # a [material] this version cannot read: as Run.config
+            import warnings
+
+            warnings.warn(f"{e}; the table has no physical columns", stacklevel=2)
+            physical = []
+        for name, values in physical:
             columns[name] = np.asarray(values)
         df = pd.DataFrame(columns)
         df.index.name = "sample"
@@ -245,10 +250,12 @@ class Run:
                 "`pip install MDAnalysis`"
             ) from None
         n_atoms = int(self.trajectory["position"].shape[1])
-        if not len(self.trajectory["step"]) or not n_atoms:
+        if not len(self.trajectory["step"]):
             raise OutputError(
                 f"{self.path}: has no network snapshot, so no node trajectory for Run.universe()"
             )
+        if not n_atoms:
+            raise OutputError(f"{self.path}: its snapshots hold no slip-link, so no atom")
         u = mda.Universe.empty(n_atoms, trajectory=False)
         from .mdanalysis import FibernetH5MDReader
 
@@ -682,7 +689,9 @@ def _stages(data: dict, cfg) -> str:
         f"relax {relax} ({_count(n[Stage.RELAX], 'sample')})",
         f"compress {comp} ({_count(n[Stage.COMPRESS], 'sample')})",
     ]
-    if cfg.hold.t > 0 and str(attrs.get("compress_end", "")).endswith("(no hold)"):
+    from .plan import NO_HOLD
+
+    if cfg.hold.t > 0 and str(attrs.get("compress_end", "")).endswith(NO_HOLD):
         parts.append("hold skipped (the network could not carry the press's force)")
     elif cfg.hold.t > 0:
         hold = "done" if complete else ("in progress" if n[Stage.HOLD] else "not started")

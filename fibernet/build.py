@@ -82,7 +82,10 @@ def lengths_changed(config, attrs: dict) -> str | None:
     if not name:
         return None
     was = (attrs.get("lengths") or {}).get("file_sha256")
-    if was is None or was == file_digest(name):
+    now = file_digest(name)
+    # a file that cannot be read tells nothing here: loading a config that names it is
+    # an error of its own, and a run resumed from its checkpoint needs no file
+    if was is None or now is None or was == now:
         return None
     return f"the content of network.n_t_file {name}"
 

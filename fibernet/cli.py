@@ -411,8 +411,13 @@ def resume_command(output, overrides, quiet, progress_every):
         raise UserError(f"{output}: no such file, and no checkpoint {checkpoint.path_for(output)}")
     if state == "complete":
         try:
-            # its --set checked all the same: a mistyped key is said, not passed over
-            load_config(None).with_neutral_overrides(overrides)
+            # its --set checked all the same, on its own config (one [material] key is
+            # a whole [material] there): a mistyped key is said, not passed over
+            try:
+                stored = checkpoint.stored_config(found["config_toml"], output)
+            except checkpoint.CheckpointError:  # another version's: the keys at least
+                stored = load_config(None)
+            stored.with_neutral_overrides(overrides)
         except ConfigError as e:
             raise UserError(str(e)) from None
         if not quiet:

@@ -188,9 +188,11 @@ def _sweep(
 
     if sum(map(bool, (list_points, count, summarize))) > 1:
         raise UserError("--list, --count and --summarize exclude each other")
-    # a summary covers every point, in an array job too
-    task, task_name = (None, "") if summarize else _task(task_id, len(plan))
-    if task is not None and count and task_name == "--task-id":
+    # a summary covers every point, and --count counts them, in an array job too
+    source = click.get_current_context().get_parameter_source("task_id")
+    from_env = source is click.core.ParameterSource.ENVIRONMENT
+    task, task_name = (None, "") if summarize or (count and from_env) else _task(task_id, len(plan))
+    if task is not None and count:
         raise UserError("--count counts every point; it takes no --task-id")
     if count:
         click.echo(len(plan))

@@ -965,7 +965,8 @@ class Config:
             return self.replace(**changes)
         except ConfigError as e:
             # its source would read <replace>: the values came from the caller
-            key = f"--set {e.key}" if e.key in changes else e.key
+            given = e.key is not None and e.key.split("[", 1)[0] in changes
+            key = f"--set {e.key}" if given else e.key
             raise ConfigError(source, key, e.message) from None
 
     def replace(self, **changes: Any) -> Config:

@@ -27,7 +27,7 @@ from .kernels.state import USED
 from .kernels.step import NEED_CAPACITY, STOPPED, press_target, run_steps
 from .kernels.workspace import Workspace
 from .network import Network
-from .plan import compress_plan, force_plan, press_end_snapshot
+from .plan import NO_HOLD, compress_plan, force_plan, press_end_snapshot
 from .vocabulary import STAGES
 
 PHASES = STAGES + ("final", "done")  # final: the closing sample and snapshot
@@ -439,7 +439,8 @@ class Simulation:
         """The press holds ``compress.sigma`` (after the ramp) and the gap follows: steps
         of ``numerics.dt`` with the rate the controller sets (kernels.step.press_rate),
         samples every ``compress.sample_dt``, where the stage ends and with each snapshot,
-        snapshots where the gap passes ``output.snapshots`` (:func:`force_plan`). The stage ends at
+        snapshots where the gap passes ``output.snapshots`` (:func:`force_plan`), and at
+        d_final where a hold follows (:func:`~fibernet.plan.press_end_snapshot`). The stage ends at
         d_final or after ``compress.t_max``; :attr:`press_end` says which, or that the
         network could not carry the stress (the gap reached d_final at the fastest
         allowed rate), in which case the run ends there (no hold)."""
@@ -498,7 +499,7 @@ class Simulation:
                 f"the network could not carry sigma = {cfg.sigma:g}: the gap reached "
                 f"d_final = {cfg.d_final:g} at {when} closing at the fastest allowed rate "
                 f"(compress.rate = {cfg.rate:g}), {state}; the run stops there"
-                + (" (no hold)" if self.config.hold.t > 0 else "")
+                + (NO_HOLD if self.config.hold.t > 0 else "")
             )
         return f"force press reached d_final = {cfg.d_final:g} at {when}, {state}"
 

@@ -136,7 +136,7 @@ def _check_targets(sources, targets: list[str], overwrite: bool, what: str = "ex
     (a path or a list of them: the files read), a directory, or in a folder that does
     not exist, and none exists unless ``overwrite`` (``--overwrite`` on the command
     line)."""
-    sources = [sources] if isinstance(sources, (str, os.PathLike)) else list(sources)
+    sources = [sources] if isinstance(sources, (str, bytes, os.PathLike)) else list(sources)
     for t in targets:
         if any(_same_file(os.fspath(s), t) for s in sources):
             raise ExportError(f"{t}: is the input file itself; choose another output name")

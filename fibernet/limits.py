@@ -162,7 +162,9 @@ class Estimate:
 
     ``fibers`` F and ``slip_links`` N_c are the build's exact counts (floats only when
     they are too large to build); ``strands`` = F + 2 N_c; ``snapshots`` the network
-    snapshots the run writes and ``samples`` an upper bound of its samples; ``peak_bytes``
+    snapshots the run writes and ``samples`` an upper bound of its samples
+    (``sample_stages``: (samples, time key, spacing key) of relax, compress, hold);
+    ``peak_bytes``
     the peak resident memory from the measured line (bytes); ``steps`` an upper bound
     (relaxation to ``relax.t_max``, compression, hold) and ``node_steps`` = N_c x steps,
     the work.
@@ -173,6 +175,7 @@ class Estimate:
     strands: float
     snapshots: int
     samples: float
+    sample_stages: tuple
     peak_bytes: float
     steps: float
     node_steps: float
@@ -215,16 +218,16 @@ def estimate(config) -> Estimate:
         steps = math.ceil(config.relax.t_max / num.dt - 1e-9) + n_compress
         if config.hold.t > 0:
             steps += max(1, round(config.hold.t / num.dt))
-    if config.compress.mode == "force":
-        compress_samples = config.compress.t_max / config.compress.sample_dt
-    else:
-        compress_samples = -math.log(config.compress.d_final) / config.compress.sample_dlnd
-    samples = (
-        config.relax.t_max / config.relax.sample_dt
-        + compress_samples
-        + config.hold.t / config.hold.sample_dt
-        + 3
+    c = config.compress
+    # (samples, the stage's span key, its spacing key): kept in memory to the end
+    stages = (
+        (config.relax.t_max / config.relax.sample_dt, "relax.t_max", "relax.sample_dt"),
+        (c.t_max / c.sample_dt, "compress.t_max", "compress.sample_dt")
+        if c.mode == "force"
+        else (-math.log(c.d_final) / c.sample_dlnd, "compress.d_final", "compress.sample_dlnd"),
+        (config.hold.t / config.hold.sample_dt, "hold.t", "hold.sample_dt"),
     )
+    samples = sum(n for n, _, _ in stages) + 3
     # in floats: a count past 1e308 (an absurd strand_density) must compare as inf,
     # not overflow while the estimate is made
     peak = (
@@ -238,6 +241,7 @@ def estimate(config) -> Estimate:
         strands=strands,
         snapshots=snapshots,
         samples=samples,
+        sample_stages=stages,
         peak_bytes=peak,
         steps=steps,
         node_steps=float(slip_links) * steps,
@@ -340,14 +344,19 @@ def check(config, *, available: float | None = None) -> list[str]:
 
     Raises :class:`LimitError` (``str(e)``: ``"<source>: <keys>: <why, with numbers>"``)
     for, in this order: a box edge under MIN_EDGE_R0 r0, a strand count that overflows,
-    more than MAX_STEPS steps, fewer than MIN_FIBERS fibers, a time step longer than a
+    more than MAX_STEPS steps, fewer than MIN_FIBERS fibers, lengths the build cannot
+    draw (under MIN_ACCEPTANCE of a distribution or file above 2 end_window[0], or a fixed
+    n_t below it), a time step longer than a
     sample spacing, a strain per step ``compress.rate x numerics.dt`` of
     REFUSED_STRAIN_PER_STEP or more, soft sliding with dt >= SOFT_SLIDE_REFUSED_DT, and a
     peak memory estimate above the ``available`` bytes (``None``: :func:`available_memory`,
     and no memory test where that cannot be read). Returns one-line warnings (no prefix):
     memory close to the available, a step above the accurate range with its expected
-    error, a run of more than a month on one core, fibers longer than the box, and each
-    requested snapshot the run will not write, with why.
+    error, a force ramp longer than compress.t_max, a force controller's gain where it
+    oscillates, a run of more than a month on one core, fibers longer than the box (more
+    than LONGER_THAN_BOX of a distribution's), and each requested snapshot the run will
+    not write, with why. A memory refusal names the network's keys or the sampled
+    stage's, whichever takes more.
     """
     if available is None:
         available = available_memory()
@@ -411,7 +420,7 @@ def check(config, *, available: float | None = None) -> list[str]:
         )
     dt_notes = _dt_warnings(config, refuse)  # its refusals before memory: they name the cause
     if available is not None:
-        keys, what = _memory_cause(config, est)
+        keys, what = _memory_cause(est)
         if est.peak_bytes > available:
             raise refuse(
                 keys,
@@ -433,7 +442,7 @@ def check(config, *, available: float | None = None) -> list[str]:
     contour = _contour(config)
     if law is not None:
         # the drawn lengths, truncated at the minimum as the build draws them
-        longer = law.above(L / m.r0) / law.above(minimum)
+        longer = law.above(max(L / m.r0, minimum)) / law.above(minimum)
         if longer > LONGER_THAN_BOX:
             notes.append(
                 f"{law.key}: {longer:.0%} of the fibers (by number) are longer than the "
@@ -452,28 +461,17 @@ def check(config, *, available: float | None = None) -> list[str]:
     return notes
 
 
-def _memory_cause(config, est: Estimate) -> tuple[str, str]:
+def _memory_cause(est: Estimate) -> tuple[str, str]:
     """(keys, what) of the larger part of :func:`estimate`'s memory: the network (box
-    and density) or the samples, kept in memory until the run ends (the stage whose
-    time over sample spacing makes the most of them)."""
-    network = float(est.strands) * BYTES_PER_STRAND
+    and density, with its snapshots) or the samples, kept in memory until the run ends
+    (the stage that makes the most of them)."""
+    network = float(est.strands) * (BYTES_PER_STRAND + est.snapshots * BYTES_PER_STRAND_SNAPSHOT)
     if est.samples * BYTES_PER_SAMPLE <= network:
         return (
             "box.L, network.strand_density",
             f"{_count(est.fibers)} fibers, {_count(est.strands)} strands",
         )
-    c = config.compress
-    stages = [
-        (config.relax.t_max / config.relax.sample_dt, "relax.t_max", "relax.sample_dt"),
-        (config.hold.t / config.hold.sample_dt, "hold.t", "hold.sample_dt"),
-    ]
-    if c.mode == "force":
-        stages.append((c.t_max / c.sample_dt, "compress.t_max", "compress.sample_dt"))
-    else:
-        stages.append(
-            (-math.log(c.d_final) / c.sample_dlnd, "compress.d_final", "compress.sample_dlnd")
-        )
-    n, span, spacing = max(stages)
+    n, span, spacing = max(est.sample_stages)
     return (
         f"{span}, {spacing}",
         f"{_count(round(est.samples))} samples kept to the end, {_count(round(n))} of them "

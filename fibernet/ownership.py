@@ -68,7 +68,10 @@ def resume_state(out_path, config=None):
         return "complete", data
     if found is not None:
         check_belongs(found, out, data)
-        same_config(found.config_toml, config, out, cpath, data and data["attrs"])
+        # the lengths the network was built from: in the checkpoint's build record (the
+        # file's /fibernet attributes get them only when it is finished)
+        built = found.meta.get("sim", {}).get("build_info") or {}
+        same_config(found.config_toml, config, out, cpath, {"lengths": built.get("lengths")})
         return "checkpoint", found
     if data is None:
         return "missing", None

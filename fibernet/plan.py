@@ -64,6 +64,12 @@ def force_plan(config) -> tuple[float, int, int, list]:
     return dt, n_max, every, [(d, d * config.box.L) for d in snaps]
 
 
+# how the force press's end line (``Simulation.press_end``, stored as the attribute
+# ``compress_end``) ends where the network could not carry the force and the run skips
+# its hold: what ``fibernet inspect`` reads back
+NO_HOLD = " (no hold)"
+
+
 def press_end_snapshot(config) -> float | None:
     """``compress.d_final`` where ``output.snapshots`` asks for it and a hold follows:
     the network at the end of pressing is then written there (labelled ``d=...``), the

@@ -768,6 +768,8 @@ def plot(
     ``van_wyk``, ``toll``: overlays scaled to the first curve at d/d0 = 0.9 (sigma_c
     only); ``units``: ``"reduced"`` or ``"physical"`` (sigma_c in MPa); an existing
     ``out`` is replaced only with ``overwrite``, and never one of ``paths``."""
+    # one pass over what was given (a generator of paths, say), for both uses below
+    paths = [paths] if isinstance(paths, (str, bytes, os.PathLike)) else list(paths)
     out = _checked_out(out, overwrite, paths)
     check_style(style)
     data = figure_data(

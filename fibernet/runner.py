@@ -274,6 +274,15 @@ def _as_config(config):
     if isinstance(config, (str, os.PathLike)):
         return load_config(config)
     if isinstance(config, dict):
+        net = config.get("network")
+        name = net.get("n_t_file") if isinstance(net, dict) else None
+        if isinstance(name, str) and name:
+            # resolved once, against the working directory, as --set resolves it: the
+            # stored config then names the file wherever the run is resumed from
+            config = {
+                **config,
+                "network": {**net, "n_t_file": os.path.abspath(os.path.expanduser(name))},
+            }
         return config_from_dict(config)
     raise TypeError(
         f"config: expected a Config, a TOML file's path or a dict of sections, "

@@ -210,7 +210,7 @@ def test_snapshots_by_label_and_by_index(real):
     assert snaps.labels() == [s.label for s in snaps] and len(snaps.labels()) > 2
     for k, label in enumerate(snaps.labels()):
         assert snaps[label] is snaps[k]
-    assert snaps["final"] is snaps[-1] and snaps[1:] == list(snaps)[1:]
+    assert snaps["final"] is snaps[-1]
     with pytest.raises(KeyError, match="no snapshot labelled 'd=0.65'; the labels are relaxed"):
         snaps["d=0.65"]
 

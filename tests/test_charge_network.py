@@ -16,7 +16,7 @@ from fibernet import api, charges, runner
 from fibernet.build import build_network, draw_lengths, fiber_count, min_length
 from fibernet.config import config_from_dict
 from fibernet.observables import orientation
-from helpers import assert_one_line_error, invoke, small_config, write
+from helpers import assert_one_line_error, invoke, small_config, tomllib, write
 
 
 def strand_a2_against_rods(net):
@@ -263,6 +263,18 @@ def test_resume_from_a_checkpoint_needs_no_length_file(tmp_path):
     warned = [ln for ln in lines_of(res.output) if "cannot be read" in ln]
     assert len(warned) == 1 and "goes on from its checkpoint" in warned[0]
     assert_same_run(ref, out)
+    # run --resume of a checkpoint whose length file now holds other lengths: refused
+    # (the output's attributes get the digest only when it is finished: the checkpoint's
+    # build record has it)
+    out2 = tmp_path / "k2.h5"
+    (tmp_path / "moved.csv").rename(tmp_path / "lengths.csv")
+    proc, _ = paused_process(["run", toml, "-o", out2, "-q"], tmp_path, "compress@3")
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=120) == 143
+    write(tmp_path / "lengths.csv", "3\n3\n3\n")
+    res = invoke("run", toml, "-o", out2, "--resume")
+    assert_one_line_error(res, 2, "cannot resume", "the content of network.n_t_file")
+    (tmp_path / "lengths.csv").unlink()
     # with no checkpoint the network has to be built again: a one-line error then
     res = invoke("run", toml, "-o", tmp_path / "new.h5")
     assert_one_line_error(res, 2, "network.n_t_file", "cannot read the length file")
@@ -275,6 +287,18 @@ def test_a_missing_length_file_is_a_config_error_from_python(tmp_path):
 
     with pytest.raises(ConfigError, match="network.n_t_file.*cannot read the length file"):
         runner.run({"network": {"n_t_file": str(tmp_path / "none.csv")}}, None)
+
+
+def test_a_relative_length_file_of_a_dict_config_is_stored_absolute(tmp_path, monkeypatch):
+    """Resolved once against the working directory, as --set resolves it: the stored
+    config names the file wherever the run is read or resumed from."""
+    write(tmp_path / "l.csv", "4\n6\n8\n")
+    monkeypatch.chdir(tmp_path)
+    d = tomllib.loads(small_config().to_toml())
+    d["network"]["n_t_file"] = "l.csv"
+    runner.run(d, tmp_path / "r.h5")
+    stored = tomllib.loads(api.load(tmp_path / "r.h5").config_toml)
+    assert stored["network"]["n_t_file"] == str(tmp_path / "l.csv")
 
 
 def test_validate_refuses_the_lengths_a_build_cannot_draw(tmp_path):
@@ -317,3 +341,11 @@ def test_a_wide_length_distribution_is_warned_of_fibers_longer_than_the_box():
     assert note.startswith(f"network.n_t_cv: {expect:.0%} of the fibers")
     assert 0.15 < expect < 0.35
     assert longer(box={"L": 7.0}, network={"n_t": 5.0, "n_t_dist": "weibull", "n_t_cv": 0.1}) == []
+
+
+def test_validate_of_a_length_file_says_n_t_is_not_used(tmp_path):
+    toml = _length_file_run(tmp_path)
+    res = invoke("validate", toml)
+    assert res.exit_code == 0
+    (line,) = [ln for ln in res.stdout.splitlines() if ln.startswith("n_t = ")]
+    assert line.endswith("# not used: network.n_t_file gives the lengths")

@@ -277,6 +277,7 @@ def test_validate_prints_resolved_toml(tiny_config):
     assert "# F_y_slide = 0.1  # follows model.F_y unless set" in result.stdout.splitlines()
     edited = tomllib.loads(result.stdout.replace("F_y = 0.1", "F_y = 0.3"))
     assert config_from_dict(edited).model.F_y_slide == 0.3
+    assert "n_t = " in result.stdout and "not used" not in result.stdout  # no length file
     assert parsed["box"]["L"] == 6.0
     assert parsed["hold"]["t"] == 0.0  # a default, not in the file
     assert config_from_dict(parsed) == load_config(tiny_config)

@@ -26,7 +26,7 @@ from hypothesis import strategies as st
 from fibernet import limits
 from fibernet import sweep as sw
 from fibernet.build import build_network
-from fibernet.config import ConfigError, load_config
+from fibernet.config import ConfigError, config_from_dict, load_config
 from fibernet.output import is_complete, read
 from fibernet.plan import compress_plan, compress_steps, snapshot_plan
 from helpers import (
@@ -277,8 +277,10 @@ def test_validate_warns_and_ends_with_the_estimate_as_comments():
         (w,) = stderr_of(result).splitlines()
         assert w.startswith("fibernet: warning: numerics.dt: ") and "about 3.7 % high" in w
     cfg = load_config(QUICKSTART)
-    assert tomllib.loads(result.stdout) == tomllib.loads(cfg.to_toml(template=True))
-    tail = result.stdout[len(cfg.to_toml(template=True)) :].splitlines()
+    assert config_from_dict(tomllib.loads(result.stdout)) == cfg
+    text = cfg.to_toml(template=True)
+    assert result.stdout.startswith(text)
+    tail = result.stdout[len(text) :].splitlines()
     assert tail and all(line.startswith("# estimate: ") for line in tail), tail
     assert "1000 fibers, 4500 slip-links, 10000 strands" in tail[0]
     assert "peak memory" in tail[1] and "available" in tail[1]

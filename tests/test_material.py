@@ -263,3 +263,17 @@ def test_run_summary_adds_the_physical_line(tmp_path):
     assert len(extra) == 1 and extra[0].startswith("  physical  : sigma_c = ")
     assert f"{0.7 * 7.5 * math.pi:.4g} MPa at d/d0 = 0.3000" in extra[0]
     assert lines.index(extra[0]) == 4  # right after the final line
+
+
+def test_resume_of_a_finished_run_with_material_takes_one_material_key(tmp_path):
+    """Checked on the run's own config, as a resume from a checkpoint is: one key of
+    its [material] was refused as missing the other three."""
+    from helpers import all_text, invoke, small_config, write
+
+    cfg = small_config().replace(**{f"material.{k}": v for k, v in HAND.items()})
+    toml = write(tmp_path / "m.toml", cfg.to_toml())
+    out = tmp_path / "m.h5"
+    assert invoke("run", toml, "-o", out, "-q").exit_code == 0
+    res = invoke("resume", out, "--set", "material.fiber_diameter=10")
+    assert res.exit_code == 0, all_text(res)
+    assert "already complete" in all_text(res)

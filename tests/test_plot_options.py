@@ -443,3 +443,6 @@ def test_python_plots_keep_an_existing_picture_unless_asked(replicas, tmp_path):
         fplot.plot(str(files[1]), files[1], overwrite=True)
     fibernet.load(files[0]).plot(out=out, overwrite=True)
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # paths as a generator, read once for the checks and the curves alike
+    fig = fplot.plot((f for f in files), tmp_path / "g.png")
+    assert len(fig.axes[0].get_lines()) >= 1

@@ -551,9 +551,11 @@ def test_task_id_errors(base, tmp_path):
     )
     assert_user_error(invoke(*common, "--count", "--task-id", "1"), "--count counts every point")
     assert not (tmp_path / "t").exists()
-    # in an array job, --count still counts every point and --list names the task's own
-    count = invoke_env({"SLURM_ARRAY_TASK_ID": "1"}, *common, "--count")
-    assert count.exit_code == 0 and count.stdout.strip() == "2"
+    # in an array job, --count still counts every point (whatever the array's ids) and
+    # --list names the task's own
+    for k in ("1", "7"):
+        count = invoke_env({"SLURM_ARRAY_TASK_ID": k}, *common, "--count")
+        assert count.exit_code == 0 and count.stdout.strip() == "2", all_text(count)
     listing = invoke_env({"SLURM_ARRAY_TASK_ID": "1"}, *common, "--list")
     assert listing.exit_code == 0
     assert listing.stdout.splitlines() == [f"1\t5\t{tmp_path / 't' / 'n_t-5.h5'}"]
