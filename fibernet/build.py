@@ -260,7 +260,16 @@ def build_network(config, rng: np.random.Generator | None = None) -> tuple[Netwo
     # first guess of D_c from the excluded volume of thin rods: z = rho_F (pi/2) l^2 D
     z = 2.0 * n_target / n_rods
     guess = z / (n_rods / L**3 * 0.5 * np.pi * length**2)
-    pairs, arcs, D_c = find_contacts(centers, dirs, contours, edges, n_target, gap, 1.5 * guess)
+    try:
+        pairs, arcs, D_c = find_contacts(centers, dirs, contours, edges, n_target, gap, 1.5 * guess)
+    except BuildError as e:
+        orient = config.network.orientation
+        if orient == "isotropic":
+            raise
+        # aligned rods cross seldom: an orientation near uniaxial is the likelier cause
+        raise BuildError(
+            f"{e}; or the rods are too nearly parallel (network.orientation = {orient})"
+        ) from None
     net = assemble(centers, dirs, contours, edges, pairs, arcs, n_t, c0)
     stats = charges.length_stats(n_t / m.n0)
     if config.network.n_t_file:

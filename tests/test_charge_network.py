@@ -349,3 +349,13 @@ def test_validate_of_a_length_file_says_n_t_is_not_used(tmp_path):
     assert res.exit_code == 0
     (line,) = [ln for ln in res.stdout.splitlines() if ln.startswith("n_t = ")]
     assert line.endswith("# not used: network.n_t_file gives the lengths")
+
+
+def test_a_nearly_uniaxial_charge_that_cannot_be_built_names_the_orientation():
+    """Rods nearly parallel cross seldom: the build's refusal blamed only the box and
+    the density (new-user trial)."""
+    from fibernet.build import BuildError
+
+    cfg = small_config(network={"n_t": 5.0, "orientation": [0.999999, 5e-7, 5e-7]})
+    with pytest.raises(BuildError, match=r"contacts could be placed .* too nearly parallel"):
+        build_network(cfg)
