@@ -172,7 +172,7 @@ def _check_base(base: Config, parameter: str) -> None:
     if parameter == "network.n_t" and base.network.n_t_file:
         # the lengths are the file's: every point would be the same charge
         raise SweepError(
-            f"sweep length: the base config takes its lengths from network.n_t_file "
+            f"cannot sweep network.n_t: the base config takes its lengths from network.n_t_file "
             f"({base.network.n_t_file}), which network.n_t does not change"
         )
     if parameter == "compress.rate" and base.compress.mode != "rate":
