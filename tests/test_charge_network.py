@@ -359,3 +359,12 @@ def test_a_nearly_uniaxial_charge_that_cannot_be_built_names_the_orientation():
     cfg = small_config(network={"n_t": 5.0, "orientation": [0.999999, 5e-7, 5e-7]})
     with pytest.raises(BuildError, match=r"contacts could be placed .* too nearly parallel"):
         build_network(cfg)
+
+
+@pytest.mark.parametrize("how", [["length"], ["param", "network.n_t"]])
+def test_a_length_sweep_of_a_length_file_base_is_refused(how, tmp_path):
+    """Every point would be the same charge: refused before anything is written."""
+    toml = _length_file_run(tmp_path)
+    res = invoke("sweep", *how, toml, "--values", "3,5", "--out", tmp_path / "s")
+    assert_one_line_error(res, 2, "cannot sweep network.n_t", "network.n_t_file")
+    assert not (tmp_path / "s").exists()
