@@ -325,7 +325,10 @@ def test_sigterm_stops_a_process_sweep_and_its_workers(kill_setup, tmp_path):
     cfg = kill_setup["config"]
     d = tmp_path / "sw"
     args = ["sweep", "rate", cfg, "--values", "0.01,0.02", "--jobs", "2", "--out", d, "-q"]
-    proc, marker = paused_process(args, tmp_path, "compress@3:hold", count=2)
+    # held workers (inside a compiled kernel, as it were) never reach a safe point: the
+    # hard stop waits WORKER_GRACE graces for them, then kills them (a grace of 0.1 s)
+    quick = {"FIBERNET_STOP_GRACE": "0.1"}
+    proc, marker = paused_process(args, tmp_path, "compress@3:hold", env=quick, count=2)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 143, err
@@ -341,6 +344,41 @@ def test_sigterm_stops_a_process_sweep_and_its_workers(kill_setup, tmp_path):
     res = invoke(*args)
     assert res.exit_code == 0, all_text(res)
     assert all(is_complete(d / n) for n in points)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "scancel"])
+def test_a_signal_to_a_process_sweeps_group_stops_its_points_at_a_checkpoint(
+    signum, kill_setup, tmp_path
+):
+    """Ctrl-C in a terminal, and a batch system's scancel, signal the whole process
+    group. The workers died of it: the sweep said "Aborted!" and exited 1 (SIGINT) or
+    reported its points as crashed (SIGTERM), and each point lost everything since its
+    last periodic checkpoint. Now the sweep's process answers for its workers: each
+    running point stops at its next safe point with a checkpoint, and the sweep exits
+    128 + signal; run again, it finishes every point."""
+    cfg = kill_setup["config"]
+    d = tmp_path / "sw"
+    args = ["sweep", "rate", cfg, "--values", "0.01,0.02", "--jobs", "2", "--out", d, "-q"]
+    proc, _ = paused_process(args, tmp_path, "compress@3", count=2, start_new_session=True)
+    os.killpg(proc.pid, signum)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + signum, err
+    assert "Traceback" not in err and "Aborted" not in err and "FAILED" not in err, err
+    name = signal.Signals(signum).name
+    points = sorted(n for n in os.listdir(d) if n.startswith("rate-") and n.endswith(".h5"))
+    assert len(points) == 2
+    for n in points:
+        c = checkpoint.load(checkpoint.path_for(d / n))
+        assert c.meta["reason"] == f"stop ({name})", (n, c.meta["reason"])
+        assert c.meta["sim"]["pos"]["phase"] == "compress"
+        assert not os.path.lexists(guard.lock_path(d / n)), n
+    (tmp_path / "fibernet-paused").unlink(missing_ok=True)
+    res = invoke(*args)
+    assert res.exit_code == 0, all_text(res)
+    ref = tmp_path / "ref"
+    assert invoke("sweep", "rate", cfg, "--values", "0.01,0.02", "--out", ref, "-q").exit_code == 0
+    for n in points:
+        assert_same_run(ref / n, d / n)
 
 
 # --------------------------------------------------------------------------

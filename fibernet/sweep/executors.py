@@ -18,6 +18,7 @@ from .. import ownership, runner
 from ..checkpoint import ResumeError
 from ..config import Config
 from ..errors import one_line
+from ..guard import StopFlag
 from ..progress import timing_text
 from .plans import Point, SweepError, point_status, short_name
 
@@ -59,6 +60,9 @@ def run_point(
     more than a ``numerics.threads`` the config sets.
     """
     t0 = time.perf_counter()
+    pooled = stop is None and _STOP is not None  # a pool worker: the sweep stops it
+    if pooled:
+        stop = _SharedStop(_STOP)
     try:
         config = Config.from_toml(config_toml, "<sweep point>")
         threads_from = _share_reader(share, config.numerics.threads)
@@ -131,7 +135,17 @@ def run_point(
             "pid": os.getpid(),
             "wall_time": time.perf_counter() - t0,
         }
-    except (runner.Interrupted, runner.Aborted):
+    except runner.Interrupted as e:
+        if not pooled:
+            raise
+        # back to the sweep's process as a result: it reports the stop for all points
+        return {
+            "status": "stopped",
+            "path": path,
+            "checkpoint": e.checkpoint,
+            "wall_time": time.perf_counter() - t0,
+        }
+    except runner.Aborted:
         raise
     except Exception as e:
         return {
@@ -156,20 +170,58 @@ def threads_per_job(jobs: int, cores: int | None = None) -> int:
 
 _QUEUE_ECHO = None  # in a process-pool worker: puts a progress line on the sweep's queue
 _SHARES = None  # in a process-pool worker: the sweep's threads per running point
+_STOP = None  # in a process-pool worker: the sweep's stop request (a shared int)
 
 
-def _init_worker(queue, shares=None, parent=None) -> None:
+class _SharedStop(StopFlag):
+    """A pool worker's :class:`~fibernet.guard.StopFlag`, set by the sweep's process:
+    the shared int ``value`` holds the signal number, negative for a stop without a
+    new checkpoint (a second signal)."""
+
+    def __init__(self, value):
+        self._value = value
+        super().__init__()
+
+    @property
+    def signum(self) -> int:
+        return abs(int(self._value.value))
+
+    @signum.setter
+    def signum(self, _):  # only the sweep's process sets it
+        pass
+
+    @property
+    def urgent(self) -> bool:
+        return int(self._value.value) < 0
+
+    @urgent.setter
+    def urgent(self, _):
+        pass
+
+
+def _init_worker(queue, shares=None, parent=None, stop=None) -> None:
     """A process-pool worker's initializer: its points' progress lines go to ``queue``
     (None: none are printed); ``shares`` is the sweep's table of threads per point
     (a shared int array, written by the sweep's process, read by :func:`run_point`);
     ``parent``, the sweep's pid: the worker ends when the sweep is gone
-    (:func:`fibernet.guard.exit_with_parent`)."""
-    global _QUEUE_ECHO, _SHARES
+    (:func:`fibernet.guard.exit_with_parent`); ``stop``, a shared int the sweep sets
+    to stop the worker's point at its next safe point with a checkpoint.
+
+    SIGINT and SIGTERM are ignored here: Ctrl-C in a terminal and a batch system's
+    scancel signal the whole process group, and the sweep's process answers them for
+    its workers, through ``stop`` (it kills a worker that does not stop in time)."""
+    global _QUEUE_ECHO, _SHARES, _STOP
+    import signal
+
     from ..limits import return_freed_memory
 
     return_freed_memory()  # as the command line's own process (fibernet.cli.entry)
     _QUEUE_ECHO = queue.put if queue is not None else None
     _SHARES = shares
+    if stop is not None:
+        _STOP = stop
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, signal.SIG_IGN)
     if parent is not None:
         from ..guard import exit_with_parent
 
@@ -260,6 +312,9 @@ class _Log:
             )
         elif res["status"] == "skipped":
             self.info(f"{self._tag(p)}: skipped, {p.path} is complete")
+        elif res["status"] == "stopped":
+            where = f", checkpoint in {res['checkpoint']}" if res.get("checkpoint") else ""
+            self.info(f"{self._tag(p)}: stopped{where}")
         else:
             self.info(f"{self._tag(p)}: FAILED: {res['error']}")
 
@@ -404,6 +459,12 @@ def _workers(jobs: int, n_points: int, log: _Log) -> int:
     return max(1, min(jobs, n_points, cores))
 
 
+# the points of a stopped sweep get this many times the stop's grace
+# (guard.grace_seconds), at its hard stop, to reach a safe point and write their
+# checkpoints before their workers are killed: 10 s by default
+WORKER_GRACE = 10.0
+
+
 def _execute_processes(
     todo, jobs, force, command, log, record, stop=None, progress_every=None
 ) -> None:
@@ -441,39 +502,71 @@ def _execute_processes(
 
     pool = None
     clean = False
+    # the sweep's stop request, as the workers read it (_SharedStop): a signal number,
+    # negative for a stop without a new checkpoint
+    asked = context.RawValue("i", 0)
 
-    stopped: dict = {}  # pid -> process, of the workers terminated below
+    def ask_workers() -> None:
+        if stop is not None and stop.signum:
+            asked.value = -stop.signum if stop.urgent else stop.signum
+
+    def kill_workers() -> None:
+        # they ignore SIGINT and SIGTERM (_init_worker); a killed point keeps its last
+        # checkpoint and continues from it when the sweep is run again. Their locks:
+        # no handler of theirs released them (a rerun would take them over; removed
+        # here, nothing is left for it to explain)
+        from ..guard import remove_dead_lock
+
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        for proc in procs:
+            proc.kill()
+        for proc in procs:
+            proc.join(timeout=10.0)
+        pids = {proc.pid for proc in procs}
+        for p in todo:
+            remove_dead_lock(p.path, pids)
 
     def terminate(urgent=False):
-        # SIGTERM ends a worker at once (it has no handler): its point keeps its last
-        # checkpoint and continues from it when the sweep is run again
-        n = 0
-        for proc in list((getattr(pool, "_processes", None) or {}).values()):
-            proc.terminate()
-            stopped[proc.pid] = proc
-            n += 1
+        # the hard stop (a second signal, or no end within the grace): the points still
+        # at work get WORKER_GRACE graces to reach a safe point and write its checkpoint
+        # (urgent: none), then their workers are killed
+        ask_workers()
+        if urgent:
+            asked.value = -abs(asked.value)
+        busy = [f for f in list(running) if not f.done()]
+        if busy and not urgent:
+            from ..guard import grace_seconds
+
+            wait(busy, timeout=WORKER_GRACE * grace_seconds())
+        n = sum(1 for f in busy if not f.done())
+        kill_workers()
         return (
             f"{n} running point{'s' if n != 1 else ''} stopped; run the same command again "
             f"to continue"
             if n
-            else None
+            else "the running points stopped at a checkpoint; run the same command again "
+            "to continue"
         )
 
     abort = stop.on_abort(terminate) if stop is not None else None
     try:
         while pending or running:
             if stop:
-                raise runner.Interrupted(stop.signum, None, None, "the sweep")
+                # the running points stop at their next safe point with a checkpoint;
+                # the sweep ends when they have
+                ask_workers()
+                if not running:
+                    raise runner.Interrupted(stop.signum, None, None, "the sweep")
             if pool is None:
                 pool = ProcessPoolExecutor(
                     max_workers=workers,
                     mp_context=context,
                     initializer=_init_worker,
-                    initargs=(lines, table, os.getpid()),
+                    initargs=(lines, table, os.getpid(), asked),
                 )
             # At most one point per worker is handed out, so "started" is when a
             # point really starts and an interrupted sweep leaves nothing queued.
-            while pending and len(running) < workers:
+            while pending and len(running) < workers and not stop:
                 p = pending.popleft()
                 # asked before the submit: the worker then has the file to itself
                 verb = "resumed" if _resumes(p, force) else "started"
@@ -535,25 +628,18 @@ def _execute_processes(
                 running.clear()
                 pool.shutdown(wait=False, cancel_futures=True)
                 pool = None
+        if stop:  # the last running points stopped with nothing pending
+            raise runner.Interrupted(stop.signum, None, None, "the sweep")
         clean = True
     finally:
         if pool is not None:
             if not clean:
-                # Interrupted: without this the interpreter's exit would wait for
-                # the running points to finish. Their files stay incomplete and
-                # are redone by the next run.
-                # (_processes is private, hence the guard.)
-                terminate()
+                # Interrupted, or failed: without this the interpreter's exit would
+                # wait for running points to finish (none is left running after a
+                # stop: each stopped at a checkpoint). (_processes is private, hence
+                # the guard.)
+                kill_workers()
             pool.shutdown(wait=clean, cancel_futures=True)
-        if stopped:
-            # the stopped workers' locks: no handler of theirs released them (a rerun
-            # would take them over; removed here, nothing is left for it to explain)
-            from ..guard import remove_dead_lock
-
-            for proc in stopped.values():
-                proc.join(timeout=10.0)
-            for p in todo:
-                remove_dead_lock(p.path, set(stopped))
         if lines is not None:
             _drain(lines, log.echo)
             lines.close()
