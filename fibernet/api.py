@@ -431,7 +431,16 @@ class Snapshots(list):
                 labels = ", ".join(s.label for s in self) or "none"
                 raise KeyError(f"no snapshot labelled {key!r}; the labels are {labels}")
             return found
+        if isinstance(key, (int, np.integer)) and not -len(self) <= key < len(self):
+            raise IndexError(
+                f"snapshot {key} out of range: there are {len(self)} (0..{len(self) - 1})"
+            )
         return super().__getitem__(key)
+
+    def __contains__(self, item) -> bool:
+        if isinstance(item, str):  # "final" in res.snapshots, as res.snapshots["final"]
+            return self.labelled(item) is not None
+        return super().__contains__(item)
 
     def labelled(self, label: str):
         """The first snapshot labelled ``label``, or None."""

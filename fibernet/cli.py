@@ -111,6 +111,9 @@ class OutPath(click.Path):
     def convert(self, value, param, ctx):
         if isinstance(value, str) and not value.strip():
             self.fail("expected a file name, got an empty one", param, ctx)
+        if isinstance(value, str) and value.endswith(os.sep) and not os.path.isdir(value):
+            # a folder meant to hold the default name, which is not there
+            self.fail(f"directory {value} does not exist", param, ctx)
         return super().convert(value, param, ctx)
 
 

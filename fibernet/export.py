@@ -131,6 +131,10 @@ def _same_file(a: str, b: str) -> bool:
         return os.path.abspath(a) == os.path.abspath(b)
 
 
+# suffixes a CSV export refuses: what fibernet's results, checkpoints and configs are named
+NOT_CSV = (".h5", ".hdf5", ".ckpt", ".toml")
+
+
 def _check_targets(sources, targets: list[str], overwrite: bool, what: str = "export file") -> None:
     """ExportError unless every target may be written: none is one of ``sources``
     (a path or a list of them: the files read), a directory, or in a folder that does
@@ -581,6 +585,12 @@ def export_csv(path, out=None, *, overwrite: bool = False) -> tuple[str, int]:
     out = default_output(path, "csv") if out is None else os.fspath(out)
     _check_input(path)
     _check_targets(path, [out], overwrite)
+    if os.path.splitext(out)[1].lower() in NOT_CSV:
+        # with --overwrite a typo in -o replaced a result or a config with a table
+        raise ExportError(
+            f"{out}: a CSV export is not named {', '.join(NOT_CSV)} (the names of results, "
+            f"checkpoints and configs); choose another name"
+        )
     data = _load(path)
     obs = data["observables"]
     if not obs:

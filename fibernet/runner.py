@@ -292,7 +292,7 @@ def _as_config(config):
 
 def run(
     config,
-    out_path: str | os.PathLike | None = None,
+    out: str | os.PathLike | None = None,
     *,
     overwrite: bool = False,
     reporter=None,
@@ -301,19 +301,19 @@ def run(
     stop: StopFlag | None = None,
     threads_from=None,
 ) -> dict:
-    """Run ``config`` and write ``out_path``. ``config``: a resolved
+    """Run ``config`` and write ``out``. ``config``: a resolved
     :class:`fibernet.config.Config`, or a TOML file's path (``load_config``), or a dict
     of sections (``config_from_dict``); anything else is a TypeError.
 
     Returns a summary: counts after relaxation, the final sample, wall time, path.
-    ``out_path=None`` runs without writing a file (tests, benchmarks).
+    ``out=None`` runs without writing a file (tests, benchmarks).
 
     The output is owned for the whole run through ``OUT.lock`` (:class:`guard.OutputLock`):
     a second process on the same output raises :class:`guard.LockedError` before it
     opens anything. The network is built before the output file is created, so a run
     that fails or is stopped before its first step leaves no file.
 
-    ``resume=True`` continues ``out_path`` from its checkpoint (``OUT.h5.ckpt``) when
+    ``resume=True`` continues ``out`` from its checkpoint (``OUT.h5.ckpt``) when
     there is one of this output's run, returns the stored summary (with
     ``already_complete``) when the file is finished, and starts afresh otherwise;
     :class:`checkpoint.ResumeError` when the config differs or the checkpoint is
@@ -334,7 +334,7 @@ def run(
         )
     t0 = time.perf_counter()
     stop = stop if stop is not None else StopFlag()
-    if out_path is None:
+    if out is None:
         sim = _build(config, stop)
         sink = WriterSink(None, reporter, stop=stop, threads_from=threads_from)
         if reporter:
@@ -345,7 +345,7 @@ def run(
             reporter.finish(sim, summary)
         return summary
 
-    out = os.fspath(out_path)
+    out = os.fspath(out)
     check_names(out)
     command = command or " ".join(sys.argv)
     lock = guard.OutputLock(out, command)

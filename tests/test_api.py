@@ -236,7 +236,7 @@ def test_run_takes_a_config_a_toml_path_or_a_dict(tmp_path):
     path.write_text(TINY)
     cfg = fibernet.load_config(path)
     outs = [tmp_path / f"{k}.h5" for k in ("config", "path", "dict")]
-    fibernet.run(cfg, outs[0])
+    fibernet.run(cfg, out=outs[0])  # the keyword api.md names
     fibernet.run(str(path), outs[1])
     fibernet.run(tomllib.loads(TINY), outs[2])
     for out in outs[1:]:

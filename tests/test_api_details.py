@@ -211,6 +211,9 @@ def test_snapshots_by_label_and_by_index(real):
     for k, label in enumerate(snaps.labels()):
         assert snaps[label] is snaps[k]
     assert snaps["final"] is snaps[-1]
+    assert "final" in snaps and "d=0.65" not in snaps and snaps[0] in snaps
+    with pytest.raises(IndexError, match=f"snapshot 99 out of range: there are {len(snaps)}"):
+        snaps[99]
     with pytest.raises(KeyError, match="no snapshot labelled 'd=0.65'; the labels are relaxed"):
         snaps["d=0.65"]
 

@@ -424,3 +424,22 @@ def test_help_has_examples():
     r = invoke("export", "--help")
     assert r.exit_code == 0
     assert "--format" in r.output and "Examples:" in r.output and "fibernet export" in r.output
+
+
+def test_a_csv_export_never_takes_a_result_or_config_name(quickstart_h5, tmp_path):
+    """With --overwrite, `-o victim.h5` replaced a finished result (and `-o base.toml` a
+    config) with a CSV table; a missing folder named with a trailing slash said
+    "Not a directory" of a hidden temporary file."""
+    from helpers import assert_one_line_error
+
+    src = tmp_path / "q.h5"
+    shutil.copy(quickstart_h5, src)
+    for name in ("victim.h5", "base.toml", "x.h5.ckpt"):
+        target = tmp_path / name
+        target.write_bytes(b"precious")
+        res = invoke("export", src, "--format", "csv", "-o", target, "--overwrite")
+        assert_one_line_error(res, 2, "a CSV export is not named")
+        assert target.read_bytes() == b"precious"
+    for fmt in ("csv", "xdmf", "gsd"):
+        res = invoke("export", src, "--format", fmt, "-o", f"{tmp_path}/nodir/")
+        assert_one_line_error(res, 2, f"directory {tmp_path}/nodir/ does not exist")
