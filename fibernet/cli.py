@@ -727,24 +727,33 @@ def plot_command(
                 inputs[0], out, versus, at_values, title=title, style=style, overwrite=overwrite
             )
         else:
-            make_plot(
-                list(inputs),
-                out,
-                quantity=quantity,
-                van_wyk=van_wyk,
-                toll=toll,
-                units=units,
-                stage=stage,
-                labels=list(labels) or None,
-                title=title,
-                xscale=xscale,
-                yscale=yscale,
-                xlim=xlim,
-                ylim=ylim,
-                style=style,
-                markers=markers,
-                overwrite=overwrite,
-            )
+            import warnings
+
+            from .plot import PlotWarning
+
+            with warnings.catch_warnings(record=True) as left_out:
+                warnings.simplefilter("always", PlotWarning)
+                make_plot(
+                    list(inputs),
+                    out,
+                    quantity=quantity,
+                    van_wyk=van_wyk,
+                    toll=toll,
+                    units=units,
+                    stage=stage,
+                    labels=list(labels) or None,
+                    title=title,
+                    xscale=xscale,
+                    yscale=yscale,
+                    xlim=xlim,
+                    ylim=ylim,
+                    style=style,
+                    markers=markers,
+                    overwrite=overwrite,
+                )
+            for w in left_out:
+                if issubclass(w.category, PlotWarning):
+                    click.echo(f"fibernet: warning: {w.message}", err=True)
     except (PlotError, OutputError) as e:
         raise UserError(str(e)) from None
     except OSError as e:

@@ -96,23 +96,33 @@ class PlotError(Exception):
     """A problem with the plot's inputs; ``str(e)`` is one line."""
 
 
+class PlotWarning(UserWarning):
+    """A file of a folder left out of a figure (a running sweep's point with no sample
+    of the stage yet); ``fibernet plot`` prints it as a warning line."""
+
+
 def expand(paths) -> list[str]:
     """Files to plot: files as given, a sweep directory as its points in sweep order.
 
     A directory without ``sweep.json`` gives its fibernet files ordered by n_t, then
     rate, then name. ``paths``: a list of paths, or one path (a string or path-like).
     """
+    return [f for f, _ in _expand(paths)]
+
+
+def _expand(paths) -> list[tuple[str, bool]]:
+    """:func:`expand`'s files, each with whether it came from a directory."""
     if isinstance(paths, (str, bytes, os.PathLike)):
         paths = [paths]  # one file or folder, not the characters of its name
     paths = list(paths)
     if not paths:
         raise PlotError("nothing to plot: no output files or sweep directories given")
-    out: list[str] = []
+    out: list[tuple[str, bool]] = []
     for path in map(os.fspath, paths):
         if not os.path.isdir(path):
             if not os.path.exists(path):
                 raise PlotError(f"{path}: no such file or directory")
-            out.append(path)
+            out.append((path, False))
             continue
         if os.path.exists(os.path.join(path, MANIFEST)):
             try:
@@ -125,7 +135,7 @@ def expand(paths) -> list[str]:
             found = _fibernet_files(path)
         if not found:
             raise PlotError(f"{path}: no run files to plot")
-        out.extend(found)
+        out.extend((f, True) for f in found)
     return out
 
 
@@ -171,13 +181,19 @@ def _runs(paths, quantity: str, units: str, stage: str = "compress") -> list[_Ru
         raise PlotError("--units physical applies to --quantity sigma_c only")
     name = QUANTITIES[quantity][0]
     runs = []
-    for f in expand(paths):
+    for f, in_folder in _expand(paths):
         data = read(f)
         try:
             cfg = _config(data)
         except Exception as e:
             raise PlotError(f"{f}: unreadable stored config ({one_line(e)})") from None
         obs = data["observables"]
+        if in_folder and not data["complete"] and not _has_stage(obs, stage):
+            # a running sweep's point not that far yet: the others are what was asked for
+            import warnings
+
+            warnings.warn(f"{f}: left out, no {stage}-stage sample yet", PlotWarning, stacklevel=2)
+            continue
         if not any(len(el["step"]) for el in obs.values()):
             raise PlotError(f"{f}: no sample yet (the run stopped or is still before its first)")
         if name not in obs:
@@ -205,7 +221,15 @@ def _runs(paths, quantity: str, units: str, stage: str = "compress") -> list[_Ru
                 )
             y = material.sigma_c_MPa(y, scales)
         runs.append(_Run(f, data, cfg, x, y))
+    if not runs:
+        raise PlotError(f"nothing to plot: no file has {stage}-stage samples yet")
     return runs
+
+
+def _has_stage(obs: dict, stage: str) -> bool:
+    """Whether the observables hold a sample of ``stage``."""
+    code = np.asarray(obs["stage"]["value"]) if "stage" in obs else np.zeros(0)
+    return bool(np.any(code == (Stage.COMPRESS if stage == "compress" else Stage.HOLD)))
 
 
 def _stage_rows(path: str, obs: dict, cfg, stage: str) -> np.ndarray:

@@ -446,3 +446,23 @@ def test_python_plots_keep_an_existing_picture_unless_asked(replicas, tmp_path):
     # paths as a generator, read once for the checks and the curves alike
     fig = fplot.plot((f for f in files), tmp_path / "g.png")
     assert len(fig.axes[0].get_lines()) >= 1
+
+
+def test_a_folder_of_a_running_sweep_plots_the_points_that_have_samples(tmp_path):
+    """One point still relaxing failed the plot of the whole folder (exit 2) where
+    `sweep summarize` left it out; a file given by name is still checked as given."""
+    pytest.importorskip("matplotlib")
+    d = tmp_path / "runs"
+    d.mkdir()
+    fake_run(d / "a.h5", seed=1)
+    fake_run(d / "b.h5", seed=2, config={"network": {"n_t": 20.0}})
+    early = fake_run(d / "c.h5", seed=3, n_compress=0, hold=0, complete=False)
+    res = invoke("plot", d, "-o", tmp_path / "p.png")
+    assert res.exit_code == 0, all_text(res)
+    warned = [ln for ln in all_text(res).splitlines() if "left out" in ln]
+    assert warned == [f"fibernet: warning: {early}: left out, no compress-stage sample yet"]
+    assert_user_error(invoke("plot", early, "-o", tmp_path / "q.png"), "no compression-stage")
+    # nothing in the folder has a compression sample: still an error, not an empty figure
+    (d / "a.h5").unlink()
+    (d / "b.h5").unlink()
+    assert_user_error(invoke("plot", d, "-o", tmp_path / "r.png"), "nothing to plot")
