@@ -212,6 +212,12 @@ def _sweep(
     except sw.SweepError as e:
         raise UserError(str(e)) from None
 
+    if summarize and not any(os.path.exists(p.path) for p in plan):
+        # nothing to summarize: no folder, sweep.json or empty summary files made for it
+        raise UserError(
+            f"--summarize: none of the {len(plan)} points has a file in {out_dir} yet; "
+            f"run the sweep (or its array tasks) first"
+        )
     if not force:
         _refuse_other_configs(sw, plan if task is None else [plan[task]], out_dir)
     try:

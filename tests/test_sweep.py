@@ -532,6 +532,14 @@ def test_summarize_names_missing_points(serial_copy):
     assert {r[1] for r in rows} == {"5.0"}
 
 
+def test_summarize_of_a_sweep_that_never_ran_writes_nothing(base, tmp_path):
+    """It made the folder, sweep.json and empty summary files, and exited 1."""
+    out = tmp_path / "never"
+    res = invoke("sweep", "length", base, "--values", LENGTHS, "--out", out, "--summarize")
+    assert_user_error(res, "--summarize: none of the 2 points has a file")
+    assert not out.exists()
+
+
 def test_task_id_errors(base, tmp_path):
     common = ["sweep", "length", base, "--values", LENGTHS, "--out", tmp_path / "t"]
     assert_user_error(invoke(*common, "--task-id", "2"), "--task-id 2 is out of range", "2 points")
