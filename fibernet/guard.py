@@ -230,8 +230,8 @@ def owner_of(out_path) -> str | None:
 
 def remove_dead_lock(out_path, pids) -> bool:
     """Remove ``out_path``'s lock file if it is a fibernet lock of this host written by
-    one of ``pids``, processes known to be dead (a sweep's workers it stopped with
-    SIGTERM, which runs no handler to release it), and nobody holds it now. Returns
+    one of ``pids``, processes known to be dead (a sweep's workers it killed, which ran
+    no handler to release it), and nobody holds it now. Returns
     whether it was removed. Any other lock file, or a lock some process holds, stays."""
     path = lock_path(out_path)
     try:
