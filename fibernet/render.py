@@ -252,14 +252,18 @@ def _draw(fig, mpl, snap, geo, highlight_pts, caption, view, colorize, sm, label
     if view == "3d":
         from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
-        ax = fig.add_subplot(projection="3d")
+        # drawn in the order below, not sorted by depth: mplot3d's depth sort put the
+        # bold fiber, a line among thousands, under the thin ones
+        ax = fig.add_subplot(projection="3d", computed_zorder=False)
         ax.set_proj_type("persp")
-        ax.add_collection3d(Line3DCollection(seg, colors=rgba, linewidths=0.5))
-        ax.add_collection3d(Line3DCollection(_box_edges(snap.edges), colors="0.3", linewidths=0.8))
+        ax.add_collection3d(Line3DCollection(seg, colors=rgba, linewidths=0.5, zorder=1))
+        ax.add_collection3d(
+            Line3DCollection(_box_edges(snap.edges), colors="0.3", linewidths=0.8, zorder=2)
+        )
         for k, (f, pts) in enumerate(highlight_pts.items()):
             c = HIGHLIGHT_COLORS[k % len(HIGHLIGHT_COLORS)]
-            ax.plot(*pts.T, color=c, linewidth=2.2, label=f"fiber {f}")
-            ax.plot(*pts.T, "o", color=c, markersize=3.5, markerfacecolor="white")
+            ax.plot(*pts.T, color=c, linewidth=2.2, zorder=3, label=f"fiber {f}")
+            ax.plot(*pts.T, "o", color=c, markersize=3.5, markerfacecolor="white", zorder=4)
         ax.set(xlim=limits[0], ylim=limits[1], zlim=limits[2])
         ax.set_box_aspect(limits[:, 1] - limits[:, 0])
         ax.set_xlabel(r"$x$  [$r_0$]")
@@ -451,7 +455,12 @@ def render(
             if writer is not None:
                 writer.grab_frame()
             else:
-                fig.savefig(tmps[k], format=os.path.splitext(files[k])[1][1:].lower(), dpi=dpi)
+                # a still is cut to what it shows (an aspect-equal view of a flat box
+                # left the axis label cut off and wide empty bands); a sequence's frames
+                # keep one size, for a video made of them
+                fit = {"bbox_inches": "tight", "pad_inches": 0.15} if len(files) == 1 else {}
+                ext = os.path.splitext(files[k])[1][1:].lower()
+                fig.savefig(tmps[k], format=ext, dpi=dpi, **fit)
             pictures.append(
                 Picture(
                     path=files[0] if gif else files[k],

@@ -195,7 +195,12 @@ def test_snapshot_plot_draws_what_fibernet_render_draws(real, tmp_path):
     assert len(ax.collections[0].get_segments()) == picture.strands
     bold = [ln for ln in ax.get_lines() if ln.get_label() == "fiber 3"]
     assert len(bold) == 1 and len(bold[0].get_xdata()) == picture.highlight[3]
-    assert snap.plot(view="3d").axes[0].name == "3d"
+    ax3 = snap.plot(view="3d", highlight=3).axes[0]
+    assert ax3.name == "3d"
+    # drawn in order, the bold fiber over the strands (mplot3d's depth sort buried it)
+    assert ax3.computed_zorder is False
+    (bold3,) = [ln for ln in ax3.get_lines() if ln.get_label() == "fiber 3"]
+    assert bold3.get_zorder() > max(c.get_zorder() for c in ax3.collections)
     with pytest.raises(RenderError, match="unknown view"):
         snap.plot(view="w")
     with pytest.raises(RenderError, match="needs the run"):
