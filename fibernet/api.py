@@ -767,7 +767,8 @@ def describe(path, data: dict, cfg) -> list[str]:
                         "             of another run, which replaces this finished one "
                         "when it is resumed to its end"
                     )
-                lines.append(f"resume with: fibernet resume {shlex.quote(path)}")
+                if not guard.owner_of(path):  # while the run goes on a resume is refused
+                    lines.append(f"resume with: fibernet resume {shlex.quote(path)}")
     elif isinstance(note, dict):
         lines.append(
             f"checkpoint : last at {note.get('where', '?')} ({note.get('reason', '?')}, "

@@ -258,6 +258,7 @@ def _sweep(
             echo=_echo_err,
             hard=_cli.HARD_STOP,
             what="the sweep",
+            grace=sw.stop_grace("serial" if task is not None else executor),
         )
     except sw.SweepError as e:
         raise UserError(str(e)) from None

@@ -342,7 +342,9 @@ def grace_seconds() -> float:
         return GRACE
 
 
-def supervise(work, stop: StopFlag, *, echo=None, hard: bool = True, what: str = "the run"):
+def supervise(
+    work, stop: StopFlag, *, echo=None, hard: bool = True, what: str = "the run", grace=None
+):
     """Run ``work()`` in a worker thread and return its result (or raise its error).
 
     In the main thread SIGINT/SIGTERM set ``stop`` and print one line; the work is
@@ -352,12 +354,14 @@ def supervise(work, stop: StopFlag, *, echo=None, hard: bool = True, what: str =
     last line). Without ``hard`` (the CLI called in-process, as tests do) a second
     signal sets ``stop.urgent`` and the work stops at its next safe point without a
     new checkpoint, and a third leaves the worker behind. Called from another thread,
-    where signals cannot be handled, it simply calls ``work()``.
+    where signals cannot be handled, it simply calls ``work()``. ``grace``: seconds to
+    the hard stop instead of :func:`grace_seconds` (a sweep that waits for its workers'
+    checkpoints itself, and ends them when they are late).
     """
     if threading.current_thread() is not threading.main_thread():
         return work()
     echo = echo or (lambda text: print(text, file=sys.stderr, flush=True))
-    grace = grace_seconds()
+    grace = grace_seconds() if grace is None else grace
     box: dict = {}
     asked = {"at": None, "count": 0}
 

@@ -91,6 +91,7 @@ def test_a_second_process_is_refused_and_the_first_finishes_a_correct_file(kill_
     assert (digest(out), digest(checkpoint.path_for(out))) == before
     ins = invoke("inspect", out)
     assert ins.exit_code == 0 and f"being written now by pid {proc.pid}" in ins.stdout
+    assert "resume with" not in ins.stdout  # it would be refused while the run goes on
 
     marker.unlink()
     _, err = proc.communicate(timeout=240)

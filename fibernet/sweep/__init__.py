@@ -34,6 +34,7 @@ from .executors import (
     execute,
     run_point,
     start_line,
+    stop_grace,
     threads_per_job,
 )
 from .plans import (
@@ -111,6 +112,7 @@ __all__ = [
     "choose_executor",
     "execute",
     "start_line",
+    "stop_grace",
     # summaries
     "SUMMARY_CSV",
     "STATS_CSV",

@@ -460,9 +460,22 @@ def _workers(jobs: int, n_points: int, log: _Log) -> int:
 
 
 # the points of a stopped sweep get this many times the stop's grace
-# (guard.grace_seconds), at its hard stop, to reach a safe point and write their
-# checkpoints before their workers are killed: 10 s by default
+# (guard.grace_seconds) to reach a safe point and write their checkpoints before
+# their workers are killed: 10 s by default
 WORKER_GRACE = 10.0
+
+
+def stop_grace(executor: str) -> float | None:
+    """Seconds from a stop request to the hard stop (:func:`fibernet.guard.supervise`)
+    for a sweep on ``executor``: a process pool waits WORKER_GRACE graces for its
+    workers' checkpoints and then ends them itself, so its process exits as a stopped
+    run does (the hard stop is for a second signal, or a sweep that hangs); None: the
+    default."""
+    if executor != "process":
+        return None
+    from ..guard import grace_seconds
+
+    return 2.0 * WORKER_GRACE * grace_seconds() + 1.0
 
 
 def _execute_processes(
@@ -527,9 +540,9 @@ def _execute_processes(
             remove_dead_lock(p.path, pids)
 
     def terminate(urgent=False):
-        # the hard stop (a second signal, or no end within the grace): the points still
-        # at work get WORKER_GRACE graces to reach a safe point and write its checkpoint
-        # (urgent: none), then their workers are killed
+        # the hard stop (a second signal, or a sweep that hangs past stop_grace): the
+        # points still at work get WORKER_GRACE graces to reach a safe point and write
+        # its checkpoint (urgent: none), then their workers are killed
         ask_workers()
         if urgent:
             asked.value = -abs(asked.value)
@@ -550,12 +563,19 @@ def _execute_processes(
 
     abort = stop.on_abort(terminate) if stop is not None else None
     try:
+        asked_at = None
         while pending or running:
             if stop:
                 # the running points stop at their next safe point with a checkpoint;
-                # the sweep ends when they have
+                # the sweep ends when they have, or ends those that are late
                 ask_workers()
-                if not running:
+                asked_at = asked_at or time.monotonic()
+                from ..guard import grace_seconds
+
+                late = time.monotonic() - asked_at > WORKER_GRACE * grace_seconds()
+                if late:
+                    kill_workers()
+                if not running or late:
                     raise runner.Interrupted(stop.signum, None, None, "the sweep")
             if pool is None:
                 pool = ProcessPoolExecutor(
