@@ -129,15 +129,11 @@ def _report_problems(problems, total, unfinished=0, what="points"):
         click.echo(f"fibernet: sweep: summary covers {total - missing} of {total} {what}", err=True)
 
 
-def _task(task_id, n_points: int) -> tuple[int | None, str]:
-    """(the point ``--task-id`` or ``$SLURM_ARRAY_TASK_ID`` names, or None for every
-    point; which of the two gave it, as its messages name it)."""
-    source = click.get_current_context().get_parameter_source("task_id")
-    name = (
-        "$SLURM_ARRAY_TASK_ID" if source is click.core.ParameterSource.ENVIRONMENT else "--task-id"
-    )
+def _task(task_id, n_points: int, name: str) -> int | None:
+    """The point ``task_id`` names, or None for every point; ``name``: where it came
+    from (``--task-id`` or ``$SLURM_ARRAY_TASK_ID``), as its messages say."""
     if task_id is None or task_id.strip().lower() in ("", "all"):
-        return None, name
+        return None
     try:
         task = int(task_id)
     except ValueError:
@@ -146,7 +142,7 @@ def _task(task_id, n_points: int) -> tuple[int | None, str]:
         raise UserError(
             f"{name} {task} is out of range: the sweep has {n_points} points (0..{n_points - 1})"
         )
-    return task, name
+    return task
 
 
 def _sweep(
@@ -191,7 +187,8 @@ def _sweep(
     # a summary covers every point, and --count counts them, in an array job too
     source = click.get_current_context().get_parameter_source("task_id")
     from_env = source is click.core.ParameterSource.ENVIRONMENT
-    task, task_name = (None, "") if summarize or (count and from_env) else _task(task_id, len(plan))
+    task_name = "$SLURM_ARRAY_TASK_ID" if from_env else "--task-id"
+    task = None if summarize or (count and from_env) else _task(task_id, len(plan), task_name)
     if task is not None and count:
         raise UserError("--count counts every point; it takes no --task-id")
     if count:

@@ -274,16 +274,15 @@ def _as_config(config):
     if isinstance(config, (str, os.PathLike)):
         return load_config(config)
     if isinstance(config, dict):
-        net = config.get("network")
-        name = net.get("n_t_file") if isinstance(net, dict) else None
-        if isinstance(name, str) and name:
-            # resolved once, against the working directory, as --set resolves it: the
-            # stored config then names the file wherever the run is resumed from
-            config = {
-                **config,
-                "network": {**net, "n_t_file": os.path.abspath(os.path.expanduser(name))},
-            }
-        return config_from_dict(config)
+        from .config import _resolve_length_file
+
+        # a length file resolved once, against the working directory, as --set resolves
+        # it: the stored config then names it wherever the run is resumed from
+        raw = dict(config)
+        if isinstance(raw.get("network"), dict):
+            raw["network"] = dict(raw["network"])  # the caller's dict is not changed
+        _resolve_length_file(raw, None, "<dict>", True, lambda k: k)
+        return config_from_dict(raw)
     raise TypeError(
         f"config: expected a Config, a TOML file's path or a dict of sections, "
         f"got {type(config).__name__}"

@@ -540,18 +540,11 @@ def _execute_processes(
             remove_dead_lock(p.path, pids)
 
     def terminate(urgent=False):
-        # the hard stop (a second signal, or a sweep that hangs past stop_grace): the
-        # points still at work get WORKER_GRACE graces to reach a safe point and write
-        # its checkpoint (urgent: none), then their workers are killed
-        ask_workers()
-        if urgent:
-            asked.value = -abs(asked.value)
-        busy = [f for f in list(running) if not f.done()]
-        if busy and not urgent:
-            from ..guard import grace_seconds
-
-            wait(busy, timeout=WORKER_GRACE * grace_seconds())
-        n = sum(1 for f in busy if not f.done())
+        # the hard stop (a second signal, or a sweep that hangs past stop_grace; the
+        # loop below has ended late workers by then): the points still at work stop
+        # without a new checkpoint, their workers are killed
+        asked.value = -abs(stop.signum) if stop is not None and stop.signum else -1
+        n = sum(1 for f in list(running) if not f.done())
         kill_workers()
         return (
             f"{n} running point{'s' if n != 1 else ''} stopped; run the same command again "
