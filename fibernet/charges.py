@@ -38,8 +38,11 @@ import numpy as np
 ORIENTATIONS = ("isotropic", "planar")
 LENGTH_DISTS = ("fixed", "weibull", "lognormal", "file")
 
-# |trace - 1| allowed in a tensor orientation (a TOML list of three decimals)
+# |trace - 1| of a tensor orientation taken as 1 (a TOML list of exact thirds, say)
 TRACE_TOL = 1e-9
+# |trace - 1| accepted, the tensor used as a/tr(a) with a warning: a measured tensor
+# rounded to two decimals ([0.33, 0.33, 0.33]) is off by up to 0.015
+TRACE_ACCEPT = 0.02
 # fit_acg stops once max_i |m_i(lam) - a_i| is below this
 FIT_TOL = 1e-12
 FIT_MAX_ITER = 500
@@ -147,7 +150,7 @@ def _fit_acg(a) -> tuple[np.ndarray, int]:
     message = check_orientation(a)
     if message is not None:
         raise ValueError(message)
-    # trace 1 is only checked to 1e-9: the moments sum to 1 exactly, so fit a/tr(a)
+    # the moments sum to 1 exactly, so a/tr(a) is fitted (TRACE_ACCEPT)
     a = a / a.sum()
     lam = a / a.max()
     for iteration in range(FIT_MAX_ITER + 1):
@@ -165,8 +168,8 @@ def fit_acg(a) -> np.ndarray:
     r"""ACG parameter ``lam`` (3,), normalised to ``max(lam) = 1``, whose second
     moment ``E[u u^T]`` is ``diag(a)``.
 
-    ``a`` (3,): ``[a_xx, a_yy, a_zz]``, non-negative with trace 1 (within 1e-9;
-    ``a/tr(a)`` is fitted). Solves ``m(lam) = a`` (:func:`acg_moments`) by the
+    ``a`` (3,): ``[a_xx, a_yy, a_zz]``, non-negative with trace 1 (within
+    TRACE_ACCEPT; ``a/tr(a)`` is fitted). Solves ``m(lam) = a`` (:func:`acg_moments`) by the
     fixed point ``lam_i <- lam_i a_i / m_i(lam)``, renormalised, from
     ``lam = a/max(a)``, until ``max_i |m_i - a_i| < 1e-12``. Near isotropy
     ``d ln m_i = (3/5) d ln lam_i`` (traceless part), so each step shrinks the error
@@ -197,7 +200,8 @@ def _show(value) -> str:
 def check_orientation(value) -> str | None:
     """None for a valid ``network.orientation``, else a one-line message of what was
     expected (the caller prefixes the key): ``"isotropic"``, ``"planar"``, or three
-    finite non-negative numbers ``[a_xx, a_yy, a_zz]`` with ``|trace - 1| <= 1e-9``."""
+    finite non-negative numbers ``[a_xx, a_yy, a_zz]`` with ``|trace - 1| <=
+    TRACE_ACCEPT`` (:func:`trace_note` says when it is not 1)."""
     expected = 'expected "isotropic", "planar" or [a_xx, a_yy, a_zz], non-negative with trace 1'
     if isinstance(value, str):
         return None if value in ORIENTATIONS else f"{expected}, got {_show(value)}"
@@ -212,9 +216,24 @@ def check_orientation(value) -> str | None:
     shown = [float(x) for x in a]
     if not np.all(np.isfinite(a)) or a.min() < 0:
         return f"{expected}, got {shown}"
-    if abs(a.sum() - 1.0) > TRACE_TOL:
-        return f"{expected}, got {shown} (trace {a.sum():.12g})"
+    if abs(a.sum() - 1.0) > TRACE_ACCEPT:
+        return f"{expected} (to {TRACE_ACCEPT:g}), got {shown} (trace {a.sum():.12g})"
     return None
+
+
+def trace_note(value) -> str | None:
+    """The warning for a valid tensor ``network.orientation`` whose trace is not 1
+    (within TRACE_TOL): the tensor the build uses is ``a/tr(a)``. None otherwise."""
+    if isinstance(value, str) or check_orientation(value) is not None:
+        return None
+    a = np.array(list(value), dtype=float)
+    if abs(a.sum() - 1.0) <= TRACE_TOL:
+        return None
+    used = ", ".join(f"{x:.6g}" for x in a / a.sum())
+    return (
+        f"network.orientation: {[float(x) for x in a]} has trace {a.sum():.6g}, not 1; "
+        f"the build uses it divided by its trace, [{used}]"
+    )
 
 
 def orientation_lam(orientation) -> np.ndarray:

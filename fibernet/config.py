@@ -236,7 +236,8 @@ SCHEMA: tuple[Field, ...] = (
         "-",
         'Rod directions: `"isotropic"` (uniform on the sphere, the paper), `"planar"` '
         "(uniform in the xy plane, normal to the press axis z), or the diagonal "
-        "`[a_xx, a_yy, a_zz]` of the orientation tensor (non-negative, trace 1): directions "
+        "`[a_xx, a_yy, a_zz]` of the orientation tensor (non-negative, trace 1; within 0.02 "
+        "it is divided by its trace, with a warning): directions "
         "from the angular central Gaussian distribution with that second moment.",
         _NONNEG,
         choices=("isotropic", "planar"),
@@ -661,10 +662,12 @@ def _check_orientation(v: Mapping[str, Any]) -> str | None:
     a = v["network.orientation"]
     if isinstance(a, str):
         return None
-    if abs(sum(a) - 1.0) > 1e-9:
+    from .charges import TRACE_ACCEPT
+
+    if abs(sum(a) - 1.0) > TRACE_ACCEPT:
         return (
-            f"expected a diagonal orientation tensor [a_xx, a_yy, a_zz] of trace 1 (to 1e-9), "
-            f"got trace {sum(a)!r}"
+            f"expected a diagonal orientation tensor [a_xx, a_yy, a_zz] of trace 1 (to "
+            f"{TRACE_ACCEPT:g}; it is divided by its trace), got trace {sum(a):.6g}"
         )
     if sum(x == 0.0 for x in a) >= 2:
         # every rod along one axis: parallel rods never cross, no network can be built

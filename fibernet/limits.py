@@ -354,8 +354,9 @@ def check(config, *, available: float | None = None) -> list[str]:
     memory close to the available, a step above the accurate range with its expected
     error, a force ramp longer than compress.t_max, a force controller's gain where it
     oscillates, a run of more than a month on one core, fibers longer than the box (more
-    than LONGER_THAN_BOX of a distribution's), and each requested snapshot the run will
-    not write, with why. A memory refusal names the network's keys or the sampled
+    than LONGER_THAN_BOX of a distribution's), an orientation tensor whose trace is not 1
+    (:func:`charges.trace_note`), and each requested snapshot the run will not write,
+    with why. A memory refusal names the network's keys or the sampled
     stage's, whichever takes more.
     """
     if available is None:
@@ -457,6 +458,10 @@ def check(config, *, available: float | None = None) -> list[str]:
             f"edge (box.L = {L:g}): a fiber meets its own periodic images, and no "
             f"slip-link forms there (a fiber never links to itself)"
         )
+    from .charges import trace_note
+
+    trace = trace_note(config.network.orientation)
+    notes += [trace] if trace else []
     notes += _snapshot_warnings(config)
     return notes
 

@@ -16,7 +16,7 @@ from fibernet import api, charges, runner
 from fibernet.build import build_network, draw_lengths, fiber_count, min_length
 from fibernet.config import config_from_dict
 from fibernet.observables import orientation
-from helpers import assert_one_line_error, invoke, small_config, tomllib, write
+from helpers import assert_one_line_error, invoke, small_config, stderr_of, tomllib, write
 
 
 def strand_a2_against_rods(net):
@@ -349,6 +349,15 @@ def test_validate_of_a_length_file_says_n_t_is_not_used(tmp_path):
     assert res.exit_code == 0
     (line,) = [ln for ln in res.stdout.splitlines() if ln.startswith("n_t = ")]
     assert line.endswith("# not used: network.n_t_file gives the lengths")
+
+
+def test_validate_warns_of_a_tensor_whose_trace_is_not_1(tmp_path):
+    toml = write(tmp_path / "c.toml", small_config().to_toml())
+    res = invoke("validate", toml, "--set", "network.orientation=[0.333,0.333,0.333]")
+    assert res.exit_code == 0
+    assert "warning: network.orientation: [0.333, 0.333, 0.333] has trace 0.999" in stderr_of(res)
+    res = invoke("validate", toml, "--set", "network.orientation=[0.3,0.3,0.3]")
+    assert_one_line_error(res, 2, "network.orientation", "trace 1 (to 0.02", "got trace 0.9")
 
 
 def test_a_nearly_uniaxial_charge_that_cannot_be_built_names_the_orientation():

@@ -221,6 +221,22 @@ def test_check_orientation_refuses(value):
         C.sample_directions(np.random.default_rng(0), 3, value)
 
 
+def test_a_rounded_tensor_is_used_divided_by_its_trace():
+    """A measured tensor rounded to three decimals ([0.333, 0.333, 0.333], trace 0.999)
+    was refused as not of trace 1 (new-user trial); it is fitted as a/tr(a), said in a
+    warning. One a trace of 0.97 is still refused."""
+    a = np.array([0.52, 0.33, 0.13])  # trace 0.98
+    assert C.check_orientation(a) is None
+    assert np.array_equal(C.fit_acg(a), C.fit_acg(a / a.sum()))
+    note = C.trace_note(a.tolist())
+    assert note.startswith("network.orientation: [0.52, 0.33, 0.13] has trace 0.98, not 1")
+    used = [float(x) for x in note.split("[")[-1].rstrip("]").split(", ")]
+    assert np.allclose(used, a / 0.98, rtol=1e-6) and abs(sum(used) - 1) < 1e-5
+    assert C.trace_note([1 / 3, 1 / 3, 1 / 3]) is None
+    assert C.trace_note("planar") is None and C.trace_note([0.9, 0.1, 0.1]) is None
+    assert C.check_orientation([0.5, 0.3, 0.17]) is not None
+
+
 # --------------------------------------------------------------------------------
 # lengths
 
