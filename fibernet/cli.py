@@ -488,21 +488,39 @@ def validate(config, overrides):
 @main.command("inspect", short_help="Say what an output file (or a checkpoint, FILE.ckpt) holds.")
 @click.argument("file", type=click.Path())
 def inspect_command(file):
-    """Say what an output file (or a checkpoint, FILE.ckpt) holds.
+    """Say what an output file (or a checkpoint, FILE.ckpt, or a sweep) holds.
 
     Config summary, stages done, samples, snapshots, whether the run finished, and
     its last checkpoint. The whole file is read, so a damaged one is reported
-    (one line, exit 2) rather than described.
+    (one line, exit 2) rather than described. Of a sweep directory: what it sweeps
+    and each point's state (complete, running, stopped with a checkpoint,
+    incomplete, missing, or a conflict). A sweep's summary.h5 and an XDMF export's
+    data file are named as such.
 
     \b
     Examples:
       fibernet inspect paper.h5
       fibernet inspect paper.h5.ckpt
+      fibernet inspect paper-fig2-length
     """
     from . import api, checkpoint
     from .output import OutputError, read
 
-    if file.endswith(checkpoint.SUFFIX) and not os.path.isdir(file):
+    if os.path.isdir(file):
+        from .sweep import MANIFEST, SweepError
+        from .sweep.status import describe_directory
+
+        if not os.path.isfile(os.path.join(file, MANIFEST)):
+            raise UserError(
+                f"{file} is a directory without {MANIFEST} (not a sweep's); inspect one of "
+                f"its files: fibernet inspect {shlex.quote(os.path.join(file, 'NAME.h5'))}"
+            )
+        try:
+            click.echo("\n".join(describe_directory(file)))
+        except SweepError as e:
+            raise UserError(str(e)) from None
+        return
+    if file.endswith(checkpoint.SUFFIX):
         try:
             c = checkpoint.load(file)
             cfg = checkpoint.stored_config(c.config_toml, file)
@@ -517,6 +535,13 @@ def inspect_command(file):
             raise UserError(
                 f"{e}; its checkpoint is there: fibernet inspect {checkpoint.path_for(file)}"
             ) from None
+        from .export import describe_sidecar
+        from .sweep.summaries import describe_summary
+
+        other = os.path.isfile(file) and (describe_summary(file) or describe_sidecar(file))
+        if other:
+            click.echo("\n".join(other))
+            return
         raise UserError(str(e)) from None
     try:
         cfg = checkpoint.stored_config(data["config_toml"], file)

@@ -292,6 +292,32 @@ def _data_item(parent, h5name: str, dataset: str, array: np.ndarray) -> None:
     item.text = f"{h5name}:{dataset}"
 
 
+def _text(value) -> str:
+    """An attribute :func:`_text_attr` wrote, as str."""
+    value = value.item() if isinstance(value, np.ndarray) and value.size == 1 else value
+    return value.decode() if isinstance(value, bytes) else str(value)
+
+
+def describe_sidecar(path: str) -> list[str] | None:
+    """The lines ``fibernet inspect`` prints for the HDF5 file of an XDMF export
+    (``OUT.xmf.h5``: its source and snapshots), or None for any other file."""
+    try:
+        with h5py.File(path, "r") as h5:
+            description = _text(h5.attrs.get("description", ""))
+            if not description.startswith("unwrapped fiber polylines") or "snapshots" not in h5:
+                return None
+            labels = [_text(g.attrs.get("label", "?")) for g in h5["snapshots"].values()]
+            source = _text(h5.attrs.get("source", "?"))
+    except (OSError, KeyError, TypeError, ValueError):  # not HDF5, or damaged
+        return None
+    xmf = path[: -len(SIDECAR_SUFFIX)] if path.endswith(SIDECAR_SUFFIX) else "its .xmf"
+    return [
+        f"file       : {path}: data of a fibernet XDMF export of {source} (open {xmf} in "
+        f"ParaView or OVITO: docs/export.md)",
+        f"snapshots  : {len(labels)}" + (f" ({', '.join(labels)})" if labels else ""),
+    ]
+
+
 def export_xdmf(path, out=None, *, overwrite: bool = False) -> tuple[str, str]:
     """Write ``out`` (``.xmf``/``.xdmf``; default: ``path`` with ``.xmf``) and its HDF5
     sidecar ``out + ".h5"``; return both paths.

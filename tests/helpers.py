@@ -9,6 +9,7 @@ another test module or ``conftest``.
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -45,6 +46,7 @@ __all__ = [
     "energy",
     "evaluate",
     "fibernet_process",
+    "interrupted_run",
     "invoke",
     "lines_of",
     "make_writer",
@@ -538,3 +540,32 @@ def run_summary(**over) -> dict:
     }
     s.update(over)
     return s
+
+
+class _StopAtFirstSample:
+    """A reporter that asks the run to stop once it has a sample: a checkpoint follows."""
+
+    def __init__(self, stop):
+        self.stop = stop
+
+    def start(self, sim, resumed=""):
+        pass
+
+    def sample(self, sim, s):
+        self.stop.request(signal.SIGTERM)
+
+    def progress(self, sim, fraction):
+        pass
+
+    def finish(self, sim, summary):
+        pass
+
+
+def interrupted_run(config, path) -> None:
+    """An unfinished ``path`` with its checkpoint, as a SIGTERM leaves it."""
+    from fibernet import runner
+
+    stop = runner.StopFlag()
+    with pytest.raises(runner.Interrupted):
+        runner.run(config, path, stop=stop, reporter=_StopAtFirstSample(stop))
+    assert os.path.exists(checkpoint.path_for(path))

@@ -185,6 +185,17 @@ def test_xdmf_sidecar_is_found_relative_to_the_xmf(exported, tmp_path):
         assert g.attrs["time"] == exported["snaps"][0]["time"]
 
 
+def test_inspect_of_the_xdmf_data_file_says_what_it_is(exported):
+    # it said "not a fibernet output file" (third trial)
+    res = invoke("inspect", exported["h5"])
+    assert res.exit_code == 0, res.output
+    head, snaps = res.stdout.splitlines()
+    assert head.startswith(f"file       : {exported['h5']}: data of a fibernet XDMF export of ")
+    assert f"open {exported['xmf']} in ParaView" in head
+    labels = [s["label"].decode() for s in exported["snaps"]]
+    assert snaps == f"snapshots  : {len(labels)} ({', '.join(labels)})"
+
+
 def test_xdmf_vtk_reader_as_in_paraview(exported):
     """ParaView's "XDMF Reader" is VTK's vtkXdmfReader; run only where VTK is installed."""
     xdmf2 = pytest.importorskip("vtkmodules.vtkIOXdmf2")

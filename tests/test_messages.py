@@ -9,18 +9,17 @@ misleading message); the tests keep it from coming back.
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-from fibernet import checkpoint, runner
+from fibernet import checkpoint
 from fibernet import sweep as sw
 from fibernet.config import load_config
 from fibernet.output import read
-from helpers import REPO, TINY, invoke, stderr_of, write
+from helpers import REPO, TINY, interrupted_run, invoke, stderr_of, write
 
 BOM = b"\xef\xbb\xbf"
 
@@ -66,33 +65,6 @@ def fibernet_process(*args, cwd, **env):
 @pytest.fixture
 def tiny(tmp_path) -> Path:
     return write(tmp_path / "tiny.toml", TINY)
-
-
-class _StopAtFirstSample:
-    """A reporter that asks the run to stop once it has a sample: a checkpoint follows."""
-
-    def __init__(self, stop):
-        self.stop = stop
-
-    def start(self, sim, resumed=""):
-        pass
-
-    def sample(self, sim, s):
-        self.stop.request(signal.SIGTERM)
-
-    def progress(self, sim, fraction):
-        pass
-
-    def finish(self, sim, summary):
-        pass
-
-
-def interrupted_run(config, path) -> None:
-    """An unfinished ``path`` with its checkpoint, as a SIGTERM leaves it."""
-    stop = runner.StopFlag()
-    with pytest.raises(runner.Interrupted):
-        runner.run(config, path, stop=stop, reporter=_StopAtFirstSample(stop))
-    assert os.path.exists(checkpoint.path_for(path))
 
 
 # --------------------------------------------------------------------------

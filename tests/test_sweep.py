@@ -23,7 +23,7 @@ from fibernet import sweep as sw
 from fibernet.config import config_from_dict, load_config
 from fibernet.output import is_complete, read
 from helpers import TINY as CLI_TINY
-from helpers import all_text, assert_user_error, invoke, stderr_of, tomllib, write
+from helpers import all_text, assert_user_error, interrupted_run, invoke, stderr_of, tomllib, write
 
 # the CLI tests' tiny run, on one thread so that parallel points do not oversubscribe
 TINY = CLI_TINY + "threads = 1\n"
@@ -416,6 +416,54 @@ def test_finished_file_of_another_config_is_not_passed_off(serial_copy, base):
     assert stored_config(serial_copy / "n_t-3.h5").compress.d_final == 0.6
     _, rows = read_csv(serial_copy / "summary.csv")
     assert min(float(r[3]) for r in rows) == 0.6
+
+
+def test_inspect_of_a_sweep_directory_says_each_points_state(serial_copy, base):
+    """`fibernet inspect DIR` said only "is a directory" (second trial). Now it reads
+    sweep.json and says of each point what a rerun of the sweep would do with it;
+    nothing in the folder changes."""
+    from fibernet.config import load_config as load
+
+    before = {p.name: p.read_bytes() for p in serial_copy.iterdir()}
+    res = invoke("inspect", serial_copy)
+    assert res.exit_code == 0, all_text(res)
+    lines = res.stdout.splitlines()
+    assert lines[0] == f"directory  : {serial_copy}: fibernet sweep of network.n_t (sweep.json)"
+    assert lines[1] == "values     : 3, 5; 1 replica, 2 points"
+    attrs = read(serial_copy / "n_t-3.h5")["attrs"]
+    sig, d = attrs["final_sigma_c"], attrs["final_d_over_d0"]
+    assert lines[2].split() == ["0", "n_t", "=", "3", "n_t-3.h5", "complete:", "sigma_c", "=",
+                                f"{sig:.5g}", "at", "d/d0", "=", f"{d:.4f}"]  # fmt: skip
+    assert lines[-2:] == ["points     : 2 complete", "summary    : summary.csv, summary.h5"]
+    assert {p.name: p.read_bytes() for p in serial_copy.iterdir()} == before
+    # one point stopped with its checkpoint, the other's file gone
+    plan = sw.plan_from_directory(str(serial_copy))
+    os.remove(plan[0].path)
+    os.remove(plan[1].path)
+    interrupted_run(plan[1].config, plan[1].path)
+    res = invoke("inspect", serial_copy)
+    assert res.exit_code == 0, all_text(res)
+    lines = res.stdout.splitlines()
+    assert lines[2].endswith("n_t-3.h5  missing")
+    assert " n_t-5.h5  stopped at step " in lines[3] and lines[3].endswith(
+        "; checkpoint: stop (SIGTERM)"
+    ), lines[3]
+    assert lines[-2] == "points     : 1 stopped, 1 missing"
+    # a finished file of another config in a point's place
+    other = load(base).replace(**{"seed": 12345, "network.n_t": 3.0})
+    from fibernet import runner
+
+    runner.run(other, plan[0].path)
+    res = invoke("inspect", serial_copy)
+    assert "n_t-3.h5  conflict: was finished with a different config (seed differs)" in res.stdout
+    # summary.h5 is described, and a folder without sweep.json named as such
+    res = invoke("inspect", serial_copy / "summary.h5")
+    assert res.exit_code == 0, all_text(res)
+    assert res.stdout.startswith(
+        f"file       : {serial_copy / 'summary.h5'}: fibernet sweep summary of network.n_t"
+    )
+    os.remove(serial_copy / "sweep.json")
+    assert_user_error(invoke("inspect", serial_copy), "is a directory without sweep.json")
 
 
 # --------------------------------------------------------------------------

@@ -427,6 +427,30 @@ def read_summary(out_dir: str) -> dict:
     return {"parameter": parameter, **tables}
 
 
+def describe_summary(path: str) -> list[str] | None:
+    """The lines ``fibernet inspect`` prints for a ``summary.h5`` (what was swept, the
+    points it covers), or None for any other file."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("format") != "fibernet-sweep-summary":
+                return None
+            a = dict(f.attrs)
+            rows = len(next(iter(f["points"].values()))) if len(f.get("points", {})) else 0
+    except (OSError, KeyError, TypeError, ValueError):  # not HDF5, or damaged
+        return None
+    values = ", ".join(f"{v:g}" for v in np.atleast_1d(a.get("values", [])))
+    return [
+        f"file       : {path}: fibernet sweep summary of {a.get('parameter', '?')} "
+        f"(fibernet {a.get('fibernet_version', '?')})",
+        f"points     : {a.get('points_summarized', '?')} of {a.get('points_planned', '?')} "
+        f"summarized; values {values}; {a.get('replicas', '?')} replica(s)",
+        f"tables     : /points ({rows} rows, on a d/d0 grid of step {a.get('grid_step', '?')}), "
+        f"/stats (mean and spread over replicas); the same as {SUMMARY_CSV} and {STATS_CSV}",
+    ]
+
+
 def read_power_law(out_dir: str) -> list[dict]:
     """The rows of ``out_dir/power_law.csv`` (:func:`power_law`'s); :class:`SweepError`
     (one line) where there is none or it cannot be read."""

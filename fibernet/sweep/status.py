@@ -1,0 +1,83 @@
+"""What ``fibernet inspect DIR`` says of a sweep directory: the plan from its
+``sweep.json`` and the state of each point's file, read without changing anything.
+
+A point is *complete* (with its result), *running* (its file's lock is held:
+:mod:`fibernet.guard`), *stopped* (a checkpoint is there: the sweep run again, or
+``fibernet resume FILE``, goes on from it), *incomplete* (a file but no checkpoint:
+it is run again from the start), *missing*, or a *conflict* (a finished file of
+another config: :func:`~fibernet.sweep.plans.point_status`).
+"""
+
+from __future__ import annotations
+
+import os
+
+from ..errors import one_line
+from .plans import MANIFEST, Point, format_value, plan_from_directory, point_status, short_name
+
+
+def _result(path: str) -> str:
+    from ..output import OutputError, read
+
+    try:
+        attrs = read(path)["attrs"]
+    except OutputError:
+        return ""
+    if "final_sigma_c" not in attrs:
+        return ""
+    return f": sigma_c = {attrs['final_sigma_c']:.5g} at d/d0 = {attrs['final_d_over_d0']:.4f}"
+
+
+def _state(p: Point) -> tuple[str, str]:
+    """(state, detail) of one point for :func:`describe_directory`."""
+    from .. import checkpoint, guard
+
+    state, detail = point_status(p.config, p.path)
+    if state == "complete":
+        return state, _result(p.path)
+    if state == "conflict":
+        return state, ": " + detail.removeprefix(f"{p.path} ")
+    owner = guard.owner_of(p.path)
+    if owner:
+        return "running", f" (by {owner})"
+    try:
+        found = checkpoint.peek(checkpoint.path_for(p.path))
+    except checkpoint.CheckpointError as e:
+        return state, f" (checkpoint damaged: {one_line(e)})"
+    if found is not None:
+        return "stopped", f" at {found.where}; checkpoint: {found.meta.get('reason', '?')}"
+    return state, ""
+
+
+def describe_directory(out_dir: str) -> list[str]:
+    """The lines ``fibernet inspect DIR`` prints for a sweep directory: what is swept,
+    then one line per point (index, value, replica, file, state) and a count by state.
+    Raises :class:`~fibernet.sweep.plans.SweepError` for a directory without (or with
+    a damaged) ``sweep.json``."""
+    from .summaries import SUMMARY_CSV, SUMMARY_H5
+
+    plan = plan_from_directory(out_dir)
+    p0 = plan[0]
+    values = list(dict.fromkeys(p.value for p in plan))
+    replicas = max(p.replica for p in plan) + 1
+    shown = ", ".join(format_value(p0.parameter, v) for v in values)
+    lines = [
+        f"directory  : {out_dir}: fibernet sweep of {p0.parameter} ({MANIFEST})",
+        f"values     : {shown}; {replicas} replica{'s' if replicas > 1 else ''}, "
+        f"{len(plan)} point{'s' if len(plan) > 1 else ''}",
+    ]
+    counts: dict[str, int] = {}
+    name = short_name(p0.parameter)
+    for p in plan:
+        state, detail = _state(p)
+        counts[state] = counts.get(state, 0) + 1
+        value = f"{name} = {format_value(p.parameter, p.value)}"
+        replica = f" r{p.replica}" if replicas > 1 else ""
+        lines.append(
+            f"  {p.index:>3}  {value}{replica}  {os.path.basename(p.path)}  {state}{detail}"
+        )
+    order = ("complete", "running", "stopped", "incomplete", "missing", "conflict")
+    lines.append("points     : " + ", ".join(f"{counts[s]} {s}" for s in order if s in counts))
+    summaries = [n for n in (SUMMARY_CSV, SUMMARY_H5) if os.path.isfile(os.path.join(out_dir, n))]
+    lines.append("summary    : " + (", ".join(summaries) if summaries else "none yet"))
+    return lines
