@@ -204,6 +204,10 @@ def _sweep(
             f"or --scheduler (--task-id all runs every point there)"
         )
 
+    if task is not None and jobs > 1 and not summarize:
+        # an array task's one point runs in this process with the threads its config
+        # (or the job's cores) gives: --jobs in a shared job script changes nothing
+        notes.append(f"--jobs {jobs} is not used: {task_name} runs one point, in this process")
     try:
         executor, scheduler = sw.choose_executor(executor, jobs, scheduler)
     except sw.SweepError as e:
@@ -217,6 +221,7 @@ def _sweep(
         )
     if not force:
         _refuse_other_configs(sw, plan if task is None else [plan[task]], out_dir)
+    made = not os.path.lexists(out_dir)
     try:
         os.makedirs(out_dir, exist_ok=True)
         sw.write_manifest(plan, out_dir, cfg, replicas)
@@ -258,6 +263,8 @@ def _sweep(
             grace=sw.stop_grace("serial" if task is not None else executor),
         )
     except sw.SweepError as e:
+        if made:
+            _remove_if_unused(out_dir)
         raise UserError(str(e)) from None
     except (Interrupted, Aborted) as e:
         click.echo(
@@ -281,6 +288,20 @@ def _sweep(
             err=True,
         )
         sys.exit(1)
+
+
+def _remove_if_unused(out_dir: str) -> None:
+    """Remove the folder this sweep made when nothing but its ``sweep.json`` is in
+    it: a sweep that could not start (an unreachable Dask scheduler) leaves no
+    folder behind for the next command to take for a started sweep's."""
+    from .sweep import MANIFEST
+
+    try:
+        if os.listdir(out_dir) == [MANIFEST]:
+            os.remove(os.path.join(out_dir, MANIFEST))
+            os.rmdir(out_dir)
+    except OSError:
+        pass
 
 
 def _refuse_other_configs(sw, points, out_dir):

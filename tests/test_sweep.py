@@ -561,6 +561,18 @@ def test_array_tasks_then_summarize(serial, base, tmp_path):
         assert_same_run(out / name, serial["out"] / name)
 
 
+def test_jobs_with_a_task_id_is_said_to_be_unused(serial_copy, base):
+    # accepted silently before (second trial): the task's one point runs in-process
+    args = ["sweep", "length", base, "--values", LENGTHS, "--out", serial_copy, "--jobs", "2"]
+    result = invoke(*args, "--task-id", "1")
+    assert result.exit_code == 0, all_text(result)
+    warning = "fibernet: warning: --jobs 2 is not used: --task-id runs one point, in this process"
+    assert warning in stderr_of(result).splitlines()
+    result = invoke_env({"SLURM_ARRAY_TASK_ID": "0"}, *args)
+    assert "warning: --jobs 2 is not used: $SLURM_ARRAY_TASK_ID runs one point" in all_text(result)
+    assert "is not used" not in all_text(invoke(*args))
+
+
 def invoke_env(env, *args):
     from click.testing import CliRunner
 
@@ -653,22 +665,15 @@ def test_dask_local_cluster(serial, base, tmp_path):
 
 
 def test_dask_missing_says_how_to_install(base, tmp_path, monkeypatch):
+    """...and leaves no folder (it left one with sweep.json, as a sweep that could not
+    reach its scheduler did; second trial); a folder that was there stays."""
     monkeypatch.setitem(sys.modules, "distributed", None)
-    assert_user_error(
-        invoke(
-            "sweep",
-            "rate",
-            base,
-            "--values",
-            "0.2",
-            "--out",
-            tmp_path / "d",
-            "--executor",
-            "dask",
-            "-q",
-        ),
-        "pip install 'fibernet[dask]'",
-    )
+    args = ["sweep", "rate", base, "--values", "0.2", "--executor", "dask", "-q"]
+    assert_user_error(invoke(*args, "--out", tmp_path / "d"), "pip install 'fibernet[dask]'")
+    assert not (tmp_path / "d").exists()
+    (tmp_path / "mine").mkdir()
+    assert_user_error(invoke(*args, "--out", tmp_path / "mine"), "pip install 'fibernet[dask]'")
+    assert (tmp_path / "mine").is_dir()
 
 
 # --------------------------------------------------------------------------
