@@ -117,6 +117,12 @@ class Run:
             "time": "simulation time of the sample",
         }
         self.descriptions |= {name: descriptions.get(name, "") for name in self.observables}
+        # with [material] in the stored config: the CSV's columns in SI (export owns them)
+        from .export import PHYSICAL
+
+        self.physical: dict[str, np.ndarray] = self._physical(data, obs)
+        self.units |= {name: PHYSICAL[name][0] for name in self.physical}
+        self.descriptions |= {name: PHYSICAL[name][1] for name in self.physical}
         self.snapshots = Snapshots(Snapshot(s, run=self) for s in data["snapshots"])
         self.trajectory: dict = data["trajectory"]
         self.config_toml: str = data["config_toml"]
@@ -128,11 +134,25 @@ class Run:
         self._config = None
         self._df = None
 
+    def _physical(self, data: dict, obs: dict) -> dict[str, np.ndarray]:
+        from .export import ExportError, _physical_columns
+
+        try:
+            columns = _physical_columns(self.path, data, obs, self.time, len(self.step))
+        except ExportError as e:  # a [material] this version cannot read: as Run.config
+            import warnings
+
+            warnings.warn(f"{e}; the run has no physical columns", stacklevel=3)
+            columns = []
+        return {name: np.asarray(values) for name, values in columns}
+
     # -- observables ----------------------------------------------------
 
     def __getitem__(self, name: str) -> np.ndarray:
         if name in SAMPLE_KEYS:
             return getattr(self, name)
+        if name in self.physical:
+            return self.physical[name]
         try:
             return self.observables[name]
         except KeyError:
@@ -141,12 +161,13 @@ class Run:
             ) from None
 
     def __contains__(self, name) -> bool:
-        return name in SAMPLE_KEYS or name in self.observables
+        return name in SAMPLE_KEYS or name in self.observables or name in self.physical
 
     def keys(self) -> list[str]:
-        """``step``, ``time``, then the names of the observables: ``res[name]`` for
-        each, in the column order of :meth:`to_pandas`."""
-        return [*SAMPLE_KEYS, *self.observables]
+        """``step``, ``time``, the names of the observables, then for a run with
+        ``[material]`` ``sigma_c_MPa`` and ``time_s``: ``res[name]`` for each, in the
+        column order of :meth:`to_pandas`."""
+        return [*SAMPLE_KEYS, *self.observables, *self.physical]
 
     def __iter__(self):
         return iter(self.keys())
@@ -182,18 +203,7 @@ class Run:
             flat = value.reshape(len(value), -1)
             for j, col in enumerate(column_names(name, shape)):
                 columns[col] = flat[:, j]
-        from .export import ExportError, _physical_columns
-
-        obs = self._data["observables"]
-        try:
-            physical = _physical_columns(self.path, self._data, obs, self.time, self.n_samples)
-        except ExportError as e:  # a [material] this version cannot read: as Run.config
-            import warnings
-
-            warnings.warn(f"{e}; the table has no physical columns", stacklevel=2)
-            physical = []
-        for name, values in physical:
-            columns[name] = np.asarray(values)
+        columns |= self.physical
         df = pd.DataFrame(columns)
         df.index.name = "sample"
         return df

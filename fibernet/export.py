@@ -197,14 +197,29 @@ def _published(*targets: str, keep_suffix=False, pause="export", error=ExportErr
         raise
 
 
-def _check_input(path: str) -> None:
-    """A missing input is reported before anything about the outputs."""
-    if not os.path.isfile(path):
-        _load(path)  # raises the reader's one-line error (no such file, a directory, ...)
-
-
 def _load(path) -> dict:
-    return read(path)  # OutputError, one line, for missing/non-HDF5/damaged/non-fibernet files
+    """The input, read before anything is said of the outputs: OutputError, one line,
+    for a missing, non-HDF5, damaged or non-fibernet file (a checkpoint named as such)."""
+    return read(path)
+
+
+def no_snapshot_why(path: str, complete: bool) -> str:
+    """Why the output ``path`` holds no network snapshot, for an error message."""
+    from .guard import owner_of
+
+    if complete:
+        return "the run wrote none: output.snapshots is empty"
+    if owner_of(path):
+        return "none yet: the run is still going (try again after its first snapshot)"
+    return "the run stopped before its first snapshot"
+
+
+def _snapshots(path: str, data: dict, what: str) -> list:
+    """``data``'s snapshots; ExportError where there are none, saying why."""
+    if data["snapshots"]:
+        return data["snapshots"]
+    why = no_snapshot_why(path, data["complete"])
+    raise ExportError(f"{path}: has no network snapshots to export as {what} ({why})")
 
 
 # -- geometry -------------------------------------------------------------------
@@ -313,7 +328,7 @@ def describe_sidecar(path: str) -> list[str] | None:
     xmf = path[: -len(SIDECAR_SUFFIX)] if path.endswith(SIDECAR_SUFFIX) else "its .xmf"
     return [
         f"file       : {path}: data of a fibernet XDMF export of {source} (open {xmf} in "
-        f"ParaView or OVITO: docs/export.md)",
+        f"ParaView; OVITO reads the GSD export: docs/export.md)",
         f"snapshots  : {len(labels)}" + (f" ({', '.join(labels)})" if labels else ""),
     ]
 
@@ -322,7 +337,7 @@ def export_xdmf(path, out=None, *, overwrite: bool = False) -> tuple[str, str]:
     """Write ``out`` (``.xmf``/``.xdmf``; default: ``path`` with ``.xmf``) and its HDF5
     sidecar ``out + ".h5"``; return both paths.
 
-    ParaView (File > Open, "XDMF Reader" or "Xdmf3 Reader") and meshio's
+    ParaView (File > Open, "XDMF Reader"; its Xdmf3 readers were not tested) and meshio's
     ``meshio.xdmf.TimeSeriesReader`` read the result; see the module docstring
     and ``docs/export.md`` for the layout. Raises :class:`ExportError` (or
     :class:`~fibernet.output.OutputError` for an unreadable input) with a
@@ -336,15 +351,8 @@ def export_xdmf(path, out=None, *, overwrite: bool = False) -> tuple[str, str]:
     h5_name = os.path.basename(h5_out)
     if ":" in h5_name:
         raise ExportError(f"{out}: XDMF cannot refer to a file whose name holds ':'")
-    _check_input(path)
+    snaps = _snapshots(path, _load(path), "XDMF")
     _check_targets(path, [out, h5_out], overwrite)
-    data = _load(path)
-    snaps = data["snapshots"]
-    if not snaps:
-        raise ExportError(
-            f"{path}: has no network snapshots to export as XDMF "
-            f"(the run stopped before its first snapshot)"
-        )
 
     root = ET.Element("Xdmf", Version="3.0")
     domain = ET.SubElement(root, "Domain")
@@ -527,14 +535,8 @@ def export_gsd(path, out=None, *, overwrite: bool = False) -> tuple[str, int]:
         raise ExportError(
             "the gsd export needs the gsd package; install it with: pip install 'fibernet[gsd]'"
         ) from None
-    _check_input(path)
+    snaps = _snapshots(path, _load(path), "GSD")
     _check_targets(path, [out], overwrite)
-    snaps = _load(path)["snapshots"]
-    if not snaps:
-        raise ExportError(
-            f"{path}: has no network snapshots to export as GSD "
-            f"(the run stopped before its first snapshot)"
-        )
     frames = [gsd_frame(s, path, f"{int(s['index']):03d}") for s in snaps]
     # double precision where gsd can write it (gsd >= 5, HOOMD schema 2.0, which OVITO
     # reads from 3.15.2 on): positions to the bit of fiber_polylines'; older gsd (the
@@ -578,6 +580,13 @@ def _cell(v) -> str:
     return str(v)
 
 
+# the physical columns of a run with [material]: name -> (unit, description)
+PHYSICAL = {
+    "sigma_c_MPa": ("MPa", "compressive stress sigma_c in MPa ([material], docs/units.md)"),
+    "time_s": ("s", "simulation time of the sample in seconds ([material], docs/units.md)"),
+}
+
+
 def _physical_columns(path: str, data: dict, obs: dict, time, rows: int) -> list:
     """``[(name, values)]`` of the physical columns, ``sigma_c_MPa`` (MPa) and ``time_s``
     (s), where the stored config has ``[material]``; ``[]`` without one."""
@@ -609,7 +618,7 @@ def export_csv(path, out=None, *, overwrite: bool = False) -> tuple[str, int]:
     """
     path = os.fspath(path)
     out = default_output(path, "csv") if out is None else os.fspath(out)
-    _check_input(path)
+    data = _load(path)
     _check_targets(path, [out], overwrite)
     if os.path.splitext(out)[1].lower() in NOT_CSV:
         # with --overwrite a typo in -o replaced a result or a config with a table
@@ -617,7 +626,6 @@ def export_csv(path, out=None, *, overwrite: bool = False) -> tuple[str, int]:
             f"{out}: a CSV export is not named {', '.join(NOT_CSV)} (the names of results, "
             f"checkpoints and configs); choose another name"
         )
-    data = _load(path)
     obs = data["observables"]
     if not obs:
         raise ExportError(

@@ -27,11 +27,11 @@ import numpy as np
 
 from .export import (
     ExportError,
-    _check_input,
     _check_targets,
     _published,
     default_output,
     fiber_polylines,
+    no_snapshot_why,
 )
 from .output import OutputError
 
@@ -419,15 +419,13 @@ def render(
     if movie and snapshot is not None:
         raise RenderError("--movie draws every snapshot; --snapshot does not apply")
     mpl = _matplotlib()
-    _check_input(path)
     from .api import load
 
     run = load(path)
     snaps = run.snapshots
     if not snaps:
-        raise RenderError(
-            f"{path}: has no network snapshots to render (the run stopped before its first)"
-        )
+        why = no_snapshot_why(path, run.complete)
+        raise RenderError(f"{path}: has no network snapshots to render ({why})")
     chosen = snaps if movie else [select_snapshot(snaps, snapshot, path)]
     # a bad --highlight is reported before anything about the targets
     _check_fibers(highlight, chosen, path)

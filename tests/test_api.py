@@ -208,6 +208,8 @@ def test_bad_paths_raise_the_cli_error(tmp_path, kind):
     assert str(again.value) == message
     result = CliRunner().invoke(cli.main, ["inspect", str(path)])
     assert result.exit_code == 2
+    if kind == "directory":  # inspect takes a sweep's directory: it says what it needs
+        message = f"{path} is a directory without sweep.json (not a sweep's)"
     assert f"fibernet: error: {message}" in result.output
 
 

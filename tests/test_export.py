@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import os
 import shutil
 
 import h5py
@@ -17,7 +18,7 @@ import pytest
 
 from fibernet.export import csv_columns, export_csv, export_xdmf, fiber_polylines
 from fibernet.output import Writer, read
-from helpers import invoke, text_lines, tomllib
+from helpers import TINY, interrupted_run, invoke, text_lines, tomllib, write
 
 meshio_xdmf = pytest.importorskip("meshio.xdmf")
 pd = pytest.importorskip("pandas")
@@ -194,6 +195,26 @@ def test_inspect_of_the_xdmf_data_file_says_what_it_is(exported):
     assert f"open {exported['xmf']} in ParaView" in head
     labels = [s["label"].decode() for s in exported["snaps"]]
     assert snaps == f"snapshots  : {len(labels)} ({', '.join(labels)})"
+
+
+def test_a_checkpoint_given_for_an_output_is_named_as_one(tmp_path):
+    """export, render, inspect's neighbours and fibernet.load said "not an HDF5 file" of
+    a checkpoint (trial): they now say what it is and which file to use."""
+    import fibernet
+    from fibernet.config import load_config
+    from fibernet.output import OutputError
+
+    out = tmp_path / "r.h5"
+    interrupted_run(load_config(write(tmp_path / "t.toml", TINY)), out)
+    ckpt = f"{out}.ckpt"
+    expect = f"{ckpt}: a checkpoint (the state to resume from), not an output file; its run's output is {out}"
+    for args in (["export", ckpt, "--format", "csv"], ["export", ckpt, "--format", "gsd"],
+                 ["render", ckpt], ["plot", ckpt, "-o", tmp_path / "p.png"]):  # fmt: skip
+        r = invoke(*args)
+        assert r.exit_code == 2 and expect in r.output, (args, r.output)
+    with pytest.raises(OutputError, match="a checkpoint .the state to resume from"):
+        fibernet.load(ckpt)
+    assert sorted(os.listdir(tmp_path)) == ["r.h5", "r.h5.ckpt", "t.toml"]
 
 
 def test_xdmf_vtk_reader_as_in_paraview(exported):

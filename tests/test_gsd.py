@@ -282,6 +282,27 @@ def test_bad_inputs_are_one_line_exit_2(exported, tmp_path):
     assert r.exit_code == 0 and (tmp_path / "small.gsd").is_file()
 
 
+def test_a_running_file_without_a_snapshot_yet_is_not_said_to_have_stopped(tmp_path):
+    # "the run stopped before its first snapshot" of a run still going (trial)
+    from fibernet import guard
+
+    w = make_writer(tmp_path / "live.h5")
+    w.append_sample(0, 0.0, {"stage": 0})
+    w.flush()
+    with guard.OutputLock(tmp_path / "live.h5"):
+        for fmt, what in (("gsd", "GSD"), ("xdmf", "XDMF")):
+            r = invoke("export", tmp_path / "live.h5", "--format", fmt)
+            assert_user_error(
+                r, f"no network snapshots to export as {what} (none yet: the run is still going"
+            )
+        assert_user_error(
+            invoke("render", tmp_path / "live.h5"), "(none yet: the run is still going"
+        )
+    w.close(complete=False)
+    r = invoke("export", tmp_path / "live.h5", "--format", "gsd")
+    assert_user_error(r, "(the run stopped before its first snapshot)")
+
+
 def test_without_gsd_the_export_says_how_to_install_it(exported, tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "gsd.hoomd", None)  # import gsd.hoomd raises ImportError
     r = invoke("export", exported["src"], "--format", "gsd", "-o", tmp_path / "x.gsd")

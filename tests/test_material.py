@@ -227,6 +227,12 @@ def test_csv_without_material_is_unchanged_and_with_it_adds_two_columns(tmp_path
         df, csv = api.load(path).to_pandas(), pd.read_csv(out)
         assert list(df.columns) == list(csv.columns)
         np.testing.assert_array_equal(df.to_numpy(float), csv.to_numpy(float))
+    # and Run's mapping too (keys, in, [], units), as api.md says (trial: it had not)
+    res = api.load(mat)
+    assert res.keys()[-2:] == ["sigma_c_MPa", "time_s"] and "time_s" in res
+    np.testing.assert_array_equal(res["sigma_c_MPa"], pd.read_csv(m_out)["sigma_c_MPa"])
+    assert res.units["sigma_c_MPa"] == "MPa" and res.units["time_s"] == "s"
+    assert "sigma_c_MPa" not in api.load(plain) and "time_s" not in api.load(plain).units
 
 
 def describe(path):

@@ -38,6 +38,15 @@ def _open(path: str) -> h5py.File:
     if os.path.isdir(path):
         raise OutputError(f"{path}: is a directory")
     if not h5py.is_hdf5(path):
+        from ..checkpoint import SUFFIX
+
+        if str(path).endswith(SUFFIX):
+            # a checkpoint is the run's state (a zip), not its output: say what to use
+            out = str(path)[: -len(SUFFIX)]
+            raise OutputError(
+                f"{path}: a checkpoint (the state to resume from), not an output file; "
+                f"its run's output is {out} (fibernet inspect {path} says what it holds)"
+            )
         raise OutputError(f"{path}: not an HDF5 file")
     try:
         try:
