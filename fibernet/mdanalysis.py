@@ -28,20 +28,36 @@ from .output.layout import MDANALYSIS_STANDINS
 from .vocabulary import LENGTH, TIME
 
 _READER = None
+_FILE = None  # the reader's file class, made with it
 
 
 def _mda_reader():
     """The :class:`FibernetH5MDReader` class, made on first use (MDAnalysis loads slowly)."""
-    global _READER
+    global _READER, _FILE
     if _READER is not None:
         return _READER
-    from MDAnalysis.coordinates.H5MD import H5MDReader
+    from MDAnalysis.coordinates.H5MD import H5MDReader, H5PYPicklable
 
     # Files written before the stand-ins have the reduced units themselves as ``unit``
     # (fixed-length, so h5py reads bytes): read them as the stand-ins new files have.
     translation = {kind: dict(table) for kind, table in H5MDReader._unit_translation.items()}
     for reduced, kind in ((LENGTH, "length"), (TIME, "time")):
         translation[kind][reduced.encode()] = MDANALYSIS_STANDINS[reduced]
+
+    class UnlockedH5File(H5PYPicklable):
+        """MDAnalysis's picklable ``h5py.File``, opened (and reopened when unpickled)
+        without HDF5's file lock where it can be, as :mod:`fibernet.output` reads."""
+
+        def __init__(self, name, mode="r", driver=None):
+            try:
+                super().__init__(name=name, mode=mode, driver=driver, locking=False)
+            except OSError as exc:
+                if "locking" not in str(exc):  # open with a lock in this process already
+                    raise
+                super().__init__(name=name, mode=mode, driver=driver)
+
+        def __setstate__(self, state):
+            self.__init__(name=state["name"], mode=state["mode"], driver=state["driver"])
 
     class FibernetH5MDReader(H5MDReader):
         """MDAnalysis's H5MD reader for fibernet output files (``format=`` of
@@ -57,6 +73,15 @@ def _mda_reader():
         """
 
         _unit_translation = translation
+
+        def open_trajectory(self):
+            # a run still being written is read as fibernet.load reads it (without
+            # HDF5's file lock, output.reader); the stock reader's lock refused it
+            if isinstance(self.filename, h5py.File) or self._comm is not None:
+                return super().open_trajectory()
+            self._frame = -1
+            self._file = UnlockedH5File(name=self.filename, mode="r", driver=self._driver)
+            self._particle_group = self._file["particles"][list(self._file["particles"])[0]]
 
         def _copy_to_data(self):
             ts, k = self.ts, self._frame
@@ -90,15 +115,18 @@ def _mda_reader():
                     ts.data[name] = el["value"][j]
                     set_before.add(name)
 
-    FibernetH5MDReader.__module__ = __name__
-    FibernetH5MDReader.__qualname__ = "FibernetH5MDReader"
-    _READER = FibernetH5MDReader
+    for cls in (FibernetH5MDReader, UnlockedH5File):  # pickled by these names
+        cls.__module__, cls.__qualname__ = __name__, cls.__name__
+    _READER, _FILE = FibernetH5MDReader, UnlockedH5File
     return _READER
 
 
 def __getattr__(name: str) -> Any:
-    # ``fibernet.mdanalysis.FibernetH5MDReader`` without importing MDAnalysis at import
-    # time (and so that readers pickle by that name).
+    # ``fibernet.mdanalysis.FibernetH5MDReader`` (and its file class) without importing
+    # MDAnalysis at import time, and so that readers pickle by these names.
     if name == "FibernetH5MDReader":
         return _mda_reader()
+    if name == "UnlockedH5File":
+        _mda_reader()
+        return _FILE
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -375,3 +375,30 @@ def test_fibernet_reader_is_the_stock_one_plus_observables(mda, universe, quicks
         np.testing.assert_array_equal(ts.positions, ref.positions)
         np.testing.assert_array_equal(ts.dimensions, ref.dimensions)
         assert ts.time == ref.time
+
+
+def test_fibernet_reader_reads_a_run_still_being_written(mda, tmp_path):
+    """Run.universe() of a running file failed on HDF5's file lock (the writer holds
+    it), with MDAnalysis's noise after the error; fibernet.load read the same file
+    (trial). The reader now opens it as fibernet.load does, and still pickles."""
+    import pickle
+
+    import fibernet
+    from helpers import TINY, paused_process, write
+
+    out = tmp_path / "live.h5"
+    proc, marker = paused_process(["run", write(tmp_path / "t.toml", TINY), "-o", out],
+                                  tmp_path, "compress")  # fmt: skip
+    try:
+        res = fibernet.load(out)
+        assert not res.complete and len(res.trajectory["step"]) >= 1
+        u = res.universe()
+        assert u.trajectory.n_frames == len(res.trajectory["step"])
+        u.trajectory[0]
+        np.testing.assert_array_equal(u.trajectory.ts.data["id"], res.trajectory["id"][0])
+        assert pickle.loads(pickle.dumps(u.trajectory)).n_frames == u.trajectory.n_frames
+        u.trajectory.close()
+    finally:
+        marker.unlink()
+        proc.communicate(timeout=120)
+    assert proc.returncode == 0
