@@ -106,11 +106,14 @@ def check_thread_env() -> None:
 
 class OutPath(click.Path):
     """An output path that is not empty: ``-o ""`` would name no file, and the hidden
-    name a file is written under until complete would be made from the directory's."""
+    name a file is written under until complete would be made from the directory's;
+    nor ``-``, which names standard output in other tools, a file named ``-`` here."""
 
     def convert(self, value, param, ctx):
         if isinstance(value, str) and not value.strip():
             self.fail("expected a file name, got an empty one", param, ctx)
+        if value == "-":  # not standard output: it would be a file named "-"
+            self.fail("expected a file name; '-' (standard output) is not written to", param, ctx)
         if isinstance(value, str) and value.endswith(os.sep) and not os.path.isdir(value):
             # a folder meant to hold the default name, which is not there
             self.fail(f"directory {value} does not exist", param, ctx)

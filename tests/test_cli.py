@@ -515,6 +515,15 @@ def test_an_empty_output_name_is_a_one_line_error(args, tmp_path, monkeypatch):
     assert not [n for n in os.listdir(tmp_path.parent) if n.startswith(f".{tmp_path.name}")]
 
 
+@pytest.mark.parametrize("cmd", [["run"], ["export", "q.h5", "--format", "csv"], ["plot", "q.h5"],
+                                 ["render", "q.h5"]])  # fmt: skip
+def test_dash_as_output_is_refused_not_a_file_named_dash(cmd, tmp_path, monkeypatch):
+    # `-o -` wrote a file named "-" (trial), where other tools write to standard output
+    monkeypatch.chdir(tmp_path)
+    assert_user_error(invoke(*cmd, "-o", "-"), "'-' (standard output) is not written to")
+    assert os.listdir(tmp_path) == []
+
+
 def test_resume_of_a_config_says_what_it_is_and_points_to_run(tmp_path):
     cfg = tmp_path / "mine.toml"
     cfg.write_text("seed = 1\n")
