@@ -10,8 +10,9 @@ from importlib import resources
 import click
 
 from . import __version__
-from .config import RESULT_NEUTRAL_KEYS, ConfigError, load_config
+from .config import ConfigError, load_config
 from .errors import one_line
+from .schema import RESULT_NEUTRAL_KEYS
 
 
 class UserError(click.ClickException):

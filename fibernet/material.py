@@ -44,7 +44,7 @@ __all__ = [
 BEAM_C = 48.0
 # the 1/2 of the broadside slender-body drag 4 pi eta L / (ln(L/D) + 1/2)
 DRAG_CONSTANT = 0.5
-# the [material] keys, all or none (config.CROSS_CHECKS)
+# the [material] keys, all or none (schema.CROSS_CHECKS)
 KEYS = (
     "material.fiber_diameter",
     "material.fiber_modulus",

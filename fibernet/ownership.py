@@ -16,8 +16,8 @@ import os
 
 from . import checkpoint as ckpt
 from . import guard
-from .config import RESULT_NEUTRAL_KEYS
 from .output import OutputError, is_complete, read
+from .schema import RESULT_NEUTRAL_KEYS
 
 
 def partial_path(out_path) -> str:

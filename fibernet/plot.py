@@ -25,9 +25,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import material, theory
-from .config import FIELDS, SCHEMA, Config
+from .config import Config
 from .errors import one_line
 from .output import read
+from .schema import FIELDS, SCHEMA
 from .sweep import (
     MANIFEST,
     PARAMETERS,

@@ -19,8 +19,9 @@ import pytest
 
 import fibernet
 from fibernet import cli
-from fibernet.config import SECTIONS, config_from_dict, load_config
+from fibernet.config import config_from_dict, load_config
 from fibernet.output import is_complete, read
+from fibernet.schema import SECTIONS
 from helpers import (
     REPO,
     TINY,

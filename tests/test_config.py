@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from fibernet import config as C
 from fibernet.config import ConfigError, config_from_dict, load_config
+from fibernet.tomltext import toml_string
 from helpers import tomllib
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "config.md"
@@ -148,7 +149,7 @@ def test_to_dict_plain_types():
 
 def test_toml_string_escaping_round_trips():
     s = 'a"b\\c\n\t\x00\x7f\u00e9\U0001f600'
-    assert tomllib.loads("v = " + C._toml_string(s))["v"] == s
+    assert tomllib.loads("v = " + toml_string(s))["v"] == s
 
 
 # --- overrides --------------------------------------------------------------

@@ -234,7 +234,7 @@ def test_a_step_longer_than_the_sample_spacing_is_refused(tmp_path):
 
 
 def test_force_is_a_documented_mode():
-    from fibernet.config import FIELDS
+    from fibernet.schema import FIELDS
 
     assert "force" in FIELDS["compress.mode"].choices
     assert force_config().compress.mode == "force"

@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 
 from fibernet import api, material, theory
-from fibernet.config import RESULT_NEUTRAL_KEYS, ConfigError, config_from_dict, load_config
+from fibernet.config import ConfigError, config_from_dict, load_config
 from fibernet.export import csv_columns, export_csv
 from fibernet.output import read
 from fibernet.progress import format_summary
+from fibernet.schema import RESULT_NEUTRAL_KEYS
 from helpers import make_writer, run_summary, tomllib
 
 # D = 10 um, phi = 0.1, isotropic (f = pi/4): b = pi D/(4 phi f) = D/phi = 100 um exactly

@@ -26,9 +26,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import __version__
-from ..config import FIELDS, FLOAT, INT, OPT_FLOAT, SCHEMA, Config, ConfigError, _unknown_dotted
+from ..config import Config, ConfigError, _unknown_dotted
 from ..errors import one_line
 from ..output import OutputError, is_complete, read
+from ..schema import FIELDS, FLOAT, INT, OPT_FLOAT, SCHEMA
 
 
 def short_name(key: str) -> str:
