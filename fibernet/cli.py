@@ -69,7 +69,7 @@ def entry():
     """The console script: :func:`main` as its own process."""
     global HARD_STOP
     HARD_STOP = True
-    from .limits import return_freed_memory
+    from .machine import return_freed_memory
 
     return_freed_memory()
     main()

@@ -164,10 +164,9 @@ def start_helper(cores: int | None = None) -> bool:
     if _HELPER is not None or os.environ.get("FIBERNET_COMPILE_HELPER") == "0":
         return False
     if cores is None:
-        try:
-            cores = len(os.sched_getaffinity(0))
-        except (AttributeError, OSError):
-            cores = os.cpu_count() or 1
+        from .machine import available_cores
+
+        cores = available_cores()
     if cores < 2 or not step_loop_cold():
         return False
     try:

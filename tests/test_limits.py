@@ -23,7 +23,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fibernet import limits
+from fibernet import limits, machine
 from fibernet import sweep as sw
 from fibernet.build import build_network
 from fibernet.config import ConfigError, config_from_dict, load_config
@@ -193,7 +193,7 @@ def test_memory_test_against_the_given_memory():
     near = limits.check(cfg, available=need * 1.05)
     assert any("may not fit" in w for w in near), near
     assert not any("may not fit" in w for w in limits.check(cfg, available=need * 2))
-    room = limits.available_memory()
+    room = machine.available_memory()
     assert room is not None and room > 0
 
 
@@ -522,7 +522,7 @@ def test_any_valid_config_gives_warnings_or_one_refusal(doc):
 FREED = """
 import sys
 import numpy as np
-from fibernet.limits import return_freed_memory
+from fibernet.machine import return_freed_memory
 
 def resident():
     with open("/proc/self/statm") as fh:
@@ -544,7 +544,7 @@ print(before - resident())
 def test_freed_temporaries_go_back_to_the_system():
     """After a large block is freed, a 10 MiB temporary comes from glibc's heap by
     default and stays resident when freed (the first topology passes' temporaries at
-    64^3 held ~40 B per strand so); with limits.return_freed_memory it is mapped and
+    64^3 held ~40 B per strand so); with machine.return_freed_memory it is mapped and
     given back. In a fresh process each: the setting is process-wide."""
 
     def freed(setting):
@@ -566,7 +566,7 @@ def test_the_command_line_sets_the_policy_before_anything_runs(monkeypatch):
     from fibernet import cli
 
     calls = []
-    monkeypatch.setattr(limits, "return_freed_memory", lambda: calls.append("policy"))
+    monkeypatch.setattr(machine, "return_freed_memory", lambda: calls.append("policy"))
     monkeypatch.setattr(cli, "main", lambda: calls.append("main"))
     monkeypatch.setattr(cli, "HARD_STOP", False)
     cli.entry()

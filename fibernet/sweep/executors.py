@@ -19,6 +19,7 @@ from ..checkpoint import ResumeError
 from ..config import Config
 from ..errors import one_line
 from ..guard import StopFlag
+from ..machine import available_cores
 from ..progress import timing_text
 from .plans import Point, SweepError, point_status, short_name
 
@@ -156,14 +157,6 @@ def run_point(
         }
 
 
-def available_cores() -> int:
-    """Cores this process may use (the batch system's allocation where it sets one)."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)
-
-
 def threads_per_job(jobs: int, cores: int | None = None) -> int:
     return max(1, (cores or available_cores()) // max(1, jobs))
 
@@ -213,7 +206,7 @@ def _init_worker(queue, shares=None, parent=None, stop=None) -> None:
     global _QUEUE_ECHO, _SHARES, _STOP
     import signal
 
-    from ..limits import return_freed_memory
+    from ..machine import return_freed_memory
 
     return_freed_memory()  # as the command line's own process (fibernet.cli.entry)
     _QUEUE_ECHO = queue.put if queue is not None else None
