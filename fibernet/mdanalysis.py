@@ -44,17 +44,21 @@ def _mda_reader():
     for reduced, kind in ((LENGTH, "length"), (TIME, "time")):
         translation[kind][reduced.encode()] = MDANALYSIS_STANDINS[reduced]
 
-    class UnlockedH5File(H5PYPicklable):
-        """MDAnalysis's picklable ``h5py.File``, opened (and reopened when unpickled)
-        without HDF5's file lock where it can be, as :mod:`fibernet.output` reads."""
+    class FibernetH5File(H5PYPicklable):
+        """MDAnalysis's picklable ``h5py.File`` (reopened so when unpickled) that also
+        opens a file another process is writing: HDF5's file lock refuses that one,
+        which is then opened without the lock, as :mod:`fibernet.output` reads it. A
+        file nobody writes is opened as h5py does by default, so that ``h5py.File(path)``
+        beside it in the same process still works (HDF5 refuses one file open twice
+        with different locking in one process)."""
 
         def __init__(self, name, mode="r", driver=None):
             try:
-                super().__init__(name=name, mode=mode, driver=driver, locking=False)
-            except OSError as exc:
-                if "locking" not in str(exc):  # open with a lock in this process already
-                    raise
                 super().__init__(name=name, mode=mode, driver=driver)
+            except OSError as exc:
+                if "lock" not in str(exc):  # not the lock: missing, damaged, ...
+                    raise
+                super().__init__(name=name, mode=mode, driver=driver, locking=False)
 
         def __setstate__(self, state):
             self.__init__(name=state["name"], mode=state["mode"], driver=state["driver"])
@@ -80,7 +84,7 @@ def _mda_reader():
             if isinstance(self.filename, h5py.File) or self._comm is not None:
                 return super().open_trajectory()
             self._frame = -1
-            self._file = UnlockedH5File(name=self.filename, mode="r", driver=self._driver)
+            self._file = FibernetH5File(name=self.filename, mode="r", driver=self._driver)
             self._particle_group = self._file["particles"][list(self._file["particles"])[0]]
 
         def _copy_to_data(self):
@@ -115,9 +119,9 @@ def _mda_reader():
                     ts.data[name] = el["value"][j]
                     set_before.add(name)
 
-    for cls in (FibernetH5MDReader, UnlockedH5File):  # pickled by these names
+    for cls in (FibernetH5MDReader, FibernetH5File):  # pickled by these names
         cls.__module__, cls.__qualname__ = __name__, cls.__name__
-    _READER, _FILE = FibernetH5MDReader, UnlockedH5File
+    _READER, _FILE = FibernetH5MDReader, FibernetH5File
     return _READER
 
 
@@ -126,7 +130,7 @@ def __getattr__(name: str) -> Any:
     # MDAnalysis at import time, and so that readers pickle by these names.
     if name == "FibernetH5MDReader":
         return _mda_reader()
-    if name == "UnlockedH5File":
+    if name == "FibernetH5File":
         _mda_reader()
         return _FILE
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
