@@ -429,6 +429,29 @@ def fiber_order(fiber, a, b) -> np.ndarray:
     return np.concatenate(out) if out else order
 
 
+def snapshot_index(labels, which, path: str = "", error=OutputError) -> int:
+    """The index, in file order, of the snapshot ``which`` names among those labelled
+    ``labels``: a label (``"final"``, ``"d=0.9"``; the first so labelled) or an index
+    (0 first, -1 last), as ``render --snapshot`` and ``export --snapshot`` take it.
+    Raises ``error`` (one line naming ``path`` and the labels there are) otherwise."""
+    labels = list(labels)
+    text = str(which).strip()
+    if text in labels:
+        return labels.index(text)
+    try:
+        k = int(text)
+    except ValueError:
+        k = None
+    if k is not None and -len(labels) <= k < len(labels):
+        return k % len(labels)
+    if not labels:
+        raise error(f"{path}: has no network snapshots")
+    raise error(
+        f"{path}: no snapshot {text!r}; it has {', '.join(labels)} "
+        f"(or an index 0..{len(labels) - 1}, -1 the last)"
+    )
+
+
 class Snapshots(list):
     """:attr:`Run.snapshots`: the :class:`Snapshot` list in file order, also indexed
     by label: ``snaps["final"]``, ``snaps["d=0.7"]`` (KeyError naming the labels there

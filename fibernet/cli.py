@@ -815,8 +815,16 @@ def plot_command(
     "plus .h5), .gsd for gsd, any name for csv (default: FILE's name with .xmf, "
     ".gsd or .csv, beside FILE; a directory puts that name inside it).",
 )
+@click.option(
+    "--snapshot",
+    "snapshots",
+    multiple=True,
+    metavar="LABEL",
+    help="Export only this snapshot (xdmf, gsd): a label (final, relaxed, d=0.5) or an "
+    "index (0 the first, -1 the last); repeat for several (default: every one).",
+)
 @click.option("--overwrite", is_flag=True, help="Replace existing export files.")
-def export_command(file, fmt, out, overwrite):
+def export_command(file, fmt, out, overwrite, snapshots):
     """Export FILE for other tools; FILE itself is only read.
 
     \b
@@ -837,6 +845,7 @@ def export_command(file, fmt, out, overwrite):
     Examples:
       fibernet export paper.h5 --format xdmf             # paper.xmf + paper.xmf.h5
       fibernet export paper.h5 --format gsd              # paper.gsd, for OVITO
+      fibernet export paper.h5 --format gsd --snapshot final -o final.gsd
       fibernet export paper.h5 --format csv -o paper-observables.csv
       fibernet export paper.h5 --format xdmf -o views/paper.xmf --overwrite
     """
@@ -844,14 +853,16 @@ def export_command(file, fmt, out, overwrite):
     from . import guard
     from .output import OutputError
 
+    if snapshots and fmt == "csv":
+        raise UserError("--snapshot: the csv export is of the samples, not the snapshots")
     if out is not None and os.path.isdir(out):
         out = os.path.join(out, os.path.basename(ex.default_output(file, fmt)))
     try:
         with guard.raise_on_signals():
             if fmt == "xdmf":
-                written = ex.export_xdmf(file, out, overwrite=overwrite)
+                written = ex.export_xdmf(file, out, overwrite=overwrite, snapshots=snapshots)
             elif fmt == "gsd":
-                written = (ex.export_gsd(file, out, overwrite=overwrite)[0],)
+                written = (ex.export_gsd(file, out, overwrite=overwrite, snapshots=snapshots)[0],)
             else:
                 written = (ex.export_csv(file, out, overwrite=overwrite)[0],)
     except OutputError as e:

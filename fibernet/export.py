@@ -214,12 +214,23 @@ def no_snapshot_why(path: str, complete: bool) -> str:
     return "the run stopped before its first snapshot"
 
 
-def _snapshots(path: str, data: dict, what: str) -> list:
-    """``data``'s snapshots; ExportError where there are none, saying why."""
-    if data["snapshots"]:
-        return data["snapshots"]
-    why = no_snapshot_why(path, data["complete"])
-    raise ExportError(f"{path}: has no network snapshots to export as {what} ({why})")
+def _snapshots(path: str, data: dict, what: str, which=None) -> list:
+    """``data``'s snapshots, or those ``which`` names (labels or indices:
+    :func:`fibernet.api.snapshot_index`), in file order; ExportError where there are
+    none, saying why, or one named is not there."""
+    snaps = data["snapshots"]
+    if not snaps:
+        why = no_snapshot_why(path, data["complete"])
+        raise ExportError(f"{path}: has no network snapshots to export as {what} ({why})")
+    if not which:
+        return snaps
+    from .api import snapshot_index
+
+    labels = [_text(s.get("label", "")) for s in snaps]
+    chosen = [snapshot_index(labels, w, path, ExportError) for w in which]
+    if len(set(chosen)) < len(chosen):
+        raise ExportError(f"{path}: a snapshot is named twice in {', '.join(map(str, which))}")
+    return [snaps[k] for k in sorted(chosen)]
 
 
 # -- geometry -------------------------------------------------------------------
@@ -333,15 +344,16 @@ def describe_sidecar(path: str) -> list[str] | None:
     ]
 
 
-def export_xdmf(path, out=None, *, overwrite: bool = False) -> tuple[str, str]:
+def export_xdmf(path, out=None, *, overwrite: bool = False, snapshots=None) -> tuple[str, str]:
     """Write ``out`` (``.xmf``/``.xdmf``; default: ``path`` with ``.xmf``) and its HDF5
     sidecar ``out + ".h5"``; return both paths.
 
     ParaView (File > Open, "XDMF Reader"; its Xdmf3 readers were not tested) and meshio's
     ``meshio.xdmf.TimeSeriesReader`` read the result; see the module docstring
-    and ``docs/export.md`` for the layout. Raises :class:`ExportError` (or
-    :class:`~fibernet.output.OutputError` for an unreadable input) with a
-    one-line message.
+    and ``docs/export.md`` for the layout. ``snapshots``: the labels or indices of
+    the snapshots to export (``["final"]``, ``[0, -1]``; default all), written in file
+    order. Raises :class:`ExportError` (or :class:`~fibernet.output.OutputError` for
+    an unreadable input) with a one-line message.
     """
     path = os.fspath(path)
     out = default_output(path, "xdmf") if out is None else os.fspath(out)
@@ -351,7 +363,7 @@ def export_xdmf(path, out=None, *, overwrite: bool = False) -> tuple[str, str]:
     h5_name = os.path.basename(h5_out)
     if ":" in h5_name:
         raise ExportError(f"{out}: XDMF cannot refer to a file whose name holds ':'")
-    snaps = _snapshots(path, _load(path), "XDMF")
+    snaps = _snapshots(path, _load(path), "XDMF", snapshots)
     _check_targets(path, [out, h5_out], overwrite)
 
     root = ET.Element("Xdmf", Version="3.0")
@@ -515,15 +527,16 @@ def gsd_frame(snap: dict, path: str = "", label: str = ""):
     return frame
 
 
-def export_gsd(path, out=None, *, overwrite: bool = False) -> tuple[str, int]:
+def export_gsd(path, out=None, *, overwrite: bool = False, snapshots=None) -> tuple[str, int]:
     """Write the network snapshots of ``path`` as a HOOMD-schema GSD file ``out``
     (``.gsd``; default: ``path`` with ``.gsd``); return ``(out, frames)``.
 
     One frame per snapshot, in order (:func:`gsd_frame`; ``docs/export.md``). OVITO
     opens it (File > Load File); so does ``gsd.hoomd.open``. Needs the ``gsd``
-    package (``pip install 'fibernet[gsd]'``). Raises :class:`ExportError` (or
-    :class:`~fibernet.output.OutputError` for an unreadable input) with a one-line
-    message.
+    package (``pip install 'fibernet[gsd]'``). ``snapshots``: the labels or indices
+    of the snapshots to export (default all), as :func:`export_xdmf` takes them.
+    Raises :class:`ExportError` (or :class:`~fibernet.output.OutputError` for an
+    unreadable input) with a one-line message.
     """
     path = os.fspath(path)
     out = default_output(path, "gsd") if out is None else os.fspath(out)
@@ -535,7 +548,7 @@ def export_gsd(path, out=None, *, overwrite: bool = False) -> tuple[str, int]:
         raise ExportError(
             "the gsd export needs the gsd package; install it with: pip install 'fibernet[gsd]'"
         ) from None
-    snaps = _snapshots(path, _load(path), "GSD")
+    snaps = _snapshots(path, _load(path), "GSD", snapshots)
     _check_targets(path, [out], overwrite)
     frames = [gsd_frame(s, path, f"{int(s['index']):03d}") for s in snaps]
     # double precision where gsd can write it (gsd >= 5, HOOMD schema 2.0, which OVITO

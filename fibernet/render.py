@@ -95,23 +95,9 @@ def select_snapshot(snapshots, which, path: str = ""):
         raise RenderError(f"{path}: has no network snapshots to render")
     if which is None:
         return snapshots[-1]
-    text = str(which).strip()
-    from .api import Snapshots
+    from .api import snapshot_index
 
-    found = Snapshots.labelled(snapshots, text)
-    if found is not None:
-        return found
-    try:
-        k = int(text)
-    except ValueError:
-        k = None
-    if k is not None and -len(snapshots) <= k < len(snapshots):
-        return snapshots[k]
-    labels = ", ".join(s.label for s in snapshots)
-    raise RenderError(
-        f"{path}: no snapshot {text!r}; it has {labels} "
-        f"(or an index 0..{len(snapshots) - 1}, -1 the last)"
-    )
+    return snapshots[snapshot_index([s.label for s in snapshots], which, path, RenderError)]
 
 
 def default_highlight(snap) -> int:

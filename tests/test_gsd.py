@@ -282,6 +282,35 @@ def test_bad_inputs_are_one_line_exit_2(exported, tmp_path):
     assert r.exit_code == 0 and (tmp_path / "small.gsd").is_file()
 
 
+def test_snapshot_option_exports_the_named_frames_as_the_full_export_has_them(exported, tmp_path):
+    # there was no way to export one snapshot (trial): --snapshot, by label or index
+    labels = exported["run"].snapshots.labels()
+    out = tmp_path / "sub.gsd"
+    r = invoke("export", exported["src"], "--format", "gsd", "-o", out,
+               "--snapshot", "-1", "--snapshot", labels[0])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    with gsd_hoomd.open(exported["gsd"]) as full, gsd_hoomd.open(out) as sub:
+        assert len(sub) == 2  # in file order, whatever the order asked
+        for frame, k in zip(sub, (0, len(full) - 1)):
+            want = full[k]
+            assert frame.log["fibernet/snapshot"][0] == want.log["fibernet/snapshot"][0]
+            np.testing.assert_array_equal(frame.particles.position, want.particles.position)
+            np.testing.assert_array_equal(frame.bonds.group, want.bonds.group)
+    xmf = tmp_path / "one.xmf"
+    r = invoke("export", exported["src"], "--format", "xdmf", "-o", xmf, "--snapshot", "final")
+    assert r.exit_code == 0, r.output
+    assert xmf.read_text().count("<Grid Name=") - 1 == 1  # the collection and one step
+    bad = invoke("export", exported["src"], "--format", "gsd", "-o", tmp_path / "x.gsd",
+                 "--snapshot", "d=0.4")  # fmt: skip
+    assert_user_error(bad, "no snapshot 'd=0.4'; it has " + ", ".join(labels))
+    twice = ["--snapshot", "final", "--snapshot", "-1"]
+    assert_user_error(invoke("export", exported["src"], "--format", "gsd", "-o",
+                             tmp_path / "x.gsd", *twice), "named twice")  # fmt: skip
+    assert_user_error(invoke("export", exported["src"], "--format", "csv", "--snapshot", "0"),
+                      "the csv export is of the samples")  # fmt: skip
+    assert not (tmp_path / "x.gsd").exists()
+
+
 def test_a_running_file_without_a_snapshot_yet_is_not_said_to_have_stopped(tmp_path):
     # "the run stopped before its first snapshot" of a run still going (trial)
     from fibernet import guard
