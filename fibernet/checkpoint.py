@@ -16,9 +16,10 @@ This module owns that layout: what is saved and under which name, both ways
 (:func:`pack` and :func:`sim_state` write it, :class:`Checkpoint` and
 :func:`restore` read it back).
 
-It is written to ``OUT.h5.ckpt.tmp``, flushed to disk, renamed over the old one
-and the directory entry synced: a crash at any moment leaves either the previous
-checkpoint or the new one, never a mixture. ``docs/reliability.md`` has the rest.
+It is written under a private name of its own (``.OUT.h5.ckpt.XXXXXXXX.tmp``, made
+exclusively: no file or link already there is followed), flushed to disk, renamed
+over the old one and the directory entry synced: a crash at any moment leaves either
+the previous checkpoint or the new one, never a mixture. ``docs/reliability.md`` has the rest.
 """
 
 from __future__ import annotations
@@ -30,17 +31,21 @@ import json
 import math
 import os
 import pathlib
+import tempfile
 import time
 
 import numpy as np
 
 from .config import Config, ConfigError
 from .errors import one_line
+from .output.layout import private_files
+from .output.writer import new_file_mode
 
 FORMAT = "fibernet-checkpoint"
 FORMAT_VERSION = 1
 SUFFIX = ".ckpt"
 _META = "meta.json"
+_ZIP_MAGIC = b"PK\x03\x04"  # a zip's first local header: where every .npz starts
 
 # The workspace arrays saved (``sim/ws/<name>``): the kernels' scratch that a kernel
 # may carry from one step to the next (the yield flags ``moved`` that the next sample
@@ -82,6 +87,11 @@ class ResumeError(CheckpointError):
     """The run cannot be resumed (no usable checkpoint, or another config)."""
 
 
+class NotACheckpoint(CheckpointError):
+    """The file at a checkpoint's name is not a fibernet checkpoint (nor a damaged one):
+    the user's, never to be replaced."""
+
+
 class ForeignCheckpoint(ResumeError):
     """The checkpoint beside an output belongs to another output or run."""
 
@@ -120,7 +130,7 @@ def save(path, meta: dict, arrays: dict[str, np.ndarray]) -> None:
     instance on a full disk.
     """
     path = os.fspath(path)
-    tmp = path + ".tmp"
+    tmp = None
     doc = dict(meta, format=FORMAT, format_version=FORMAT_VERSION)
     try:
         text = json.dumps(doc, sort_keys=True, allow_nan=True)
@@ -129,7 +139,13 @@ def save(path, meta: dict, arrays: dict[str, np.ndarray]) -> None:
     members = {_META: np.frombuffer(text.encode("utf-8"), np.uint8)}
     members.update(arrays)
     try:
-        with open(tmp, "wb") as fh:
+        # a fixed name (OUT.ckpt.tmp) opened for writing followed whatever link or hard
+        # link was there and wrote into its target; mkstemp makes a new file or fails
+        fd, tmp = tempfile.mkstemp(
+            dir=os.path.dirname(os.path.abspath(path)), prefix=_tmp_prefix(path), suffix=TMP_SUFFIX
+        )
+        with os.fdopen(fd, "wb") as fh:
+            os.chmod(tmp, new_file_mode())  # a checkpoint is as readable as its output
             np.savez(fh, **members)
             fh.flush()
             os.fsync(fh.fileno())
@@ -138,14 +154,38 @@ def save(path, meta: dict, arrays: dict[str, np.ndarray]) -> None:
     except BaseException as e:
         # a failed write, a snapshot that no longer reads back (OutputError), a stop:
         # the half-written file goes, the previous checkpoint stays
-        try:
-            os.remove(tmp)
-        except OSError:
-            pass
+        if tmp is not None:
+            try:
+                os.remove(tmp)
+            except OSError:
+                pass
         if not isinstance(e, OSError):
             raise
         why = e.strerror or one_line(e)
         raise CheckpointError(f"{path}: cannot write checkpoint ({why})") from None
+    for left in tmp_files(path):  # of saves killed while writing (SIGKILL, power loss)
+        try:
+            os.remove(left)
+        except OSError:
+            pass
+
+
+TMP_SUFFIX = ".tmp"
+
+
+def _tmp_prefix(path) -> str:
+    return "." + os.path.basename(os.fspath(path)) + "."
+
+
+def tmp_files(path) -> list[str]:
+    """The files a save of the checkpoint ``path`` writes before its rename and a kill
+    left behind: ``.NAME.XXXXXXXX.tmp`` beside it (:func:`output.layout.private_files`)."""
+    return private_files(path, _tmp_prefix(path), TMP_SUFFIX)
+
+
+def tmp_name_example(path) -> str:
+    """The longest name :func:`save` writes under, for the checks of name length."""
+    return os.path.join(os.path.dirname(os.fspath(path)), _tmp_prefix(path) + "X" * 8 + TMP_SUFFIX)
 
 
 def _sync_directory(directory: str) -> None:
@@ -216,12 +256,20 @@ def load(path) -> Checkpoint:
     if os.path.isdir(path):
         raise CheckpointError(f"{path}: is a directory")
     try:
+        with open(path, "rb") as fh:
+            head = fh.read(4)
+    except OSError as e:
+        raise CheckpointError(f"{path}: cannot read ({e.strerror or one_line(e)})") from None
+    if head != _ZIP_MAGIC:
+        # not even the start of an .npz (numpy would offer to unpickle it)
+        raise NotACheckpoint(f"{path}: not a fibernet checkpoint")
+    try:
         with np.load(path, allow_pickle=False) as z:
             if not hasattr(z, "files") or _META not in z.files:
-                raise CheckpointError(f"{path}: not a fibernet checkpoint")
+                raise NotACheckpoint(f"{path}: not a fibernet checkpoint")
             meta = json.loads(bytes(z[_META]).decode("utf-8"))
             if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-                raise CheckpointError(f"{path}: not a fibernet checkpoint")
+                raise NotACheckpoint(f"{path}: not a fibernet checkpoint")
             version = meta.get("format_version")
             if not isinstance(version, int) or version > FORMAT_VERSION:
                 raise CheckpointError(

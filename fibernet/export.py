@@ -137,15 +137,19 @@ NOT_CSV = (".h5", ".hdf5", ".ckpt", ".toml")
 
 def _check_targets(sources, targets: list[str], overwrite: bool, what: str = "export file") -> None:
     """ExportError unless every target may be written: none is one of ``sources``
-    (a path or a list of them: the files read), a directory, or in a folder that does
-    not exist, and none exists unless ``overwrite`` (``--overwrite`` on the command
-    line)."""
+    (a path or a list of them: the files read), a directory, a device, FIFO or socket
+    (:func:`fibernet.ownership.not_replaceable`), or in a folder that does not exist,
+    and none exists unless ``overwrite`` (``--overwrite`` on the command line)."""
     sources = [sources] if isinstance(sources, (str, bytes, os.PathLike)) else list(sources)
     for t in targets:
         if any(_same_file(os.fspath(s), t) for s in sources):
             raise ExportError(f"{t}: is the input file itself; choose another output name")
         if os.path.isdir(t):
             raise ExportError(f"{t}: is a directory")
+        from .ownership import not_replaceable
+
+        if why := not_replaceable(t):
+            raise ExportError(why)
         directory = os.path.dirname(os.path.abspath(t))
         if not os.path.isdir(directory):
             raise ExportError(f"{t}: directory {directory} does not exist")

@@ -116,12 +116,29 @@ class OutputLock:
         if self._fd is not None:
             return self
         for _ in range(100):  # a lock file released and removed between open and flock: again
+            # never through a link: a symbolic link at OUT.lock would have the record
+            # written into (or a new file made at) its target, a hard link into the
+            # user's other name for the file
+            flags = (
+                os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_NOFOLLOW", 0)
+            )
             try:
-                fd = os.open(self.path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
+                fd = os.open(self.path, flags, 0o644)
             except OSError as e:
+                if os.path.islink(self.path):
+                    raise LockedError(
+                        f"{self.path} is a symbolic link, not a fibernet lock file; remove "
+                        f"it or choose another output name"
+                    ) from None
                 raise LockedError(
                     f"{self.out}: cannot create lock file {self.path} ({e.strerror or e})"
                 ) from None
+            if os.fstat(fd).st_nlink > 1:
+                os.close(fd)
+                raise LockedError(
+                    f"{self.path} has other names (hard links), so it is not a fibernet lock "
+                    f"file; remove it or choose another output name"
+                )
             try:
                 locked = self._try_lock(fd)
             except BaseException:

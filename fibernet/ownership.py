@@ -13,6 +13,7 @@ here decide from what lies there: resume a checkpoint that is this output's own
 from __future__ import annotations
 
 import os
+import stat
 
 from . import checkpoint as ckpt
 from . import guard
@@ -176,6 +177,9 @@ def check_new_run(out: str) -> str | None:
         # only be refused for the same reason
         raise guard.busy(out, owner)
     cpath = ckpt.path_for(out)
+    foreign = foreign_checkpoint(out)
+    if foreign:
+        raise ckpt.CheckpointError(foreign)
     if os.path.lexists(cpath) and not is_complete(out):
         raise ckpt.CheckpointError(
             f"{cpath} holds a checkpoint of an unfinished run of {out}; "
@@ -210,11 +214,49 @@ def remove_stale(out: str) -> list[str]:
     return gone
 
 
+def not_replaceable(path: str) -> str | None:
+    """Why fibernet must not replace what is at ``path`` (a device, a FIFO, a socket:
+    ``--overwrite`` as root replaced /dev/null's node with a file), or None. A symbolic
+    link is replaced by the new file, its target left as it is."""
+    try:
+        mode = os.lstat(path).st_mode
+    except OSError:
+        return None
+    for test, kind in (
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISFIFO, "a FIFO"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
+        if test(mode):
+            return f"{path} is {kind}, not a regular file: fibernet writes only regular files"
+    return None
+
+
+def foreign_checkpoint(out: str) -> str | None:
+    """Why ``out``'s checkpoint name holds a file fibernet must not replace (one that is
+    not a fibernet checkpoint, nor a damaged one), or None."""
+    cpath = ckpt.path_for(out)
+    if not os.path.lexists(cpath):
+        return None
+    try:
+        ckpt.load(cpath)
+    except ckpt.NotACheckpoint:
+        return (
+            f"{cpath} is not a fibernet checkpoint, and a run of {out} writes its checkpoint "
+            f"there; move it or choose another output name"
+        )
+    except ckpt.CheckpointError:
+        return None  # damaged: what a killed run leaves, resumed or replaced as such
+    return None
+
+
 def check_names(out: str) -> None:
     """Every file a run writes beside ``out`` must be creatable: refuse up front a missing
     or read-only directory, and a name
-    whose checkpoint (``OUT.ckpt.tmp``) would be too long, instead of failing at the
-    first checkpoint with a file already written."""
+    whose checkpoint's private name (``.OUT.ckpt.XXXXXXXX.tmp``) would be too long, instead of failing at the
+    first checkpoint with a file already written; and a name taken by what fibernet
+    must not replace (:func:`not_replaceable`, :func:`foreign_checkpoint`)."""
     d = os.path.dirname(os.path.abspath(out)) or "."
     if not os.path.isdir(d):
         raise OutputError(f"{out}: directory {d} does not exist")
@@ -227,16 +269,24 @@ def check_names(out: str) -> None:
     longest = max(
         len(os.fsencode(os.path.basename(p)))
         for p in (
-            ckpt.path_for(out) + ".tmp",
+            ckpt.tmp_name_example(ckpt.path_for(out)),
             partial_path(out),
             guard.lock_path(out),
             # the name the writer makes the file under (output.layout.creating_files)
             os.path.join(os.path.dirname(out), "." + os.path.basename(out) + ".XXXXXXXX.creating"),
         )
     )
+    for path in (out, ckpt.path_for(out), guard.lock_path(out)):
+        why = not_replaceable(path)
+        if why:
+            raise OutputError(why)
+    why = foreign_checkpoint(out)
+    if why:
+        raise ckpt.CheckpointError(why)
     if longest > limit:
         raise OutputError(
-            f"{out}: file name too long for its checkpoint {os.path.basename(out)}"
-            f".ckpt.tmp (at most {limit} bytes in this directory; shorten the name "
+            f"{out}: file name too long for the files written beside it (the longest: "
+            f"{os.path.basename(out)}.ckpt's, .{os.path.basename(out)}.ckpt.XXXXXXXX.tmp; "
+            f"at most {limit} bytes in this directory; shorten the name "
             f"by {longest - limit})"
         )

@@ -16,6 +16,7 @@ import os
 import random
 import shutil
 import signal
+import stat
 import subprocess
 import threading
 import time
@@ -163,6 +164,61 @@ def test_a_lock_file_fibernet_did_not_write_is_never_overwritten(kill_setup, tmp
         invoke("run", kill_setup["config"], "-o", out, "-q"), 2, "not a fibernet lock file"
     )
     assert open(lock).read() == "my notes\n" and not os.path.exists(out)
+
+
+@pytest.mark.parametrize("link", ["symlink", "hardlink", "dangling"])
+def test_a_link_at_a_name_the_run_writes_is_never_written_through(link, kill_setup, tmp_path):
+    """The checkpoint was written to the fixed name OUT.ckpt.tmp, opened for writing:
+    a symbolic or hard link there had the user's file overwritten, then removed; a
+    link at OUT.lock had the lock's record written into its target, or a file made
+    where a dangling one pointed (hostile trial). The checkpoint's name is now made
+    exclusively, and a link at OUT.lock is refused."""
+    precious = tmp_path / "thesis.txt"
+    precious.write_text("my thesis notes\n")
+    out = tmp_path / "r.h5"
+    old_tmp = tmp_path / "r.h5.ckpt.tmp"  # the name the checkpoint was written under
+    make = os.link if link == "hardlink" else os.symlink
+    target = tmp_path / "elsewhere" if link == "dangling" else precious
+    make(target, old_tmp)
+    res = invoke("run", kill_setup["config"], "-o", out, "-q")
+    assert res.exit_code == 0, all_text(res)
+    assert_same_run(kill_setup["ref"], out)
+    assert precious.read_text() == "my thesis notes\n" and not (tmp_path / "elsewhere").exists()
+    assert os.path.lexists(old_tmp) and checkpoint.tmp_files(checkpoint.path_for(out)) == []
+    os.remove(out)
+    make(target, guard.lock_path(out))
+    what = "has other names (hard links)" if link == "hardlink" else "is a symbolic link"
+    assert_one_line_error(invoke("run", kill_setup["config"], "-o", out, "-q"), 2, what)
+    assert precious.read_text() == "my thesis notes\n" and not (tmp_path / "elsewhere").exists()
+    assert not out.exists()
+
+
+def test_special_files_and_a_foreign_checkpoint_are_never_replaced(kill_setup, tmp_path):
+    """--overwrite replaced a FIFO (or, as root, /dev/null's node) with a file, and a
+    user's file at OUT.ckpt with the run's checkpoint, removed at its end; without
+    --overwrite that file was called "a checkpoint of an unfinished run" (trial)."""
+    fifo = tmp_path / "pipe.h5"
+    os.mkfifo(fifo)
+    for cmd in (["run", kill_setup["config"], "-o", fifo, "--overwrite", "-q"],
+                ["export", kill_setup["ref"], "--format", "csv", "-o", fifo, "--overwrite"],
+                ["plot", kill_setup["ref"], "-o", tmp_path / "p.png"]):  # fmt: skip
+        if cmd[0] == "plot":
+            os.mkfifo(cmd[-1])
+            cmd += ["--overwrite"]
+        res = invoke(*cmd)
+        assert_one_line_error(res, 2, "is a FIFO, not a regular file")
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode) and stat.S_ISFIFO(
+        os.lstat(tmp_path / "p.png").st_mode
+    )
+    out = tmp_path / "r.h5"
+    notes = checkpoint.path_for(out)
+    with open(notes, "w") as fh:
+        fh.write("my notes\n")
+    for extra in ([], ["--overwrite"], ["--resume"]):
+        res = invoke("run", kill_setup["config"], "-o", out, "-q", *extra)
+        assert_one_line_error(res, 2, "is not a fibernet checkpoint")
+        assert "pickle" not in all_text(res)
+    assert open(notes).read() == "my notes\n" and not out.exists()
 
 
 def test_two_locks_in_one_process_exclude_each_other(tmp_path):

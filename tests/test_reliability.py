@@ -215,7 +215,7 @@ def test_full_disk_keeps_the_previous_checkpoint(every, kill_setup, tmp_path):
     assert f"resume with: fibernet resume {out}" in line
     kept = checkpoint.load(checkpoint.path_for(out))
     assert kept.meta["out"]["samples"] >= c.meta["out"]["samples"]
-    assert not os.path.exists(checkpoint.path_for(out) + ".tmp")
+    assert checkpoint.tmp_files(checkpoint.path_for(out)) == []
 
     res = invoke("resume", out, "-q")
     assert res.exit_code == 0, all_text(res)
@@ -434,10 +434,10 @@ def test_an_empty_failed_start_is_replaced_by_the_rerun(quick_ref, tmp_path):
 
 
 def test_checkpoint_name_too_long_is_refused_before_any_file(quick_ref, tmp_path):
-    """Before: a name that fit but whose OUT.ckpt.tmp did not failed at the first
+    """Before: a name that fit but whose checkpoint's temporary did not failed at the first
     checkpoint, leaving an unfinished file behind."""
     limit = os.pathconf(tmp_path, "PC_NAME_MAX")
-    out = tmp_path / ("x" * (limit - 3) + ".h5")  # fits; its .ckpt.tmp does not
+    out = tmp_path / ("x" * (limit - 3) + ".h5")  # fits; its checkpoint's temporary does not
     cfg_path = write_toml(tmp_path.parent / f"{tmp_path.name}-long.toml", quick_ref["config"])
     assert_one_line_error(invoke("run", cfg_path, "-o", out, "-q"), 2, "too long")
     assert os.listdir(tmp_path) == []
@@ -586,7 +586,7 @@ def test_write_failure_keeps_the_previous_checkpoint(quick_ref, tmp_path, monkey
         "fibernet resume",
     )
     assert str(checkpoint.path_for(out)) in line
-    assert not os.path.exists(checkpoint.path_for(out) + ".tmp")
+    assert checkpoint.tmp_files(checkpoint.path_for(out)) == []
     c = checkpoint.load(checkpoint.path_for(out))  # the second one, whole
     assert c.meta["reason"] == "end of relax"
     monkeypatch.undo()

@@ -126,11 +126,11 @@ def creating_prefix(out: str) -> str:
     return "." + os.path.basename(out) + "."
 
 
-def creating_files(out: str) -> list[str]:
-    """The files beside ``out`` a fibernet writer left while building it (killed before
-    the rename), by name: hidden, ``out``'s name, eight characters, CREATING_SUFFIX."""
-    d = os.path.dirname(os.path.abspath(out))
-    prefix = creating_prefix(out)
+def private_files(beside: str, prefix: str, suffix: str) -> list[str]:
+    """The files in ``beside``'s directory named ``prefix``, eight characters and
+    ``suffix``: the names ``tempfile.mkstemp`` makes, under which fibernet writes a file
+    of its own (made exclusively, never a name the user gave) before renaming it."""
+    d = os.path.dirname(os.path.abspath(beside))
     try:
         names = os.listdir(d)
     except OSError:
@@ -138,10 +138,14 @@ def creating_files(out: str) -> list[str]:
     return sorted(
         os.path.join(d, n)
         for n in names
-        if n.startswith(prefix)
-        and n.endswith(CREATING_SUFFIX)
-        and len(n) == len(prefix) + 8 + len(CREATING_SUFFIX)
+        if n.startswith(prefix) and n.endswith(suffix) and len(n) == len(prefix) + 8 + len(suffix)
     )
+
+
+def creating_files(out: str) -> list[str]:
+    """The files beside ``out`` a fibernet writer left while building it (killed before
+    the rename), by name: hidden, ``out``'s name, eight characters, CREATING_SUFFIX."""
+    return private_files(out, creating_prefix(out), CREATING_SUFFIX)
 
 
 class OutputError(Exception):
