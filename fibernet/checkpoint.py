@@ -260,7 +260,7 @@ def load(path) -> Checkpoint:
             head = fh.read(4)
     except OSError as e:
         raise CheckpointError(f"{path}: cannot read ({e.strerror or one_line(e)})") from None
-    if head != _ZIP_MAGIC:
+    if len(head) == 4 and head != _ZIP_MAGIC:
         # not even the start of an .npz (numpy would offer to unpickle it)
         raise NotACheckpoint(f"{path}: not a fibernet checkpoint")
     try:
@@ -286,6 +286,18 @@ def load(path) -> Checkpoint:
     except Exception as e:
         raise CheckpointError(f"{path}: damaged or truncated checkpoint ({one_line(e)})") from None
     return Checkpoint(path, meta, arrays)
+
+
+def is_foreign(path) -> bool:
+    """Whether the file at ``path`` is not a fibernet checkpoint, by its first bytes
+    alone (a zip's, as every checkpoint's; a file shorter than that counts as a
+    damaged one of ours): a file fibernet did not write and must not replace."""
+    try:
+        with open(os.fspath(path), "rb") as fh:
+            head = fh.read(4)
+    except OSError:
+        return False
+    return len(head) == 4 and head != _ZIP_MAGIC
 
 
 def peek(path) -> Checkpoint | None:

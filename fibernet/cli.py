@@ -489,7 +489,9 @@ def validate(config, overrides):
 # --------------------------------------------------------------------------
 
 
-@main.command("inspect", short_help="Say what an output file (or a checkpoint, FILE.ckpt) holds.")
+@main.command(
+    "inspect", short_help="Say what an output file, a checkpoint or a sweep directory holds."
+)
 @click.argument("file", type=click.Path())
 def inspect_command(file):
     """Say what an output file (or a checkpoint, FILE.ckpt, or a sweep) holds.

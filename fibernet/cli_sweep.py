@@ -219,21 +219,31 @@ def _sweep(
             f"--summarize: none of the {len(plan)} points has a file in {out_dir} yet; "
             f"run the sweep (or its array tasks) first"
         )
+    points = plan if task is None else [plan[task]]
+    states = {p.index: sw.point_status(p.config, p.path) for p in points}
+    for state, detail in states.values():
+        if state == "foreign":  # the user's file at a point's name: --force or not
+            raise UserError(f"{detail}; nothing was changed")
     if not force:
-        _refuse_other_configs(sw, plan if task is None else [plan[task]], out_dir)
+        _refuse_other_configs(sw, plan, points, states, out_dir, cfg)
     made = not os.path.lexists(out_dir)
+    try:  # files of the user's at the summary's names: before any point runs
+        sw.check_summary_names(out_dir, parameter)
+    except sw.SweepError as e:
+        raise UserError(str(e)) from None
     try:
         os.makedirs(out_dir, exist_ok=True)
         sw.write_manifest(plan, out_dir, cfg, replicas)
     except OSError as e:
         raise UserError(f"cannot write to {out_dir} ({one_line(e)})") from None
+    except sw.SweepError as e:
+        raise UserError(str(e)) from None
     echo = None if quiet else _echo_err
 
     if summarize:
         _write_summary(sw, plan, out_dir, echo)
         return
 
-    points = plan if task is None else [plan[task]]
     if echo:
         echo(sw.start_line(parameter, out_dir, len(plan), task, executor, jobs, scheduler))
         for note in notes:
@@ -304,11 +314,14 @@ def _remove_if_unused(out_dir: str) -> None:
         pass
 
 
-def _refuse_other_configs(sw, points, out_dir):
+def _refuse_other_configs(sw, plan, points, states, out_dir, base):
     """Refuse, before anything is written, a sweep whose folder holds another sweep (of
-    another parameter: its sweep.json) or points finished with another config (another
-    base config, ``--set`` or seed): its sweep.json and summary describe those results,
-    and a new manifest and summary would put another plan over them."""
+    another parameter, another base config, or points this plan leaves out: its
+    sweep.json), points finished with another config (another base config, ``--set``
+    or seed), or files that are not fibernet results at its points' names: the
+    folder's sweep.json and summary describe its results, and a new manifest and
+    summary would put another plan over them (``points``: those this command runs,
+    of ``plan``; ``states``: their :func:`~fibernet.sweep.point_status` by index)."""
     try:
         made = sw.read_manifest(out_dir)
     except sw.SweepError:
@@ -319,9 +332,11 @@ def _refuse_other_configs(sw, points, out_dir):
             f"nothing was changed: a sweep of {points[0].parameter} goes in another folder "
             f"(--out), or --force replaces that sweep"
         )
+    if made is not None and plan:
+        _refuse_another_plan(sw, plan, out_dir, base)
     clashes = []
     for p in points:
-        state, detail = sw.point_status(p.config, p.path)
+        state, detail = states[p.index]
         if state == "conflict":
             clashes.append((p, detail))
     if clashes:
@@ -334,6 +349,41 @@ def _refuse_other_configs(sw, points, out_dir):
         )
 
 
+def _refuse_another_plan(sw, plan, out_dir, base) -> None:
+    """The sweep already in ``out_dir`` (same parameter) must be this plan or a part
+    of it, from the same base config: a second sweep of other values replaced its
+    sweep.json and summary, and the first one's points dropped out of both."""
+    from .config import Config, ConfigError
+
+    try:
+        old = sw.plan_from_directory(out_dir)
+        old_base = Config.from_toml(sw.read_manifest(out_dir)["base_config_toml"], out_dir)
+    except (sw.SweepError, ConfigError, KeyError):
+        return  # a damaged manifest: rewritten from this plan
+    parameter = plan[0].parameter
+    diff = [k for k in base.changes(old_base) if k != parameter]
+    if diff:
+        keys = ", ".join(diff[:3]) + (", ..." if len(diff) > 3 else "")
+        raise UserError(
+            f"{out_dir} holds a sweep of {parameter} from another base config ({keys} "
+            f"{'differs' if len(diff) == 1 else 'differ'}; its {sw.MANIFEST}), nothing was "
+            f"changed: choose another --out, or --force replaces that sweep"
+        )
+    names = {os.path.basename(p.path) for p in plan}
+    left = [p for p in old if os.path.basename(p.path) not in names]
+    if not left:
+        return
+    shown = ", ".join(p.label for p in left[:4]) + (", ..." if len(left) > 4 else "")
+    values = list(dict.fromkeys([*(p.value for p in old), *(p.value for p in plan)]))
+    union = ",".join(sw.format_value(parameter, v) for v in values)
+    raise UserError(
+        f"{out_dir} holds a sweep whose {sw.MANIFEST} plans points this one leaves out "
+        f"({shown}), nothing was changed: one folder holds one plan, so give its values "
+        f"and yours (--values {union}, the same --replicas) to add to it, or choose another "
+        f"--out; --force replaces that sweep"
+    )
+
+
 def _write_summary(sw, plan, out_dir, echo, report=True, unfinished=None):
     """Summary of the finished points; exit 1 when some are missing (unless already failing).
     ``unfinished``: for a folder of runs without sweep.json, its runs left out before
@@ -342,6 +392,8 @@ def _write_summary(sw, plan, out_dir, echo, report=True, unfinished=None):
         paths, problems = sw.summarize(plan, out_dir)
     except OSError as e:
         raise UserError(f"cannot write the summary in {out_dir} ({one_line(e)})") from None
+    except sw.SweepError as e:  # a file of the user's at a summary's name
+        raise UserError(str(e)) from None
     if echo:
         echo(f"summary: {', '.join(paths)}")
     if report and (problems or unfinished):

@@ -35,6 +35,7 @@ from .schema import (
     FIELDS,
     FLOAT,
     FLOATS,
+    GAIN_DEFAULT,
     INT,
     OPT_FLOAT,
     PATH,
@@ -52,6 +53,7 @@ from .vocabulary import ENERGY, FRACTION, LENGTH, TIME
 
 __all__ = [
     "ConfigError",
+    "GAIN_DEFAULT",
     "Range",
     "Field",
     "CrossCheck",

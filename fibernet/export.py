@@ -96,6 +96,8 @@ __all__ = [
 
 XDMF_SUFFIXES = (".xmf", ".xdmf")
 SIDECAR_SUFFIX = ".h5"  # OUT.xmf -> OUT.xmf.h5
+# the start of the sidecar's description attribute: how inspect knows one
+SIDECAR_DESCRIPTION = "unwrapped fiber polylines of each network snapshot"
 GSD_SUFFIX = ".gsd"
 # particle types of the GSD export, by typeid: 1 where the slip-link is the first or
 # last of at least one of its two fibers
@@ -212,7 +214,7 @@ def no_snapshot_why(path: str, complete: bool) -> str:
     from .guard import owner_of
 
     if complete:
-        return "the run wrote none: output.snapshots is empty"
+        return "the file holds none"
     if owner_of(path):
         return "none yet: the run is still going (try again after its first snapshot)"
     return "the run stopped before its first snapshot"
@@ -226,7 +228,16 @@ def _snapshots(path: str, data: dict, what: str, which=None) -> list:
     if not snaps:
         why = no_snapshot_why(path, data["complete"])
         raise ExportError(f"{path}: has no network snapshots to export as {what} ({why})")
-    if not which:
+    if isinstance(which, (str, int, np.integer)):
+        which = [which]  # one name; a str is not a list of one-letter names
+    elif which is not None:
+        try:
+            which = list(which)
+        except TypeError:
+            raise ExportError(
+                f"snapshots: expected a label, an index or a list of them, got {which!r}"
+            ) from None
+    if not which:  # None, or no --snapshot given
         return snaps
     from .api import snapshot_index
 
@@ -334,7 +345,7 @@ def describe_sidecar(path: str) -> list[str] | None:
     try:
         with h5py.File(path, "r") as h5:
             description = _text(h5.attrs.get("description", ""))
-            if not description.startswith("unwrapped fiber polylines") or "snapshots" not in h5:
+            if not description.startswith(SIDECAR_DESCRIPTION) or "snapshots" not in h5:
                 return None
             labels = [_text(g.attrs.get("label", "?")) for g in h5["snapshots"].values()]
             source = _text(h5.attrs.get("source", "?"))
@@ -378,8 +389,7 @@ def export_xdmf(path, out=None, *, overwrite: bool = False, snapshots=None) -> t
     with _published(h5_out, out) as (tmp_h5, tmp_xmf):
         with h5py.File(tmp_h5, "w") as h5:
             h5.attrs["description"] = _text_attr(
-                "unwrapped fiber polylines of each network snapshot, for the XDMF file "
-                + os.path.basename(out)
+                f"{SIDECAR_DESCRIPTION}, for the XDMF file " + os.path.basename(out)
             )
             h5.attrs["source"] = _text_attr(os.path.basename(path))
             from . import __version__

@@ -14,9 +14,9 @@ owns those judgements:
   that must not run and returns one-line warnings for one that runs with a known cost
   in accuracy. The command line calls it before it creates any file (``fibernet run``,
   ``resume``, ``validate`` and every point of a sweep, up front).
-* :func:`return_freed_memory`: the allocator policy of fibernet's own processes (the
-  command line, a sweep's workers), under which the peak memory the constants below
-  describe was measured.
+The machine's side (the memory available, and the allocator policy of fibernet's own
+processes under which the peak memory the constants below describe was measured) is
+:mod:`fibernet.machine`'s.
 
 Thresholds and where they come from are in the comments next to each constant and in
 ``docs/model.md`` ("Limits checked before a run").

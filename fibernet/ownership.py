@@ -47,6 +47,9 @@ def resume_state(out_path, config=None):
     cpath = ckpt.path_for(out)
     try:
         found = ckpt.peek(cpath)
+    except ckpt.NotACheckpoint:
+        # the user's file: no run of this output to resume, and none may replace it
+        raise ckpt.ForeignCheckpoint(foreign_checkpoint(out)) from None
     except ckpt.CheckpointError as e:
         raise ckpt.ResumeError(str(e)) from None
     data = None
@@ -179,7 +182,7 @@ def check_new_run(out: str) -> str | None:
     cpath = ckpt.path_for(out)
     foreign = foreign_checkpoint(out)
     if foreign:
-        raise ckpt.CheckpointError(foreign)
+        raise OutputError(foreign)
     if os.path.lexists(cpath) and not is_complete(out):
         raise ckpt.CheckpointError(
             f"{cpath} holds a checkpoint of an unfinished run of {out}; "
@@ -237,18 +240,12 @@ def foreign_checkpoint(out: str) -> str | None:
     """Why ``out``'s checkpoint name holds a file fibernet must not replace (one that is
     not a fibernet checkpoint, nor a damaged one), or None."""
     cpath = ckpt.path_for(out)
-    if not os.path.lexists(cpath):
+    if not os.path.lexists(cpath) or not ckpt.is_foreign(cpath):
         return None
-    try:
-        ckpt.load(cpath)
-    except ckpt.NotACheckpoint:
-        return (
-            f"{cpath} is not a fibernet checkpoint, and a run of {out} writes its checkpoint "
-            f"there; move it or choose another output name"
-        )
-    except ckpt.CheckpointError:
-        return None  # damaged: what a killed run leaves, resumed or replaced as such
-    return None
+    return (
+        f"{cpath} is not a fibernet checkpoint, and a run of {out} writes its checkpoint "
+        f"there; move it or choose another output name"
+    )
 
 
 def check_names(out: str) -> None:
@@ -281,8 +278,8 @@ def check_names(out: str) -> None:
         if why:
             raise OutputError(why)
     why = foreign_checkpoint(out)
-    if why:
-        raise ckpt.CheckpointError(why)
+    if why:  # a name problem, not a failed save: no "previous checkpoint kept"
+        raise OutputError(why)
     if longest > limit:
         raise OutputError(
             f"{out}: file name too long for the files written beside it (the longest: "

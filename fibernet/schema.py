@@ -599,13 +599,11 @@ def _check_orientation(v: Mapping[str, Any]) -> str | None:
     a = v["network.orientation"]
     if isinstance(a, str):
         return None
-    from .charges import TRACE_ACCEPT
+    from .charges import check_orientation  # the one owner of what a tensor may be
 
-    if abs(sum(a) - 1.0) > TRACE_ACCEPT:
-        return (
-            f"expected a diagonal orientation tensor [a_xx, a_yy, a_zz] of trace 1 (to "
-            f"{TRACE_ACCEPT:g}; it is divided by its trace), got trace {sum(a):.6g}"
-        )
+    message = check_orientation(list(a))
+    if message:
+        return message
     if sum(x == 0.0 for x in a) >= 2:
         # every rod along one axis: parallel rods never cross, no network can be built
         return f"expected at most one zero component (rods all along one axis never cross), got {list(a)}"

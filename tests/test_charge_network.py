@@ -357,7 +357,7 @@ def test_validate_warns_of_a_tensor_whose_trace_is_not_1(tmp_path):
     assert res.exit_code == 0
     assert "warning: network.orientation: [0.333, 0.333, 0.333] has trace 0.999" in stderr_of(res)
     res = invoke("validate", toml, "--set", "network.orientation=[0.3,0.3,0.3]")
-    assert_one_line_error(res, 2, "network.orientation", "trace 1 (to 0.02", "got trace 0.9")
+    assert_one_line_error(res, 2, "network.orientation", "trace 1 (to 0.02)", "(trace 0.9)")
 
 
 def test_a_nearly_uniaxial_charge_that_cannot_be_built_names_the_orientation():

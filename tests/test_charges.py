@@ -222,9 +222,9 @@ def test_check_orientation_refuses(value):
 
 
 def test_a_rounded_tensor_is_used_divided_by_its_trace():
-    """A measured tensor rounded to three decimals ([0.333, 0.333, 0.333], trace 0.999)
-    was refused as not of trace 1 (new-user trial); it is fitted as a/tr(a), said in a
-    warning. One a trace of 0.97 is still refused."""
+    """A measured tensor rounded to a few decimals ([0.333, 0.333, 0.333], trace 0.999;
+    here [0.52, 0.33, 0.13], trace 0.98) was refused as not of trace 1 (new-user trial);
+    it is fitted as a/tr(a), said in a warning. A trace of 0.97 is still refused."""
     a = np.array([0.52, 0.33, 0.13])  # trace 0.98
     assert C.check_orientation(a) is None
     assert np.array_equal(C.fit_acg(a), C.fit_acg(a / a.sum()))

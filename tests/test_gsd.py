@@ -20,7 +20,7 @@ import pytest
 
 import fibernet
 from fibernet.api import fiber_order
-from fibernet.export import GSD_TYPES, export_gsd
+from fibernet.export import GSD_TYPES, ExportError, export_gsd
 from fibernet.runner import run
 from helpers import (
     assert_user_error,
@@ -309,6 +309,14 @@ def test_snapshot_option_exports_the_named_frames_as_the_full_export_has_them(ex
     assert_user_error(invoke("export", exported["src"], "--format", "csv", "--snapshot", "0"),
                       "the csv export is of the samples")  # fmt: skip
     assert not (tmp_path / "x.gsd").exists()
+    # from Python one name need not be a list (0 exported every frame, "final" was
+    # taken letter by letter: review)
+    for one in (0, -1, "final"):
+        assert (
+            export_gsd(exported["src"], tmp_path / "p.gsd", overwrite=True, snapshots=one)[1] == 1
+        )
+    with pytest.raises(ExportError, match="expected a label, an index or a list"):
+        export_gsd(exported["src"], tmp_path / "p.gsd", overwrite=True, snapshots=1.5)
 
 
 def test_a_running_file_without_a_snapshot_yet_is_not_said_to_have_stopped(tmp_path):

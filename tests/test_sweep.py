@@ -403,7 +403,9 @@ def test_finished_file_of_another_config_is_not_passed_off(serial_copy, base):
     assert result.exit_code == 2, all_text(result)
     text = all_text(result)
     assert (
-        "different config" in text and "compress.d_final" in text and "nothing was changed" in text
+        "another base config" in text
+        and "compress.d_final differs" in text
+        and "nothing was changed" in text
     )
     assert "--force" in text and "Traceback" not in text
     assert mtimes(serial_copy, FILES) == before
@@ -559,6 +561,58 @@ def test_array_tasks_then_summarize(serial, base, tmp_path):
     assert (out / "summary.csv").read_text() == (serial["out"] / "summary.csv").read_text()
     for name in FILES:
         assert_same_run(out / name, serial["out"] / name)
+
+
+def test_a_sweep_never_replaces_files_it_did_not_write(base, tmp_path):
+    """A file of the user's at a point's name (or its checkpoint's), at sweep.json or
+    at a summary's name was replaced by the sweep, with --force or without (hostile
+    trial); each is now refused before anything is written."""
+    args = ["sweep", "length", base, "--values", LENGTHS, "-q"]
+    cases = {
+        "n_t-3.h5": "is not a fibernet run",
+        "n_t-5.h5.ckpt": "is not a fibernet checkpoint",
+        "sweep.json": "is not a sweep manifest fibernet wrote",
+        "summary.csv": "is not a summary fibernet wrote",
+    }
+    for name, why in cases.items():
+        out = tmp_path / name.replace(".", "_")
+        out.mkdir()
+        (out / name).write_text("my notes\n")
+        for extra in ([], ["--force"]):
+            assert_user_error(invoke(*args, "--out", out, *extra), why, "nothing was")
+            assert sorted(p.name for p in out.iterdir()) == [name], (name, extra)
+        assert (out / name).read_text() == "my notes\n"
+    # an HDF5 file of the user's is theirs too
+    out = tmp_path / "h5"
+    out.mkdir()
+    with h5py.File(out / "n_t-5.h5", "w") as f:
+        f["mydata"] = np.arange(10)
+    assert_user_error(invoke(*args, "--out", out), "n_t-5.h5 is not a fibernet run")
+    with h5py.File(out / "n_t-5.h5", "r") as f:
+        assert list(f) == ["mydata"]
+
+
+def test_a_second_sweep_in_a_folder_must_hold_its_plan(serial_copy, base):
+    """A sweep of other values in a sweep's folder replaced its sweep.json and summary,
+    and the first sweep's points dropped out of both (hostile and batch trials); a
+    sweep of another base config there with values of its own was accepted. Both are
+    refused, nothing changed; the folder's values and more extend it."""
+    kept = ["sweep.json", "summary.csv", "summary_stats.csv", "summary.h5"]
+    described = {n: (serial_copy / n).read_bytes() for n in kept}
+    args = ["sweep", "length", base, "--out", serial_copy, "-q"]
+    msg = assert_user_error(invoke(*args, "--values", "4"), "plans points this one leaves out")
+    assert "(n_t = 3, n_t = 5)" in msg and "--values 3,5,4" in msg and "nothing was changed" in msg
+    msg = assert_user_error(invoke(*args, "--values", "4", "--set", "box.L=7"),
+                            "from another base config (box.L differs")  # fmt: skip
+    assert {n: (serial_copy / n).read_bytes() for n in kept} == described
+    assert not (serial_copy / "n_t-4.h5").exists()
+    # an array task of the same sweep runs its point whatever the others' state
+    res = invoke(*args, "--values", "3,5,4", "--task-id", "2")
+    assert res.exit_code == 0, all_text(res)
+    res = invoke("sweep", "summarize", serial_copy, "-q")
+    assert res.exit_code == 0, all_text(res)
+    _, rows = read_csv(serial_copy / "summary.csv")
+    assert sorted({float(r[1]) for r in rows}) == [3.0, 4.0, 5.0]
 
 
 def test_jobs_with_a_task_id_is_said_to_be_unused(serial_copy, base):

@@ -15,7 +15,7 @@ integrity checks, :func:`is_complete`, :func:`observable_attrs`).
 
 from ..vocabulary import DIAGNOSTICS, OBSERVABLES
 from .layout import FORMAT_VERSION, OutputError, WriteError
-from .reader import is_complete, observable_attrs, read
+from .reader import is_complete, is_foreign, observable_attrs, read
 from .writer import Writer
 
 __all__ = [
@@ -26,6 +26,7 @@ __all__ = [
     "WriteError",
     "Writer",
     "is_complete",
+    "is_foreign",
     "observable_attrs",
     "read",
 ]

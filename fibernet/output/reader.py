@@ -29,6 +29,8 @@ from .layout import (
     to_python,
 )
 
+NOT_FIBERNET = "not a fibernet output file"  # an HDF5 file without fibernet's marks
+
 
 def _open(path: str) -> h5py.File:
     if not str(path).strip():
@@ -68,7 +70,7 @@ def _open(path: str) -> h5py.File:
 def _check_fibernet(f: h5py.File, path: str) -> h5py.Group:
     fib = f.get("fibernet")
     if not isinstance(fib, h5py.Group) or "format_version" not in fib.attrs or "h5md" not in f:
-        raise OutputError(f"{path}: not a fibernet output file")
+        raise OutputError(f"{path}: {NOT_FIBERNET}")
     version = int(fib.attrs["format_version"])
     if version > FORMAT_VERSION:
         raise OutputError(
@@ -295,19 +297,38 @@ def observable_attrs(path, names) -> tuple[dict[str, str], dict[str, str]]:
     return units, descriptions
 
 
-def is_complete(path) -> bool:
-    """True only for a readable fibernet file whose run closed normally; never raises."""
+def _kind(path) -> str:
+    """What is at ``path``, never raising: "complete" (a fibernet output whose run
+    closed normally), "unfinished" (one that did not), "foreign" (a non-empty file
+    that is not HDF5, or an HDF5 file that opens and is not a fibernet output), or ""
+    (no file, an empty one, a damaged or truncated HDF5 file: what a killed run or a
+    full disk leaves of fibernet's own)."""
+    path = os.fspath(path)
     try:
-        f = _open(os.fspath(path))
+        if os.path.isfile(path) and os.path.getsize(path) and not h5py.is_hdf5(path):
+            return "foreign"
+        f = _open(path)
     except Exception:
-        return False
+        return ""
     try:
-        fib = _check_fibernet(f, os.fspath(path))
-        return bool(fib.attrs["complete"])
+        fib = _check_fibernet(f, path)
+        return "complete" if bool(fib.attrs["complete"]) else "unfinished"
+    except OutputError as e:
+        return "foreign" if str(e).endswith(NOT_FIBERNET) else ""
     except Exception:
-        return False
+        return ""
     finally:
         try:
             f.close()
         except Exception:
             pass
+
+
+def is_foreign(path) -> bool:
+    """True for a file fibernet did not write (:func:`_kind`); a sweep never replaces one."""
+    return _kind(path) == "foreign"
+
+
+def is_complete(path) -> bool:
+    """True only for a readable fibernet file whose run closed normally; never raises."""
+    return _kind(path) == "complete"

@@ -71,6 +71,7 @@ from .summaries import (
     SUMMARY_CSV,
     SUMMARY_H5,
     SUMMARY_OBSERVABLES,
+    check_summary_names,
     collect,
     file_rows,
     grid,
@@ -108,6 +109,7 @@ __all__ = [
     # executors
     "run_point",
     "available_cores",
+    "check_summary_names",
     "threads_per_job",
     "choose_executor",
     "execute",

@@ -77,6 +77,13 @@ def run_point(
                 "wall_time": time.perf_counter() - t0,
             }
         state, detail = point_status(config, path)
+        if state == "foreign":  # the user's file at the point's name: never replaced
+            return {
+                "status": "failed",
+                "path": path,
+                "error": detail,
+                "wall_time": time.perf_counter() - t0,
+            }
         if state == "complete" and not force:
             return {"status": "skipped", "path": path, "wall_time": time.perf_counter() - t0}
         if state == "conflict" and not force:

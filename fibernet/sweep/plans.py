@@ -28,7 +28,7 @@ import numpy as np
 from .. import __version__
 from ..config import Config, ConfigError, _unknown_dotted
 from ..errors import one_line
-from ..output import OutputError, is_complete, read
+from ..output import OutputError, is_complete, is_foreign, read
 from ..schema import FIELDS, FLOAT, INT, OPT_FLOAT, SCHEMA
 
 
@@ -255,7 +255,8 @@ def check_plan(plan: list[Point]) -> list[str]:
 
 
 def write_manifest(plan: list[Point], out_dir: str, base: Config, replicas: int) -> str:
-    """Record the sweep in ``out_dir/sweep.json`` (atomically: array tasks race on it)."""
+    """Record the sweep in ``out_dir/sweep.json`` (atomically: array tasks race on it);
+    :class:`SweepError` where a file there is not a fibernet sweep manifest."""
     p0 = plan[0]
     doc = {
         "format": "fibernet-sweep",
@@ -278,6 +279,15 @@ def write_manifest(plan: list[Point], out_dir: str, base: Config, replicas: int)
         ],
     }
     path = os.path.join(out_dir, MANIFEST)
+    if os.path.lexists(path):
+        try:
+            read_manifest(out_dir)
+        except SweepError:
+            # (fibernet's are written whole, atomically): someone else's file
+            raise SweepError(
+                f"{path} is not a sweep manifest fibernet wrote, and a sweep writes its "
+                f"plan there; move it or choose another --out (nothing was written)"
+            ) from None
     _write_atomic(path, json.dumps(doc, indent=1) + "\n")
     return path
 
@@ -309,6 +319,8 @@ def plan_from_directory(out_dir: str) -> list[Point]:
         plan = make_plan(base, doc["parameter"], doc["values"], out_dir, int(doc["replicas"]))
     except (KeyError, TypeError, ValueError, ConfigError) as e:
         raise SweepError(f"{path}: damaged sweep manifest ({one_line(e, typed=True)})") from None
+    if not plan:
+        raise SweepError(f"{path}: damaged sweep manifest (no points)")
     return plan
 
 
@@ -395,14 +407,27 @@ def plan_from_runs(directory: str) -> tuple[list[Point], list[tuple[str, str, bo
 
 
 def point_status(config: Config, path: str) -> tuple[str, str]:
-    """(state, detail): state is "missing", "incomplete", "complete" or "conflict".
+    """(state, detail): state is "missing", "incomplete", "complete", "conflict" or
+    "foreign".
 
     "conflict" is a finished file from another config (another base config or
     seed in the same directory): skipping it would pass off the wrong result and
     redoing it would destroy a result nobody asked to redo, so it needs ``--force``.
+    "foreign" is a file fibernet did not write at the point's name (or its
+    checkpoint's), never replaced, even with ``--force``.
     """
+    from ..ownership import foreign_checkpoint
+
+    why = foreign_checkpoint(path)
+    if why:
+        return "foreign", why
     if not os.path.lexists(path):
         return "missing", ""
+    if is_foreign(path):
+        return "foreign", (
+            f"{path} is not a fibernet run (a file fibernet did not write, at this point's "
+            f"name); move it or choose another --out"
+        )
     if not is_complete(path):
         return "incomplete", ""
     try:

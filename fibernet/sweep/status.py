@@ -4,8 +4,9 @@
 A point is *complete* (with its result), *running* (its file's lock is held:
 :mod:`fibernet.guard`), *stopped* (a checkpoint is there: the sweep run again, or
 ``fibernet resume FILE``, goes on from it), *incomplete* (a file but no checkpoint:
-it is run again from the start), *missing*, or a *conflict* (a finished file of
-another config: :func:`~fibernet.sweep.plans.point_status`).
+it is run again from the start), *missing*, a *conflict* (a finished file of
+another config) or *foreign* (a file fibernet did not write, never replaced:
+:func:`~fibernet.sweep.plans.point_status`).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from __future__ import annotations
 import os
 
 from ..errors import one_line
-from .plans import MANIFEST, Point, format_value, plan_from_directory, point_status, short_name
+from .plans import MANIFEST, Point, format_value, plan_from_directory, point_status
 
 
 def _result(path: str) -> str:
@@ -35,7 +36,7 @@ def _state(p: Point) -> tuple[str, str]:
     state, detail = point_status(p.config, p.path)
     if state == "complete":
         return state, _result(p.path)
-    if state == "conflict":
+    if state in ("conflict", "foreign"):
         return state, ": " + detail.removeprefix(f"{p.path} ")
     owner = guard.owner_of(p.path)
     if owner:
@@ -67,16 +68,11 @@ def describe_directory(out_dir: str) -> list[str]:
         f"{len(plan)} point{'s' if len(plan) > 1 else ''}",
     ]
     counts: dict[str, int] = {}
-    name = short_name(p0.parameter)
     for p in plan:
         state, detail = _state(p)
         counts[state] = counts.get(state, 0) + 1
-        value = f"{name} = {format_value(p.parameter, p.value)}"
-        replica = f" r{p.replica}" if replicas > 1 else ""
-        lines.append(
-            f"  {p.index:>3}  {value}{replica}  {os.path.basename(p.path)}  {state}{detail}"
-        )
-    order = ("complete", "running", "stopped", "incomplete", "missing", "conflict")
+        lines.append(f"  {p.index:>3}  {p.label}  {os.path.basename(p.path)}  {state}{detail}")
+    order = ("complete", "running", "stopped", "incomplete", "missing", "conflict", "foreign")
     lines.append("points     : " + ", ".join(f"{counts[s]} {s}" for s in order if s in counts))
     summaries = [n for n in (SUMMARY_CSV, SUMMARY_H5) if os.path.isfile(os.path.join(out_dir, n))]
     lines.append("summary    : " + (", ".join(summaries) if summaries else "none yet"))

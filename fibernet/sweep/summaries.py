@@ -24,7 +24,7 @@ from ..config import Config
 from ..errors import one_line
 from ..output import read
 from ..vocabulary import OBSERVABLES, Stage
-from .plans import Point, SweepError, _write_atomic, point_status
+from .plans import Point, SweepError, _write_atomic, format_value, point_status
 
 SUMMARY_CSV = "summary.csv"
 STATS_CSV = "summary_stats.csv"
@@ -350,6 +350,8 @@ def write_summary(out_dir: str, plan: list[Point], rows: list[dict]) -> list[str
     csv_path = os.path.join(out_dir, SUMMARY_CSV)
     stats_path = os.path.join(out_dir, STATS_CSV)
     h5_path = os.path.join(out_dir, SUMMARY_H5)
+    power_path = os.path.join(out_dir, POWER_LAW_CSV)
+    check_summary_names(out_dir, parameter)
     _write_atomic(csv_path, _csv_text(rows, POINT_COLUMNS))
     _write_atomic(stats_path, _csv_text(st, STATS_COLUMNS))
     tmp = f"{h5_path}.{os.getpid()}.{uuid.uuid4().hex[:6]}.tmp"
@@ -373,7 +375,6 @@ def write_summary(out_dir: str, plan: list[Point], rows: list[dict]) -> list[str
         _h5_table(f.create_group("stats"), st, STATS_COLUMNS + ("at_end",))
     os.replace(tmp, h5_path)
     paths = [csv_path, stats_path, h5_path]
-    power_path = os.path.join(out_dir, POWER_LAW_CSV)
     if parameter in POWER_LAW_PARAMETERS:
         paths.append(power_path)
         _write_atomic(paths[-1], _csv_text(power_law(rows), POWER_LAW_COLUMNS))
@@ -382,6 +383,41 @@ def write_summary(out_dir: str, plan: list[Point], rows: list[dict]) -> list[str
         # left beside this summary it would be read as this sweep's
         os.remove(power_path)
     return paths
+
+
+def check_summary_names(out_dir: str, parameter: str) -> None:
+    """:class:`SweepError` where a file at the name of a summary a sweep of
+    ``parameter`` writes in ``out_dir`` is not one fibernet wrote (a user's
+    ``summary.csv``): the summary is never written over it."""
+    power = (POWER_LAW_CSV,) if parameter in POWER_LAW_PARAMETERS else ()
+    for name in (SUMMARY_CSV, STATS_CSV, SUMMARY_H5, *power):
+        path = os.path.join(out_dir, name)
+        if os.path.lexists(path) and not _is_ours(path):
+            raise SweepError(
+                f"{path} is not a summary fibernet wrote, and the summary is written "
+                f"there; move it or choose another --out (nothing was written)"
+            )
+
+
+def _csv_starts(path: str, columns) -> bool:
+    """Whether the CSV ``path`` begins with the header ``columns`` (or its first two
+    names: a summary of an earlier version has fewer columns)."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            head = f.readline().rstrip("\r\n").split(",")
+    except (OSError, UnicodeDecodeError):
+        return False
+    return head[:2] == list(columns[:2])
+
+
+def _is_ours(path: str) -> bool:
+    """Whether the summary file ``path`` (by its name) is one fibernet wrote."""
+    name = os.path.basename(path)
+    if name == POWER_LAW_CSV:
+        return _is_power_law_csv(path)
+    if name in (SUMMARY_CSV, STATS_CSV):
+        return _csv_starts(path, POINT_COLUMNS if name == SUMMARY_CSV else STATS_COLUMNS)
+    return describe_summary(path) is not None  # summary.h5
 
 
 def _is_power_law_csv(path: str) -> bool:
@@ -440,7 +476,10 @@ def describe_summary(path: str) -> list[str] | None:
             rows = len(next(iter(f["points"].values()))) if len(f.get("points", {})) else 0
     except (OSError, KeyError, TypeError, ValueError):  # not HDF5, or damaged
         return None
-    values = ", ".join(f"{v:g}" for v in np.atleast_1d(a.get("values", [])))
+    parameter = str(a.get("parameter", "?"))
+    values = ", ".join(
+        format_value(parameter, float(v)) for v in np.atleast_1d(a.get("values", []))
+    )
     return [
         f"file       : {path}: fibernet sweep summary of {a.get('parameter', '?')} "
         f"(fibernet {a.get('fibernet_version', '?')})",
