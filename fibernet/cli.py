@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shlex
 import sys
@@ -66,13 +67,34 @@ HARD_STOP = False
 
 
 def entry():
-    """The console script: :func:`main` as its own process."""
+    """The console script: :func:`main` as its own process.
+
+    A stop signal (:data:`fibernet.guard.STOP_SIGNALS`) outside the commands' own
+    handling of it (a run's safe points, an export's clean-up) raises
+    :class:`~fibernet.guard.Signalled` in the main thread: the command's ``except`` and
+    ``finally`` clauses remove what it was writing, and the process exits 128 + signal
+    with one line. Before, Ctrl-C there was click's "Aborted!" with exit 1 (or a
+    KeyboardInterrupt traceback), and SIGTERM, SIGHUP or SIGUSR1 ended the process
+    with no clean-up (a plot's temporary picture was left)."""
     global HARD_STOP
     HARD_STOP = True
+    import signal
+
+    from .guard import STOP_SIGNALS, Signalled, signal_name
     from .machine import return_freed_memory
 
+    def stop(signum, frame):
+        raise Signalled(signum)
+
+    for s in STOP_SIGNALS:
+        signal.signal(s, stop)
     return_freed_memory()
-    main()
+    try:
+        main()
+    except Signalled as e:
+        with contextlib.suppress(Exception):
+            click.echo(f"fibernet: interrupted by {signal_name(e.signum)}", err=True)
+        sys.exit(128 + e.signum)
 
 
 set_option = click.option(
@@ -180,7 +202,8 @@ def main():
     Exit codes: 0 done; 1 the run failed (a fault, reported with step, time and
     d/d0) or, for a sweep, some of its points failed or are missing; 2 a mistake
     in the inputs or a file problem (one line on stderr);
-    130 / 143 stopped by SIGINT / SIGTERM with a checkpoint to resume from.
+    130 / 143 stopped by SIGINT / SIGTERM with a checkpoint to resume from (129 / 138:
+    SIGHUP / SIGUSR1, handled as SIGTERM).
     """
 
 
@@ -225,8 +248,8 @@ def run(config, out, overrides, overwrite, resume, quiet, progress_every):
     after it.
 
     The run checkpoints to OUT.ckpt every output.checkpoint_every seconds and at
-    the end of each stage. SIGINT (Ctrl-C) or SIGTERM stops it at the next safe
-    point with a checkpoint (exit 130 / 143); `fibernet resume OUT` continues it,
+    the end of each stage. SIGINT (Ctrl-C), SIGTERM, SIGHUP or SIGUSR1 stops it at the
+    next safe point with a checkpoint (exit 128 + signal: 130 / 143 / 129 / 138); `fibernet resume OUT` continues it,
     and the result is the same to the bit as an uninterrupted run's.
 
     \b

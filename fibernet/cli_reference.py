@@ -322,7 +322,8 @@ the paper's figures: [tutorial.md](tutorial.md); config keys for `--set`:
 Exit codes (all commands): 0 done (also "already complete, nothing to do"); 1 a
 run failed, or a sweep has failed or missing points; 2 a mistake in the inputs or
 a file problem (one line `fibernet: error: ...` on stderr); 130 / 143 stopped by
-SIGINT / SIGTERM with a checkpoint to resume from ([reliability.md](reliability.md)).
+SIGINT / SIGTERM with a checkpoint to resume from (129 / 138: SIGHUP / SIGUSR1, handled as
+SIGTERM; [reliability.md](reliability.md)).
 
 ## Shell completion
 

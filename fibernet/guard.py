@@ -6,7 +6,7 @@
   started twice on one folder) is refused in one line naming the owner's host and
   pid, before it opens anything for writing. The lock dies with its process, so a
   killed run leaves at most a stale lock file, which the next run takes over.
-* :class:`StopFlag` and :func:`supervise`: SIGINT/SIGTERM handling that answers in
+* :class:`StopFlag` and :func:`supervise`: the handling of SIGINT, SIGTERM, SIGHUP and SIGUSR1 that answers in
   every phase. The work runs in a worker thread while the main thread waits for it
   and handles signals (Python runs signal handlers in the main thread only, and the
   compiled kernels release the GIL, ``nogil=True``). The first signal asks the run to
@@ -344,6 +344,17 @@ def exit_with_parent(parent: int) -> None:
     threading.Thread(target=watch, daemon=True, name="fibernet-parent-watch").start()
 
 
+# The signals a fibernet command answers by stopping at its next safe point with a
+# checkpoint: Ctrl-C, a batch system's stop (SIGTERM, and SIGUSR1 for SLURM's
+# --signal=USR1@T warning before the time limit), a closed terminal (SIGHUP). Their
+# default, ending the process at once, lost the work since the last checkpoint.
+STOP_SIGNALS = tuple(
+    getattr(signal, name)
+    for name in ("SIGINT", "SIGTERM", "SIGHUP", "SIGUSR1")
+    if hasattr(signal, name)
+)
+
+
 def signal_name(signum: int) -> str:
     try:
         return signal.Signals(signum).name
@@ -364,7 +375,7 @@ def supervise(
 ):
     """Run ``work()`` in a worker thread and return its result (or raise its error).
 
-    In the main thread SIGINT/SIGTERM set ``stop`` and print one line; the work is
+    In the main thread the :data:`STOP_SIGNALS` set ``stop`` and print one line; the work is
     expected to stop at its next safe point. With ``hard`` (a command-line process),
     if the work has not ended :func:`grace_seconds` later, or on a second signal,
     ``stop.abort()`` runs and the process exits with 128 + signal (``echo`` gets the
@@ -400,7 +411,7 @@ def supervise(
         except BaseException as e:  # handed to the main thread as it is
             box["error"] = e
 
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    old = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
     try:
         worker = threading.Thread(target=target, name="fibernet-run", daemon=True)
         worker.start()
@@ -448,7 +459,7 @@ def _hard_stop(stop: StopFlag, echo, what: str, second: bool, grace: float):
 
 
 class Signalled(BaseException):
-    """SIGINT/SIGTERM inside :func:`raise_on_signals`."""
+    """One of the :data:`STOP_SIGNALS` inside :func:`raise_on_signals`."""
 
     def __init__(self, signum: int):
         super().__init__(signum)
@@ -457,7 +468,7 @@ class Signalled(BaseException):
 
 @contextlib.contextmanager
 def raise_on_signals():
-    """SIGINT/SIGTERM raise :class:`Signalled` in the main thread: for work that is plain
+    """The :data:`STOP_SIGNALS` raise :class:`Signalled` in the main thread: for work that is plain
     Python and numpy (export), whose clean-up is its ``except`` clauses, so no worker
     thread or hard stop is needed."""
     if threading.current_thread() is not threading.main_thread():
@@ -467,7 +478,7 @@ def raise_on_signals():
     def handler(signum, frame):
         raise Signalled(signum)
 
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    old = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
     try:
         yield
     finally:

@@ -503,6 +503,25 @@ def test_sigterm_during_an_export_leaves_no_file(fmt, kill_setup, tmp_path):
     assert digest(src) == before
 
 
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
+def test_a_stop_signal_during_a_plot_leaves_the_old_picture_and_no_other(signum, kill_setup,
+                                                                          tmp_path):  # fmt: skip
+    """SIGTERM or SIGHUP ended `fibernet plot` at once, its temporary picture left for
+    good, and Ctrl-C was click's "Aborted!" with exit 1 (hostile trial)."""
+    pytest.importorskip("matplotlib")
+    old = tmp_path / "p.png"
+    old.write_bytes(b"my old picture")
+    args = ["plot", kill_setup["ref"], "-o", old, "--overwrite"]
+    proc, _ = paused_process(args, tmp_path, "plot")
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=120)
+    name = signal.Signals(signum).name
+    assert proc.returncode == 128 + signum, err
+    assert lines_of(err)[-1] == f"fibernet: interrupted by {name}" and "Traceback" not in err
+    assert old.read_bytes() == b"my old picture"
+    assert sorted(os.listdir(tmp_path)) in (["fibernet-paused", "p.png"], ["p.png"])
+
+
 @pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
 def test_a_new_output_has_the_mode_the_umask_gives(umask, tmp_path):
     """The writer makes a new file under a private name (mkstemp: 0600) and renames it;

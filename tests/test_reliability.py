@@ -96,6 +96,25 @@ def test_sigkill_mid_compression_then_resume_is_bitwise_identical(kill_setup, tm
     assert len(resumes) == 1 and resumes[0]["at"] == c.where
 
 
+@pytest.mark.parametrize("signum", [signal.SIGHUP, signal.SIGUSR1])
+def test_sighup_and_sigusr1_stop_a_run_at_a_checkpoint(signum, kill_setup, tmp_path):
+    """A closed terminal (SIGHUP) and SLURM's warning before the time limit
+    (--signal=USR1@T) ended a run at once, its work since the last checkpoint lost
+    (batch trial); they now stop it as SIGTERM does."""
+    out = tmp_path / "r.h5"
+    proc, _ = paused_process(["run", kill_setup["config"], "-o", out], tmp_path, "compress@2")
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=120)
+    name = signal.Signals(signum).name
+    assert proc.returncode == 128 + signum, err
+    assert lines_of(err)[-1].startswith(f"fibernet: interrupted by {name} at step "), err
+    c = checkpoint.load(checkpoint.path_for(out))
+    assert c.meta["reason"] == f"stop ({name})" and c.meta["sim"]["pos"]["phase"] == "compress"
+    res = invoke("resume", out, "-q")
+    assert res.exit_code == 0, all_text(res)
+    assert_same_run(kill_setup["ref"], out)
+
+
 @pytest.mark.parametrize("pause", ["compress@3", "compress@3:hold"], ids=["safe-point", "grace"])
 def test_sigterm_checkpoints_and_exits_143_then_resume(pause, kill_setup, tmp_path):
     """The promise: SIGTERM ends the run with exit 143 and a checkpoint of the safe point

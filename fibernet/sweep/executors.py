@@ -207,9 +207,10 @@ def _init_worker(queue, shares=None, parent=None, stop=None) -> None:
     (:func:`fibernet.guard.exit_with_parent`); ``stop``, a shared int the sweep sets
     to stop the worker's point at its next safe point with a checkpoint.
 
-    SIGINT and SIGTERM are ignored here: Ctrl-C in a terminal and a batch system's
-    scancel signal the whole process group, and the sweep's process answers them for
-    its workers, through ``stop`` (it kills a worker that does not stop in time)."""
+    The stop signals (:data:`fibernet.guard.STOP_SIGNALS`) are ignored here: Ctrl-C in
+    a terminal, a closed terminal and a batch system's scancel signal the whole
+    process group, and the sweep's process answers them for its workers, through
+    ``stop`` (it kills a worker that does not stop in time)."""
     global _QUEUE_ECHO, _SHARES, _STOP
     import signal
 
@@ -219,8 +220,10 @@ def _init_worker(queue, shares=None, parent=None, stop=None) -> None:
     _QUEUE_ECHO = queue.put if queue is not None else None
     _SHARES = shares
     if stop is not None:
+        from ..guard import STOP_SIGNALS
+
         _STOP = stop
-        for s in (signal.SIGINT, signal.SIGTERM):
+        for s in STOP_SIGNALS:
             signal.signal(s, signal.SIG_IGN)
     if parent is not None:
         from ..guard import exit_with_parent
@@ -524,7 +527,7 @@ def _execute_processes(
             asked.value = -stop.signum if stop.urgent else stop.signum
 
     def kill_workers() -> None:
-        # they ignore SIGINT and SIGTERM (_init_worker); a killed point keeps its last
+        # they ignore the stop signals (_init_worker); a killed point keeps its last
         # checkpoint and continues from it when the sweep is run again. Their locks:
         # no handler of theirs released them (a rerun would take them over; removed
         # here, nothing is left for it to explain)
