@@ -347,6 +347,8 @@ def _run(cfg, out, *, overwrite, resume, quiet, every=None):
         )
         raise UserError(f"{e}{hint}") from None
     except checkpoint.CheckpointError as e:
+        if not os.path.exists(checkpoint.path_for(out)):  # the first one failed
+            raise UserError(f"{e}; no checkpoint was written, so nothing to resume") from None
         raise UserError(f"{e}; the previous checkpoint is kept; resume with: {again}") from None
     except WriteError as e:
         # HDF5 cannot be trusted to close a file whose writes failed (it may crash

@@ -177,8 +177,6 @@ def _sweep(
         raise UserError(f"--out {out_dir} exists and is not a directory")
     try:
         plan = sw.make_plan(cfg, parameter, parsed, out_dir, replicas)
-        # every point, before anything is written (a summary runs nothing)
-        notes = [] if summarize else sw.check_plan(plan)
     except sw.SweepError as e:
         raise UserError(str(e)) from None
 
@@ -191,6 +189,13 @@ def _sweep(
     task = None if summarize or (count and from_env) else _task(task_id, len(plan), task_name)
     if task is not None and count:
         raise UserError("--count counts every point; it takes no --task-id")
+    try:
+        # every point, before anything is written (a summary runs nothing); the memory
+        # test only where points run here: a task's own, none for --count and --list
+        runs = set() if (count or list_points) else None if task is None else {task}
+        notes = [] if summarize else sw.check_plan(plan, runs)
+    except sw.SweepError as e:
+        raise UserError(str(e)) from None
     if count:
         click.echo(len(plan))
         return
@@ -297,7 +302,9 @@ def _sweep(
             f"rerun the same command to redo them",
             err=True,
         )
-        sys.exit(1)
+        # 2 where every failure is a problem of the inputs or the files (a point
+        # another process is writing, a full disk), 1 where one is a fault
+        sys.exit(2 if all(res.get("user") for _, res in failed) else 1)
 
 
 def _remove_if_unused(out_dir: str) -> None:

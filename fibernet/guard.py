@@ -147,6 +147,15 @@ class OutputLock:
             if not locked:
                 rec = _read_record(fd) or {}
                 os.close(fd)
+                if getattr(self, "_unsure", False):
+                    # a requeued job on another node after a node failure: said how to
+                    # go on, or it is refused the same way forever
+                    raise LockedError(
+                        f"{self.out} may be being written by {_owner_text(rec)}: this file "
+                        f"system has no flock, so fibernet cannot tell whether a process "
+                        f"on another host still runs; if it does not (a failed node), "
+                        f"remove {self.path} and run again"
+                    )
                 raise busy(self.out, _owner_text(rec))
             try:
                 same = os.path.samestat(os.fstat(fd), os.stat(self.path))
@@ -201,6 +210,7 @@ class OutputLock:
         ):
             return False
         if rec and rec.get("host") not in (None, socket.gethostname()):
+            self._unsure = True
             return False  # cannot tell whether it lives: the safe answer
         return True
 

@@ -221,6 +221,34 @@ def test_special_files_and_a_foreign_checkpoint_are_never_replaced(kill_setup, t
     assert open(notes).read() == "my notes\n" and not out.exists()
 
 
+def test_a_lock_of_another_host_without_flock_says_how_to_go_on(tmp_path, monkeypatch):
+    """Where the file system has no flock, a lock left by a failed node refused every
+    requeue as "being written ... wait for it to finish" (batch trial): the message now
+    says that fibernet cannot tell, and what to remove."""
+    import errno
+    import json
+
+    def no_flock(fd, op):
+        raise OSError(errno.ENOLCK, "No locks available")
+
+    monkeypatch.setattr(guard.fcntl, "flock", no_flock)
+    out = tmp_path / "p.h5"
+    record = {"format": "fibernet-lock", "host": "node17-not-here", "pid": 4242}
+    with open(guard.lock_path(out), "w") as fh:
+        fh.write(json.dumps(record) + "\n")
+    with pytest.raises(guard.LockedError) as e:
+        guard.OutputLock(out).acquire()
+    msg = str(e.value)
+    assert "pid 4242 on node17-not-here" in msg and "this file system has no flock" in msg
+    assert msg.endswith(f"remove {guard.lock_path(out)} and run again")
+    # the same record of this host's own dead process is taken over
+    record.update(host=__import__("socket").gethostname(), pid=999_999_999)  # no such pid
+    with open(guard.lock_path(out), "w") as fh:
+        fh.write(json.dumps(record) + "\n")
+    with guard.OutputLock(out):
+        assert guard.lock_path(out)
+
+
 def test_two_locks_in_one_process_exclude_each_other(tmp_path):
     out = tmp_path / "x.h5"
     with guard.OutputLock(out):

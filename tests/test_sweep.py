@@ -615,6 +615,27 @@ def test_a_second_sweep_in_a_folder_must_hold_its_plan(serial_copy, base):
     assert sorted({float(r[1]) for r in rows}) == [3.0, 4.0, 5.0]
 
 
+def test_memory_is_tested_only_for_the_points_run_here(base, tmp_path, monkeypatch):
+    """--count and --list (on a login node) and an array task refused for the memory of
+    points they do not run (batch trial): now each task tests its own point's."""
+    from fibernet import limits
+    from fibernet.config import load_config as load
+
+    small = limits.estimate(load(base).replace(**{"box.L": 6.0})).peak_bytes
+    big = limits.estimate(load(base).replace(**{"box.L": 40.0})).peak_bytes
+    assert big > 2 * small
+    monkeypatch.setattr(limits, "available_memory", lambda: 1.5 * small)
+    args = ["sweep", "param", "box.L", base, "--values", "6,40", "--out", tmp_path / "s"]
+    res = invoke(*args, "--count")
+    assert res.exit_code == 0 and res.stdout.strip() == "2", all_text(res)
+    assert invoke(*args, "--list").exit_code == 0
+    assert_user_error(invoke(*args, "--task-id", "1", "-q"), "point 1 (L = 40)", "of memory")
+    res = invoke(*args, "--task-id", "0", "-q")
+    assert res.exit_code == 0, all_text(res)
+    assert is_complete(tmp_path / "s" / "L-6.h5")
+    assert_user_error(invoke(*args, "-q"), "point 1 (L = 40)", "of memory")
+
+
 def test_jobs_with_a_task_id_is_said_to_be_unused(serial_copy, base):
     # accepted silently before (second trial): the task's one point runs in-process
     args = ["sweep", "length", base, "--values", LENGTHS, "--out", serial_copy, "--jobs", "2"]

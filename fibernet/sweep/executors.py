@@ -156,10 +156,19 @@ def run_point(
     except runner.Aborted:
         raise
     except Exception as e:
+        from ..build import BuildError
+        from ..checkpoint import CheckpointError
+        from ..config import ConfigError
+        from ..output import OutputError
+
+        # fibernet's own one-line errors (the inputs, a file, a lock) need no type name;
+        # anything else is a fault, named by its type
+        user = isinstance(e, (BuildError, CheckpointError, ConfigError, OutputError, SweepError))
         return {
             "status": "failed",
             "path": path,
-            "error": one_line(e, typed=True),
+            "error": one_line(e, typed=not user),
+            "user": user,
             "wall_time": time.perf_counter() - t0,
         }
 

@@ -224,8 +224,11 @@ def make_plan(base: Config, parameter: str, values, out_dir: str, replicas: int 
     return points
 
 
-def check_plan(plan: list[Point]) -> list[str]:
-    """Every point through :func:`fibernet.limits.check` before anything is written.
+def check_plan(plan: list[Point], runs=None) -> list[str]:
+    """Every point through :func:`fibernet.limits.check` before anything is written;
+    the memory test only for the points this process runs (``runs``: their indices,
+    None for all): an array task's memory is its own point's, and ``--count`` or
+    ``--list`` on a login node runs none.
 
     Raises :class:`SweepError` naming the first point refused (a point too big for this
     machine, a degenerate box at one n_t, a dt too long for one rate). Returns the
@@ -238,7 +241,8 @@ def check_plan(plan: list[Point]) -> list[str]:
     values = []
     for p in plan:
         try:
-            notes = limits.check(p.config)
+            here = runs is None or p.index in runs
+            notes = limits.check(p.config, available=None if here else math.inf)
         except limits.LimitError as e:
             raise SweepError(f"point {p.index} ({p.label}): {e.key}: {e.message}") from None
         value = f"{short_name(p.parameter)} = {format_value(p.parameter, p.value)}"
