@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 import os
+import stat
 from collections.abc import Sequence
 
 import numpy as np
@@ -552,6 +553,9 @@ def read_length_file(path) -> tuple[np.ndarray, np.ndarray]:
     """
     name = os.fspath(path)
     try:
+        if not stat.S_ISREG(os.stat(path).st_mode) and not os.path.isdir(path):
+            # a device or a FIFO (/dev/zero): its read, or its open, would never end
+            raise ValueError(f"{name}: cannot read the length file (a device or FIFO)")
         with open(path, encoding="utf-8-sig") as fh:
             text = fh.read()
     except (OSError, UnicodeDecodeError) as exc:

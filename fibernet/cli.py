@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import shlex
 import sys
@@ -107,12 +108,20 @@ set_option = click.option(
 
 
 def check_thread_env() -> None:
-    """Refuse a NUMBA_NUM_THREADS that numba cannot use, before anything imports numba.
+    """Refuse a NUMBA_NUM_THREADS (or NUMBA_THREADING_LAYER) that numba cannot use,
+    before anything imports numba.
 
     numba reads the variable once, at its import: 0 or a negative number then fail with
     a 22-line traceback, and text that is no number gives a 9-line warning and all the
     cores instead of the number meant. More threads than cores is numba's to allow.
     """
+    layer = os.environ.get("NUMBA_THREADING_LAYER")
+    if layer is not None and layer not in NUMBA_LAYERS:
+        # numba reads it at the first parallel kernel: a traceback from inside the run
+        raise UserError(
+            f"environment variable NUMBA_THREADING_LAYER={layer!r}: expected one of "
+            f"{', '.join(NUMBA_LAYERS)} (unset it for numba's default)"
+        )
     text = os.environ.get("NUMBA_NUM_THREADS")
     if text is None:
         return
@@ -125,6 +134,26 @@ def check_thread_env() -> None:
             f"environment variable NUMBA_NUM_THREADS={text!r}: expected a whole "
             f"number of threads >= 1 (unset it to use all cores)"
         )
+
+
+# the values numba takes for NUMBA_THREADING_LAYER: a backend, or a property one must have
+NUMBA_LAYERS = ("default", "safe", "forksafe", "threadsafe", "tbb", "omp", "workqueue")
+
+
+class Seconds(click.FloatRange):
+    """A finite number of seconds > 0 (click's FloatRange lets nan through: every
+    comparison with it is false)."""
+
+    name = "seconds"
+
+    def __init__(self):
+        super().__init__(min=0, min_open=True)
+
+    def convert(self, value, param, ctx):
+        x = super().convert(value, param, ctx)
+        if not math.isfinite(x):
+            self.fail(f"expected a finite number of seconds > 0, got {value!r}", param, ctx)
+        return x
 
 
 class OutPath(click.Path):
@@ -210,7 +239,7 @@ def main():
 progress_every_option = click.option(
     "--progress-every",
     "progress_every",
-    type=click.FloatRange(min=0, min_open=True),
+    type=Seconds(),
     metavar="S",
     help="Seconds between progress log lines without a terminal (default: output.progress_every).",
 )

@@ -106,7 +106,7 @@ def _sweep_options(f):
         click.option(
             "--progress-every",
             "progress_every",
-            type=click.FloatRange(min=0, min_open=True),
+            type=_cli.Seconds(),
             metavar="S",
             help="Seconds between a running point's progress lines (serial and process "
             "executors; default: each point's output.progress_every).",

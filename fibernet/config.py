@@ -18,6 +18,7 @@ import difflib
 import math
 import numbers
 import os
+import stat
 import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -76,6 +77,12 @@ __all__ = [
     "config_from_dict",
     "reference_markdown",
 ]
+
+# A config is a page of text; anything this big was named by mistake (a result, a
+# disk image), and reading it whole would only fill the memory
+MAX_CONFIG_BYTES = 16 << 20
+# the first bytes of an HDF5 file (a fibernet result named where a config goes)
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
 # TOML integers are 64-bit and Numba works in int64, so larger values could
 # only wrap around silently further down.
@@ -629,8 +636,26 @@ def load_config(path: str | os.PathLike | None, overrides: Sequence[str] = ()) -
     else:
         source = os.fspath(path)
         try:
+            if not stat.S_ISREG(os.stat(path).st_mode) and not os.path.isdir(path):
+                # a device or a FIFO (/dev/zero): its read, or its open, would never end
+                raise ConfigError(
+                    source, None, "expected a TOML file, got a device or FIFO, not a regular file"
+                )
             with open(path, "rb") as fh:
-                data = fh.read()
+                data = fh.read(MAX_CONFIG_BYTES + 1)
+            if len(data) > MAX_CONFIG_BYTES:
+                raise ConfigError(
+                    source,
+                    None,
+                    f"expected a TOML file, got more than {MAX_CONFIG_BYTES >> 20} MiB",
+                )
+            if data.startswith(HDF5_SIGNATURE):
+                raise ConfigError(
+                    source,
+                    None,
+                    "expected a TOML config, got an HDF5 file (a result? fibernet inspect "
+                    "says what it is, fibernet resume continues an unfinished one)",
+                )
             # utf-8-sig drops one leading byte order mark (Notepad and PowerShell write
             # one): the TOML spec allows it in a UTF-8 document (toml-lang/toml#437),
             # but tomllib reads it as a stray character at line 1, column 1.

@@ -203,6 +203,22 @@ def _published(*targets: str, keep_suffix=False, pause="export", error=ExportErr
         raise
 
 
+@contextlib.contextmanager
+def _new_h5(path: str):
+    """``h5py.File(path, "w")``, closed at the end of the block; HDF5's failure to close
+    a file it could not extend (a full disk, a file-size limit: a RuntimeError from
+    h5py, which replaced the write's OSError and came out as a traceback) is an
+    OSError, for :func:`_published` to report in one line."""
+    f = h5py.File(path, "w")
+    try:
+        yield f
+    finally:
+        try:
+            f.close()
+        except RuntimeError as e:
+            raise OSError(one_line(e)) from None
+
+
 def _load(path) -> dict:
     """The input, read before anything is said of the outputs: OutputError, one line,
     for a missing, non-HDF5, damaged or non-fibernet file (a checkpoint named as such)."""
@@ -387,7 +403,7 @@ def export_xdmf(path, out=None, *, overwrite: bool = False, snapshots=None) -> t
         domain, "Grid", Name="fibers", GridType="Collection", CollectionType="Temporal"
     )
     with _published(h5_out, out) as (tmp_h5, tmp_xmf):
-        with h5py.File(tmp_h5, "w") as h5:
+        with _new_h5(tmp_h5) as h5:
             h5.attrs["description"] = _text_attr(
                 f"{SIDECAR_DESCRIPTION}, for the XDMF file " + os.path.basename(out)
             )

@@ -197,6 +197,30 @@ def test_inspect_of_the_xdmf_data_file_says_what_it_is(exported):
     assert snaps == f"snapshots  : {len(labels)} ({', '.join(labels)})"
 
 
+@pytest.mark.skipif(not hasattr(os, "setpgid"), reason="POSIX resource limits")
+@pytest.mark.parametrize("fmt", ["xdmf", "gsd", "csv"])
+def test_a_file_size_limit_during_an_export_is_one_line(fmt, quickstart_h5, tmp_path):
+    """Under `ulimit -f` the XDMF export ended in a RuntimeError traceback, exit 1: the
+    HDF5 file that could not be extended failed again at its close (hostile trial)."""
+    import resource
+
+    from helpers import fibernet_process
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (100 * 1024, 100 * 1024))
+
+    out = tmp_path / f"x.{ {'xdmf': 'xmf'}.get(fmt, fmt) }"
+    proc = fibernet_process(["export", quickstart_h5, "--format", fmt, "-o", out], tmp_path,
+                            preexec_fn=limit)  # fmt: skip
+    _, err = proc.communicate(timeout=120)
+    if proc.returncode == 0:  # the export fits in 100 KiB: nothing to test here
+        assert fmt == "csv", err
+        return
+    assert proc.returncode == 2 and "Traceback" not in err, err
+    assert err.strip().startswith("fibernet: error: ") and len(err.strip().splitlines()) == 1
+    assert "File too large" in err and os.listdir(tmp_path) == []
+
+
 def test_a_checkpoint_given_for_an_output_is_named_as_one(tmp_path):
     """export, render, inspect's neighbours and fibernet.load said "not an HDF5 file" of
     a checkpoint (trial): they now say what it is and which file to use."""

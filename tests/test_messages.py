@@ -19,7 +19,7 @@ from fibernet import checkpoint
 from fibernet import sweep as sw
 from fibernet.config import load_config
 from fibernet.output import read
-from helpers import REPO, TINY, interrupted_run, invoke, stderr_of, write
+from helpers import REPO, TINY, assert_user_error, interrupted_run, invoke, stderr_of, write
 
 BOM = b"\xef\xbb\xbf"
 
@@ -81,6 +81,15 @@ def test_bad_numba_num_threads_is_one_line_at_start_up(value, tiny, tmp_path):
     assert not (tmp_path / "out.h5").exists()
 
 
+def test_a_bad_numba_threading_layer_is_one_line_at_start_up(tiny, tmp_path):
+    # a ValueError traceback from numba's first parallel kernel, exit 1 (hostile trial)
+    proc = fibernet_process(
+        "run", tiny, "-o", "out.h5", cwd=tmp_path, NUMBA_THREADING_LAYER="bogus"
+    )
+    assert_one_line_error(proc, "NUMBA_THREADING_LAYER='bogus'", "expected one of default")
+    assert not (tmp_path / "out.h5").exists()
+
+
 def test_good_numba_num_threads_is_accepted(tiny, tmp_path):
     proc = fibernet_process("validate", tiny, cwd=tmp_path, NUMBA_NUM_THREADS=" 1")
     assert proc.returncode == 0, proc.stderr
@@ -132,6 +141,27 @@ def test_config_with_a_byte_order_mark_is_read_as_without(extra, tmp_path):
     assert load_config(bom, extra[1:]) == load_config(plain, extra[1:])
 
 
+def test_a_config_or_length_file_that_is_no_regular_file_is_refused(tmp_path):
+    """/dev/zero (or a FIFO) as the config or the length file hung while the memory
+    grew, then a MemoryError traceback; a result given as the config was "not UTF-8
+    text" (hostile trial)."""
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)  # opening it would block until a writer comes
+    for name in (fifo, "/dev/zero"):
+        if not os.path.exists(name):
+            continue
+        res = invoke("validate", name)
+        assert_user_error(res, f"{name}: expected a TOML file, got a device or FIFO")
+        res = invoke("validate", "--set", f"network.n_t_file={name}")
+        assert_user_error(res, "network.n_t_file", "cannot read the length file (a device or FIFO)")
+    big = tmp_path / "big.toml"
+    big.write_bytes(b"#" * (17 << 20))
+    assert_user_error(invoke("validate", big), "expected a TOML file, got more than 16 MiB")
+    h5 = tmp_path / "result.h5"
+    h5.write_bytes(b"\x89HDF\r\n\x1a\n" + bytes(64))
+    assert_user_error(invoke("run", h5), "expected a TOML config, got an HDF5 file", "resume")
+
+
 def test_byte_order_mark_does_not_hide_a_bad_key(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_bytes(BOM + b"[compress]\nd_final = 1.5\n")
@@ -174,6 +204,11 @@ def test_sweep_jobs_and_replicas_zero_are_one_line(kind, option, tiny, tmp_path)
             ["'--executor'", "'foo'"],
         ),
         (["sweep", "rate", "{cfg}"], ["missing option '--values'", "fibernet sweep rate --help"]),
+        (["run", "--progress-every", "nan"], ["'--progress-every'", "finite number of seconds"]),
+        (
+            ["sweep", "length", "{cfg}", "--values", "3", "--replicas", "100000000", "--count"],
+            ["1 x 100000000 = 100000000 points, more than the 100000"],
+        ),
         (["frobnicate"], ["no such command 'frobnicate'", "fibernet --help"]),
         (["--badflag"], ["no such option '--badflag'", "fibernet --help"]),
     ],

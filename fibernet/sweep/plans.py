@@ -53,6 +53,9 @@ NUMERIC_KINDS = (FLOAT, INT, OPT_FLOAT)
 SEED = "seed"
 
 MANIFEST = "sweep.json"
+# points one sweep may have: more is a typo (a batch system's array takes tens of
+# thousands at most), and each costs a Config in memory
+MAX_POINTS = 100_000
 
 
 class SweepError(Exception):
@@ -207,6 +210,12 @@ def make_plan(base: Config, parameter: str, values, out_dir: str, replicas: int 
     values = [float(v) for v in values]
     if len(set(values)) != len(values):
         raise SweepError("the same value is given twice")
+    if len(values) * replicas > MAX_POINTS:
+        # each point is a Config in memory: 1e8 replicas took gigabytes before a word
+        raise SweepError(
+            f"--values x --replicas: {len(values)} x {replicas} = {len(values) * replicas} "
+            f"points, more than the {MAX_POINTS} one sweep may have"
+        )
     implied = IMPLIED.get(parameter, {})
     points: list[Point] = []
     for v in values:
