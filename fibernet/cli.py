@@ -439,8 +439,10 @@ def resume_command(output, overrides, quiet, progress_every):
 
     The config is the one stored with the run. The resumed run's samples are
     identical to the bit to those of a run that was never stopped. A finished
-    OUTPUT is left as it is (exit 0); an unfinished one without a checkpoint
-    (killed while building its network) is started again from its stored config.
+    OUTPUT is left as it is (exit 0), unless the checkpoint beside it is that of a
+    stopped `run --overwrite` of it: that run goes on, and replaces OUTPUT when it
+    ends. An unfinished OUTPUT without a checkpoint (killed while building its
+    network) is started again from its stored config.
 
     \b
     Examples:

@@ -139,8 +139,11 @@ def _task(task_id, n_points: int, name: str) -> int | None:
     except ValueError:
         raise UserError(f"{name}: expected a point index or 'all', got {task_id!r}") from None
     if not 0 <= task < n_points:
+        # an array of 1..N (the usual first guess) misses point 0 and ends past the last
+        hint = f"; ids start at 0: #SBATCH --array=0-{n_points - 1}" if task == n_points else ""
         raise UserError(
-            f"{name} {task} is out of range: the sweep has {n_points} points (0..{n_points - 1})"
+            f"{name} {task} is out of range: the sweep has {n_points} points "
+            f"(0..{n_points - 1}){hint}"
         )
     return task
 

@@ -43,7 +43,8 @@ class Reporter:
 
     ``mode``: "bar" (rewrites one terminal line), "log" (a line every ``every``
     seconds, the first after the first chunk of steps), "lines" (only those progress
-    lines, for a sweep's points: no start lines, warnings or summary) or "quiet".
+    lines, for a sweep's points, with the compile note and the run's own warnings: no
+    start lines, config warnings or summary) or "quiet".
     ``auto`` picks bar on a terminal and log otherwise. ``echo``: a callable taking one
     line, instead of writing to ``stream``; ``prefix`` starts every line (a sweep's
     ``[k/N] label: ``); ``clock``: the wall clock in seconds (tests pass a fake one).
@@ -92,7 +93,12 @@ class Reporter:
         self.resumed = bool(resumed)
         self.first = None
         self.plan = planned_steps(getattr(sim, "config", None))
-        if self.mode in ("quiet", "lines"):
+        if self.mode == "quiet":
+            return
+        if self.mode == "lines":
+            # a sweep's point (an array task's log): its start line and the config's
+            # warnings are the sweep's, but the first run's silent compilation is not
+            self._compile_note(sim)
             return
         if resumed:
             self._line(resumed, final=True)
@@ -110,6 +116,9 @@ class Reporter:
 
         for w in warnings(sim.config):
             self._line(f"fibernet: warning: {w}", final=True)
+        self._compile_note(sim)
+
+    def _compile_note(self, sim) -> None:
         # the first run's silent half minute, said before it starts
         from .compilation import note
 
@@ -118,8 +127,9 @@ class Reporter:
             self._line(line, final=True)
 
     def warn(self, text: str) -> None:
-        """One ``fibernet: warning: ...`` line (not in quiet or lines mode)."""
-        if self.mode not in ("quiet", "lines"):
+        """One ``fibernet: warning: ...`` line (not in quiet mode; a sweep's point
+        prefixes it with its label)."""
+        if self.mode != "quiet":
             self._line(f"fibernet: warning: {text}", final=True)
 
     def sample(self, sim, s):

@@ -64,6 +64,29 @@ def test_batch_lines_at_the_configured_cadence():
     assert all(" relax " in line and "d/d0=1.0000" in line for line in lines)
 
 
+def test_a_sweeps_point_says_it_compiles_and_its_warnings(monkeypatch):
+    """An array task's log showed 'started', then half a minute of silence while the
+    kernels compiled, and no warning of the run's own (batch trial): a point's lines
+    now carry both, with its prefix; still no start line."""
+    from fibernet import compilation
+
+    monkeypatch.setattr(
+        compilation, "note", lambda s: "compiling kernels, first run only, about 9 s"
+    )
+    lines = []
+    rep = started(reporter(FakeClock(), echo=lines.append, prefix="[2/4] n_t = 5: "), fake_sim())
+    rep.warn("numerics.threads = 8 is more than the 1 threads numba may use here")
+    assert lines == [
+        "[2/4] n_t = 5: compiling kernels, first run only, about 9 s",
+        "[2/4] n_t = 5: fibernet: warning: numerics.threads = 8 is more than the 1 threads "
+        "numba may use here",
+    ]
+    monkeypatch.setattr(compilation, "note", lambda s: None)
+    lines.clear()
+    started(reporter(FakeClock(), echo=lines.append), fake_sim())
+    assert lines == []
+
+
 def test_the_log_mode_writes_to_its_stream_and_auto_is_log_without_a_terminal():
     clock, stream = FakeClock(), io.StringIO()
     sim = fake_sim()

@@ -677,7 +677,10 @@ def test_summarize_of_a_sweep_that_never_ran_writes_nothing(base, tmp_path):
 
 def test_task_id_errors(base, tmp_path):
     common = ["sweep", "length", base, "--values", LENGTHS, "--out", tmp_path / "t"]
-    assert_user_error(invoke(*common, "--task-id", "2"), "--task-id 2 is out of range", "2 points")
+    msg = assert_user_error(
+        invoke(*common, "--task-id", "2"), "--task-id 2 is out of range", "2 points"
+    )
+    assert msg.endswith("ids start at 0: #SBATCH --array=0-1")  # an array of 1..N
     assert_user_error(invoke(*common, "--task-id", "x"), "--task-id")
     # a task id from the batch system is named as such
     assert_user_error(
