@@ -166,6 +166,13 @@ class OutPath(click.Path):
             self.fail("expected a file name, got an empty one", param, ctx)
         if value == "-":  # not standard output: it would be a file named "-"
             self.fail("expected a file name; '-' (standard output) is not written to", param, ctx)
+        if isinstance(value, str):
+            try:
+                value.encode("utf-8")
+            except UnicodeEncodeError:
+                # bytes the locale could not decode: the file records its own name as
+                # UTF-8 text, which failed after the network was built
+                self.fail(f"expected a name in UTF-8, got {value!r}", param, ctx)
         if isinstance(value, str) and value.endswith(os.sep) and not os.path.isdir(value):
             # a folder meant to hold the default name, which is not there
             self.fail(f"directory {value} does not exist", param, ctx)
@@ -604,6 +611,13 @@ def inspect_command(file):
         if other:
             click.echo("\n".join(other))
             return
+        cpath = checkpoint.path_for(file)
+        if os.path.lexists(cpath) and not checkpoint.is_foreign(cpath):
+            # a file a full disk or a crash damaged: its checkpoint holds what it should
+            raise UserError(
+                f"{e}; its checkpoint {cpath} is there: fibernet resume "
+                f"{shlex.quote(file)} rebuilds the file from it"
+            ) from None
         raise UserError(str(e)) from None
     try:
         cfg = checkpoint.stored_config(data["config_toml"], file)

@@ -525,6 +525,29 @@ def test_dash_as_output_is_refused_not_a_file_named_dash(cmd, tmp_path, monkeypa
     assert os.listdir(tmp_path) == []
 
 
+def test_inspect_of_a_damaged_file_beside_its_checkpoint_points_to_resume(tmp_path):
+    # a full disk left a damaged file and an intact checkpoint; inspect said "damaged"
+    # only (hostile trial)
+    from helpers import interrupted_run
+
+    out = tmp_path / "r.h5"
+    interrupted_run(load_config(write(tmp_path / "t.toml", TINY)), out)
+    data = out.read_bytes()
+    out.write_bytes(data[: len(data) // 2])
+    msg = assert_user_error(invoke("inspect", out))
+    assert msg.endswith(
+        f"its checkpoint {out}.ckpt is there: fibernet resume {out} rebuilds the file from it"
+    )
+
+
+def test_an_output_name_that_is_not_utf8_is_refused_before_the_build(tmp_path, monkeypatch):
+    # refused only after the network was built, by h5py (hostile trial)
+    monkeypatch.chdir(tmp_path)
+    bad = os.fsdecode(b"out-\xff.h5")  # a surrogate escape, as Python gives such a name
+    assert_user_error(invoke("run", "-o", bad), "expected a name in UTF-8")
+    assert os.listdir(tmp_path) == []
+
+
 def test_resume_of_a_config_says_what_it_is_and_points_to_run(tmp_path):
     cfg = tmp_path / "mine.toml"
     cfg.write_text("seed = 1\n")
