@@ -5,7 +5,8 @@
     res                              # one-line summary of the run
     res["sigma_c"]                   # an observable, numpy array, one row per sample
     res.time, res.step               # the samples' simulation time and step
-    res.keys()                       # "step", "time" and the observables' names
+    res.keys()                       # "step", "time", the observables' names (and with
+                                     # [material] the physical columns, res.physical)
     df = res.to_pandas()             # the observables as a DataFrame (needs pandas)
     snap = res.snapshots[-1]         # the network at one moment
     snap.strand_vectors()            # true (unwrapped) strand vectors
@@ -79,6 +80,10 @@ class Run:
     step, time : numpy.ndarray
         Integration step (int64) and simulation time (``zeta n0/k_e``) of each
         sample; also ``res["step"]``, ``res["time"]`` (:meth:`keys` lists them).
+    physical : dict[str, numpy.ndarray]
+        For a run with ``[material]``: ``sigma_c_MPa`` (MPa) and ``time_s`` (s), the
+        CSV's physical columns (docs/units.md); empty without it. Also ``res[name]``
+        and ``res.sigma_c_MPa``; :meth:`keys` lists them last.
     units, descriptions : dict[str, str]
         The unit (``fibernet_unit``, docs/output.md#units) and description stored
         with each observable, and those of ``step`` and ``time``: one for each name
@@ -142,7 +147,7 @@ class Run:
         except ExportError as e:  # a [material] this version cannot read: as Run.config
             import warnings
 
-            warnings.warn(f"{e}; the run has no physical columns", stacklevel=3)
+            warnings.warn(f"{e}; the run has no physical columns", stacklevel=4)
             columns = []
         return {name: np.asarray(values) for name, values in columns}
 
@@ -176,10 +181,12 @@ class Run:
         # Only reached when normal lookup fails: observables as attributes.
         if not name.startswith("_") and name in self.__dict__.get("observables", {}):
             return self.__dict__["observables"][name]
+        if not name.startswith("_") and name in self.__dict__.get("physical", {}):
+            return self.__dict__["physical"][name]
         raise AttributeError(f"{type(self).__name__!s} object has no attribute {name!r}")
 
     def __dir__(self):
-        return sorted(set(super().__dir__()) | set(self.observables))
+        return sorted(set(super().__dir__()) | set(self.observables) | set(self.physical))
 
     @property
     def n_samples(self) -> int:

@@ -241,7 +241,7 @@ def _sweep(
         raise UserError(str(e)) from None
     try:
         os.makedirs(out_dir, exist_ok=True)
-        sw.write_manifest(plan, out_dir, cfg, replicas)
+        written = os.stat(sw.write_manifest(plan, out_dir, cfg, replicas))
     except OSError as e:
         raise UserError(f"cannot write to {out_dir} ({one_line(e)})") from None
     except sw.SweepError as e:
@@ -282,7 +282,7 @@ def _sweep(
         )
     except sw.SweepError as e:
         if made:
-            _remove_if_unused(out_dir)
+            _remove_if_unused(out_dir, written)
         raise UserError(str(e)) from None
     except (Interrupted, Aborted) as e:
         click.echo(
@@ -310,15 +310,18 @@ def _sweep(
         sys.exit(2 if all(res.get("user") for _, res in failed) else 1)
 
 
-def _remove_if_unused(out_dir: str) -> None:
-    """Remove the folder this sweep made when nothing but its ``sweep.json`` is in
-    it: a sweep that could not start (an unreachable Dask scheduler) leaves no
-    folder behind for the next command to take for a started sweep's."""
+def _remove_if_unused(out_dir: str, written: os.stat_result) -> None:
+    """Remove the folder this sweep made when nothing but the ``sweep.json`` it wrote
+    (``written``: its stat, the same file still) is in it: a sweep that could not
+    start (an unreachable Dask scheduler) leaves no folder behind for the next
+    command to take for a started sweep's; one another sweep wrote there since (each
+    write is a new file) stays."""
     from .sweep import MANIFEST
 
+    path = os.path.join(out_dir, MANIFEST)
     try:
-        if os.listdir(out_dir) == [MANIFEST]:
-            os.remove(os.path.join(out_dir, MANIFEST))
+        if os.listdir(out_dir) == [MANIFEST] and os.path.samestat(os.stat(path), written):
+            os.remove(path)
             os.rmdir(out_dir)
     except OSError:
         pass

@@ -92,6 +92,12 @@ def busy(out_path, owner: str) -> LockedError:
     )
 
 
+# owner_of holds a shared lock for microseconds; an exclusive lock refused that long
+# is tried again, this often, this far apart (a run's lock is held for hours)
+PROBE_RETRIES = 20
+PROBE_WAIT_S = 0.005
+
+
 class OutputLock:
     """Exclusive ownership of one output file, for one process, for one run.
 
@@ -193,9 +199,17 @@ class OutputLock:
         if fcntl is None:
             return True
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            return True
-        except BlockingIOError:
+            for attempt in range(PROBE_RETRIES):
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                    return True
+                except BlockingIOError:
+                    # held: by a live run (for good), or for a moment by owner_of's
+                    # shared probe (`fibernet inspect DIR` of a running sweep), which
+                    # must not fail a point that is starting
+                    if attempt + 1 == PROBE_RETRIES:
+                        return False
+                    time.sleep(PROBE_WAIT_S)
             return False
         except OSError as e:
             if e.errno not in (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS):

@@ -233,6 +233,7 @@ def test_csv_without_material_is_unchanged_and_with_it_adds_two_columns(tmp_path
     assert res.keys()[-2:] == ["sigma_c_MPa", "time_s"] and "time_s" in res
     np.testing.assert_array_equal(res["sigma_c_MPa"], pd.read_csv(m_out)["sigma_c_MPa"])
     assert res.units["sigma_c_MPa"] == "MPa" and res.units["time_s"] == "s"
+    assert res.time_s is res["time_s"] and "sigma_c_MPa" in dir(res)
     assert "sigma_c_MPa" not in api.load(plain) and "time_s" not in api.load(plain).units
 
 

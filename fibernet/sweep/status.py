@@ -2,8 +2,8 @@
 ``sweep.json`` and the state of each point's file, read without changing anything.
 
 A point is *complete* (with its result), *running* (its file's lock is held:
-:mod:`fibernet.guard`), *stopped* (a checkpoint is there: the sweep run again, or
-``fibernet resume FILE``, goes on from it), *incomplete* (a file but no checkpoint:
+:mod:`fibernet.guard`), *stopped* (a checkpoint the sweep run again, or ``fibernet
+resume FILE``, goes on from: :func:`fibernet.ownership.resume_state` decides), *incomplete* (a file but no checkpoint:
 it is run again from the start), *missing*, a *conflict* (a finished file of
 another config) or *foreign* (a file fibernet did not write, never replaced:
 :func:`~fibernet.sweep.plans.point_status`).
@@ -41,11 +41,17 @@ def _state(p: Point) -> tuple[str, str]:
     owner = guard.owner_of(p.path)
     if owner:
         return "running", f" (by {owner})"
+    if not os.path.lexists(checkpoint.path_for(p.path)):
+        return state, ""
+    from ..ownership import resume_state
+
+    # what the rerun will do with the checkpoint, decided as it decides (its run, its
+    # config), not by the file's being there; nothing is changed for an unfinished file
     try:
-        found = checkpoint.peek(checkpoint.path_for(p.path))
+        how, found = resume_state(p.path, p.config)
     except checkpoint.CheckpointError as e:
-        return state, f" (checkpoint damaged: {one_line(e)})"
-    if found is not None:
+        return state, f" (its checkpoint is not resumed, the rerun starts over: {one_line(e)})"
+    if how == "checkpoint":
         return "stopped", f" at {found.where}; checkpoint: {found.meta.get('reason', '?')}"
     return state, ""
 
