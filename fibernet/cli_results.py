@@ -6,6 +6,7 @@ they do is :mod:`fibernet.api`'s, :mod:`fibernet.plot`'s, :mod:`fibernet.export`
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shlex
 import sys
@@ -14,6 +15,29 @@ import click
 
 from .cli import OutPath, UserError, _signal_name, main
 from .errors import one_line
+
+
+@contextlib.contextmanager
+def _all_or_nothing(what: str):
+    """The block of a command that writes its files under temporary names and removes
+    them on any exception (:func:`fibernet.export._published`): a stop signal raises
+    there, and ends the command with one line and 128 + signal; a file problem is a
+    one-line error."""
+    from . import guard
+    from .output import OutputError
+
+    try:
+        with guard.raise_on_signals():
+            yield
+    except OutputError as e:
+        raise UserError(str(e)) from None
+    except guard.Signalled as e:
+        click.echo(
+            f"fibernet: {what} interrupted by {_signal_name(e.signum)}; nothing was written",
+            err=True,
+        )
+        sys.exit(128 + e.signum)
+
 
 # --------------------------------------------------------------------------
 # fibernet inspect
@@ -390,30 +414,18 @@ def export_command(file, fmt, out, overwrite, snapshots):
       fibernet export paper.h5 --format xdmf -o views/paper.xmf --overwrite
     """
     from . import export as ex
-    from . import guard
-    from .output import OutputError
 
     if snapshots and fmt == "csv":
         raise UserError("--snapshot: the csv export is of the samples, not the snapshots")
     if out is not None and os.path.isdir(out):
         out = os.path.join(out, os.path.basename(ex.default_output(file, fmt)))
-    try:
-        with guard.raise_on_signals():
-            if fmt == "xdmf":
-                written = ex.export_xdmf(file, out, overwrite=overwrite, snapshots=snapshots)
-            elif fmt == "gsd":
-                written = (ex.export_gsd(file, out, overwrite=overwrite, snapshots=snapshots)[0],)
-            else:
-                written = (ex.export_csv(file, out, overwrite=overwrite)[0],)
-    except OutputError as e:
-        raise UserError(str(e)) from None
-    except guard.Signalled as e:
-        # the exporter writes temporary files and removes them on any exception
-        click.echo(
-            f"fibernet: export interrupted by {_signal_name(e.signum)}; nothing was written",
-            err=True,
-        )
-        sys.exit(128 + e.signum)
+    with _all_or_nothing("export"):
+        if fmt == "xdmf":
+            written = ex.export_xdmf(file, out, overwrite=overwrite, snapshots=snapshots)
+        elif fmt == "gsd":
+            written = (ex.export_gsd(file, out, overwrite=overwrite, snapshots=snapshots)[0],)
+        else:
+            written = (ex.export_csv(file, out, overwrite=overwrite)[0],)
     click.echo(f"wrote {', '.join(written)}", err=True)
 
 
@@ -483,35 +495,23 @@ def render_command(file, snapshot, out, highlight, view, color, movie, overwrite
       fibernet render paper.h5 --highlight 12 --highlight 40 --color fiber -o two.pdf
       fibernet render paper.h5 --movie -o press.gif
     """
-    from . import guard
     from .export import default_output
-    from .output import OutputError
     from .render import render
 
     if out is not None and os.path.isdir(out):
         name = default_output(os.path.basename(file), ".gif" if movie else ".png")
         out = os.path.join(out, name)
-    try:
-        with guard.raise_on_signals():
-            pictures = render(
-                file,
-                out,
-                snapshot=snapshot,
-                highlight=highlight,
-                view=view,
-                color=color,
-                movie=movie,
-                overwrite=overwrite,
-            )
-    except OutputError as e:
-        raise UserError(str(e)) from None
-    except guard.Signalled as e:
-        # render writes temporary files and removes them on any exception
-        click.echo(
-            f"fibernet: render interrupted by {_signal_name(e.signum)}; nothing was written",
-            err=True,
+    with _all_or_nothing("render"):
+        pictures = render(
+            file,
+            out,
+            snapshot=snapshot,
+            highlight=highlight,
+            view=view,
+            color=color,
+            movie=movie,
+            overwrite=overwrite,
         )
-        sys.exit(128 + e.signum)
     files = list(dict.fromkeys(p.path for p in pictures))
     shown = files[0] if len(files) == 1 else f"{files[0]} ... {files[-1]} ({len(files)} files)"
     click.echo(f"wrote {shown}", err=True)
