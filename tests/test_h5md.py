@@ -377,6 +377,7 @@ def test_fibernet_reader_is_the_stock_one_plus_observables(mda, universe, quicks
         assert ts.time == ref.time
 
 
+@pytest.mark.filterwarnings("ignore:Reader has no dt information")  # one frame yet
 def test_fibernet_reader_reads_a_run_still_being_written(mda, tmp_path):
     """Run.universe() of a running file failed on HDF5's file lock (the writer holds
     it), with MDAnalysis's noise after the error; fibernet.load read the same file
