@@ -548,8 +548,6 @@ def validate(config, overrides):
 
 
 # the commands that read results (inspect, plot, export, render) and the sweep
-# commands live in their own modules, which take the helpers above
-from . import cli_results  # noqa: E402, F401  (registers its commands on main)
-from .cli_sweep import sweep  # noqa: E402
-
-main.add_command(sweep)
+# commands live in their own modules, which take the helpers above and register
+# their commands on main when imported (in either order, or before this module)
+from . import cli_results, cli_sweep  # noqa: E402, F401

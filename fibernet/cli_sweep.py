@@ -541,3 +541,6 @@ def sweep_summarize(directory, quiet):
     for path, why, _ in skipped:
         click.echo(f"fibernet: sweep: {path} left out of the summary: {why}", err=True)
     _write_summary(sw, plan, directory, echo, unfinished=unfinished)
+
+
+_cli.main.add_command(sweep)  # registered here, so that this module may be imported first

@@ -810,11 +810,14 @@ def plot(
 
 
 # the figures of a sweep's summary (power law, sigma_c against the swept value) are
-# plot_sweeps.py's, on the helpers above; named here as before
-from .plot_sweeps import (  # noqa: E402, F401
-    parse_at,
-    plot_power_law,
-    plot_versus,
-    power_law_curves,
-    versus_curves,
-)
+# plot_sweeps.py's, on the helpers above; named here as before (on first use, so
+# that either module may be imported first)
+_SWEEP_FIGURES = ("parse_at", "plot_power_law", "plot_versus", "power_law_curves", "versus_curves")
+
+
+def __getattr__(name: str):
+    if name in _SWEEP_FIGURES:
+        from . import plot_sweeps
+
+        return getattr(plot_sweeps, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

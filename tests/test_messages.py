@@ -115,6 +115,20 @@ def test_the_command_line_module_does_not_import_numba(tmp_path):
     assert proc.stdout.strip() == "[]"
 
 
+@pytest.mark.parametrize("module", ["cli_sweep", "cli_results", "plot_sweeps", "schema"])
+def test_a_module_split_from_another_imports_first(module, tmp_path):
+    """Modules that register on, or draw with, the one they were split from import it
+    at their top: imported before it, `fibernet.cli_sweep` failed on a circular
+    import (review)."""
+    code = f"import fibernet.{module}, fibernet.cli as c; print(sorted(c.main.commands))"
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True,
+                          text=True, timeout=120, cwd=tmp_path, env=env)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["['export',", "'inspect',", "'plot',", "'render',",
+                                   "'resume',", "'run',", "'sweep',", "'validate']"]  # fmt: skip
+
+
 def test_more_threads_than_numba_has_is_one_warning_line(tiny, tmp_path):
     # no machine has this many cores: numba's limit (NUMBA_NUM_THREADS) is always below it
     result = invoke("run", tiny, "-o", tmp_path / "out.h5", "--set", "numerics.threads=100000")
