@@ -217,7 +217,7 @@ def check_orientation(value) -> str | None:
     shown = [float(x) for x in a]
     if not np.all(np.isfinite(a)) or a.min() < 0:
         return f"{expected}, got {shown}"
-    if abs(a.sum() - 1.0) > TRACE_ACCEPT:
+    if abs(a.sum() - 1.0) > TRACE_ACCEPT * (1 + 1e-9):  # 0.34 x 3 is 1.0200000000000002
         return f"{expected} (to {TRACE_ACCEPT:g}), got {shown} (trace {a.sum():.12g})"
     return None
 

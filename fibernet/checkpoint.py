@@ -33,6 +33,7 @@ import os
 import pathlib
 import tempfile
 import time
+import zipfile
 
 import numpy as np
 
@@ -289,15 +290,27 @@ def load(path) -> Checkpoint:
 
 
 def is_foreign(path) -> bool:
-    """Whether the file at ``path`` is not a fibernet checkpoint, by its first bytes
-    alone (a zip's, as every checkpoint's; a file shorter than that counts as a
-    damaged one of ours): a file fibernet did not write and must not replace."""
+    """Whether the file at ``path`` is not a fibernet checkpoint, and must not be
+    replaced: it does not begin as a zip does (every checkpoint is one), or it is a
+    whole zip without a checkpoint's ``meta.json`` (an ``.npz`` of the user's). What
+    a crash or a full disk leaves of one (empty, zero-filled, cut short) is ours. By
+    the zip's directory alone: nothing is read in full."""
+    from .output.reader import looks_damaged
+
+    path = os.fspath(path)
+    if looks_damaged(path, _ZIP_MAGIC):
+        return False
     try:
-        with open(os.fspath(path), "rb") as fh:
-            head = fh.read(4)
+        with open(path, "rb") as fh:
+            if fh.read(4) != _ZIP_MAGIC:
+                return True
     except OSError:
         return False
-    return len(head) == 4 and head != _ZIP_MAGIC
+    try:
+        with zipfile.ZipFile(path) as z:
+            return f"{_META}.npy" not in z.namelist()  # np.savez's name of the member
+    except (zipfile.BadZipFile, OSError, ValueError):
+        return False  # a zip cut short: a damaged checkpoint of ours
 
 
 def peek(path) -> Checkpoint | None:

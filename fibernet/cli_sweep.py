@@ -374,7 +374,10 @@ def _refuse_another_plan(sw, plan, out_dir, base) -> None:
     except (sw.SweepError, ConfigError, KeyError):
         return  # a damaged manifest: rewritten from this plan
     parameter = plan[0].parameter
-    diff = [k for k in base.changes(old_base) if k != parameter]
+    # the swept key, and what it implies (a speed sweep sets compress.mode), are the
+    # points' own: a base config that sets them already makes the same points
+    implied = {parameter, *sw.IMPLIED.get(parameter, {})}
+    diff = [k for k in base.changes(old_base) if k not in implied]
     if diff:
         keys = ", ".join(diff[:3]) + (", ..." if len(diff) > 3 else "")
         raise UserError(
@@ -386,6 +389,17 @@ def _refuse_another_plan(sw, plan, out_dir, base) -> None:
     left = [p for p in old if os.path.basename(p.path) not in names]
     if not left:
         return
+    old_replicas = max(p.replica for p in old) + 1
+    new_replicas = max(p.replica for p in plan) + 1
+    if old_replicas == 1 < new_replicas:
+        # one replica's files have no _r0 in their names; replica 0 has their seeds
+        first = os.path.basename(left[0].path)
+        raise UserError(
+            f"{out_dir} holds a sweep of one replica ({first}, ...), nothing was changed: "
+            f"its files are replica 0 of this sweep of {new_replicas} (the same seeds) under "
+            f"other names; rename each NAME.h5 to NAME_r0.h5 (here "
+            f"{first[:-3]}_r0.h5) to add replicas to it, or choose another --out"
+        )
     shown = ", ".join(p.label for p in left[:4]) + (", ..." if len(left) > 4 else "")
     values = list(dict.fromkeys([*(p.value for p in old), *(p.value for p in plan)]))
     union = ",".join(sw.format_value(parameter, v) for v in values)

@@ -18,7 +18,6 @@ import difflib
 import math
 import numbers
 import os
-import stat
 import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -636,11 +635,8 @@ def load_config(path: str | os.PathLike | None, overrides: Sequence[str] = ()) -
     else:
         source = os.fspath(path)
         try:
-            if not stat.S_ISREG(os.stat(path).st_mode) and not os.path.isdir(path):
-                # a device or a FIFO (/dev/zero): its read, or its open, would never end
-                raise ConfigError(
-                    source, None, "expected a TOML file, got a device or FIFO, not a regular file"
-                )
+            # at most MAX_CONFIG_BYTES: /dev/zero given by mistake read on while the
+            # memory grew (a pipe, `fibernet run <(sed ... base.toml)`, is fine)
             with open(path, "rb") as fh:
                 data = fh.read(MAX_CONFIG_BYTES + 1)
             if len(data) > MAX_CONFIG_BYTES:

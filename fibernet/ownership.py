@@ -49,7 +49,7 @@ def resume_state(out_path, config=None):
         found = ckpt.peek(cpath)
     except ckpt.NotACheckpoint:
         # the user's file: no run of this output to resume, and none may replace it
-        raise ckpt.ForeignCheckpoint(foreign_checkpoint(out)) from None
+        raise ckpt.ForeignCheckpoint(_foreign_text(out)) from None
     except ckpt.CheckpointError as e:
         raise ckpt.ResumeError(str(e)) from None
     data = None
@@ -242,9 +242,13 @@ def foreign_checkpoint(out: str) -> str | None:
     cpath = ckpt.path_for(out)
     if not os.path.lexists(cpath) or not ckpt.is_foreign(cpath):
         return None
+    return _foreign_text(out)
+
+
+def _foreign_text(out: str) -> str:
     return (
-        f"{cpath} is not a fibernet checkpoint, and a run of {out} writes its checkpoint "
-        f"there; move it or choose another output name"
+        f"{ckpt.path_for(out)} is not a fibernet checkpoint, and a run of {out} writes its "
+        f"checkpoint there; move it or choose another output name"
     )
 
 

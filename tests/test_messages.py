@@ -156,24 +156,32 @@ def test_config_with_a_byte_order_mark_is_read_as_without(extra, tmp_path):
 
 
 def test_a_config_or_length_file_that_is_no_regular_file_is_refused(tmp_path):
-    """/dev/zero (or a FIFO) as the config or the length file hung while the memory
-    grew, then a MemoryError traceback; a result given as the config was "not UTF-8
-    text" (hostile trial)."""
-    fifo = tmp_path / "pipe"
-    os.mkfifo(fifo)  # opening it would block until a writer comes
-    for name in (fifo, "/dev/zero"):
-        if not os.path.exists(name):
-            continue
-        res = invoke("validate", name)
-        assert_user_error(res, f"{name}: expected a TOML file, got a device or FIFO")
-        res = invoke("validate", "--set", f"network.n_t_file={name}")
+    """/dev/zero as the config or the length file hung while the memory grew, then a
+    MemoryError traceback; a result given as the config was "not UTF-8 text" (hostile
+    trial). A config read from a pipe, `fibernet run <(sed ... base.toml)`, is fine."""
+    if os.path.exists("/dev/zero"):
+        res = invoke("validate", "/dev/zero")
+        assert_user_error(res, "/dev/zero: expected a TOML file, got more than 16 MiB")
+        res = invoke("validate", "--set", "network.n_t_file=/dev/zero")
         assert_user_error(res, "network.n_t_file", "cannot read the length file (a device or FIFO)")
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)  # opening it would block until a writer comes: refused before
+    res = invoke("validate", "--set", f"network.n_t_file={fifo}")
+    assert_user_error(res, "cannot read the length file (a device or FIFO)")
     big = tmp_path / "big.toml"
     big.write_bytes(b"#" * (17 << 20))
     assert_user_error(invoke("validate", big), "expected a TOML file, got more than 16 MiB")
     h5 = tmp_path / "result.h5"
     h5.write_bytes(b"\x89HDF\r\n\x1a\n" + bytes(64))
     assert_user_error(invoke("run", h5), "expected a TOML config, got an HDF5 file", "resume")
+    # from a pipe, as a shell's process substitution gives it (regression, trial)
+    proc = subprocess.run(
+        [sys.executable, "-m", "fibernet", "validate", "/dev/stdin"],
+        input=TINY, capture_output=True, text=True, timeout=120, cwd=tmp_path,
+        env=dict(os.environ, PYTHONPATH=str(REPO)),
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert "[box]" in proc.stdout
 
 
 def test_byte_order_mark_does_not_hide_a_bad_key(tmp_path):

@@ -431,7 +431,11 @@ def test_sigterm_stops_a_process_sweep_and_its_workers(kill_setup, tmp_path):
     assert all(is_complete(d / n) for n in points)
 
 
-@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "scancel"])
+@pytest.mark.parametrize(
+    "signum",
+    [signal.SIGINT, signal.SIGTERM, signal.SIGHUP],
+    ids=["ctrl-c", "scancel", "hangup"],  # SIGHUP killed the resource tracker: tracebacks
+)
 def test_a_signal_to_a_process_sweeps_group_stops_its_points_at_a_checkpoint(
     signum, kill_setup, tmp_path
 ):
@@ -449,6 +453,7 @@ def test_a_signal_to_a_process_sweeps_group_stops_its_points_at_a_checkpoint(
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 128 + signum, err
     assert "Traceback" not in err and "Aborted" not in err and "FAILED" not in err, err
+    assert "resource_tracker" not in err, err
     name = signal.Signals(signum).name
     points = sorted(n for n in os.listdir(d) if n.startswith("rate-") and n.endswith(".h5"))
     assert len(points) == 2

@@ -436,7 +436,10 @@ def test_inspect_of_a_sweep_directory_says_each_points_state(serial_copy, base):
     sig, d = attrs["final_sigma_c"], attrs["final_d_over_d0"]
     assert lines[2].split() == ["0", "n_t", "=", "3", "n_t-3.h5", "complete:", "sigma_c", "=",
                                 f"{sig:.5g}", "at", "d/d0", "=", f"{d:.4f}"]  # fmt: skip
-    assert lines[-2:] == ["points     : 2 complete", "summary    : summary.csv, summary.h5"]
+    assert lines[-2:] == [
+        "points     : 2 complete",
+        "summary    : summary.csv, summary_stats.csv, summary.h5",
+    ]
     assert {p.name: p.read_bytes() for p in serial_copy.iterdir()} == before
     # one point stopped with its checkpoint, the other's file gone
     plan = sw.plan_from_directory(str(serial_copy))
@@ -526,7 +529,7 @@ def test_failing_point_in_a_worker_process(base, tmp_path):
     (out / "n_t-3.h5").mkdir(parents=True)  # the point cannot write its file
     result = invoke("sweep", "length", base, "--values", LENGTHS, "--out", out, "-q", "--jobs", "2")
     text = all_text(result)
-    assert result.exit_code == 1, text
+    assert result.exit_code == 2, text  # a file problem, not a fault
     assert "point 0 (n_t = 3) failed:" in text and "is a directory" in text
     assert "Traceback" not in text
     assert is_complete(out / "n_t-5.h5")
@@ -590,6 +593,66 @@ def test_a_sweep_never_replaces_files_it_did_not_write(base, tmp_path):
     assert_user_error(invoke(*args, "--out", out), "n_t-5.h5 is not a fibernet run")
     with h5py.File(out / "n_t-5.h5", "r") as f:
         assert list(f) == ["mydata"]
+
+
+def test_what_a_crash_leaves_of_a_sweeps_own_files_is_redone_not_refused(serial, serial_copy, base):
+    """A point file zero-filled or cut short by a power loss, an empty sweep.json or
+    summary were taken for the user's files and refused for good, --force or not
+    (regression trial): each is redone; a user's CSV at summary.csv that merely
+    begins parameter,value is still refused."""
+    (serial_copy / "n_t-3.h5").write_bytes(bytes(4096))  # zero-filled
+    (serial_copy / "n_t-5.h5").write_bytes(b"\x89HDF")  # cut inside the signature
+    (serial_copy / "sweep.json").write_bytes(b"")
+    (serial_copy / "summary.csv").write_bytes(b"parameter,value,se")  # cut in its header
+    (serial_copy / "summary_stats.csv").write_bytes(bytes(100))
+    res = invoke("sweep", "length", base, "--values", LENGTHS, "--out", serial_copy, "-q")
+    assert res.exit_code == 0, all_text(res)
+    for name in FILES:
+        assert_same_run(serial_copy / name, serial["out"] / name)
+    assert (serial_copy / "summary.csv").read_text() == (serial["out"] / "summary.csv").read_text()
+    assert sw.read_manifest(str(serial_copy))["values"] == [3.0, 5.0]
+    (serial_copy / "summary.csv").write_text("parameter,value,my_notes\nfoo,1,keep me\n")
+    assert_user_error(
+        invoke("sweep", "summarize", serial_copy, "-q"), "is not a summary fibernet wrote"
+    )
+    assert "keep me" in (serial_copy / "summary.csv").read_text()
+
+
+def test_a_checkpoint_not_this_points_is_never_replaced_by_the_sweep(serial_copy, base, tmp_path):
+    """Another run's checkpoint moved to a point's .ckpt, or a user's .npz there, was
+    replaced and then removed by the sweep (its resume refused, the point started
+    over; regression trial); `resume` of the .npz said "error: None"."""
+    import shutil as sh
+
+    other = tmp_path / "o.h5"
+    interrupted_run(stored_config(serial_copy / "n_t-5.h5"), other)
+    os.remove(serial_copy / "n_t-5.h5")
+    sh.move(f"{other}.ckpt", serial_copy / "n_t-5.h5.ckpt")
+    moved = (serial_copy / "n_t-5.h5.ckpt").read_bytes()
+    res = invoke("sweep", "length", base, "--values", LENGTHS, "--out", serial_copy, "-q")
+    assert res.exit_code == 2, all_text(res)
+    assert "is the checkpoint of" in all_text(res) or "checkpoint" in all_text(res)
+    assert (serial_copy / "n_t-5.h5.ckpt").read_bytes() == moved
+    np.savez(tmp_path / "keep.npz", a=np.arange(3))
+    sh.copy(tmp_path / "keep.npz", serial_copy / "n_t-5.h5.ckpt")
+    res = invoke("sweep", "length", base, "--values", LENGTHS, "--out", serial_copy, "-q")
+    assert_user_error(res, "n_t-5.h5.ckpt is not a fibernet checkpoint")
+    assert (serial_copy / "n_t-5.h5.ckpt").read_bytes() == (tmp_path / "keep.npz").read_bytes()
+    res = invoke("resume", serial_copy / "n_t-5.h5")
+    assert_user_error(res, "n_t-5.h5.ckpt is not a fibernet checkpoint")
+
+
+def test_a_speed_sweep_from_a_speed_base_and_more_replicas_say_what_to_do(base, tmp_path):
+    """The same speed sweep with compress.mode = speed in its base was refused as from
+    another base config; adding replicas to a one-replica sweep was refused with a
+    message that did not say how (regression trial)."""
+    out = tmp_path / "sp"
+    args = ["sweep", "speed", base, "--values", "0.5", "--out", out, "-q"]
+    assert invoke(*args).exit_code == 0
+    res = invoke(*args, "--set", "compress.mode=speed")
+    assert res.exit_code == 0, all_text(res)
+    msg = assert_user_error(invoke(*args, "--replicas", "2"), "holds a sweep of one replica")
+    assert "rename each NAME.h5 to NAME_r0.h5" in msg
 
 
 def test_a_second_sweep_in_a_folder_must_hold_its_plan(serial_copy, base):

@@ -16,6 +16,7 @@ import os
 import h5py
 import numpy as np
 
+from ..config import HDF5_SIGNATURE
 from ..errors import one_line
 from .layout import (
     FORMAT_VERSION,
@@ -306,7 +307,7 @@ def _kind(path) -> str:
     path = os.fspath(path)
     try:
         if os.path.isfile(path) and os.path.getsize(path) and not h5py.is_hdf5(path):
-            return "foreign"
+            return "" if looks_damaged(path, HDF5_SIGNATURE) else "foreign"
         f = _open(path)
     except Exception:
         return ""
@@ -322,6 +323,20 @@ def _kind(path) -> str:
             f.close()
         except Exception:
             pass
+
+
+def looks_damaged(path, start: bytes) -> bool:
+    """Whether the file ``path``, which should begin with ``start`` (a format's
+    signature, a header line), is what a crash, a power loss or a full disk leaves of
+    such a file: empty, zero-filled from its first byte, or cut short inside
+    ``start``. Such a file is fibernet's own, to be redone; one that begins with
+    anything else is someone else's, never replaced. Never raises (False)."""
+    try:
+        with open(os.fspath(path), "rb") as fh:
+            head = fh.read(len(start))
+    except OSError:
+        return False
+    return not head.strip(b"\0") or (len(head) < len(start) and start.startswith(head))
 
 
 def is_foreign(path) -> bool:

@@ -15,7 +15,7 @@ import uuid
 from collections import deque
 
 from .. import ownership, runner
-from ..checkpoint import ResumeError
+from ..checkpoint import ForeignCheckpoint, ResumeError
 from ..config import Config
 from ..errors import one_line
 from ..guard import StopFlag
@@ -74,6 +74,7 @@ def run_point(
                 "status": "failed",
                 "path": path,
                 "error": f"{path} is a directory",
+                "user": True,
                 "wall_time": time.perf_counter() - t0,
             }
         state, detail = point_status(config, path)
@@ -82,6 +83,7 @@ def run_point(
                 "status": "failed",
                 "path": path,
                 "error": detail,
+                "user": True,
                 "wall_time": time.perf_counter() - t0,
             }
         if state == "complete" and not force:
@@ -117,6 +119,16 @@ def run_point(
                     stop=stop,
                     threads_from=threads_from,
                 )
+            except ForeignCheckpoint as e:
+                # another run's checkpoint (moved here), or the user's file: starting
+                # over would replace it, the only copy of that run
+                return {
+                    "status": "failed",
+                    "path": path,
+                    "error": str(e),
+                    "user": True,
+                    "wall_time": time.perf_counter() - t0,
+                }
             except ResumeError:
                 summary = None
         if summary is None:
@@ -490,6 +502,26 @@ def stop_grace(executor: str) -> float | None:
     return 2.0 * WORKER_GRACE * grace_seconds() + 1.0
 
 
+def _start_resource_tracker() -> None:
+    """Start multiprocessing's resource tracker with the stop signals blocked, which it
+    inherits: it ignores SIGINT and SIGTERM itself, but SIGHUP or SIGUSR1 to the
+    sweep's process group (a closed terminal, SLURM's warning) killed it, and it left
+    "process died unexpectedly" and KeyError tracebacks. The sweep's main thread,
+    where they are handled, is not this one and does not block them."""
+    import signal
+    from multiprocessing import resource_tracker
+
+    from ..guard import STOP_SIGNALS
+
+    if not hasattr(signal, "pthread_sigmask"):
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, set(STOP_SIGNALS))
+    try:
+        resource_tracker.ensure_running()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 def _execute_processes(
     todo, jobs, force, command, log, record, stop=None, progress_every=None
 ) -> None:
@@ -502,6 +534,7 @@ def _execute_processes(
     # spawn, not fork: forking a process whose numba thread pool is running can
     # deadlock the child. Workers load the kernels from numba's on-disk cache.
     context = multiprocessing.get_context("spawn")
+    _start_resource_tracker()
     # the workers' progress lines: put on this queue by each worker (its pool's
     # initializer hands it over), printed here between the waits below
     lines = context.Queue() if log.echo else None

@@ -14,6 +14,7 @@ Any numeric key that changes results can be swept (:func:`sweepable`); ``length`
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import json
 import math
@@ -292,17 +293,33 @@ def write_manifest(plan: list[Point], out_dir: str, base: Config, replicas: int)
         ],
     }
     path = os.path.join(out_dir, MANIFEST)
-    if os.path.lexists(path):
-        try:
-            read_manifest(out_dir)
-        except SweepError:
-            # (fibernet's are written whole, atomically): someone else's file
-            raise SweepError(
-                f"{path} is not a sweep manifest fibernet wrote, and a sweep writes its "
-                f"plan there; move it or choose another --out (nothing was written)"
-            ) from None
+    if os.path.lexists(path) and not _manifest_is_ours(out_dir):
+        raise SweepError(
+            f"{path} is not a sweep manifest fibernet wrote, and a sweep writes its "
+            f"plan there; move it or choose another --out (nothing was written)"
+        )
     _write_atomic(path, json.dumps(doc, indent=1) + "\n")
     return path
+
+
+def _manifest_is_ours(out_dir: str) -> bool:
+    """Whether ``out_dir``'s sweep.json is one fibernet wrote: readable as one, or
+    what a crash or a full disk leaves of one (empty, zero-filled, cut short: its
+    format line, or its first byte, is there). Someone else's file is not."""
+    from ..output.reader import looks_damaged
+
+    path = os.path.join(out_dir, MANIFEST)
+    try:
+        read_manifest(out_dir)
+        return True
+    except SweepError:
+        pass
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(4096)
+    except OSError:
+        return False
+    return looks_damaged(path, b"{") or b'"format": "fibernet-sweep"' in head
 
 
 def read_manifest(out_dir: str) -> dict:
@@ -316,8 +333,10 @@ def read_manifest(out_dir: str) -> dict:
             doc = json.load(f)
     except FileNotFoundError:
         raise SweepError(f"{out_dir}: not a sweep directory (no {MANIFEST})") from None
-    except (OSError, ValueError) as e:
-        raise SweepError(f"{path}: cannot read ({one_line(e, typed=True)})") from None
+    except OSError as e:
+        raise SweepError(f"{path}: cannot read ({e.strerror or one_line(e)})") from None
+    except ValueError as e:  # JSON, or UTF-8: a damaged manifest or someone else's file
+        raise SweepError(f"{path}: damaged or not a sweep manifest ({one_line(e)})") from None
     if not isinstance(doc, dict) or doc.get("format") != "fibernet-sweep":
         raise SweepError(f"{path}: not a fibernet sweep manifest")
     return doc
@@ -467,6 +486,12 @@ def point_status(config: Config, path: str) -> tuple[str, str]:
 
 def _write_atomic(path: str, text: str) -> None:
     tmp = f"{path}.{os.getpid()}.{uuid.uuid4().hex[:6]}.tmp"
-    with open(tmp, "w", encoding="utf-8", newline="") as f:
-        f.write(text)
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "x", encoding="utf-8", newline="") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        # a full disk, a stop: the half-written file goes, the old one stays
+        with contextlib.suppress(OSError):
+            os.remove(tmp)
+        raise

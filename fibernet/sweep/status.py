@@ -36,7 +36,9 @@ def _state(p: Point) -> tuple[str, str]:
     state, detail = point_status(p.config, p.path)
     if state == "complete":
         return state, _result(p.path)
-    if state in ("conflict", "foreign"):
+    if state == "foreign":
+        return state, ": a file fibernet did not write (never replaced); move it to run the point"
+    if state == "conflict":
         return state, ": " + detail.removeprefix(f"{p.path} ")
     owner = guard.owner_of(p.path)
     if owner:
@@ -61,7 +63,7 @@ def describe_directory(out_dir: str) -> list[str]:
     then one line per point (index, value, replica, file, state) and a count by state.
     Raises :class:`~fibernet.sweep.plans.SweepError` for a directory without (or with
     a damaged) ``sweep.json``."""
-    from .summaries import SUMMARY_CSV, SUMMARY_H5
+    from .summaries import STATS_CSV, SUMMARY_CSV, SUMMARY_H5
 
     plan = plan_from_directory(out_dir)
     p0 = plan[0]
@@ -80,6 +82,8 @@ def describe_directory(out_dir: str) -> list[str]:
         lines.append(f"  {p.index:>3}  {p.label}  {os.path.basename(p.path)}  {state}{detail}")
     order = ("complete", "running", "stopped", "incomplete", "missing", "conflict", "foreign")
     lines.append("points     : " + ", ".join(f"{counts[s]} {s}" for s in order if s in counts))
-    summaries = [n for n in (SUMMARY_CSV, SUMMARY_H5) if os.path.isfile(os.path.join(out_dir, n))]
+    summaries = [
+        n for n in (SUMMARY_CSV, STATS_CSV, SUMMARY_H5) if os.path.isfile(os.path.join(out_dir, n))
+    ]
     lines.append("summary    : " + (", ".join(summaries) if summaries else "none yet"))
     return lines

@@ -399,25 +399,55 @@ def check_summary_names(out_dir: str, parameter: str) -> None:
             )
 
 
-def _csv_starts(path: str, columns) -> bool:
-    """Whether the CSV ``path`` begins with the header ``columns`` (or its first two
-    names: a summary of an earlier version has fewer columns)."""
-    try:
-        with open(path, encoding="utf-8") as f:
-            head = f.readline().rstrip("\r\n").split(",")
-    except (OSError, UnicodeDecodeError):
-        return False
-    return head[:2] == list(columns[:2])
+# the headers summary.csv and summary_stats.csv had before the orientation (a_zz)
+_EARLIER = {
+    SUMMARY_CSV: tuple(c for c in POINT_COLUMNS if c != "a_zz"),
+    STATS_CSV: tuple(c for c in STATS_COLUMNS if not c.startswith("a_zz")),
+}
+
+
+def _header(columns) -> bytes:
+    return (",".join(columns) + "\n").encode()
 
 
 def _is_ours(path: str) -> bool:
-    """Whether the summary file ``path`` (by its name) is one fibernet wrote."""
+    """Whether the summary file ``path`` (by its name) is one fibernet wrote: its own
+    header (this version's or an earlier one's) or signature, or what a crash or a
+    full disk leaves of one (:func:`fibernet.output.reader.looks_damaged`). A user's
+    CSV that merely begins ``parameter,value`` is not."""
+    from ..config import HDF5_SIGNATURE
+    from ..output.reader import looks_damaged
+
     name = os.path.basename(path)
-    if name == POWER_LAW_CSV:
-        return _is_power_law_csv(path)
-    if name in (SUMMARY_CSV, STATS_CSV):
-        return _csv_starts(path, POINT_COLUMNS if name == SUMMARY_CSV else STATS_COLUMNS)
-    return describe_summary(path) is not None  # summary.h5
+    if name == SUMMARY_H5:
+        return (
+            describe_summary(path) is not None
+            or looks_damaged(path, HDF5_SIGNATURE)
+            or (_hdf5_unreadable(path))
+        )
+    columns = {SUMMARY_CSV: POINT_COLUMNS, STATS_CSV: STATS_COLUMNS}.get(name, POWER_LAW_COLUMNS)
+    headers = [_header(columns)] + ([_header(_EARLIER[name])] if name in _EARLIER else [])
+    try:
+        with open(path, "rb") as f:
+            head = f.readline()
+    except OSError:
+        return False
+    return head in [h.replace(b"\n", b"\r\n") for h in headers] + headers or any(
+        looks_damaged(path, h) for h in headers
+    )
+
+
+def _hdf5_unreadable(path: str) -> bool:
+    """An HDF5 file that cannot be opened (damaged: a cut-short summary of ours)."""
+    import h5py
+
+    try:
+        if not h5py.is_hdf5(path):
+            return False
+        h5py.File(path, "r", locking=False).close()
+    except OSError:
+        return True
+    return False
 
 
 def _is_power_law_csv(path: str) -> bool:
@@ -469,7 +499,8 @@ def describe_summary(path: str) -> list[str] | None:
     import h5py
 
     try:
-        with h5py.File(path, "r") as f:
+        # without HDF5's lock: a notebook holding it open must not make it someone else's
+        with h5py.File(path, "r", locking=False) as f:
             if f.attrs.get("format") != "fibernet-sweep-summary":
                 return None
             a = dict(f.attrs)
