@@ -256,14 +256,17 @@ def load(path) -> Checkpoint:
         raise CheckpointError(f"{path}: no such checkpoint")
     if os.path.isdir(path):
         raise CheckpointError(f"{path}: is a directory")
+    if is_foreign(path):
+        # not a checkpoint, nor what a crash leaves of one (numpy would offer to
+        # unpickle a file that is not a zip): is_foreign is the one test of that
+        raise NotACheckpoint(f"{path}: not a fibernet checkpoint")
     try:
         with open(path, "rb") as fh:
             head = fh.read(4)
     except OSError as e:
         raise CheckpointError(f"{path}: cannot read ({e.strerror or one_line(e)})") from None
-    if len(head) == 4 and head != _ZIP_MAGIC:
-        # not even the start of an .npz (numpy would offer to unpickle it)
-        raise NotACheckpoint(f"{path}: not a fibernet checkpoint")
+    if head != _ZIP_MAGIC:  # empty or zero-filled by a crash (numpy would talk of pickles)
+        raise CheckpointError(f"{path}: damaged or truncated checkpoint (no zip archive)")
     try:
         with np.load(path, allow_pickle=False) as z:
             if not hasattr(z, "files") or _META not in z.files:
@@ -295,22 +298,23 @@ def is_foreign(path) -> bool:
     whole zip without a checkpoint's ``meta.json`` (an ``.npz`` of the user's). What
     a crash or a full disk leaves of one (empty, zero-filled, cut short) is ours. By
     the zip's directory alone: nothing is read in full."""
-    from .output.reader import looks_damaged
+    from .output.reader import file_head, looks_damaged
 
     path = os.fspath(path)
+    if not os.path.lexists(path):
+        return False
+    head = file_head(path, 4)
+    if head is None:
+        return True  # a FIFO, a device, a file it may not read: cannot tell, kept
     if looks_damaged(path, _ZIP_MAGIC):
         return False
-    try:
-        with open(path, "rb") as fh:
-            if fh.read(4) != _ZIP_MAGIC:
-                return True
-    except OSError:
-        return False
+    if head != _ZIP_MAGIC:
+        return True
     try:
         with zipfile.ZipFile(path) as z:
             return f"{_META}.npy" not in z.namelist()  # np.savez's name of the member
-    except (zipfile.BadZipFile, OSError, ValueError):
-        return False  # a zip cut short: a damaged checkpoint of ours
+    except Exception:  # cut short or damaged (BadZipFile, NotImplementedError, ...): ours
+        return False
 
 
 def peek(path) -> Checkpoint | None:

@@ -87,15 +87,24 @@ def entry():
     def stop(signum, frame):
         raise Signalled(signum)
 
+    def default():
+        # from here on (the one line, the interpreter's exit handlers) a signal is not
+        # to raise again: a second one ends the process as the signal's default does
+        for s in STOP_SIGNALS:
+            signal.signal(s, signal.SIG_DFL)
+
     for s in STOP_SIGNALS:
         signal.signal(s, stop)
     return_freed_memory()
     try:
         main()
     except Signalled as e:
+        default()
         with contextlib.suppress(Exception):
             click.echo(f"fibernet: interrupted by {signal_name(e.signum)}", err=True)
         sys.exit(128 + e.signum)
+    finally:
+        default()
 
 
 set_option = click.option(

@@ -265,7 +265,7 @@ def check_names(out: str) -> None:
         raise OutputError(f"{out}: directory {d} is not writable")
     try:
         limit = os.pathconf(d, "PC_NAME_MAX")
-    except (OSError, ValueError):
+    except (OSError, ValueError, AttributeError):  # no pathconf on Windows
         limit = 255
     longest = max(
         len(os.fsencode(os.path.basename(p)))

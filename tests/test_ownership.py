@@ -210,6 +210,14 @@ def test_special_files_and_a_foreign_checkpoint_are_never_replaced(kill_setup, t
     assert stat.S_ISFIFO(os.lstat(fifo).st_mode) and stat.S_ISFIFO(
         os.lstat(tmp_path / "p.png").st_mode
     )
+    # a FIFO at OUT.lock, or at OUT.ckpt: the probes of their owner waited on them for
+    # good (regression trial, review)
+    os.mkfifo(guard.lock_path(tmp_path / "q.h5"))
+    res = invoke("run", kill_setup["config"], "-o", tmp_path / "q.h5", "-q")
+    assert_one_line_error(res, 2, "q.h5.lock is a FIFO, not a regular file")
+    os.mkfifo(checkpoint.path_for(tmp_path / "c.h5"))
+    res = invoke("run", kill_setup["config"], "-o", tmp_path / "c.h5", "-q")
+    assert_one_line_error(res, 2, "c.h5.ckpt is not a fibernet checkpoint")
     out = tmp_path / "r.h5"
     notes = checkpoint.path_for(out)
     with open(notes, "w") as fh:

@@ -642,6 +642,43 @@ def test_a_checkpoint_not_this_points_is_never_replaced_by_the_sweep(serial_copy
     assert_user_error(res, "n_t-5.h5.ckpt is not a fibernet checkpoint")
 
 
+def test_damaged_checkpoints_are_redone_and_newer_results_kept(serial, serial_copy, base):
+    """A zero-filled checkpoint of a point's was called the user's file ("move it"),
+    so the point failed for good; a result of a newer fibernet was taken for an
+    unfinished file and replaced (review)."""
+    from fibernet import checkpoint
+
+    os.remove(serial_copy / "n_t-5.h5")
+    (serial_copy / "n_t-5.h5.ckpt").write_bytes(bytes(4096))
+    with pytest.raises(checkpoint.CheckpointError, match="damaged or truncated") as e:
+        checkpoint.load(serial_copy / "n_t-5.h5.ckpt")
+    assert not isinstance(e.value, checkpoint.NotACheckpoint)
+    res = invoke("sweep", "length", base, "--values", LENGTHS, "--out", serial_copy, "-q")
+    assert res.exit_code == 0, all_text(res)
+    assert_same_run(serial_copy / "n_t-5.h5", serial["out"] / "n_t-5.h5")
+    with h5py.File(serial_copy / "n_t-3.h5", "a") as f:
+        f["fibernet"].attrs["format_version"] = 99
+    before = (serial_copy / "n_t-3.h5").read_bytes()
+    for extra in ([], ["--force"]):
+        res = invoke("sweep", "length", base, "--values", LENGTHS, "--out", serial_copy, *extra)
+        assert_user_error(res, "n_t-3.h5 was written by a newer fibernet")
+    assert (serial_copy / "n_t-3.h5").read_bytes() == before
+
+
+def test_a_sweep_of_a_key_with_followers_reads_back_its_own_points(base, tmp_path):
+    """sweep.json kept the base's derived keys written out (model.F_y_slide = 0.1), so a
+    sweep of model.F_y rebuilt from it had them stay, not follow: `sweep summarize`
+    called every finished point a conflict (review)."""
+    out = tmp_path / "fy"
+    args = ["sweep", "param", "model.F_y", base, "--values", "0.05,0.1", "--out", out, "-q"]
+    assert invoke(*args).exit_code == 0
+    plan = sw.plan_from_directory(str(out))
+    assert [p.config.model.F_y_slide for p in plan] == [0.05, 0.1]
+    assert [sw.point_status(p.config, p.path)[0] for p in plan] == ["complete", "complete"]
+    res = invoke("sweep", "summarize", out, "-q")
+    assert res.exit_code == 0, all_text(res)
+
+
 def test_a_speed_sweep_from_a_speed_base_and_more_replicas_say_what_to_do(base, tmp_path):
     """The same speed sweep with compress.mode = speed in its base was refused as from
     another base config; adding replicas to a one-replica sweep was refused with a

@@ -15,7 +15,7 @@ integrity checks, :func:`is_complete`, :func:`observable_attrs`).
 
 from ..vocabulary import DIAGNOSTICS, OBSERVABLES
 from .layout import FORMAT_VERSION, OutputError, WriteError
-from .reader import is_complete, is_foreign, observable_attrs, read
+from .reader import file_kind, is_complete, is_foreign, observable_attrs, read
 from .writer import Writer
 
 __all__ = [
@@ -25,6 +25,7 @@ __all__ = [
     "OutputError",
     "WriteError",
     "Writer",
+    "file_kind",
     "is_complete",
     "is_foreign",
     "observable_attrs",

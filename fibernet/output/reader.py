@@ -12,6 +12,7 @@ from __future__ import annotations
 import itertools
 import json
 import os
+import stat
 
 import h5py
 import numpy as np
@@ -68,13 +69,21 @@ def _open(path: str) -> h5py.File:
         raise OutputError(f"{path}: cannot open HDF5 file ({reason})") from None
 
 
+class _NotFibernet(OutputError):
+    """An HDF5 file without fibernet's marks."""
+
+
+class _Newer(OutputError):
+    """A fibernet output of a newer format than this version reads."""
+
+
 def _check_fibernet(f: h5py.File, path: str) -> h5py.Group:
     fib = f.get("fibernet")
     if not isinstance(fib, h5py.Group) or "format_version" not in fib.attrs or "h5md" not in f:
-        raise OutputError(f"{path}: {NOT_FIBERNET}")
+        raise _NotFibernet(f"{path}: {NOT_FIBERNET}")
     version = int(fib.attrs["format_version"])
     if version > FORMAT_VERSION:
-        raise OutputError(
+        raise _Newer(
             f"{path}: format_version {version} is newer than this fibernet reads ({FORMAT_VERSION})"
         )
     return fib
@@ -298,15 +307,25 @@ def observable_attrs(path, names) -> tuple[dict[str, str], dict[str, str]]:
     return units, descriptions
 
 
-def _kind(path) -> str:
+def file_kind(path) -> str:
     """What is at ``path``, never raising: "complete" (a fibernet output whose run
-    closed normally), "unfinished" (one that did not), "foreign" (a non-empty file
-    that is not HDF5, or an HDF5 file that opens and is not a fibernet output), or ""
-    (no file, an empty one, a damaged or truncated HDF5 file: what a killed run or a
-    full disk leaves of fibernet's own)."""
+    closed normally), "unfinished" (one that did not), "newer" (one a newer fibernet
+    wrote, which this one cannot read), "foreign" (anything else that is there and
+    that fibernet cannot tell for its own: not HDF5, an HDF5 file that opens and is
+    not a fibernet output, a file it may not read, a FIFO or device), or "" (no
+    file, or what a killed run or a full disk leaves of fibernet's own: empty,
+    zero-filled, a damaged or truncated HDF5 file)."""
     path = os.fspath(path)
     try:
-        if os.path.isfile(path) and os.path.getsize(path) and not h5py.is_hdf5(path):
+        st = os.stat(path)
+    except OSError:
+        return "" if not os.path.lexists(path) else "foreign"  # a dangling link
+    if stat.S_ISDIR(st.st_mode):
+        return ""  # said of its own where a file should be written ("is a directory")
+    if not stat.S_ISREG(st.st_mode) or not os.access(path, os.R_OK):
+        return "foreign"  # cannot tell: never replaced
+    try:
+        if st.st_size and not h5py.is_hdf5(path):
             return "" if looks_damaged(path, HDF5_SIGNATURE) else "foreign"
         f = _open(path)
     except Exception:
@@ -314,8 +333,10 @@ def _kind(path) -> str:
     try:
         fib = _check_fibernet(f, path)
         return "complete" if bool(fib.attrs["complete"]) else "unfinished"
-    except OutputError as e:
-        return "foreign" if str(e).endswith(NOT_FIBERNET) else ""
+    except _NotFibernet:
+        return "foreign"
+    except _Newer:
+        return "newer"
     except Exception:
         return ""
     finally:
@@ -325,25 +346,37 @@ def _kind(path) -> str:
             pass
 
 
+def file_head(path, n: int = 4096) -> bytes | None:
+    """The first ``n`` bytes of the regular file ``path``; None where it is not one
+    (a FIFO, whose open would wait for a writer, a device, a directory) or cannot be
+    read. Never raises."""
+    try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            return None
+        with open(os.fspath(path), "rb") as fh:
+            return fh.read(n)
+    except OSError:
+        return None
+
+
 def looks_damaged(path, start: bytes) -> bool:
     """Whether the file ``path``, which should begin with ``start`` (a format's
     signature, a header line), is what a crash, a power loss or a full disk leaves of
-    such a file: empty, zero-filled from its first byte, or cut short inside
-    ``start``. Such a file is fibernet's own, to be redone; one that begins with
-    anything else is someone else's, never replaced. Never raises (False)."""
-    try:
-        with open(os.fspath(path), "rb") as fh:
-            head = fh.read(len(start))
-    except OSError:
+    such a file: empty, zero-filled (its first 4 KiB), or cut short inside ``start``.
+    Such a file is fibernet's own, to be redone; one that begins with anything else,
+    or that cannot be read (a FIFO, a file of another user's), is someone else's,
+    never replaced. Never raises."""
+    head = file_head(path)
+    if head is None:
         return False
     return not head.strip(b"\0") or (len(head) < len(start) and start.startswith(head))
 
 
 def is_foreign(path) -> bool:
-    """True for a file fibernet did not write (:func:`_kind`); a sweep never replaces one."""
-    return _kind(path) == "foreign"
+    """True for a file fibernet did not write (:func:`file_kind`); a sweep never replaces one."""
+    return file_kind(path) == "foreign"
 
 
 def is_complete(path) -> bool:
     """True only for a readable fibernet file whose run closed normally; never raises."""
-    return _kind(path) == "complete"
+    return file_kind(path) == "complete"

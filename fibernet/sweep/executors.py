@@ -9,7 +9,9 @@ an executor.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import threading
 import time
 import uuid
 from collections import deque
@@ -93,6 +95,7 @@ def run_point(
                 "status": "failed",
                 "path": path,
                 "error": detail,
+                "user": True,
                 "wall_time": time.perf_counter() - t0,
             }
         reporter = None
@@ -502,29 +505,41 @@ def stop_grace(executor: str) -> float | None:
     return 2.0 * WORKER_GRACE * grace_seconds() + 1.0
 
 
-def _start_resource_tracker() -> None:
-    """Start multiprocessing's resource tracker with the stop signals blocked, which it
-    inherits: it ignores SIGINT and SIGTERM itself, but SIGHUP or SIGUSR1 to the
-    sweep's process group (a closed terminal, SLURM's warning) killed it, and it left
-    "process died unexpectedly" and KeyError tracebacks. The sweep's main thread,
-    where they are handled, is not this one and does not block them."""
+@contextlib.contextmanager
+def _stop_signals_blocked():
+    """Block the stop signals in this thread for the block, so that the processes it
+    starts inherit them blocked: multiprocessing's resource tracker ignores SIGINT and
+    SIGTERM itself, but SIGHUP or SIGUSR1 to the sweep's process group (a closed
+    terminal, SLURM's warning) killed it (tracebacks of "process died unexpectedly"),
+    and a worker not yet through its imports (where it ignores them) died of any.
+    The sweep's main thread, where they are handled, is not this one."""
     import signal
-    from multiprocessing import resource_tracker
 
     from ..guard import STOP_SIGNALS
 
-    if not hasattr(signal, "pthread_sigmask"):
+    if threading.current_thread() is threading.main_thread() or not hasattr(
+        signal, "pthread_sigmask"
+    ):
+        yield  # in the main thread they must stay deliverable (the serial sweep's own)
         return
     old = signal.pthread_sigmask(signal.SIG_BLOCK, set(STOP_SIGNALS))
     try:
-        resource_tracker.ensure_running()
+        yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
-def _execute_processes(
-    todo, jobs, force, command, log, record, stop=None, progress_every=None
-) -> None:
+def _execute_processes(*args, **kw) -> None:
+    """:func:`_run_pool` with the stop signals blocked for the processes it starts
+    (:func:`_stop_signals_blocked`), the resource tracker among them."""
+    from multiprocessing import resource_tracker
+
+    with _stop_signals_blocked():
+        resource_tracker.ensure_running()
+        _run_pool(*args, **kw)
+
+
+def _run_pool(todo, jobs, force, command, log, record, stop=None, progress_every=None) -> None:
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
@@ -534,7 +549,6 @@ def _execute_processes(
     # spawn, not fork: forking a process whose numba thread pool is running can
     # deadlock the child. Workers load the kernels from numba's on-disk cache.
     context = multiprocessing.get_context("spawn")
-    _start_resource_tracker()
     # the workers' progress lines: put on this queue by each worker (its pool's
     # initializer hands it over), printed here between the waits below
     lines = context.Queue() if log.echo else None

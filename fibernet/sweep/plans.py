@@ -29,7 +29,7 @@ import numpy as np
 from .. import __version__
 from ..config import Config, ConfigError, _unknown_dotted
 from ..errors import one_line
-from ..output import OutputError, is_complete, is_foreign, read
+from ..output import OutputError, file_kind, is_complete, read
 from ..schema import FIELDS, FLOAT, INT, OPT_FLOAT, SCHEMA
 
 
@@ -280,7 +280,9 @@ def write_manifest(plan: list[Point], out_dir: str, base: Config, replicas: int)
         "values": list(dict.fromkeys(p.value for p in plan)),
         "replicas": replicas,
         "base_seed": base.seed,
-        "base_config_toml": base.to_toml(),
+        # as a template: a derived key the base does not set (model.F_y_slide) is a
+        # comment, so that the rebuilt points have it follow the swept key (model.F_y)
+        "base_config_toml": base.to_toml(template=True),
         "points": [
             {
                 "index": p.index,
@@ -455,12 +457,18 @@ def point_status(config: Config, path: str) -> tuple[str, str]:
         return "foreign", why
     if not os.path.lexists(path):
         return "missing", ""
-    if is_foreign(path):
+    kind = file_kind(path)
+    if kind == "foreign":
         return "foreign", (
             f"{path} is not a fibernet run (a file fibernet did not write, at this point's "
             f"name); move it or choose another --out"
         )
-    if not is_complete(path):
+    if kind == "newer":  # a result this version cannot read: never redone over
+        return "foreign", (
+            f"{path} was written by a newer fibernet, which this one cannot read; run the "
+            f"sweep with that version, or choose another --out"
+        )
+    if kind != "complete":
         return "incomplete", ""
     try:
         data = read(path)
@@ -486,8 +494,9 @@ def point_status(config: Config, path: str) -> tuple[str, str]:
 
 def _write_atomic(path: str, text: str) -> None:
     tmp = f"{path}.{os.getpid()}.{uuid.uuid4().hex[:6]}.tmp"
+    f = open(tmp, "x", encoding="utf-8", newline="")  # a new file, or an error: ours
     try:
-        with open(tmp, "x", encoding="utf-8", newline="") as f:
+        with f:
             f.write(text)
         os.replace(tmp, path)
     except BaseException:

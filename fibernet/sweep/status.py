@@ -51,6 +51,8 @@ def _state(p: Point) -> tuple[str, str]:
     # config), not by the file's being there; nothing is changed for an unfinished file
     try:
         how, found = resume_state(p.path, p.config)
+    except checkpoint.ForeignCheckpoint as e:  # the rerun refuses the point: kept
+        return "foreign", f": {one_line(e)} (the point is refused, nothing replaced)"
     except checkpoint.CheckpointError as e:
         return state, f" (its checkpoint is not resumed, the rerun starts over: {one_line(e)})"
     if how == "checkpoint":

@@ -11,6 +11,7 @@ and :func:`read_power_law` read them back.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import math
@@ -355,25 +356,31 @@ def write_summary(out_dir: str, plan: list[Point], rows: list[dict]) -> list[str
     _write_atomic(csv_path, _csv_text(rows, POINT_COLUMNS))
     _write_atomic(stats_path, _csv_text(st, STATS_COLUMNS))
     tmp = f"{h5_path}.{os.getpid()}.{uuid.uuid4().hex[:6]}.tmp"
-    with h5py.File(tmp, "w") as f:
-        f.attrs["format"] = "fibernet-sweep-summary"
-        f.attrs["fibernet_version"] = __version__
-        f.attrs["parameter"] = parameter
-        values = {_same(p.value): p.value for p in plan}
-        f.attrs["values"] = np.array(list(values.values()), dtype=np.float64)
-        f.attrs["replicas"] = np.int64(max((p.replica for p in plan), default=0) + 1)
-        f.attrs["points_planned"] = np.int64(len(plan))
-        f.attrs["points_summarized"] = np.int64(
-            len({(_same(r["value"]), r["replica"]) for r in rows})
-        )
-        f.attrs["grid_step"] = GRID_STEP
-        f.attrs["description"] = (
-            "points: one row per point, replica and d/d0 grid value plus the "
-            "run's last sample (at_end = 1); stats: mean and spread over replicas"
-        )
-        _h5_table(f.create_group("points"), rows, POINT_COLUMNS + ("replica", "at_end"))
-        _h5_table(f.create_group("stats"), st, STATS_COLUMNS + ("at_end",))
-    os.replace(tmp, h5_path)
+    f = h5py.File(tmp, "w-")  # a new file, or an error: ours to remove
+    try:
+        with f:
+            f.attrs["format"] = "fibernet-sweep-summary"
+            f.attrs["fibernet_version"] = __version__
+            f.attrs["parameter"] = parameter
+            values = {_same(p.value): p.value for p in plan}
+            f.attrs["values"] = np.array(list(values.values()), dtype=np.float64)
+            f.attrs["replicas"] = np.int64(max((p.replica for p in plan), default=0) + 1)
+            f.attrs["points_planned"] = np.int64(len(plan))
+            f.attrs["points_summarized"] = np.int64(
+                len({(_same(r["value"]), r["replica"]) for r in rows})
+            )
+            f.attrs["grid_step"] = GRID_STEP
+            f.attrs["description"] = (
+                "points: one row per point, replica and d/d0 grid value plus the "
+                "run's last sample (at_end = 1); stats: mean and spread over replicas"
+            )
+            _h5_table(f.create_group("points"), rows, POINT_COLUMNS + ("replica", "at_end"))
+            _h5_table(f.create_group("stats"), st, STATS_COLUMNS + ("at_end",))
+        os.replace(tmp, h5_path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.remove(tmp)
+        raise
     paths = [csv_path, stats_path, h5_path]
     if parameter in POWER_LAW_PARAMETERS:
         paths.append(power_path)
