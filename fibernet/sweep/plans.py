@@ -308,7 +308,7 @@ def _manifest_is_ours(out_dir: str) -> bool:
     """Whether ``out_dir``'s sweep.json is one fibernet wrote: readable as one, or
     what a crash or a full disk leaves of one (empty, zero-filled, cut short: its
     format line, or its first byte, is there). Someone else's file is not."""
-    from ..output.reader import looks_damaged
+    from ..output.reader import file_head, looks_damaged
 
     path = os.path.join(out_dir, MANIFEST)
     try:
@@ -316,10 +316,8 @@ def _manifest_is_ours(out_dir: str) -> bool:
         return True
     except SweepError:
         pass
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(4096)
-    except OSError:
+    head = file_head(path)
+    if head is None:  # a FIFO, an unreadable file: cannot tell, never replaced
         return False
     return looks_damaged(path, b"{") or b'"format": "fibernet-sweep"' in head
 
@@ -330,6 +328,8 @@ def read_manifest(out_dir: str) -> dict:
         raise SweepError(f"{out_dir} is a file, not a sweep directory")
     if not os.path.isdir(out_dir):
         raise SweepError(f"{out_dir}: no such directory")
+    if os.path.lexists(path) and not os.path.isfile(path):  # a FIFO's open would wait
+        raise SweepError(f"{path}: not a sweep manifest (not a regular file)")
     try:
         with open(path, encoding="utf-8") as f:
             doc = json.load(f)

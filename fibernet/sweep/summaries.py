@@ -434,11 +434,12 @@ def _is_ours(path: str) -> bool:
         )
     columns = {SUMMARY_CSV: POINT_COLUMNS, STATS_CSV: STATS_COLUMNS}.get(name, POWER_LAW_COLUMNS)
     headers = [_header(columns)] + ([_header(_EARLIER[name])] if name in _EARLIER else [])
-    try:
-        with open(path, "rb") as f:
-            head = f.readline()
-    except OSError:
+    from ..output.reader import file_head
+
+    first = file_head(path)  # None for a FIFO (its open would wait) or an unreadable file
+    if first is None:
         return False
+    head = first.split(b"\n", 1)[0] + b"\n"
     return head in [h.replace(b"\n", b"\r\n") for h in headers] + headers or any(
         looks_damaged(path, h) for h in headers
     )
@@ -448,6 +449,10 @@ def _hdf5_unreadable(path: str) -> bool:
     """An HDF5 file that cannot be opened (damaged: a cut-short summary of ours)."""
     import h5py
 
+    from ..output.reader import file_head
+
+    if file_head(path, 1) is None:
+        return False
     try:
         if not h5py.is_hdf5(path):
             return False
@@ -505,6 +510,10 @@ def describe_summary(path: str) -> list[str] | None:
     points it covers), or None for any other file."""
     import h5py
 
+    from ..output.reader import file_head
+
+    if file_head(path, 1) is None:  # a FIFO (h5py's open would wait on it), a directory
+        return None
     try:
         # without HDF5's lock: a notebook holding it open must not make it someone else's
         with h5py.File(path, "r", locking=False) as f:
