@@ -593,6 +593,18 @@ def test_a_sweep_never_replaces_files_it_did_not_write(base, tmp_path):
     assert_user_error(invoke(*args, "--out", out), "n_t-5.h5 is not a fibernet run")
     with h5py.File(out / "n_t-5.h5", "r") as f:
         assert list(f) == ["mydata"]
+    # a FIFO at the manifest's or the summary's name: refused, not waited on (review)
+    for name, why in (("sweep.json", "not a sweep manifest"), ("summary.csv", "not a summary")):
+        out = tmp_path / f"fifo-{name}"
+        out.mkdir()
+        os.mkfifo(out / name)
+        assert_user_error(invoke(*args, "--out", out), f"{name} is {why} fibernet wrote")
+    # a directory at a point's name is a file problem: exit 2 (it was 1), and it stays
+    out = tmp_path / "dir"
+    (out / "n_t-3.h5").mkdir(parents=True)
+    res = invoke(*args, "--out", out)
+    assert res.exit_code == 2 and "n_t-3.h5 is a directory" in all_text(res), all_text(res)
+    assert (out / "n_t-3.h5").is_dir()
 
 
 def test_what_a_crash_leaves_of_a_sweeps_own_files_is_redone_not_refused(serial, serial_copy, base):
