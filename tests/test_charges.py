@@ -235,6 +235,9 @@ def test_a_rounded_tensor_is_used_divided_by_its_trace():
     assert C.trace_note([1 / 3, 1 / 3, 1 / 3]) is None
     assert C.trace_note("planar") is None and C.trace_note([0.9, 0.1, 0.1]) is None
     assert C.check_orientation([0.5, 0.3, 0.17]) is not None
+    # at the bound itself: 0.34 x 3 is 1.0200000000000002 in floating point
+    assert C.check_orientation([0.34, 0.34, 0.34]) is None
+    assert C.check_orientation([0.49, 0.49, 0.0]) is None
 
 
 # --------------------------------------------------------------------------------
