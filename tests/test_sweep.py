@@ -454,6 +454,10 @@ def test_inspect_of_a_sweep_directory_says_each_points_state(serial_copy, base):
         "; checkpoint: stop (SIGTERM)"
     ), lines[3]
     assert lines[-2] == "points     : 1 stopped, 1 missing"
+    # and the summary says so too (it said "file incomplete"; batch trial)
+    res = invoke("sweep", "summarize", serial_copy)
+    assert res.exit_code == 1 and "stopped at step 0" in all_text(res), all_text(res)
+    assert "with a checkpoint (the sweep run again goes on)" in all_text(res)
     # a finished file of another config in a point's place
     other = load(base).replace(**{"seed": 12345, "network.n_t": 3.0})
     from fibernet import runner

@@ -134,7 +134,7 @@ def collect(plan: list[Point]) -> tuple[list[dict], list[tuple[Point, str]]]:
     for p in plan:
         state, detail = point_status(p.config, p.path)
         if state != "complete":
-            problems.append((p, detail or ("no file" if state == "missing" else "file incomplete")))
+            problems.append((p, detail or _unfinished(p.path, state)))
             continue
         try:
             point_rows = file_rows(read(p.path), p.parameter, p.value)
@@ -145,6 +145,20 @@ def collect(plan: list[Point]) -> tuple[list[dict], list[tuple[Point, str]]]:
             row["replica"] = p.replica
         rows.extend(point_rows)
     return rows, problems
+
+
+def _unfinished(path: str, state: str) -> str:
+    """Why a missing or unfinished point is left out: with its checkpoint's place
+    where it has one (the sweep run again goes on from there)."""
+    from ..checkpoint import CheckpointError, path_for, peek
+
+    try:
+        found = peek(path_for(path))
+    except CheckpointError:
+        found = None
+    if found is not None:
+        return f"stopped at {found.where}, with a checkpoint (the sweep run again goes on)"
+    return "no file" if state == "missing" else "file incomplete"
 
 
 def _same(value: float):
