@@ -88,10 +88,11 @@ def entry():
         raise Signalled(signum)
 
     def default():
-        # from here on (the one line, the interpreter's exit handlers) a signal is not
-        # to raise again: a second one ends the process as the signal's default does
+        # from here on (the one line, the interpreter's exit handlers) the command is
+        # done: a signal then is not to raise into the exit, nor to kill a command
+        # that succeeded ("wrote ..." and then -15)
         for s in STOP_SIGNALS:
-            signal.signal(s, signal.SIG_DFL)
+            signal.signal(s, signal.SIG_IGN)
 
     for s in STOP_SIGNALS:
         signal.signal(s, stop)

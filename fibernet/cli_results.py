@@ -71,7 +71,7 @@ def inspect_command(file):
         from .sweep import MANIFEST, SweepError
         from .sweep.status import describe_directory
 
-        if not os.path.isfile(os.path.join(file, MANIFEST)):
+        if not os.path.lexists(os.path.join(file, MANIFEST)):
             raise UserError(
                 f"{file} is a directory without {MANIFEST} (not a sweep's); inspect one of "
                 f"its files: fibernet inspect {shlex.quote(os.path.join(file, 'NAME.h5'))}"

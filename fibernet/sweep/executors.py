@@ -536,7 +536,10 @@ def _execute_processes(*args, **kw) -> None:
 
     with _stop_signals_blocked():
         resource_tracker.ensure_running()
-        _run_pool(*args, **kw)
+        # which unblocks SIGINT and SIGTERM after its own spawn: blocked again, for
+        # the workers (found by a hostile trial: a Ctrl-C while they start up)
+        with _stop_signals_blocked():
+            _run_pool(*args, **kw)
 
 
 def _run_pool(todo, jobs, force, command, log, record, stop=None, progress_every=None) -> None:

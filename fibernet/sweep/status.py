@@ -36,8 +36,8 @@ def _state(p: Point) -> tuple[str, str]:
     state, detail = point_status(p.config, p.path)
     if state == "complete":
         return state, _result(p.path)
-    if state == "foreign":
-        return state, ": a file fibernet did not write (never replaced); move it to run the point"
+    if state == "foreign":  # point_status's reason, without the point's path
+        return state, ": " + detail.removeprefix(f"{p.path} ").split("; ")[0]
     if state == "conflict":
         return state, ": " + detail.removeprefix(f"{p.path} ")
     owner = guard.owner_of(p.path)
