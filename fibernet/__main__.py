@@ -22,7 +22,8 @@ def _stop_at_once(signum, frame):
 
 def main() -> None:
     for name in ("SIGINT", "SIGTERM", "SIGHUP", "SIGUSR1"):
-        if hasattr(signal, name):
+        # not one it was started with ignored: nohup's SIGHUP, a background job's SIGINT
+        if hasattr(signal, name) and signal.getsignal(getattr(signal, name)) is not signal.SIG_IGN:
             signal.signal(getattr(signal, name), _stop_at_once)
     from .cli import entry
 

@@ -81,7 +81,7 @@ def entry():
     HARD_STOP = True
     import signal
 
-    from .guard import STOP_SIGNALS, Signalled, signal_name
+    from .guard import Signalled, answered_signals, signal_name
     from .machine import return_freed_memory
 
     def stop(signum, frame):
@@ -91,10 +91,11 @@ def entry():
         # from here on (the one line, the interpreter's exit handlers) the command is
         # done: a signal then is not to raise into the exit, nor to kill a command
         # that succeeded ("wrote ..." and then -15)
-        for s in STOP_SIGNALS:
+        for s in answered:
             signal.signal(s, signal.SIG_IGN)
 
-    for s in STOP_SIGNALS:
+    answered = answered_signals()  # not those it was started with ignored (nohup)
+    for s in answered:
         signal.signal(s, stop)
     return_freed_memory()
     try:

@@ -382,6 +382,13 @@ STOP_SIGNALS = tuple(
 )
 
 
+def answered_signals() -> tuple[int, ...]:
+    """The :data:`STOP_SIGNALS` this process is to answer: those it was not started
+    with ignored. `nohup fibernet run ... &` ignores SIGHUP (and a shell's background
+    job SIGINT) on purpose: answering it would stop the run the user kept going."""
+    return tuple(s for s in STOP_SIGNALS if signal.getsignal(s) is not signal.SIG_IGN)
+
+
 def signal_name(signum: int) -> str:
     try:
         return signal.Signals(signum).name
@@ -438,7 +445,7 @@ def supervise(
         except BaseException as e:  # handed to the main thread as it is
             box["error"] = e
 
-    old = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
+    old = {s: signal.signal(s, handler) for s in answered_signals()}
     try:
         worker = threading.Thread(target=target, name="fibernet-run", daemon=True)
         worker.start()
@@ -505,7 +512,7 @@ def raise_on_signals():
     def handler(signum, frame):
         raise Signalled(signum)
 
-    old = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
+    old = {s: signal.signal(s, handler) for s in answered_signals()}
     try:
         yield
     finally:

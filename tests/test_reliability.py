@@ -115,6 +115,24 @@ def test_sighup_and_sigusr1_stop_a_run_at_a_checkpoint(signum, kill_setup, tmp_p
     assert_same_run(kill_setup["ref"], out)
 
 
+def test_a_run_started_with_sighup_ignored_keeps_going(kill_setup, tmp_path):
+    """`nohup fibernet run ... &` ignores SIGHUP on purpose; answering it, as a run now
+    answers SIGHUP, would stop the run the user kept going (a closed ssh session)."""
+    out = tmp_path / "r.h5"
+
+    def nohup():
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+
+    proc, marker = paused_process(["run", kill_setup["config"], "-o", out, "-q"], tmp_path,
+                                  "compress@2", preexec_fn=nohup)  # fmt: skip
+    proc.send_signal(signal.SIGHUP)
+    marker.unlink()
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert "SIGHUP" not in err
+    assert_same_run(kill_setup["ref"], out)
+
+
 @pytest.mark.parametrize("pause", ["compress@3", "compress@3:hold"], ids=["safe-point", "grace"])
 def test_sigterm_checkpoints_and_exits_143_then_resume(pause, kill_setup, tmp_path):
     """The promise: SIGTERM ends the run with exit 143 and a checkpoint of the safe point
