@@ -375,8 +375,23 @@ def assert_same_run(ref, path) -> None:
     )
 
 
+def _as_from_a_terminal(then=None):
+    """A child's stop signals at their defaults, as a command typed in a terminal has
+    them, whatever this test process was left with (an ignored signal is inherited,
+    and fibernet leaves it ignored: nohup); then ``then``, the test's own."""
+
+    def setup():
+        for name in ("SIGINT", "SIGTERM", "SIGHUP", "SIGUSR1"):
+            signal.signal(getattr(signal, name), signal.SIG_DFL)
+        if then is not None:
+            then()
+
+    return setup
+
+
 def fibernet_process(args, cwd, env=None, **kw):
     env = dict(os.environ, PYTHONPATH=str(REPO), **(env or {}))
+    kw["preexec_fn"] = _as_from_a_terminal(kw.get("preexec_fn"))
     return subprocess.Popen(
         [sys.executable, "-m", "fibernet", *map(str, args)],
         cwd=cwd,

@@ -563,13 +563,21 @@ def test_freed_temporaries_go_back_to_the_system():
 
 
 def test_the_command_line_sets_the_policy_before_anything_runs(monkeypatch):
+    import signal
+
     from fibernet import cli
+    from fibernet.guard import STOP_SIGNALS
 
     calls = []
     monkeypatch.setattr(machine, "return_freed_memory", lambda: calls.append("policy"))
     monkeypatch.setattr(cli, "main", lambda: calls.append("main"))
     monkeypatch.setattr(cli, "HARD_STOP", False)
-    cli.entry()
+    before = {s: signal.getsignal(s) for s in STOP_SIGNALS}
+    try:
+        cli.entry()  # the console script's process: it ignores signals once done
+    finally:
+        for s, h in before.items():
+            signal.signal(s, h)
     assert calls == ["policy", "main"]
 
 
