@@ -22,9 +22,10 @@ def _stop_at_once(signum, frame):
 
 def main() -> None:
     for name in ("SIGINT", "SIGTERM", "SIGHUP", "SIGUSR1"):
-        # not one it was started with ignored: nohup's SIGHUP, a background job's SIGINT
-        if hasattr(signal, name) and signal.getsignal(getattr(signal, name)) is not signal.SIG_IGN:
-            signal.signal(getattr(signal, name), _stop_at_once)
+        s = getattr(signal, name, None)
+        # not nohup's SIGHUP (guard.answered_signals, which cannot be imported yet)
+        if s is not None and not (name == "SIGHUP" and signal.getsignal(s) is signal.SIG_IGN):
+            signal.signal(s, _stop_at_once)
     from .cli import entry
 
     entry()

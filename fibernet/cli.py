@@ -94,7 +94,7 @@ def entry():
         for s in answered:
             signal.signal(s, signal.SIG_IGN)
 
-    answered = answered_signals()  # not those it was started with ignored (nohup)
+    answered = answered_signals()  # not nohup's SIGHUP
     for s in answered:
         signal.signal(s, stop)
     return_freed_memory()

@@ -383,10 +383,15 @@ STOP_SIGNALS = tuple(
 
 
 def answered_signals() -> tuple[int, ...]:
-    """The :data:`STOP_SIGNALS` this process is to answer: those it was not started
-    with ignored. `nohup fibernet run ... &` ignores SIGHUP (and a shell's background
-    job SIGINT) on purpose: answering it would stop the run the user kept going."""
-    return tuple(s for s in STOP_SIGNALS if signal.getsignal(s) is not signal.SIG_IGN)
+    """The :data:`STOP_SIGNALS` this process is to answer: all, but SIGHUP where it was
+    started with it ignored. `nohup fibernet run ... &` ignores SIGHUP on purpose:
+    answering it would stop the run the user kept going. (A shell's background job
+    starts with SIGINT ignored too, yet `kill -INT` of a run has always stopped it at
+    a checkpoint: that stays.)"""
+    hup = getattr(signal, "SIGHUP", None)
+    return tuple(
+        s for s in STOP_SIGNALS if not (s == hup and signal.getsignal(s) is signal.SIG_IGN)
+    )
 
 
 def signal_name(signum: int) -> str:
