@@ -72,32 +72,14 @@ def run_point(
         if threads and (config.numerics.threads == 0 or config.numerics.threads > threads):
             config = config.replace(**{"numerics.threads": int(threads)})
         if os.path.isdir(path):
-            return {
-                "status": "failed",
-                "path": path,
-                "error": f"{path} is a directory",
-                "user": True,
-                "wall_time": time.perf_counter() - t0,
-            }
+            return _failed(path, f"{path} is a directory", t0)
         state, detail = point_status(config, path)
         if state == "foreign":  # the user's file at the point's name: never replaced
-            return {
-                "status": "failed",
-                "path": path,
-                "error": detail,
-                "user": True,
-                "wall_time": time.perf_counter() - t0,
-            }
+            return _failed(path, detail, t0)
         if state == "complete" and not force:
             return {"status": "skipped", "path": path, "wall_time": time.perf_counter() - t0}
         if state == "conflict" and not force:
-            return {
-                "status": "failed",
-                "path": path,
-                "error": detail,
-                "user": True,
-                "wall_time": time.perf_counter() - t0,
-            }
+            return _failed(path, detail, t0)
         reporter = None
         sink = echo if echo is not None else _QUEUE_ECHO
         if progress is not None and sink is not None:
@@ -125,13 +107,7 @@ def run_point(
             except ForeignCheckpoint as e:
                 # another run's checkpoint (moved here), or the user's file: starting
                 # over would replace it, the only copy of that run
-                return {
-                    "status": "failed",
-                    "path": path,
-                    "error": str(e),
-                    "user": True,
-                    "wall_time": time.perf_counter() - t0,
-                }
+                return _failed(path, str(e), t0)
             except ResumeError:
                 summary = None
         if summary is None:
@@ -179,13 +155,19 @@ def run_point(
         # fibernet's own one-line errors (the inputs, a file, a lock) need no type name;
         # anything else is a fault, named by its type
         user = isinstance(e, (BuildError, CheckpointError, ConfigError, OutputError, SweepError))
-        return {
-            "status": "failed",
-            "path": path,
-            "error": one_line(e, typed=not user),
-            "user": user,
-            "wall_time": time.perf_counter() - t0,
-        }
+        return _failed(path, one_line(e, typed=not user), t0, user=user)
+
+
+def _failed(path: str, error: str, t0: float, user: bool = True) -> dict:
+    """:func:`run_point`'s result for a point that failed: ``user`` for a problem of
+    the inputs or the files (the sweep then exits 2), else a fault."""
+    return {
+        "status": "failed",
+        "path": path,
+        "error": error,
+        "user": user,
+        "wall_time": time.perf_counter() - t0,
+    }
 
 
 def threads_per_job(jobs: int, cores: int | None = None) -> int:
